@@ -1,0 +1,250 @@
+//! The plan file: a boundary function as JSON (documented in the README, "Plan files").
+//!
+//! ```json
+//! { "format": "perimeter-plan", "version": 1,
+//!   "shape": { "model": "rotated-ellipse", "area": 0.15 },
+//!   "segments": [ { "t0": 0.0, "duration": 4.0, "q": [..], "qd": [..], "u": [..] } ],
+//!   "metadata": { "generator": "hand-written" } }
+//! ```
+
+use crate::boundary::{Boundary, BoundaryError, Segment};
+use crate::shapes::{ShapeError, ShapeModel};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Value of the `format` field.
+pub const FORMAT: &str = "perimeter-plan";
+/// Current version of the format.
+pub const VERSION: u32 = 1;
+
+/// Where a plan came from and how good it is.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlanMetadata {
+    /// What wrote the plan (e.g. "hand-written", "planner 0.1.0").
+    pub generator: String,
+    /// Free text.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    /// Scenario file the plan was made for.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scenario: Option<String>,
+    /// Planner seed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    /// True when the planner ran out of budget and this plan stops short of the goal.
+    pub approximate: bool,
+    /// Remaining distance to the goal for an approximate plan (m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub goal_distance: Option<f64>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SegmentRecord {
+    t0: f64,
+    duration: f64,
+    q: Vec<f64>,
+    qd: Vec<f64>,
+    u: Vec<f64>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlanRecord {
+    format: String,
+    version: u32,
+    shape: ShapeModel,
+    segments: Vec<SegmentRecord>,
+    #[serde(default)]
+    metadata: PlanMetadata,
+}
+
+/// A loaded plan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// The boundary function.
+    pub boundary: Boundary,
+    /// Its metadata.
+    pub metadata: PlanMetadata,
+}
+
+/// Why a plan file could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanFileError {
+    /// The file could not be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Not JSON of the expected shape (serde's message names what was expected).
+    #[error("{}:{line}:{column}: {message}", path.display())]
+    Syntax {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// What was expected.
+        message: String,
+    },
+    /// Valid JSON, but not a plan this version reads.
+    #[error("{}: {message}", path.display())]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A segment has the wrong number of parameters for the shape.
+    #[error("{}: segment {segment}, field `{field}`: {source}", path.display())]
+    Dof {
+        /// The file.
+        path: PathBuf,
+        /// Segment index.
+        segment: usize,
+        /// Field name.
+        field: &'static str,
+        /// The mismatch.
+        source: ShapeError,
+    },
+    /// The segments do not make a valid boundary.
+    #[error("{}: {source}", path.display())]
+    Boundary {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        source: BoundaryError,
+    },
+}
+
+impl Plan {
+    /// Reads and validates a plan file.
+    pub fn load(path: &Path) -> Result<Plan, PlanFileError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| PlanFileError::Io { path: path.into(), source })?;
+        Plan::parse(&text, path)
+    }
+
+    /// Parses and validates plan text; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &Path) -> Result<Plan, PlanFileError> {
+        let record: PlanRecord = serde_json::from_str(text).map_err(|e| PlanFileError::Syntax {
+            path: origin.into(),
+            line: e.line(),
+            column: e.column(),
+            message: e.to_string().split(" at line ").next().unwrap_or_default().to_string(),
+        })?;
+        let format_error = |message: String| PlanFileError::Format { path: origin.into(), message };
+        if record.format != FORMAT {
+            return Err(format_error(format!("`format` is {:?}, expected {FORMAT:?}", record.format)));
+        }
+        if record.version != VERSION {
+            return Err(format_error(format!(
+                "version {} is not supported (this build reads version {VERSION})",
+                record.version
+            )));
+        }
+        let model = record.shape;
+        let mut segments = Vec::with_capacity(record.segments.len());
+        for (i, s) in record.segments.iter().enumerate() {
+            let pad = |field: &'static str, v: &[f64]| {
+                model.pad(v).map_err(|source| PlanFileError::Dof {
+                    path: origin.into(),
+                    segment: i,
+                    field,
+                    source,
+                })
+            };
+            segments.push(Segment {
+                t0: s.t0,
+                duration: s.duration,
+                q: pad("q", &s.q)?,
+                qd: pad("qd", &s.qd)?,
+                u: pad("u", &s.u)?,
+            });
+        }
+        let boundary = Boundary::new(model, segments)
+            .map_err(|source| PlanFileError::Boundary { path: origin.into(), source })?;
+        Ok(Plan { boundary, metadata: record.metadata })
+    }
+
+    /// The plan as pretty-printed JSON.
+    pub fn to_json(&self) -> String {
+        let dof = self.boundary.model().dof();
+        let record = PlanRecord {
+            format: FORMAT.into(),
+            version: VERSION,
+            shape: *self.boundary.model(),
+            segments: self
+                .boundary
+                .segments()
+                .iter()
+                .map(|s| SegmentRecord {
+                    t0: s.t0,
+                    duration: s.duration,
+                    q: s.q[..dof].to_vec(),
+                    qd: s.qd[..dof].to_vec(),
+                    u: s.u[..dof].to_vec(),
+                })
+                .collect(),
+            metadata: self.metadata.clone(),
+        };
+        // Serialising plain numbers and strings cannot fail.
+        serde_json::to_string_pretty(&record).unwrap_or_default()
+    }
+
+    /// Writes the plan to `path`.
+    pub fn save(&self, path: &Path) -> Result<(), PlanFileError> {
+        std::fs::write(path, self.to_json() + "\n")
+            .map_err(|source| PlanFileError::Io { path: path.into(), source })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"{
+  "format": "perimeter-plan", "version": 1,
+  "shape": { "model": "constant-area-ellipse", "area": 0.2 },
+  "segments": [
+    { "t0": 0.0, "duration": 2.0, "q": [0.3, 0.0, 0.0], "qd": [0.0, 0.0, 0.0], "u": [0.0, 0.1, 0.0] },
+    { "t0": 2.0, "duration": 2.0, "q": [0.3, 0.2, 0.0], "qd": [0.0, 0.2, 0.0], "u": [0.0, -0.1, 0.0] }
+  ],
+  "metadata": { "generator": "test" }
+}"#;
+
+    #[test]
+    fn round_trips() {
+        let plan = Plan::parse(GOOD, Path::new("good.json")).unwrap();
+        assert_eq!(plan.boundary.t_end(), 4.0);
+        assert_eq!(plan.metadata.generator, "test");
+        let again = Plan::parse(&plan.to_json(), Path::new("again.json")).unwrap();
+        assert_eq!(again, plan);
+    }
+
+    #[test]
+    fn errors_name_file_line_and_what_was_expected() {
+        let broken = GOOD.replace("\"u\": [0.0, -0.1, 0.0]", "\"u\": [0.0, -0.1, 0.0],");
+        let msg = Plan::parse(&broken, Path::new("p.json")).unwrap_err().to_string();
+        assert!(msg.starts_with("p.json:6:"), "{msg}");
+        let missing = GOOD.replace(", \"u\": [0.0, 0.1, 0.0]", "");
+        let msg = Plan::parse(&missing, Path::new("p.json")).unwrap_err().to_string();
+        assert!(msg.contains("p.json:5:") && msg.contains("missing field `u`"), "{msg}");
+        let dof = GOOD.replace("[0.3, 0.2, 0.0]", "[0.3, 0.2]");
+        let msg = Plan::parse(&dof, Path::new("p.json")).unwrap_err().to_string();
+        assert!(msg.contains("segment 1, field `q`") && msg.contains("takes 3 parameters, got 2"), "{msg}");
+        let kink = GOOD.replace("\"qd\": [0.0, 0.2, 0.0]", "\"qd\": [0.0, 0.25, 0.0]");
+        let msg = Plan::parse(&kink, Path::new("p.json")).unwrap_err().to_string();
+        assert!(msg.contains("knot 1"), "{msg}");
+        let model = GOOD.replace("constant-area-ellipse", "hexagon");
+        let msg = Plan::parse(&model, Path::new("p.json")).unwrap_err().to_string();
+        assert!(msg.contains("unknown variant `hexagon`"), "{msg}");
+        let version = GOOD.replace("\"version\": 1", "\"version\": 7");
+        assert!(Plan::parse(&version, Path::new("p.json")).unwrap_err().to_string().contains("version 7"));
+    }
+}
