@@ -62,14 +62,14 @@ pub enum BoundaryError {
         what: String,
     },
     /// τ leaves the shape's domain inside a segment.
-    #[error("segment {segment}: at t = {t:.6} s the configuration is invalid: {source}")]
+    #[error("segment {segment}: at t = {t:.6} s the configuration is invalid: {reason}")]
     Shape {
         /// Segment index.
         segment: usize,
         /// Time where it happens.
         t: f64,
         /// The shape's complaint.
-        source: ShapeError,
+        reason: ShapeError,
     },
     /// Segment `knot` does not start where segment `knot − 1` ends.
     #[error("knot {knot} (between segments {} and {knot}): {what}", knot - 1)]
@@ -110,7 +110,7 @@ impl Boundary {
     /// Checks the segments (finite, positive durations, contiguous, C¹ at every knot, τ inside
     /// the shape's domain throughout) and builds the boundary.
     pub fn new(model: ShapeModel, segments: Vec<Segment>) -> Result<Self, BoundaryError> {
-        model.check_model().map_err(|source| BoundaryError::Shape { segment: 0, t: 0.0, source })?;
+        model.check_model().map_err(|reason| BoundaryError::Shape { segment: 0, t: 0.0, reason })?;
         if segments.is_empty() {
             return Err(BoundaryError::Empty);
         }
@@ -219,7 +219,7 @@ fn check_domain(model: &ShapeModel, index: usize, seg: &Segment) -> Result<(), B
     });
     for dt in [0.0, seg.duration].into_iter().chain(vertices) {
         let (q, _) = seg.state_after(dt);
-        model.check(&q).map_err(|source| BoundaryError::Shape { segment: index, t: seg.t0 + dt, source })?;
+        model.check(&q).map_err(|reason| BoundaryError::Shape { segment: index, t: seg.t0 + dt, reason })?;
     }
     Ok(())
 }
@@ -316,7 +316,7 @@ mod tests {
         // a starts and ends positive but dips to −0.1 at t = 2 (vertex of the parabola).
         let s = seg(0.0, 4.0, [0.3, 0.0, 0.0], [-0.4, 0.0, 0.0], [0.2, 0.0, 0.0]);
         match Boundary::new(model(), vec![s]) {
-            Err(BoundaryError::Shape { segment: 0, t, source: ShapeError::NonPositiveAxis { .. } }) => {
+            Err(BoundaryError::Shape { segment: 0, t, reason: ShapeError::NonPositiveAxis { .. } }) => {
                 assert!((t - 2.0).abs() < 1e-12)
             }
             other => panic!("expected a domain error, got {other:?}"),

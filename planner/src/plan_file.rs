@@ -73,12 +73,12 @@ pub struct Plan {
 #[derive(Debug, thiserror::Error)]
 pub enum PlanFileError {
     /// The file could not be read or written.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {reason}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
         /// The OS error.
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     /// Not JSON of the expected shape (serde's message names what was expected).
     #[error("{}:{line}:{column}: {message}", path.display())]
@@ -101,7 +101,7 @@ pub enum PlanFileError {
         message: String,
     },
     /// A segment has the wrong number of parameters for the shape.
-    #[error("{}: segment {segment}, field `{field}`: {source}", path.display())]
+    #[error("{}: segment {segment}, field `{field}`: {reason}", path.display())]
     Dof {
         /// The file.
         path: PathBuf,
@@ -110,15 +110,15 @@ pub enum PlanFileError {
         /// Field name.
         field: &'static str,
         /// The mismatch.
-        source: ShapeError,
+        reason: ShapeError,
     },
     /// The segments do not make a valid boundary.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {reason}", path.display())]
     Boundary {
         /// The file.
         path: PathBuf,
         /// What is wrong.
-        source: BoundaryError,
+        reason: BoundaryError,
     },
 }
 
@@ -126,7 +126,7 @@ impl Plan {
     /// Reads and validates a plan file.
     pub fn load(path: &Path) -> Result<Plan, PlanFileError> {
         let text = std::fs::read_to_string(path)
-            .map_err(|source| PlanFileError::Io { path: path.into(), source })?;
+            .map_err(|reason| PlanFileError::Io { path: path.into(), reason })?;
         Plan::parse(&text, path)
     }
 
@@ -152,11 +152,11 @@ impl Plan {
         let mut segments = Vec::with_capacity(record.segments.len());
         for (i, s) in record.segments.iter().enumerate() {
             let pad = |field: &'static str, v: &[f64]| {
-                model.pad(v).map_err(|source| PlanFileError::Dof {
+                model.pad(v).map_err(|reason| PlanFileError::Dof {
                     path: origin.into(),
                     segment: i,
                     field,
-                    source,
+                    reason,
                 })
             };
             segments.push(Segment {
@@ -168,7 +168,7 @@ impl Plan {
             });
         }
         let boundary = Boundary::new(model, segments)
-            .map_err(|source| PlanFileError::Boundary { path: origin.into(), source })?;
+            .map_err(|reason| PlanFileError::Boundary { path: origin.into(), reason })?;
         Ok(Plan { boundary, metadata: record.metadata })
     }
 
@@ -200,7 +200,7 @@ impl Plan {
     /// Writes the plan to `path`.
     pub fn save(&self, path: &Path) -> Result<(), PlanFileError> {
         std::fs::write(path, self.to_json() + "\n")
-            .map_err(|source| PlanFileError::Io { path: path.into(), source })
+            .map_err(|reason| PlanFileError::Io { path: path.into(), reason })
     }
 }
 

@@ -1,8 +1,12 @@
 //! Perimeter's tracker library: robot trajectories on the boundary (eq. 5), minimum speed,
 //! placement and spacing, and the e-puck control law (eq. 7, eq. 12).
 
+pub mod control;
+pub mod export;
 pub mod ode;
+pub mod spacing;
 pub mod trajectory;
+pub mod vmin;
 
 #[cfg(test)]
 mod fixtures;

@@ -1,0 +1,148 @@
+//! `tracker`: robot trajectories on a planned boundary.
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand, ValueEnum};
+use planner::plan_file::Plan;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::sync::Arc;
+use tracker::spacing::{self, SpacingMode};
+use tracker::vmin;
+
+#[derive(Parser)]
+#[command(name = "tracker", version, about = "Robot trajectories on a moving, deforming boundary (Perimeter).")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Compute every robot's desired trajectory S_i(t) for a plan and write it as CSV.
+    ///
+    /// Robots start at equal arc-length spacing on the initial boundary (robot 0 at s = 0) and
+    /// go counter-clockwise. Prints the minimum-speed check and spacing statistics.
+    Trajectories(TrajectoriesArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Mode {
+    /// Every robot at constant speed v (the paper, eq. 5).
+    ConstantSpeed,
+    /// Equal arc-length spacing at all times; robot 0 at v, the others' speeds vary.
+    EvenSpacing,
+}
+
+#[derive(clap::Args)]
+struct TrajectoriesArgs {
+    /// Plan file (JSON, see README "Plan files").
+    #[arg(long)]
+    plan: PathBuf,
+    /// Number of robots.
+    #[arg(long)]
+    robots: usize,
+    /// Robot speed v in m/s (an e-puck tops out near 0.129 m/s).
+    #[arg(long)]
+    speed: f64,
+    /// How robots move along the boundary.
+    #[arg(long, value_enum, default_value = "constant-speed")]
+    mode: Mode,
+    /// Even spacing: lowest admissible robot speed (m/s).
+    #[arg(long, default_value_t = 0.0)]
+    min_speed: f64,
+    /// Even spacing: highest admissible robot speed (m/s); default: the e-puck's top speed.
+    #[arg(long)]
+    max_speed: Option<f64>,
+    /// Output time step in seconds.
+    #[arg(long, default_value_t = 0.1)]
+    dt: f64,
+    /// Keep sampling this many seconds after the plan ends (robots circulate the final shape).
+    #[arg(long, default_value_t = 0.0)]
+    after: f64,
+    /// Output CSV file (columns t,robot,x,y,s,vx,vy,speed).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn trajectories(args: TrajectoriesArgs) -> Result<()> {
+    if args.robots == 0 {
+        bail!("--robots must be at least 1");
+    }
+    if !(args.dt.is_finite() && args.dt > 0.0) {
+        bail!("--dt must be a positive number of seconds, got {}", args.dt);
+    }
+    if !(args.after.is_finite() && args.after >= 0.0) {
+        bail!("--after must be zero or a positive number of seconds, got {}", args.after);
+    }
+    let plan = Plan::load(&args.plan)?;
+    let boundary = Arc::new(plan.boundary);
+    let bounds = vmin::speed_bounds(&boundary);
+    if args.speed <= bounds.v_min {
+        let (t, s) = bounds.v_min_at;
+        bail!(
+            "speed {} m/s is infeasible for {}: robots need v > v_min = {:.4} m/s (reached at t = {t:.3} s, s = {s:.4})",
+            args.speed,
+            args.plan.display(),
+            bounds.v_min
+        );
+    }
+    let mode = match args.mode {
+        Mode::ConstantSpeed => SpacingMode::ConstantSpeed,
+        Mode::EvenSpacing => {
+            let max_speed = args.max_speed.unwrap_or(tracker::control::EPUCK.max_speed());
+            SpacingMode::EvenSpacing { min_speed: args.min_speed, max_speed }
+        }
+    };
+    let fleet = spacing::fleet(boundary.clone(), args.robots, args.speed, mode)
+        .with_context(|| format!("cannot compute trajectories for {}", args.plan.display()))?;
+    let (t0, t1) = (boundary.t_start(), boundary.t_end() + args.after);
+    let file = std::fs::File::create(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let mut out = BufWriter::new(file);
+    let rows = tracker::export::write_csv(&mut out, &fleet, t0, t1, args.dt)
+        .and_then(|rows| out.flush().map(|_| rows))
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+
+    let model = boundary.model();
+    println!(
+        "plan       {} ({}, {} segments, {:.3} s)",
+        args.plan.display(),
+        model.name(),
+        boundary.segments().len(),
+        boundary.t_end() - t0
+    );
+    let (t, s) = bounds.v_min_at;
+    println!(
+        "speed      v = {:.4} m/s, v_min = {:.4} m/s (at t = {t:.3} s, s = {s:.4}), max |γ_t| = {:.4} m/s: {}",
+        args.speed,
+        bounds.v_min,
+        bounds.max_boundary_speed,
+        if args.speed > bounds.max_boundary_speed { "ok" } else { "ok (above v_min, below the simple bound)" }
+    );
+    let starts: Vec<String> = fleet.iter().map(|f| format!("{:.4}", f.s0())).collect();
+    let mode_name = match args.mode {
+        Mode::ConstantSpeed => "constant-speed",
+        Mode::EvenSpacing => "even-spacing",
+    };
+    println!("robots     {} ({mode_name}), start s = [{}]", args.robots, starts.join(", "));
+    let report = spacing::spacing_report(&fleet, t0, t1, args.dt);
+    println!(
+        "spacing    gap / (L/N): largest {:.4}, mean largest {:.4}, smallest {:.4}, mean |dev| {:.4}",
+        report.largest_gap, report.mean_largest_gap, report.smallest_gap, report.mean_gap_deviation
+    );
+    for (i, (lo, hi)) in report.speed_range.iter().enumerate() {
+        println!("robot {i:<4} speed {lo:.4} .. {hi:.4} m/s, lap on the final shape {:.3} s", fleet[i].lap_period());
+    }
+    println!("wrote      {rows} rows to {}", args.out.display());
+    Ok(())
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Trajectories(args) => trajectories(args),
+    };
+    if let Err(e) = result {
+        eprintln!("tracker: error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,250 @@
+//! Placing N robots on the boundary and keeping them spaced.
+//!
+//! - Constant speed (the paper): every robot runs eq. (5) at speed v from a start at equal
+//!   arc-length spacing on γ(t0, ·). Spacing then breathes: robots bunch where the tangent is
+//!   parallel to the boundary's motion (paper §V-A).
+//! - Even spacing (beyond the paper): robot 0 runs eq. (5) at speed v; robot i stays at arc length
+//!   σ_0(t) + i·L(t)/N, which every robot computes from γ alone. Differentiating
+//!   σ(t, s_i) = σ(t, s_0) + i L(t)/N gives
+//!   ṡ_i = (σ_t(s_0) − σ_t(s_i) + |γ_s(s_0)| ṡ_0 + (i/N) L_t) / |γ_s(s_i)|,
+//!   so robot i's speed |γ_t + γ_s ṡ_i| varies and must stay inside the robots' limits.
+
+use crate::trajectory::{Knot, SpeedLaw, Trajectory, TrajectoryError};
+use nalgebra::Vector2;
+use planner::Boundary;
+use planner::arclength::ArcLength;
+use std::sync::Arc;
+
+/// How the fleet moves along the boundary.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SpacingMode {
+    /// Every robot at constant speed v (eq. 5).
+    ConstantSpeed,
+    /// Equal arc-length spacing at all times; every speed must stay in [min_speed, max_speed].
+    EvenSpacing {
+        /// Lowest admissible speed (m/s).
+        min_speed: f64,
+        /// Highest admissible speed (m/s).
+        max_speed: f64,
+    },
+}
+
+/// Why a fleet's trajectories cannot be computed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SpacingError {
+    /// No robots.
+    #[error("the fleet needs at least one robot")]
+    NoRobots,
+    /// A robot's trajectory failed.
+    #[error("robot {robot}: {reason}")]
+    Trajectory {
+        /// Robot index.
+        robot: usize,
+        /// Why.
+        reason: TrajectoryError,
+    },
+    /// Even spacing needs a speed outside the admissible range.
+    #[error(
+        "even spacing needs robot {robot} to move at {speed:.4} m/s at t = {t:.3} s, outside [{min_speed:.4}, {max_speed:.4}] m/s"
+    )]
+    SpeedOutOfRange {
+        /// Robot index.
+        robot: usize,
+        /// Time.
+        t: f64,
+        /// Needed speed.
+        speed: f64,
+        /// Admissible minimum.
+        min_speed: f64,
+        /// Admissible maximum.
+        max_speed: f64,
+    },
+}
+
+/// Start parameters of `n` robots at equal arc-length spacing on γ(t0, ·), robot 0 at `s_first`.
+/// Returned unwrapped and increasing, in [s_first, s_first + 1).
+pub fn equal_arc_starts(boundary: &Boundary, n: usize, s_first: f64) -> Vec<f64> {
+    let arc = ArcLength::new(boundary, boundary.t_start());
+    let (base, step) = (arc.sigma(s_first), arc.length() / n as f64);
+    (0..n).map(|i| if i == 0 { s_first } else { arc.inverse(base + i as f64 * step) }).collect()
+}
+
+/// Trajectories for `n` robots at speed `v` (the leader's speed in even spacing).
+pub fn fleet(boundary: Arc<Boundary>, n: usize, v: f64, mode: SpacingMode) -> Result<Vec<Trajectory>, SpacingError> {
+    if n == 0 {
+        return Err(SpacingError::NoRobots);
+    }
+    let starts = equal_arc_starts(&boundary, n, 0.0);
+    match mode {
+        SpacingMode::ConstantSpeed => starts
+            .iter()
+            .enumerate()
+            .map(|(robot, &s0)| {
+                Trajectory::constant_speed(boundary.clone(), v, s0).map_err(|reason| SpacingError::Trajectory { robot, reason })
+            })
+            .collect(),
+        SpacingMode::EvenSpacing { min_speed, max_speed } => even(boundary, n, v, min_speed, max_speed),
+    }
+}
+
+/// Speed of a point moving with velocity `vel` along the curve, relative to the curve's own
+/// motion: the rate of arc length, |γ_s| ṡ.
+fn arc_rate(ds: Vector2<f64>, dt: Vector2<f64>, vel: Vector2<f64>) -> f64 {
+    let n = ds.norm();
+    if n > 0.0 { (vel - dt).dot(&ds) / n } else { (vel - dt).norm() }
+}
+
+fn even(boundary: Arc<Boundary>, n: usize, v: f64, min_speed: f64, max_speed: f64) -> Result<Vec<Trajectory>, SpacingError> {
+    let leader = Trajectory::constant_speed(boundary.clone(), v, 0.0).map_err(|reason| SpacingError::Trajectory { robot: 0, reason })?;
+    if !(min_speed..=max_speed).contains(&v) {
+        let t = boundary.t_start();
+        return Err(SpacingError::SpeedOutOfRange { robot: 0, t, speed: v, min_speed, max_speed });
+    }
+    let mut tables = vec![Vec::with_capacity(leader.knots().len()); n - 1];
+    for knot in leader.knots() {
+        let t = knot.t;
+        let arc = ArcLength::new(&boundary, t);
+        let lead = boundary.eval(t, knot.s);
+        let lead_rate = arc_rate(lead.ds, lead.dt, leader.sample(t).velocity);
+        let lead_sigma = arc.sigma(knot.s);
+        let lead_sigma_t = arc.sigma_rate(knot.s);
+        for (k, table) in tables.iter_mut().enumerate() {
+            let i = k + 1;
+            let frac = i as f64 / n as f64;
+            let s = arc.inverse(lead_sigma + frac * arc.length());
+            let e = boundary.eval(t, s);
+            let num = lead_sigma_t - arc.sigma_rate(s) + lead_rate + frac * arc.length_rate();
+            let rate = num / e.ds.norm().max(1e-12);
+            let speed = (e.dt + e.ds * rate).norm();
+            if !(min_speed..=max_speed).contains(&speed) {
+                return Err(SpacingError::SpeedOutOfRange { robot: i, t, speed, min_speed, max_speed });
+            }
+            table.push(Knot { t, s, rate });
+        }
+    }
+    let plan_end = leader.plan_end_index();
+    let mut out = vec![leader];
+    out.extend(tables.into_iter().map(|knots| Trajectory::from_table(boundary.clone(), SpeedLaw::Tabulated, knots, plan_end)));
+    Ok(out)
+}
+
+/// Spacing and speed statistics of a fleet over a time window.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpacingReport {
+    /// Largest gap between neighbours, as a fraction of L(t)/N, over all sampled times.
+    pub largest_gap: f64,
+    /// Time average of the largest gap (fraction of L(t)/N).
+    pub mean_largest_gap: f64,
+    /// Smallest gap (fraction of L(t)/N): robots bunching shows here.
+    pub smallest_gap: f64,
+    /// Mean over times and pairs of |gap / (L/N) − 1|.
+    pub mean_gap_deviation: f64,
+    /// Per robot: (lowest, highest) speed |Ṡ_i| seen.
+    pub speed_range: Vec<(f64, f64)>,
+    /// Number of sampled times.
+    pub samples: usize,
+}
+
+/// Samples the fleet every `dt` seconds over [t_from, t_to].
+pub fn spacing_report(fleet: &[Trajectory], t_from: f64, t_to: f64, dt: f64) -> SpacingReport {
+    let n = fleet.len();
+    let boundary = fleet[0].boundary();
+    let steps = ((t_to - t_from) / dt).ceil().max(0.0) as usize;
+    let mut report = SpacingReport {
+        largest_gap: 0.0,
+        mean_largest_gap: 0.0,
+        smallest_gap: f64::INFINITY,
+        mean_gap_deviation: 0.0,
+        speed_range: vec![(f64::INFINITY, 0.0); n],
+        samples: steps + 1,
+    };
+    let mut positions = vec![0.0; n];
+    for k in 0..=steps {
+        let t = (t_from + k as f64 * dt).min(t_to);
+        let arc = ArcLength::new(boundary, t);
+        let length = arc.length();
+        for (i, traj) in fleet.iter().enumerate() {
+            let smp = traj.sample(t);
+            let speed = smp.velocity.norm();
+            let range = &mut report.speed_range[i];
+            *range = (range.0.min(speed), range.1.max(speed));
+            positions[i] = arc.sigma(smp.s - smp.s.floor());
+        }
+        positions.sort_by(f64::total_cmp);
+        let ideal = length / n as f64;
+        let mut largest: f64 = 0.0;
+        for i in 0..n {
+            let gap = if i + 1 < n { positions[i + 1] - positions[i] } else { positions[0] + length - positions[i] };
+            let ratio = gap / ideal;
+            largest = largest.max(ratio);
+            report.smallest_gap = report.smallest_gap.min(ratio);
+            report.mean_gap_deviation += (ratio - 1.0).abs();
+        }
+        report.largest_gap = report.largest_gap.max(largest);
+        report.mean_largest_gap += largest;
+    }
+    report.mean_largest_gap /= report.samples as f64;
+    report.mean_gap_deviation /= (report.samples * n) as f64;
+    report
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fixtures::*;
+    use planner::ShapeModel;
+
+    #[test]
+    fn starts_are_equally_spaced_in_arc_length_not_in_s() {
+        let b = single(ShapeModel::Ellipse, 1.0, &[0.5, 0.1, 0.0, 0.0], &[0.0; 4], &[0.0; 4]);
+        let starts = equal_arc_starts(&b, 4, 0.0);
+        let arc = ArcLength::new(&b, 0.0);
+        for (i, &s) in starts.iter().enumerate() {
+            assert!((arc.sigma(s) - i as f64 * arc.length() / 4.0).abs() < 1e-12);
+        }
+        // By symmetry the quarter-arc points of an ellipse are the axis ends, s = i/4 …
+        assert!((starts[1] - 0.25).abs() < 1e-12);
+        // … but for 3 robots they are not at s = 1/3, 2/3.
+        let three = equal_arc_starts(&b, 3, 0.0);
+        assert!((three[1] - 1.0 / 3.0).abs() > 0.01);
+    }
+
+    /// Constant speed bunches on a translating ellipse; even spacing keeps gaps at L/N with
+    /// speeds that vary, and the leader still runs at exactly v.
+    #[test]
+    fn even_spacing_keeps_equal_gaps_while_constant_speed_bunches() {
+        let b = bang_coast_bang(ShapeModel::ConstantAreaEllipse { area: 0.15 }, &[0.35, 0.0, 0.0], &[-0.002, 0.01, 0.0], 4.0, 6.0, 2);
+        let (v, n) = (0.1, 4);
+        let constant = fleet(b.clone(), n, v, SpacingMode::ConstantSpeed).unwrap();
+        let mode = SpacingMode::EvenSpacing { min_speed: 0.01, max_speed: 0.2 };
+        let even = fleet(b.clone(), n, v, mode).unwrap();
+        let t_end = b.t_end() + 30.0;
+        let rc = spacing_report(&constant, 0.0, t_end, 0.05);
+        let re = spacing_report(&even, 0.0, t_end, 0.05);
+        assert!(rc.largest_gap > 1.05 && rc.smallest_gap < 0.95, "{rc:?}");
+        assert!(re.largest_gap - 1.0 < 1e-6 && 1.0 - re.smallest_gap < 1e-6, "{re:?}");
+        for (lo, hi) in &rc.speed_range {
+            assert!((lo - v).abs() < 1e-9 && (hi - v).abs() < 1e-9);
+        }
+        assert!((re.speed_range[0].0 - v).abs() < 1e-9);
+        assert!(re.speed_range[1..].iter().any(|(lo, hi)| hi - lo > 1e-3), "{re:?}");
+        // Follower velocities are consistent with their positions (finite differences).
+        for traj in &even[1..] {
+            for i in 1..200 {
+                let t = i as f64 * 0.2 + 0.01;
+                let fd = (traj.sample(t + 1e-5).position - traj.sample(t - 1e-5).position) / 2e-5;
+                assert!((traj.sample(t).velocity - fd).norm() < 1e-5, "t={t}");
+            }
+        }
+    }
+
+    #[test]
+    fn even_spacing_reports_impossible_speed_limits() {
+        let b = translating_circle(0.3, 0.05, 10.0);
+        let mode = SpacingMode::EvenSpacing { min_speed: 0.05, max_speed: 0.101 };
+        match fleet(b, 3, 0.1, mode) {
+            Err(SpacingError::SpeedOutOfRange { robot, speed, .. }) => assert!(robot > 0 && (speed < 0.05 || speed > 0.101)),
+            other => panic!("expected a speed error, got {other:?}"),
+        }
+    }
+}
