@@ -14,10 +14,10 @@ const PANELS: usize = 64;
 const GL_NODES: [f64; 8] = [
     -0.960_289_856_497_536_3,
     -0.796_666_477_413_626_7,
-    -0.525_532_409_916_329_0,
+    -0.525_532_409_916_329,
     -0.183_434_642_495_649_8,
     0.183_434_642_495_649_8,
-    0.525_532_409_916_329_0,
+    0.525_532_409_916_329,
     0.796_666_477_413_626_7,
     0.960_289_856_497_536_3,
 ];
@@ -25,8 +25,8 @@ const GL_WEIGHTS: [f64; 8] = [
     0.101_228_536_290_376_26,
     0.222_381_034_453_374_47,
     0.313_706_645_877_887_3,
-    0.362_683_783_378_362_0,
-    0.362_683_783_378_362_0,
+    0.362_683_783_378_362,
+    0.362_683_783_378_362,
     0.313_706_645_877_887_3,
     0.222_381_034_453_374_47,
     0.101_228_536_290_376_26,
@@ -72,7 +72,12 @@ impl<'a> ArcLength<'a> {
             sigma[j + 1] = sigma[j] + l;
             sigma_t[j + 1] = sigma_t[j] + lt;
         }
-        ArcLength { boundary, t, sigma, sigma_t }
+        ArcLength {
+            boundary,
+            t,
+            sigma,
+            sigma_t,
+        }
     }
 
     /// Perimeter L(t).
@@ -103,7 +108,9 @@ impl<'a> ArcLength<'a> {
     pub fn sigma_rate(&self, s: f64) -> f64 {
         let (laps, j, frac) = Self::split(s);
         let start = j as f64 / PANELS as f64;
-        laps * self.length_rate() + self.sigma_t[j] + integrate(self.boundary, self.t, start, frac).1
+        laps * self.length_rate()
+            + self.sigma_t[j]
+            + integrate(self.boundary, self.t, start, frac).1
     }
 
     /// The s with σ(s) = `arc` (any real `arc`, unwrapped), to ~1e-13 in s.
@@ -111,11 +118,18 @@ impl<'a> ArcLength<'a> {
         let length = self.length();
         let laps = (arc / length).floor();
         let target = arc - laps * length;
-        let j = self.sigma.partition_point(|&x| x <= target).clamp(1, PANELS) - 1;
+        let j = self
+            .sigma
+            .partition_point(|&x| x <= target)
+            .clamp(1, PANELS)
+            - 1;
         let h = 1.0 / PANELS as f64;
         let (mut lo, mut hi) = (j as f64 * h, (j + 1) as f64 * h);
-        let f = |s: f64| self.sigma[j] + integrate(self.boundary, self.t, j as f64 * h, s).0 - target;
-        let mut s = lo + (target - self.sigma[j]) / (self.sigma[j + 1] - self.sigma[j]).max(f64::MIN_POSITIVE) * h;
+        let f =
+            |s: f64| self.sigma[j] + integrate(self.boundary, self.t, j as f64 * h, s).0 - target;
+        let mut s = lo
+            + (target - self.sigma[j]) / (self.sigma[j + 1] - self.sigma[j]).max(f64::MIN_POSITIVE)
+                * h;
         for _ in 0..60 {
             let r = f(s);
             if r.abs() <= 1e-15 * length.max(1.0) {
@@ -128,7 +142,11 @@ impl<'a> ArcLength<'a> {
             }
             let slope = speeds(self.boundary, self.t, s).0;
             let newton = s - r / slope;
-            s = if slope > 0.0 && newton > lo && newton < hi { newton } else { 0.5 * (lo + hi) };
+            s = if slope > 0.0 && newton > lo && newton < hi {
+                newton
+            } else {
+                0.5 * (lo + hi)
+            };
             if hi - lo < 1e-16 {
                 break;
             }
@@ -145,7 +163,17 @@ mod tests {
     use std::f64::consts::PI;
 
     fn still(model: ShapeModel, q: [f64; 4]) -> Boundary {
-        Boundary::new(model, vec![Segment { t0: 0.0, duration: 1.0, q, qd: [0.0; 4], u: [0.0; 4] }]).unwrap()
+        Boundary::new(
+            model,
+            vec![Segment {
+                t0: 0.0,
+                duration: 1.0,
+                q,
+                qd: [0.0; 4],
+                u: [0.0; 4],
+            }],
+        )
+        .unwrap()
     }
 
     #[test]
@@ -188,8 +216,12 @@ mod tests {
         let b = Boundary::new(ShapeModel::RotatedEllipse { area: 0.2 }, vec![seg]).unwrap();
         let h = 1e-5;
         for s in [0.1, 0.37, 0.8, 1.0] {
-            let fd = (ArcLength::new(&b, 1.0 + h).sigma(s) - ArcLength::new(&b, 1.0 - h).sigma(s)) / (2.0 * h);
-            assert!((ArcLength::new(&b, 1.0).sigma_rate(s) - fd).abs() < 1e-8, "s = {s}");
+            let fd = (ArcLength::new(&b, 1.0 + h).sigma(s) - ArcLength::new(&b, 1.0 - h).sigma(s))
+                / (2.0 * h);
+            assert!(
+                (ArcLength::new(&b, 1.0).sigma_rate(s) - fd).abs() < 1e-8,
+                "s = {s}"
+            );
         }
     }
 }

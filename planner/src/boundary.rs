@@ -110,17 +110,27 @@ impl Boundary {
     /// Checks the segments (finite, positive durations, contiguous, C¹ at every knot, τ inside
     /// the shape's domain throughout) and builds the boundary.
     pub fn new(model: ShapeModel, segments: Vec<Segment>) -> Result<Self, BoundaryError> {
-        model.check_model().map_err(|reason| BoundaryError::Shape { segment: 0, t: 0.0, reason })?;
+        model.check_model().map_err(|reason| BoundaryError::Shape {
+            segment: 0,
+            t: 0.0,
+            reason,
+        })?;
         if segments.is_empty() {
             return Err(BoundaryError::Empty);
         }
         let dof = model.dof();
         for (i, seg) in segments.iter().enumerate() {
-            let coeffs = seg.q[..dof].iter().chain(&seg.qd[..dof]).chain(&seg.u[..dof]);
+            let coeffs = seg.q[..dof]
+                .iter()
+                .chain(&seg.qd[..dof])
+                .chain(&seg.u[..dof]);
             if !(seg.t0.is_finite() && seg.duration.is_finite())
                 || coeffs.clone().any(|x| !x.is_finite())
             {
-                return Err(BoundaryError::BadSegment { segment: i, what: "non-finite value".into() });
+                return Err(BoundaryError::BadSegment {
+                    segment: i,
+                    what: "non-finite value".into(),
+                });
             }
             if seg.duration <= 0.0 {
                 return Err(BoundaryError::BadSegment {
@@ -128,7 +138,10 @@ impl Boundary {
                     what: format!("duration {} must be positive", seg.duration),
                 });
             }
-            if [seg.q, seg.qd, seg.u].iter().any(|v| v[dof..].iter().any(|&x| x != 0.0)) {
+            if [seg.q, seg.qd, seg.u]
+                .iter()
+                .any(|v| v[dof..].iter().any(|&x| x != 0.0))
+            {
                 return Err(BoundaryError::BadSegment {
                     segment: i,
                     what: format!("entries past the model's {dof} parameters must be zero"),
@@ -172,7 +185,11 @@ impl Boundary {
         if t < self.t_start() || t > self.t_end() {
             return None;
         }
-        Some(self.segments.partition_point(|seg| seg.t0 <= t).saturating_sub(1))
+        Some(
+            self.segments
+                .partition_point(|seg| seg.t0 <= t)
+                .saturating_sub(1),
+        )
     }
 
     /// (τ(t), τ̇(t)); at rest at the first / final configuration outside the plan.
@@ -180,7 +197,10 @@ impl Boundary {
         match self.segment_index(t) {
             Some(i) => self.segments[i].state_after(t - self.segments[i].t0),
             None if t < self.t_start() => (self.segments[0].q, [0.0; MAX_DOF]),
-            None => (self.segments[self.segments.len() - 1].end_state().0, [0.0; MAX_DOF]),
+            None => (
+                self.segments[self.segments.len() - 1].end_state().0,
+                [0.0; MAX_DOF],
+            ),
         }
     }
 
@@ -190,11 +210,18 @@ impl Boundary {
         let e = self.model.eval_unchecked(s - s.floor(), &q);
         let mut dt = Vector2::zeros();
         let mut dst = Vector2::zeros();
-        for j in 0..self.model.dof() {
-            dt += e.dq[j] * qd[j];
-            dst += e.dsdq[j] * qd[j];
+        let dof = self.model.dof();
+        for ((dq, dsdq), rate) in e.dq.iter().zip(&e.dsdq).zip(&qd).take(dof) {
+            dt += dq * *rate;
+            dst += dsdq * *rate;
         }
-        BoundaryEval { p: e.p, ds: e.ds, dss: e.dss, dt, dst }
+        BoundaryEval {
+            p: e.p,
+            ds: e.ds,
+            dss: e.dss,
+            dt,
+            dst,
+        }
     }
 
     /// γ(t, s) alone.
@@ -219,17 +246,31 @@ fn check_domain(model: &ShapeModel, index: usize, seg: &Segment) -> Result<(), B
     });
     for dt in [0.0, seg.duration].into_iter().chain(vertices) {
         let (q, _) = seg.state_after(dt);
-        model.check(&q).map_err(|reason| BoundaryError::Shape { segment: index, t: seg.t0 + dt, reason })?;
+        model.check(&q).map_err(|reason| BoundaryError::Shape {
+            segment: index,
+            t: seg.t0 + dt,
+            reason,
+        })?;
     }
     Ok(())
 }
 
-fn check_knot(knot: usize, prev: &Segment, next: &Segment, dof: usize) -> Result<(), BoundaryError> {
+fn check_knot(
+    knot: usize,
+    prev: &Segment,
+    next: &Segment,
+    dof: usize,
+) -> Result<(), BoundaryError> {
     let near = |a: f64, b: f64| (a - b).abs() <= KNOT_TOLERANCE * (1.0 + a.abs().max(b.abs()));
     if !near(prev.t1(), next.t0) {
         return Err(BoundaryError::Discontinuous {
             knot,
-            what: format!("segment {} ends at t = {} but segment {knot} starts at t = {}", knot - 1, prev.t1(), next.t0),
+            what: format!(
+                "segment {} ends at t = {} but segment {knot} starts at t = {}",
+                knot - 1,
+                prev.t1(),
+                next.t0
+            ),
         });
     }
     let (q_end, qd_end) = prev.end_state();
@@ -238,7 +279,10 @@ fn check_knot(knot: usize, prev: &Segment, next: &Segment, dof: usize) -> Result
             if !near(left, right) {
                 return Err(BoundaryError::Discontinuous {
                     knot,
-                    what: format!("{name}[{j}] is {left} at the end of segment {} but {right} at the start of segment {knot}", knot - 1),
+                    what: format!(
+                        "{name}[{j}] is {left} at the end of segment {} but {right} at the start of segment {knot}",
+                        knot - 1
+                    ),
                 });
             }
         }
@@ -251,7 +295,13 @@ mod tests {
     use super::*;
 
     fn seg(t0: f64, duration: f64, q: [f64; 3], qd: [f64; 3], u: [f64; 3]) -> Segment {
-        Segment { t0, duration, q: [q[0], q[1], q[2], 0.0], qd: [qd[0], qd[1], qd[2], 0.0], u: [u[0], u[1], u[2], 0.0] }
+        Segment {
+            t0,
+            duration,
+            q: [q[0], q[1], q[2], 0.0],
+            qd: [qd[0], qd[1], qd[2], 0.0],
+            u: [u[0], u[1], u[2], 0.0],
+        }
     }
 
     fn model() -> ShapeModel {
@@ -259,9 +309,24 @@ mod tests {
     }
 
     fn two_segments() -> Vec<Segment> {
-        let a = seg(0.0, 2.0, [0.3, 0.0, 0.0], [0.0, 0.1, 0.0], [0.01, 0.0, 0.05]);
+        let a = seg(
+            0.0,
+            2.0,
+            [0.3, 0.0, 0.0],
+            [0.0, 0.1, 0.0],
+            [0.01, 0.0, 0.05],
+        );
         let (q, qd) = a.end_state();
-        vec![a, Segment { t0: 2.0, duration: 3.0, q, qd, u: [-0.01, 0.02, 0.0, 0.0] }]
+        vec![
+            a,
+            Segment {
+                t0: 2.0,
+                duration: 3.0,
+                q,
+                qd,
+                u: [-0.01, 0.02, 0.0, 0.0],
+            },
+        ]
     }
 
     #[test]
@@ -302,13 +367,22 @@ mod tests {
         assert!(Boundary::new(model(), segs.clone()).is_ok());
         let mut bad_q = segs.clone();
         bad_q[2].q[1] += 1e-3;
-        assert!(matches!(Boundary::new(model(), bad_q), Err(BoundaryError::Discontinuous { knot: 2, .. })));
+        assert!(matches!(
+            Boundary::new(model(), bad_q),
+            Err(BoundaryError::Discontinuous { knot: 2, .. })
+        ));
         let mut bad_qd = segs.clone();
         bad_qd[1].qd[2] += 1e-3;
-        assert!(matches!(Boundary::new(model(), bad_qd), Err(BoundaryError::Discontinuous { knot: 1, .. })));
+        assert!(matches!(
+            Boundary::new(model(), bad_qd),
+            Err(BoundaryError::Discontinuous { knot: 1, .. })
+        ));
         let mut gap = segs;
         gap[2].t0 = 5.5;
-        assert!(matches!(Boundary::new(model(), gap), Err(BoundaryError::Discontinuous { knot: 2, .. })));
+        assert!(matches!(
+            Boundary::new(model(), gap),
+            Err(BoundaryError::Discontinuous { knot: 2, .. })
+        ));
     }
 
     #[test]
@@ -316,13 +390,20 @@ mod tests {
         // a starts and ends positive but dips to −0.1 at t = 2 (vertex of the parabola).
         let s = seg(0.0, 4.0, [0.3, 0.0, 0.0], [-0.4, 0.0, 0.0], [0.2, 0.0, 0.0]);
         match Boundary::new(model(), vec![s]) {
-            Err(BoundaryError::Shape { segment: 0, t, reason: ShapeError::NonPositiveAxis { .. } }) => {
+            Err(BoundaryError::Shape {
+                segment: 0,
+                t,
+                reason: ShapeError::NonPositiveAxis { .. },
+            }) => {
                 assert!((t - 2.0).abs() < 1e-12)
             }
             other => panic!("expected a domain error, got {other:?}"),
         }
         let z = seg(0.0, 0.0, [0.3, 0.0, 0.0], [0.0; 3], [0.0; 3]);
-        assert!(matches!(Boundary::new(model(), vec![z]), Err(BoundaryError::BadSegment { .. })));
+        assert!(matches!(
+            Boundary::new(model(), vec![z]),
+            Err(BoundaryError::BadSegment { .. })
+        ));
         assert_eq!(Boundary::new(model(), vec![]), Err(BoundaryError::Empty));
     }
 }

@@ -125,8 +125,10 @@ pub enum PlanFileError {
 impl Plan {
     /// Reads and validates a plan file.
     pub fn load(path: &Path) -> Result<Plan, PlanFileError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|reason| PlanFileError::Io { path: path.into(), reason })?;
+        let text = std::fs::read_to_string(path).map_err(|reason| PlanFileError::Io {
+            path: path.into(),
+            reason,
+        })?;
         Plan::parse(&text, path)
     }
 
@@ -136,11 +138,22 @@ impl Plan {
             path: origin.into(),
             line: e.line(),
             column: e.column(),
-            message: e.to_string().split(" at line ").next().unwrap_or_default().to_string(),
+            message: e
+                .to_string()
+                .split(" at line ")
+                .next()
+                .unwrap_or_default()
+                .to_string(),
         })?;
-        let format_error = |message: String| PlanFileError::Format { path: origin.into(), message };
+        let format_error = |message: String| PlanFileError::Format {
+            path: origin.into(),
+            message,
+        };
         if record.format != FORMAT {
-            return Err(format_error(format!("`format` is {:?}, expected {FORMAT:?}", record.format)));
+            return Err(format_error(format!(
+                "`format` is {:?}, expected {FORMAT:?}",
+                record.format
+            )));
         }
         if record.version != VERSION {
             return Err(format_error(format!(
@@ -167,9 +180,15 @@ impl Plan {
                 u: pad("u", &s.u)?,
             });
         }
-        let boundary = Boundary::new(model, segments)
-            .map_err(|reason| PlanFileError::Boundary { path: origin.into(), reason })?;
-        Ok(Plan { boundary, metadata: record.metadata })
+        let boundary =
+            Boundary::new(model, segments).map_err(|reason| PlanFileError::Boundary {
+                path: origin.into(),
+                reason,
+            })?;
+        Ok(Plan {
+            boundary,
+            metadata: record.metadata,
+        })
     }
 
     /// The plan as pretty-printed JSON.
@@ -199,8 +218,10 @@ impl Plan {
 
     /// Writes the plan to `path`.
     pub fn save(&self, path: &Path) -> Result<(), PlanFileError> {
-        std::fs::write(path, self.to_json() + "\n")
-            .map_err(|reason| PlanFileError::Io { path: path.into(), reason })
+        std::fs::write(path, self.to_json() + "\n").map_err(|reason| PlanFileError::Io {
+            path: path.into(),
+            reason,
+        })
     }
 }
 
@@ -230,21 +251,42 @@ mod tests {
     #[test]
     fn errors_name_file_line_and_what_was_expected() {
         let broken = GOOD.replace("\"u\": [0.0, -0.1, 0.0]", "\"u\": [0.0, -0.1, 0.0],");
-        let msg = Plan::parse(&broken, Path::new("p.json")).unwrap_err().to_string();
+        let msg = Plan::parse(&broken, Path::new("p.json"))
+            .unwrap_err()
+            .to_string();
         assert!(msg.starts_with("p.json:6:"), "{msg}");
         let missing = GOOD.replace(", \"u\": [0.0, 0.1, 0.0]", "");
-        let msg = Plan::parse(&missing, Path::new("p.json")).unwrap_err().to_string();
-        assert!(msg.contains("p.json:5:") && msg.contains("missing field `u`"), "{msg}");
+        let msg = Plan::parse(&missing, Path::new("p.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("p.json:5:") && msg.contains("missing field `u`"),
+            "{msg}"
+        );
         let dof = GOOD.replace("[0.3, 0.2, 0.0]", "[0.3, 0.2]");
-        let msg = Plan::parse(&dof, Path::new("p.json")).unwrap_err().to_string();
-        assert!(msg.contains("segment 1, field `q`") && msg.contains("takes 3 parameters, got 2"), "{msg}");
+        let msg = Plan::parse(&dof, Path::new("p.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("segment 1, field `q`") && msg.contains("takes 3 parameters, got 2"),
+            "{msg}"
+        );
         let kink = GOOD.replace("\"qd\": [0.0, 0.2, 0.0]", "\"qd\": [0.0, 0.25, 0.0]");
-        let msg = Plan::parse(&kink, Path::new("p.json")).unwrap_err().to_string();
+        let msg = Plan::parse(&kink, Path::new("p.json"))
+            .unwrap_err()
+            .to_string();
         assert!(msg.contains("knot 1"), "{msg}");
         let model = GOOD.replace("constant-area-ellipse", "hexagon");
-        let msg = Plan::parse(&model, Path::new("p.json")).unwrap_err().to_string();
+        let msg = Plan::parse(&model, Path::new("p.json"))
+            .unwrap_err()
+            .to_string();
         assert!(msg.contains("unknown variant `hexagon`"), "{msg}");
         let version = GOOD.replace("\"version\": 1", "\"version\": 7");
-        assert!(Plan::parse(&version, Path::new("p.json")).unwrap_err().to_string().contains("version 7"));
+        assert!(
+            Plan::parse(&version, Path::new("p.json"))
+                .unwrap_err()
+                .to_string()
+                .contains("version 7")
+        );
     }
 }

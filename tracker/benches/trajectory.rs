@@ -22,9 +22,16 @@ fn random_plan(segments: usize, duration: f64, seed: u64) -> Boundary {
         let mut u = [0.0; 4];
         for j in 0..4 {
             let pull = -0.05 * (q[j] - nominal[j]) - 0.5 * qd[j];
-            u[j] = (rng.random_range(-1.0f64..1.0) * limit[j] + pull).clamp(-2.0 * limit[j], 2.0 * limit[j]);
+            u[j] = (rng.random_range(-1.0f64..1.0) * limit[j] + pull)
+                .clamp(-2.0 * limit[j], 2.0 * limit[j]);
         }
-        let seg = Segment { t0: i as f64 * dt, duration: dt, q, qd, u };
+        let seg = Segment {
+            t0: i as f64 * dt,
+            duration: dt,
+            q,
+            qd,
+            u,
+        };
         (q, qd) = seg.end_state();
         out.push(seg);
     }
@@ -39,13 +46,18 @@ fn main() {
     let boundary = Arc::new(random_plan(1000, 600.0, 7));
     let bounds = tracker::vmin::speed_bounds(&boundary);
     let v = 0.1;
-    assert!(v > bounds.v_min, "benchmark plan too fast: v_min = {}", bounds.v_min);
+    assert!(
+        v > bounds.v_min,
+        "benchmark plan too fast: v_min = {}",
+        bounds.v_min
+    );
 
     let mut precompute = Vec::new();
     let mut fleet = Vec::new();
     for _ in 0..7 {
         let start = Instant::now();
-        fleet = spacing::fleet(boundary.clone(), 4, v, SpacingMode::ConstantSpeed).expect("feasible");
+        fleet =
+            spacing::fleet(boundary.clone(), 4, v, SpacingMode::ConstantSpeed).expect("feasible");
         precompute.push(start.elapsed().as_secs_f64() * 1e3);
     }
     precompute.sort_by(f64::total_cmp);

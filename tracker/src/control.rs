@@ -26,7 +26,12 @@ impl Pose {
 }
 
 /// Eq. (7): the velocity the controlled point should have, w = Ṡ + k (S − p).
-pub fn tracking_input(desired: Vector2<f64>, desired_velocity: Vector2<f64>, point: Vector2<f64>, k: f64) -> Vector2<f64> {
+pub fn tracking_input(
+    desired: Vector2<f64>,
+    desired_velocity: Vector2<f64>,
+    point: Vector2<f64>,
+    k: f64,
+) -> Vector2<f64> {
     desired_velocity + (desired - point) * k
 }
 
@@ -51,7 +56,12 @@ pub struct DiffDrive {
 }
 
 /// The e-puck: 41 mm wheels, 53 mm apart, 1000 steps per turn, ±1000 steps/s (`notes/epuck.md`).
-pub const EPUCK: DiffDrive = DiffDrive { wheel_diameter: 0.041, axle: 0.053, steps_per_revolution: 1000.0, max_steps_per_second: 1000.0 };
+pub const EPUCK: DiffDrive = DiffDrive {
+    wheel_diameter: 0.041,
+    axle: 0.053,
+    steps_per_revolution: 1000.0,
+    max_steps_per_second: 1000.0,
+};
 
 /// Wheel speeds in motor steps per second.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,14 +89,26 @@ impl DiffDrive {
     /// radius v/ω is kept. Non-finite input gives a stop.
     pub fn wheel_speeds(&self, v: f64, omega: f64) -> WheelSpeeds {
         if !(v.is_finite() && omega.is_finite()) {
-            return WheelSpeeds { left: 0, right: 0, saturated: true };
+            return WheelSpeeds {
+                left: 0,
+                right: 0,
+                saturated: true,
+            };
         }
         let per_step = self.metres_per_step();
         let left = (v - omega * self.axle / 2.0) / per_step;
         let right = (v + omega * self.axle / 2.0) / per_step;
         let peak = left.abs().max(right.abs());
-        let (scale, saturated) = if peak > self.max_steps_per_second { (self.max_steps_per_second / peak, true) } else { (1.0, false) };
-        WheelSpeeds { left: (left * scale).round() as i16, right: (right * scale).round() as i16, saturated }
+        let (scale, saturated) = if peak > self.max_steps_per_second {
+            (self.max_steps_per_second / peak, true)
+        } else {
+            (1.0, false)
+        };
+        WheelSpeeds {
+            left: (left * scale).round() as i16,
+            right: (right * scale).round() as i16,
+            saturated,
+        }
     }
 }
 
@@ -97,7 +119,12 @@ mod tests {
 
     #[test]
     fn tracking_input_is_feedforward_plus_proportional_error() {
-        let w = tracking_input(Vector2::new(1.0, 2.0), Vector2::new(0.1, 0.0), Vector2::new(0.5, 2.5), 2.0);
+        let w = tracking_input(
+            Vector2::new(1.0, 2.0),
+            Vector2::new(0.1, 0.0),
+            Vector2::new(0.5, 2.5),
+            2.0,
+        );
         assert_eq!(w, Vector2::new(1.1, -1.0));
     }
 
@@ -112,7 +139,10 @@ mod tests {
         // The offset point then really moves with w: ṗ = (v cos θ − d ω sin θ, v sin θ + d ω cos θ).
         let (theta, d, w) = (0.7, 0.03, Vector2::new(0.04, -0.07));
         let (v, omega) = unicycle_command(w, theta, d);
-        let p_dot = Vector2::new(v * theta.cos() - d * omega * theta.sin(), v * theta.sin() + d * omega * theta.cos());
+        let p_dot = Vector2::new(
+            v * theta.cos() - d * omega * theta.sin(),
+            v * theta.sin() + d * omega * theta.cos(),
+        );
         assert!((p_dot - w).norm() < 1e-15);
     }
 
@@ -131,6 +161,13 @@ mod tests {
         assert_eq!((s.left, s.right, s.saturated), (638, 1000, true));
         let s = EPUCK.wheel_speeds(-0.5, 0.0);
         assert_eq!((s.left, s.right), (-1000, -1000));
-        assert_eq!(EPUCK.wheel_speeds(f64::NAN, 0.0), WheelSpeeds { left: 0, right: 0, saturated: true });
+        assert_eq!(
+            EPUCK.wheel_speeds(f64::NAN, 0.0),
+            WheelSpeeds {
+                left: 0,
+                right: 0,
+                saturated: true
+            }
+        );
     }
 }

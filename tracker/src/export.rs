@@ -10,7 +10,13 @@ use std::io::Write;
 pub const HEADER: &str = "t,robot,x,y,s,vx,vy,speed";
 
 /// Writes samples every `dt` seconds over [t_from, t_to] (t_to included); returns the row count.
-pub fn write_csv(out: &mut impl Write, fleet: &[Trajectory], t_from: f64, t_to: f64, dt: f64) -> std::io::Result<usize> {
+pub fn write_csv(
+    out: &mut impl Write,
+    fleet: &[Trajectory],
+    t_from: f64,
+    t_to: f64,
+    dt: f64,
+) -> std::io::Result<usize> {
     writeln!(out, "{HEADER}")?;
     let steps = ((t_to - t_from) / dt - 1e-9).ceil().max(0.0) as usize;
     let mut rows = 0;
@@ -19,7 +25,16 @@ pub fn write_csv(out: &mut impl Write, fleet: &[Trajectory], t_from: f64, t_to: 
         for (robot, traj) in fleet.iter().enumerate() {
             let smp = traj.sample(t);
             let (p, v) = (smp.position, smp.velocity);
-            writeln!(out, "{t},{robot},{},{},{},{},{},{}", p.x, p.y, smp.s, v.x, v.y, v.norm())?;
+            writeln!(
+                out,
+                "{t},{robot},{},{},{},{},{},{}",
+                p.x,
+                p.y,
+                smp.s,
+                v.x,
+                v.y,
+                v.norm()
+            )?;
             rows += 1;
         }
     }

@@ -10,7 +10,11 @@ use tracker::spacing::{self, SpacingMode};
 use tracker::vmin;
 
 #[derive(Parser)]
-#[command(name = "tracker", version, about = "Robot trajectories on a moving, deforming boundary (Perimeter).")]
+#[command(
+    name = "tracker",
+    version,
+    about = "Robot trajectories on a moving, deforming boundary (Perimeter)."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -72,7 +76,10 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
         bail!("--dt must be a positive number of seconds, got {}", args.dt);
     }
     if !(args.after.is_finite() && args.after >= 0.0) {
-        bail!("--after must be zero or a positive number of seconds, got {}", args.after);
+        bail!(
+            "--after must be zero or a positive number of seconds, got {}",
+            args.after
+        );
     }
     let plan = Plan::load(&args.plan)?;
     let boundary = Arc::new(plan.boundary);
@@ -89,14 +96,20 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
     let mode = match args.mode {
         Mode::ConstantSpeed => SpacingMode::ConstantSpeed,
         Mode::EvenSpacing => {
-            let max_speed = args.max_speed.unwrap_or(tracker::control::EPUCK.max_speed());
-            SpacingMode::EvenSpacing { min_speed: args.min_speed, max_speed }
+            let max_speed = args
+                .max_speed
+                .unwrap_or(tracker::control::EPUCK.max_speed());
+            SpacingMode::EvenSpacing {
+                min_speed: args.min_speed,
+                max_speed,
+            }
         }
     };
     let fleet = spacing::fleet(boundary.clone(), args.robots, args.speed, mode)
         .with_context(|| format!("cannot compute trajectories for {}", args.plan.display()))?;
     let (t0, t1) = (boundary.t_start(), boundary.t_end() + args.after);
-    let file = std::fs::File::create(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let file = std::fs::File::create(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
     let mut out = BufWriter::new(file);
     let rows = tracker::export::write_csv(&mut out, &fleet, t0, t1, args.dt)
         .and_then(|rows| out.flush().map(|_| rows))
@@ -116,21 +129,32 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
         args.speed,
         bounds.v_min,
         bounds.max_boundary_speed,
-        if args.speed > bounds.max_boundary_speed { "ok" } else { "ok (above v_min, below the simple bound)" }
+        if args.speed > bounds.max_boundary_speed {
+            "ok"
+        } else {
+            "ok (above v_min, below the simple bound)"
+        }
     );
     let starts: Vec<String> = fleet.iter().map(|f| format!("{:.4}", f.s0())).collect();
     let mode_name = match args.mode {
         Mode::ConstantSpeed => "constant-speed",
         Mode::EvenSpacing => "even-spacing",
     };
-    println!("robots     {} ({mode_name}), start s = [{}]", args.robots, starts.join(", "));
+    println!(
+        "robots     {} ({mode_name}), start s = [{}]",
+        args.robots,
+        starts.join(", ")
+    );
     let report = spacing::spacing_report(&fleet, t0, t1, args.dt);
     println!(
         "spacing    gap / (L/N): largest {:.4}, mean largest {:.4}, smallest {:.4}, mean |dev| {:.4}",
         report.largest_gap, report.mean_largest_gap, report.smallest_gap, report.mean_gap_deviation
     );
     for (i, (lo, hi)) in report.speed_range.iter().enumerate() {
-        println!("robot {i:<4} speed {lo:.4} .. {hi:.4} m/s, lap on the final shape {:.3} s", fleet[i].lap_period());
+        println!(
+            "robot {i:<4} speed {lo:.4} .. {hi:.4} m/s, lap on the final shape {:.3} s",
+            fleet[i].lap_period()
+        );
     }
     println!("wrote      {rows} rows to {}", args.out.display());
     Ok(())

@@ -19,8 +19,12 @@ pub enum Infeasibility {
 impl std::fmt::Display for Infeasibility {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
-            Infeasibility::NormalSpeedExceedsV => "the boundary's normal speed exceeds the robot speed",
-            Infeasibility::NotAdvancing => "the boundary moves along itself faster than the robot speed",
+            Infeasibility::NormalSpeedExceedsV => {
+                "the boundary's normal speed exceeds the robot speed"
+            }
+            Infeasibility::NotAdvancing => {
+                "the boundary moves along itself faster than the robot speed"
+            }
         })
     }
 }
@@ -45,7 +49,11 @@ pub fn s_rate(e: &BoundaryEval, v: f64) -> Result<f64, Infeasibility> {
     } else {
         (root - b) / a
     };
-    if rate > 0.0 { Ok(rate) } else { Err(Infeasibility::NotAdvancing) }
+    if rate > 0.0 {
+        Ok(rate)
+    } else {
+        Err(Infeasibility::NotAdvancing)
+    }
 }
 
 /// dt/ds = 1/ṡ, finite (zero) where γ_s = 0: the independent variable near zero-speed points.
@@ -76,7 +84,13 @@ mod tests {
 
     fn eval(ds: [f64; 2], dt: [f64; 2]) -> BoundaryEval {
         let z = Vector2::zeros();
-        BoundaryEval { p: z, ds: Vector2::from(ds), dss: z, dt: Vector2::from(dt), dst: z }
+        BoundaryEval {
+            p: z,
+            ds: Vector2::from(ds),
+            dss: z,
+            dt: Vector2::from(dt),
+            dst: z,
+        }
     }
 
     /// Both forms solve |γ_t + γ_s ṡ| = v, and agree with the paper's printed form where that
@@ -84,14 +98,19 @@ mod tests {
     #[test]
     fn rate_solves_the_speed_equation() {
         let v = 0.3;
-        for (ds, dt) in [([1.0, 0.2], [0.1, -0.05]), ([-0.4, 0.9], [0.2, 0.1]), ([0.5, 0.5], [-0.2, 0.0])] {
+        for (ds, dt) in [
+            ([1.0, 0.2], [0.1, -0.05]),
+            ([-0.4, 0.9], [0.2, 0.1]),
+            ([0.5, 0.5], [-0.2, 0.0]),
+        ] {
             let e = eval(ds, dt);
             let r = s_rate(&e, v).unwrap();
             assert!(((e.dt + e.ds * r).norm() - v).abs() < 1e-15);
             assert!((t_per_s(&e, v).unwrap() * r - 1.0).abs() < 1e-14);
             let (xs, ys, xt, yt) = (ds[0], ds[1], dt[0], dt[1]);
             let big_b = -xs * xs * yt * yt + 2.0 * xs * xt * ys * yt - xt * xt * ys * ys;
-            let paper = (-xs * xt - ys * yt + (v * v * (xs * xs + ys * ys) + big_b).sqrt()) / (xs * xs + ys * ys);
+            let paper = (-xs * xt - ys * yt + (v * v * (xs * xs + ys * ys) + big_b).sqrt())
+                / (xs * xs + ys * ys);
             assert!((paper - r).abs() < 1e-13);
         }
     }
@@ -99,9 +118,15 @@ mod tests {
     #[test]
     fn infeasible_speeds_are_named() {
         // Boundary point moving along its own tangent at 0.5 > v.
-        assert_eq!(s_rate(&eval([1.0, 0.0], [0.5, 0.0]), 0.3), Err(Infeasibility::NotAdvancing));
+        assert_eq!(
+            s_rate(&eval([1.0, 0.0], [0.5, 0.0]), 0.3),
+            Err(Infeasibility::NotAdvancing)
+        );
         // Boundary point moving along its normal at 0.5 > v.
-        assert_eq!(s_rate(&eval([1.0, 0.0], [0.0, 0.5]), 0.3), Err(Infeasibility::NormalSpeedExceedsV));
+        assert_eq!(
+            s_rate(&eval([1.0, 0.0], [0.0, 0.5]), 0.3),
+            Err(Infeasibility::NormalSpeedExceedsV)
+        );
         // Backwards tangential motion is fine: the robot just advances faster in s.
         assert!(s_rate(&eval([1.0, 0.0], [-0.5, 0.0]), 0.3).unwrap() > 0.79);
     }

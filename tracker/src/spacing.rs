@@ -66,11 +66,24 @@ pub enum SpacingError {
 pub fn equal_arc_starts(boundary: &Boundary, n: usize, s_first: f64) -> Vec<f64> {
     let arc = ArcLength::new(boundary, boundary.t_start());
     let (base, step) = (arc.sigma(s_first), arc.length() / n as f64);
-    (0..n).map(|i| if i == 0 { s_first } else { arc.inverse(base + i as f64 * step) }).collect()
+    (0..n)
+        .map(|i| {
+            if i == 0 {
+                s_first
+            } else {
+                arc.inverse(base + i as f64 * step)
+            }
+        })
+        .collect()
 }
 
 /// Trajectories for `n` robots at speed `v` (the leader's speed in even spacing).
-pub fn fleet(boundary: Arc<Boundary>, n: usize, v: f64, mode: SpacingMode) -> Result<Vec<Trajectory>, SpacingError> {
+pub fn fleet(
+    boundary: Arc<Boundary>,
+    n: usize,
+    v: f64,
+    mode: SpacingMode,
+) -> Result<Vec<Trajectory>, SpacingError> {
     if n == 0 {
         return Err(SpacingError::NoRobots);
     }
@@ -80,10 +93,14 @@ pub fn fleet(boundary: Arc<Boundary>, n: usize, v: f64, mode: SpacingMode) -> Re
             .iter()
             .enumerate()
             .map(|(robot, &s0)| {
-                Trajectory::constant_speed(boundary.clone(), v, s0).map_err(|reason| SpacingError::Trajectory { robot, reason })
+                Trajectory::constant_speed(boundary.clone(), v, s0)
+                    .map_err(|reason| SpacingError::Trajectory { robot, reason })
             })
             .collect(),
-        SpacingMode::EvenSpacing { min_speed, max_speed } => even(boundary, n, v, min_speed, max_speed),
+        SpacingMode::EvenSpacing {
+            min_speed,
+            max_speed,
+        } => even(boundary, n, v, min_speed, max_speed),
     }
 }
 
@@ -91,14 +108,31 @@ pub fn fleet(boundary: Arc<Boundary>, n: usize, v: f64, mode: SpacingMode) -> Re
 /// motion: the rate of arc length, |γ_s| ṡ.
 fn arc_rate(ds: Vector2<f64>, dt: Vector2<f64>, vel: Vector2<f64>) -> f64 {
     let n = ds.norm();
-    if n > 0.0 { (vel - dt).dot(&ds) / n } else { (vel - dt).norm() }
+    if n > 0.0 {
+        (vel - dt).dot(&ds) / n
+    } else {
+        (vel - dt).norm()
+    }
 }
 
-fn even(boundary: Arc<Boundary>, n: usize, v: f64, min_speed: f64, max_speed: f64) -> Result<Vec<Trajectory>, SpacingError> {
-    let leader = Trajectory::constant_speed(boundary.clone(), v, 0.0).map_err(|reason| SpacingError::Trajectory { robot: 0, reason })?;
+fn even(
+    boundary: Arc<Boundary>,
+    n: usize,
+    v: f64,
+    min_speed: f64,
+    max_speed: f64,
+) -> Result<Vec<Trajectory>, SpacingError> {
+    let leader = Trajectory::constant_speed(boundary.clone(), v, 0.0)
+        .map_err(|reason| SpacingError::Trajectory { robot: 0, reason })?;
     if !(min_speed..=max_speed).contains(&v) {
         let t = boundary.t_start();
-        return Err(SpacingError::SpeedOutOfRange { robot: 0, t, speed: v, min_speed, max_speed });
+        return Err(SpacingError::SpeedOutOfRange {
+            robot: 0,
+            t,
+            speed: v,
+            min_speed,
+            max_speed,
+        });
     }
     let mut tables = vec![Vec::with_capacity(leader.knots().len()); n - 1];
     for knot in leader.knots() {
@@ -117,14 +151,22 @@ fn even(boundary: Arc<Boundary>, n: usize, v: f64, min_speed: f64, max_speed: f6
             let rate = num / e.ds.norm().max(1e-12);
             let speed = (e.dt + e.ds * rate).norm();
             if !(min_speed..=max_speed).contains(&speed) {
-                return Err(SpacingError::SpeedOutOfRange { robot: i, t, speed, min_speed, max_speed });
+                return Err(SpacingError::SpeedOutOfRange {
+                    robot: i,
+                    t,
+                    speed,
+                    min_speed,
+                    max_speed,
+                });
             }
             table.push(Knot { t, s, rate });
         }
     }
     let plan_end = leader.plan_end_index();
     let mut out = vec![leader];
-    out.extend(tables.into_iter().map(|knots| Trajectory::from_table(boundary.clone(), SpeedLaw::Tabulated, knots, plan_end)));
+    out.extend(tables.into_iter().map(|knots| {
+        Trajectory::from_table(boundary.clone(), SpeedLaw::Tabulated, knots, plan_end)
+    }));
     Ok(out)
 }
 
@@ -174,7 +216,11 @@ pub fn spacing_report(fleet: &[Trajectory], t_from: f64, t_to: f64, dt: f64) -> 
         let ideal = length / n as f64;
         let mut largest: f64 = 0.0;
         for i in 0..n {
-            let gap = if i + 1 < n { positions[i + 1] - positions[i] } else { positions[0] + length - positions[i] };
+            let gap = if i + 1 < n {
+                positions[i + 1] - positions[i]
+            } else {
+                positions[0] + length - positions[i]
+            };
             let ratio = gap / ideal;
             largest = largest.max(ratio);
             report.smallest_gap = report.smallest_gap.min(ratio);
@@ -196,7 +242,13 @@ mod tests {
 
     #[test]
     fn starts_are_equally_spaced_in_arc_length_not_in_s() {
-        let b = single(ShapeModel::Ellipse, 1.0, &[0.5, 0.1, 0.0, 0.0], &[0.0; 4], &[0.0; 4]);
+        let b = single(
+            ShapeModel::Ellipse,
+            1.0,
+            &[0.5, 0.1, 0.0, 0.0],
+            &[0.0; 4],
+            &[0.0; 4],
+        );
         let starts = equal_arc_starts(&b, 4, 0.0);
         let arc = ArcLength::new(&b, 0.0);
         for (i, &s) in starts.iter().enumerate() {
@@ -213,21 +265,37 @@ mod tests {
     /// speeds that vary, and the leader still runs at exactly v.
     #[test]
     fn even_spacing_keeps_equal_gaps_while_constant_speed_bunches() {
-        let b = bang_coast_bang(ShapeModel::ConstantAreaEllipse { area: 0.15 }, &[0.35, 0.0, 0.0], &[-0.002, 0.01, 0.0], 4.0, 6.0, 2);
+        let b = bang_coast_bang(
+            ShapeModel::ConstantAreaEllipse { area: 0.15 },
+            &[0.35, 0.0, 0.0],
+            &[-0.002, 0.01, 0.0],
+            4.0,
+            6.0,
+            2,
+        );
         let (v, n) = (0.1, 4);
         let constant = fleet(b.clone(), n, v, SpacingMode::ConstantSpeed).unwrap();
-        let mode = SpacingMode::EvenSpacing { min_speed: 0.01, max_speed: 0.2 };
+        let mode = SpacingMode::EvenSpacing {
+            min_speed: 0.01,
+            max_speed: 0.2,
+        };
         let even = fleet(b.clone(), n, v, mode).unwrap();
         let t_end = b.t_end() + 30.0;
         let rc = spacing_report(&constant, 0.0, t_end, 0.05);
         let re = spacing_report(&even, 0.0, t_end, 0.05);
         assert!(rc.largest_gap > 1.05 && rc.smallest_gap < 0.95, "{rc:?}");
-        assert!(re.largest_gap - 1.0 < 1e-6 && 1.0 - re.smallest_gap < 1e-6, "{re:?}");
+        assert!(
+            re.largest_gap - 1.0 < 1e-6 && 1.0 - re.smallest_gap < 1e-6,
+            "{re:?}"
+        );
         for (lo, hi) in &rc.speed_range {
             assert!((lo - v).abs() < 1e-9 && (hi - v).abs() < 1e-9);
         }
         assert!((re.speed_range[0].0 - v).abs() < 1e-9);
-        assert!(re.speed_range[1..].iter().any(|(lo, hi)| hi - lo > 1e-3), "{re:?}");
+        assert!(
+            re.speed_range[1..].iter().any(|(lo, hi)| hi - lo > 1e-3),
+            "{re:?}"
+        );
         // Follower velocities are consistent with their positions (finite differences).
         for traj in &even[1..] {
             for i in 1..200 {
@@ -241,9 +309,14 @@ mod tests {
     #[test]
     fn even_spacing_reports_impossible_speed_limits() {
         let b = translating_circle(0.3, 0.05, 10.0);
-        let mode = SpacingMode::EvenSpacing { min_speed: 0.05, max_speed: 0.101 };
+        let mode = SpacingMode::EvenSpacing {
+            min_speed: 0.05,
+            max_speed: 0.101,
+        };
         match fleet(b, 3, 0.1, mode) {
-            Err(SpacingError::SpeedOutOfRange { robot, speed, .. }) => assert!(robot > 0 && (speed < 0.05 || speed > 0.101)),
+            Err(SpacingError::SpeedOutOfRange { robot, speed, .. }) => {
+                assert!(robot > 0 && !(0.05..=0.101).contains(&speed))
+            }
             other => panic!("expected a speed error, got {other:?}"),
         }
     }

@@ -104,7 +104,11 @@ pub struct Trajectory {
 
 impl Trajectory {
     /// Integrates eq. (5) for a robot at speed `v` starting at s0 when the plan starts.
-    pub fn constant_speed(boundary: Arc<Boundary>, v: f64, s0: f64) -> Result<Self, TrajectoryError> {
+    pub fn constant_speed(
+        boundary: Arc<Boundary>,
+        v: f64,
+        s0: f64,
+    ) -> Result<Self, TrajectoryError> {
         if !(v.is_finite() && v > 0.0) {
             return Err(TrajectoryError::BadSpeed(v));
         }
@@ -117,13 +121,28 @@ impl Trajectory {
         let s_end = int.s;
         int.advance_to_s(s_end + 1.0)?;
         let knots = int.knots;
-        Ok(Trajectory { boundary, law: SpeedLaw::Constant(v), knots, plan_end })
+        Ok(Trajectory {
+            boundary,
+            law: SpeedLaw::Constant(v),
+            knots,
+            plan_end,
+        })
     }
 
     /// A trajectory from an explicit table (used by even spacing). `plan_end` indexes the knot at
     /// the plan's end; the knots after it must cover exactly one lap on the final shape.
-    pub fn from_table(boundary: Arc<Boundary>, law: SpeedLaw, knots: Vec<Knot>, plan_end: usize) -> Self {
-        Trajectory { boundary, law, knots, plan_end }
+    pub fn from_table(
+        boundary: Arc<Boundary>,
+        law: SpeedLaw,
+        knots: Vec<Knot>,
+        plan_end: usize,
+    ) -> Self {
+        Trajectory {
+            boundary,
+            law,
+            knots,
+            plan_end,
+        }
     }
 
     /// The boundary this trajectory runs on.
@@ -177,7 +196,11 @@ impl Trajectory {
         let (s, table_rate) = self.s_at(t);
         let e = self.boundary.eval(t, s);
         if t < self.knots[0].t {
-            return Sample { s, position: e.p, velocity: Vector2::zeros() };
+            return Sample {
+                s,
+                position: e.p,
+                velocity: Vector2::zeros(),
+            };
         }
         let rate = match self.law {
             SpeedLaw::Constant(v) => match ode::s_rate(&e, v) {
@@ -187,20 +210,31 @@ impl Trajectory {
                 Ok(_) => {
                     let e2 = self.boundary.eval(t, s + 1e-9);
                     let r = ode::s_rate(&e2, v).unwrap_or(table_rate);
-                    return Sample { s, position: e.p, velocity: e2.dt + e2.ds * r };
+                    return Sample {
+                        s,
+                        position: e.p,
+                        velocity: e2.dt + e2.ds * r,
+                    };
                 }
                 Err(_) => table_rate,
             },
             SpeedLaw::Tabulated => table_rate,
         };
-        Sample { s, position: e.p, velocity: e.dt + e.ds * rate }
+        Sample {
+            s,
+            position: e.p,
+            velocity: e.dt + e.ds * rate,
+        }
     }
 }
 
 /// Cubic Hermite interpolation of s over `knots` at t (knots[0].t ≤ t ≤ last.t). Slopes are
 /// limited (Fritsch–Carlson) so s stays monotone even next to an infinite ṡ.
 fn hermite(knots: &[Knot], t: f64) -> (f64, f64) {
-    let i = knots.partition_point(|k| k.t <= t).clamp(1, knots.len() - 1) - 1;
+    let i = knots
+        .partition_point(|k| k.t <= t)
+        .clamp(1, knots.len() - 1)
+        - 1;
     let (k0, k1) = (&knots[i], &knots[i + 1]);
     let h = k1.t - k0.t;
     if h <= 0.0 {
@@ -223,7 +257,9 @@ fn hermite(knots: &[Knot], t: f64) -> (f64, f64) {
         + (x3 - 2.0 * x2 + x) * h * m0
         + (-2.0 * x3 + 3.0 * x2) * k1.s
         + (x3 - x2) * h * m1;
-    let ds = ((6.0 * x2 - 6.0 * x) * (k0.s - k1.s)) / h + (3.0 * x2 - 4.0 * x + 1.0) * m0 + (3.0 * x2 - 2.0 * x) * m1;
+    let ds = ((6.0 * x2 - 6.0 * x) * (k0.s - k1.s)) / h
+        + (3.0 * x2 - 4.0 * x + 1.0) * m0
+        + (3.0 * x2 - 2.0 * x) * m1;
     (s, ds)
 }
 
@@ -248,7 +284,16 @@ struct Integrator<'a> {
 
 impl<'a> Integrator<'a> {
     fn new(boundary: &'a Boundary, v: f64, t: f64, s: f64) -> Result<Self, TrajectoryError> {
-        let mut int = Integrator { boundary, v, t, s, h_try: H_MAX, ds_try: DS_MAX, steps: 0, knots: Vec::new() };
+        let mut int = Integrator {
+            boundary,
+            v,
+            t,
+            s,
+            h_try: H_MAX,
+            ds_try: DS_MAX,
+            steps: 0,
+            knots: Vec::new(),
+        };
         let rate = int.rate(t, s).map_err(|f| int.error(f))?;
         int.knots.push(Knot { t, s, rate });
         Ok(int)
@@ -256,22 +301,38 @@ impl<'a> Integrator<'a> {
 
     fn error(&self, failure: StepFailure) -> TrajectoryError {
         match failure {
-            StepFailure::Infeasible(t, s, why) => TrajectoryError::Infeasible { v: self.v, t, s: s - s.floor(), why },
-            StepFailure::Singular => TrajectoryError::Stalled { t: self.t, s: self.s },
+            StepFailure::Infeasible(t, s, why) => TrajectoryError::Infeasible {
+                v: self.v,
+                t,
+                s: s - s.floor(),
+                why,
+            },
+            StepFailure::Singular => TrajectoryError::Stalled {
+                t: self.t,
+                s: self.s,
+            },
         }
     }
 
     fn rate(&self, t: f64, s: f64) -> Result<f64, StepFailure> {
-        ode::s_rate(&self.boundary.eval(t, s), self.v).map_err(|why| StepFailure::Infeasible(t, s, why))
+        ode::s_rate(&self.boundary.eval(t, s), self.v)
+            .map_err(|why| StepFailure::Infeasible(t, s, why))
     }
 
     fn t_per_s(&self, s: f64, t: f64) -> Result<f64, StepFailure> {
-        ode::t_per_s(&self.boundary.eval(t, s), self.v).map_err(|why| StepFailure::Infeasible(t, s, why))
+        ode::t_per_s(&self.boundary.eval(t, s), self.v)
+            .map_err(|why| StepFailure::Infeasible(t, s, why))
     }
 
     /// One classical RK4 step of ds/dt from (t, s) with the known first stage `k1`.
     fn rk4_t(&self, t: f64, s: f64, k1: f64, h: f64) -> Result<f64, StepFailure> {
-        let finite = |r: f64| if r.is_finite() { Ok(r) } else { Err(StepFailure::Singular) };
+        let finite = |r: f64| {
+            if r.is_finite() {
+                Ok(r)
+            } else {
+                Err(StepFailure::Singular)
+            }
+        };
         let k1 = finite(k1)?;
         let k2 = finite(self.rate(t + h / 2.0, s + h * k1 / 2.0)?)?;
         let k3 = finite(self.rate(t + h / 2.0, s + h * k2 / 2.0)?)?;
@@ -297,9 +358,22 @@ impl<'a> Integrator<'a> {
         let mid_rate = self.rate(self.t + h / 2.0, half)?;
         let two = self.rk4_t(self.t + h / 2.0, half, mid_rate, h / 2.0)?;
         let (t, s) = (self.t + h, two + (two - full) / 15.0);
-        let end = Knot { t, s, rate: self.rate(t, s)? };
-        let start = Knot { t: self.t, s: self.s, rate: k1 };
-        let err = ((two - full).abs() / 15.0 / TOL).max(self.interpolation_error(start, end, self.t + h / 2.0, half));
+        let end = Knot {
+            t,
+            s,
+            rate: self.rate(t, s)?,
+        };
+        let start = Knot {
+            t: self.t,
+            s: self.s,
+            rate: k1,
+        };
+        let err = ((two - full).abs() / 15.0 / TOL).max(self.interpolation_error(
+            start,
+            end,
+            self.t + h / 2.0,
+            half,
+        ));
         Ok((end, err))
     }
 
@@ -309,9 +383,22 @@ impl<'a> Integrator<'a> {
         let half = self.rk4_s(self.s, self.t, d / 2.0)?;
         let two = self.rk4_s(self.s + d / 2.0, half, d / 2.0)?;
         let (t, s) = (two + (two - full) / 15.0, self.s + d);
-        let end = Knot { t, s, rate: self.rate(t, s)? };
-        let start = Knot { t: self.t, s: self.s, rate: k1 };
-        let err = ((two - full).abs() / 15.0 / TOL).max(self.interpolation_error(start, end, half, self.s + d / 2.0));
+        let end = Knot {
+            t,
+            s,
+            rate: self.rate(t, s)?,
+        };
+        let start = Knot {
+            t: self.t,
+            s: self.s,
+            rate: k1,
+        };
+        let err = ((two - full).abs() / 15.0 / TOL).max(self.interpolation_error(
+            start,
+            end,
+            half,
+            self.s + d / 2.0,
+        ));
         Ok((end, err))
     }
 
@@ -324,13 +411,20 @@ impl<'a> Integrator<'a> {
 
     /// Step-size factor for a relative error `err`.
     fn grow(err: f64) -> f64 {
-        if err == 0.0 { 4.0 } else { (0.9 * err.powf(-0.2)).clamp(0.2, 4.0) }
+        if err == 0.0 {
+            4.0
+        } else {
+            (0.9 * err.powf(-0.2)).clamp(0.2, 4.0)
+        }
     }
 
     fn accept(&mut self, knot: Knot) -> Result<(), TrajectoryError> {
         self.steps += 1;
         if self.steps > MAX_STEPS || knot.t <= self.t || knot.s < self.s {
-            return Err(TrajectoryError::Stalled { t: self.t, s: self.s });
+            return Err(TrajectoryError::Stalled {
+                t: self.t,
+                s: self.s,
+            });
         }
         self.t = knot.t;
         self.s = knot.s;
@@ -340,7 +434,12 @@ impl<'a> Integrator<'a> {
 
     /// Tries a t-step of at most `h_limit`, shrinking on error. `Ok(false)` asks for an s-step.
     /// `land_at` is the knot that a full-length step reaches exactly.
-    fn try_t_step(&mut self, k1: f64, h_limit: f64, land_at: Option<f64>) -> Result<bool, TrajectoryError> {
+    fn try_t_step(
+        &mut self,
+        k1: f64,
+        h_limit: f64,
+        land_at: Option<f64>,
+    ) -> Result<bool, TrajectoryError> {
         let mut h = self.h_try.min(h_limit);
         loop {
             match self.double_step_t(k1, h) {
@@ -375,7 +474,10 @@ impl<'a> Integrator<'a> {
             }
             d *= Self::grow(err).min(0.5);
             if d < 1e-15 {
-                return Err(TrajectoryError::Stalled { t: self.t, s: self.s });
+                return Err(TrajectoryError::Stalled {
+                    t: self.t,
+                    s: self.s,
+                });
             }
         }
     }
@@ -391,7 +493,11 @@ impl<'a> Integrator<'a> {
             }
             // ṡ is large (or infinite): step in s instead, unless that overshoots the knot, in
             // which case a short t-step lands on it.
-            let ds_limit = if k1.is_finite() { DS_MAX.min(H_MAX * k1) } else { DS_MAX };
+            let ds_limit = if k1.is_finite() {
+                DS_MAX.min(H_MAX * k1)
+            } else {
+                DS_MAX
+            };
             let knot = self.s_step(k1, ds_limit)?;
             if knot.t > t_stop && self.try_t_step(k1, t_stop - self.t, Some(t_stop))? {
                 continue;
@@ -405,7 +511,11 @@ impl<'a> Integrator<'a> {
     fn advance_to_s(&mut self, s_stop: f64) -> Result<(), TrajectoryError> {
         while self.s < s_stop {
             let k1 = self.rate(self.t, self.s).map_err(|f| self.error(f))?;
-            let cap = if k1.is_finite() { DS_MAX.min(H_MAX * k1) } else { DS_MAX };
+            let cap = if k1.is_finite() {
+                DS_MAX.min(H_MAX * k1)
+            } else {
+                DS_MAX
+            };
             let mut knot = self.s_step(k1, cap.min(s_stop - self.s))?;
             if s_stop - knot.s < 1e-14 {
                 knot.s = s_stop;

@@ -27,7 +27,11 @@ pub struct SpeedBounds {
 /// The speed a robot needs at one boundary point.
 pub fn required_speed(e: &BoundaryEval) -> f64 {
     let a = e.ds.norm();
-    if e.ds.dot(&e.dt) >= 0.0 || a == 0.0 { e.dt.norm() } else { e.ds.perp(&e.dt).abs() / a }
+    if e.ds.dot(&e.dt) >= 0.0 || a == 0.0 {
+        e.dt.norm()
+    } else {
+        e.ds.perp(&e.dt).abs() / a
+    }
 }
 
 /// The paper's printed eq. (8) at one point, √((x_t² + y_t²)/2); kept only to document erratum E1.
@@ -37,7 +41,12 @@ pub fn paper_eq8(e: &BoundaryEval) -> f64 {
 
 /// Computes v_min and max |γ_t| over the whole plan (the rest phases contribute zero).
 pub fn speed_bounds(boundary: &Boundary) -> SpeedBounds {
-    let mut out = SpeedBounds { v_min: 0.0, v_min_at: (boundary.t_start(), 0.0), max_boundary_speed: 0.0, max_boundary_speed_at: (boundary.t_start(), 0.0) };
+    let mut out = SpeedBounds {
+        v_min: 0.0,
+        v_min_at: (boundary.t_start(), 0.0),
+        max_boundary_speed: 0.0,
+        max_boundary_speed_at: (boundary.t_start(), 0.0),
+    };
     let exact = |t: f64, s: f64| required_speed(&boundary.eval(t, s));
     let simple = |t: f64, s: f64| boundary.eval(t, s).dt.norm();
     for seg in boundary.segments() {
@@ -70,7 +79,11 @@ fn segment_max(f: &impl Fn(f64, f64) -> f64, t0: f64, t1: f64) -> (f64, (f64, f6
     let (mut dt, mut ds) = ((t1 - t0) / (GRID_T - 1) as f64, 1.0 / GRID_S as f64);
     while ds > 1e-11 || dt > 1e-11 * (t1 - t0) {
         let moves = [(dt, 0.0), (-dt, 0.0), (0.0, ds), (0.0, -ds)];
-        let better = moves.iter().map(|&(a, b)| ((t + a).clamp(t0, t1), s + b)).map(|(tt, ss)| (f(tt, ss), tt, ss)).find(|c| c.0 > v);
+        let better = moves
+            .iter()
+            .map(|&(a, b)| ((t + a).clamp(t0, t1), s + b))
+            .map(|(tt, ss)| (f(tt, ss), tt, ss))
+            .find(|c| c.0 > v);
         match better {
             Some((nv, nt, ns)) => (v, t, s) = (nv, nt, ns),
             None => {
@@ -99,7 +112,10 @@ mod tests {
         let eq8 = paper_eq8(&b.eval(1.0, 0.3));
         assert!((eq8 - 1.0 / 2f64.sqrt()).abs() < 1e-12);
         // A speed the paper calls sufficient is infeasible; just above the true bound works.
-        assert!(matches!(Trajectory::constant_speed(b.clone(), 0.8, 0.0), Err(TrajectoryError::Infeasible { .. })));
+        assert!(matches!(
+            Trajectory::constant_speed(b.clone(), 0.8, 0.0),
+            Err(TrajectoryError::Infeasible { .. })
+        ));
         assert!(Trajectory::constant_speed(b, 1.0 + 1e-6, 0.0).is_ok());
     }
 
@@ -114,13 +130,22 @@ mod tests {
     /// strictly below max |γ_t|; robots just above it advance, robots just below cannot.
     #[test]
     fn exact_bound_is_tight_for_a_counter_rotating_ellipse() {
-        let b = single(ShapeModel::RotatedEllipse { area: 0.2 }, 40.0, &[0.4, 0.0, 0.0, 0.0], &[0.0, 0.0, 0.0, -0.2], &[0.0; 4]);
+        let b = single(
+            ShapeModel::RotatedEllipse { area: 0.2 },
+            40.0,
+            &[0.4, 0.0, 0.0, 0.0],
+            &[0.0, 0.0, 0.0, -0.2],
+            &[0.0; 4],
+        );
         let bounds = speed_bounds(&b);
         assert!(bounds.v_min < 0.9 * bounds.max_boundary_speed, "{bounds:?}");
         // Closed-form cross-check of the sufficient bound: max |γ_t| = |ω| · a.
         assert!((bounds.max_boundary_speed - 0.2 * 0.4).abs() < 1e-12);
         assert!(Trajectory::constant_speed(b.clone(), bounds.v_min * 1.001, 0.0).is_ok());
-        assert!(matches!(Trajectory::constant_speed(b, bounds.v_min * 0.999, 0.0), Err(TrajectoryError::Infeasible { .. })));
+        assert!(matches!(
+            Trajectory::constant_speed(b, bounds.v_min * 0.999, 0.0),
+            Err(TrajectoryError::Infeasible { .. })
+        ));
     }
 
     #[test]
@@ -135,7 +160,10 @@ mod tests {
                 sampled = sampled.max(required_speed(&b.eval(t, j as f64 / 400.0)));
             }
         }
-        assert!(sampled <= bounds.v_min + 1e-12 && sampled > bounds.v_min * 0.999, "{sampled} vs {bounds:?}");
+        assert!(
+            sampled <= bounds.v_min + 1e-12 && sampled > bounds.v_min * 0.999,
+            "{sampled} vs {bounds:?}"
+        );
         let e = b.eval(bounds.v_min_at.0, bounds.v_min_at.1);
         assert!((required_speed(&e) - bounds.v_min).abs() < 1e-15);
     }

@@ -92,7 +92,13 @@ pub(super) fn eval(s: f64, q: &Config, area: f64) -> ShapeEval {
     dq[1] = Vector2::new(1.0, 0.0);
     dq[2] = Vector2::new(0.0, 1.0);
     dsdq[0] = polar_tangent(h, h1, sin, cos) * (k * PI);
-    ShapeEval { p, ds, dss, dq, dsdq }
+    ShapeEval {
+        p,
+        ds,
+        dss,
+        dq,
+        dsdq,
+    }
 }
 
 /// Centroid of the enclosed region: (1/A) ∫₀^π r³/3 (cos θ, sin θ) dθ, which with

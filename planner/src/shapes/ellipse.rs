@@ -30,7 +30,8 @@ pub(super) fn eval(s: f64, q: &Config, layout: Layout, area: f64) -> ShapeEval {
     let (sin_p, cos_p) = phi.sin_cos();
     let rot = |v: Vector2<f64>| Vector2::new(cos_p * v.x - sin_p * v.y, sin_p * v.x + cos_p * v.y);
     // d/dφ of R(φ)v is R(φ + π/2)v.
-    let rot_d = |v: Vector2<f64>| Vector2::new(-sin_p * v.x - cos_p * v.y, cos_p * v.x - sin_p * v.y);
+    let rot_d =
+        |v: Vector2<f64>| Vector2::new(-sin_p * v.x - cos_p * v.y, cos_p * v.x - sin_p * v.y);
 
     let local = Vector2::new(a * cos_t, b * sin_t);
     let local_s = Vector2::new(-a * w * sin_t, b * w * cos_t);

@@ -169,15 +169,18 @@ impl ShapeModel {
         }
         match self {
             ShapeModel::Ellipse => {
-                for index in 0..2 {
-                    if q[index] <= 0.0 {
-                        return Err(ShapeError::NonPositiveAxis { index, value: q[index] });
+                for (index, &value) in q.iter().enumerate().take(2) {
+                    if value <= 0.0 {
+                        return Err(ShapeError::NonPositiveAxis { index, value });
                     }
                 }
             }
             ShapeModel::ConstantAreaEllipse { .. } | ShapeModel::RotatedEllipse { .. } => {
                 if q[0] <= 0.0 {
-                    return Err(ShapeError::NonPositiveAxis { index: 0, value: q[0] });
+                    return Err(ShapeError::NonPositiveAxis {
+                        index: 0,
+                        value: q[0],
+                    });
                 }
             }
             ShapeModel::CrookedEgg { .. } => {

@@ -2,7 +2,10 @@ use super::*;
 
 fn models() -> Vec<(ShapeModel, Vec<Config>)> {
     vec![
-        (ShapeModel::Ellipse, vec![[0.3, 0.2, 0.1, -0.4], [1.5, 0.05, 2.0, 1.0]]),
+        (
+            ShapeModel::Ellipse,
+            vec![[0.3, 0.2, 0.1, -0.4], [1.5, 0.05, 2.0, 1.0]],
+        ),
         (
             ShapeModel::ConstantAreaEllipse { area: 0.2 },
             vec![[0.3, 0.1, -0.4, 0.0], [0.07, 1.0, 2.0, 0.0]],
@@ -39,14 +42,23 @@ fn derivatives_match_finite_differences() {
                 let e = model.eval(s, &q).unwrap();
                 let ep = model.eval_unchecked(s + h, &q);
                 let em = model.eval_unchecked(s - h, &q);
-                assert!(close(e.ds, (ep.p - em.p) / (2.0 * h), 1e-7), "{model:?} ds at {s}");
-                assert!(close(e.dss, (ep.ds - em.ds) / (2.0 * h), 1e-7), "{model:?} dss at {s}");
+                assert!(
+                    close(e.ds, (ep.p - em.p) / (2.0 * h), 1e-7),
+                    "{model:?} ds at {s}"
+                );
+                assert!(
+                    close(e.dss, (ep.ds - em.ds) / (2.0 * h), 1e-7),
+                    "{model:?} dss at {s}"
+                );
                 for j in 0..model.dof() {
                     let (mut qp, mut qm) = (q, q);
                     qp[j] += h;
                     qm[j] -= h;
                     let (fp, fm) = (model.eval_unchecked(s, &qp), model.eval_unchecked(s, &qm));
-                    assert!(close(e.dq[j], (fp.p - fm.p) / (2.0 * h), 1e-7), "{model:?} dq{j}");
+                    assert!(
+                        close(e.dq[j], (fp.p - fm.p) / (2.0 * h), 1e-7),
+                        "{model:?} dq{j}"
+                    );
                     assert!(
                         close(e.dsdq[j], (fp.ds - fm.ds) / (2.0 * h), 1e-7),
                         "{model:?} dsdq{j} at s={s}"
@@ -69,9 +81,15 @@ fn polygon_area_and_centroid_match_closed_forms() {
             let poly = model.polygon(&q, 20_000);
             let area = polygon_area(&poly);
             assert!(area > 0.0, "{model:?} must run counter-clockwise");
-            assert!((area - model.area(&q)).abs() <= 1e-6 * model.area(&q), "{model:?} {q:?}: {area}");
+            assert!(
+                (area - model.area(&q)).abs() <= 1e-6 * model.area(&q),
+                "{model:?} {q:?}: {area}"
+            );
             let c = polygon_centroid(&poly);
-            assert!((c - model.centroid(&q)).norm() <= 1e-6, "{model:?} {q:?}: {c:?}");
+            assert!(
+                (c - model.centroid(&q)).norm() <= 1e-6,
+                "{model:?} {q:?}: {c:?}"
+            );
         }
     }
 }
@@ -80,7 +98,10 @@ fn polygon_area_and_centroid_match_closed_forms() {
 #[test]
 fn rotated_ellipse_is_a_rotation() {
     let area = 0.2;
-    let (rot, flat) = (ShapeModel::RotatedEllipse { area }, ShapeModel::ConstantAreaEllipse { area });
+    let (rot, flat) = (
+        ShapeModel::RotatedEllipse { area },
+        ShapeModel::ConstantAreaEllipse { area },
+    );
     let b = area / (PI * 0.3);
     for i in 0..16 {
         let s = i as f64 / 16.0;
@@ -89,11 +110,18 @@ fn rotated_ellipse_is_a_rotation() {
         // At φ = π/2 the a-axis points along +y.
         let p = rot.point(s, &[0.3, 1.0, 2.0, PI / 2.0]);
         let t = 2.0 * PI * s;
-        assert!(close(p, Vector2::new(1.0 - b * t.sin(), 2.0 + 0.3 * t.cos()), 1e-12));
+        assert!(close(
+            p,
+            Vector2::new(1.0 - b * t.sin(), 2.0 + 0.3 * t.cos()),
+            1e-12
+        ));
         // Every point stays on the ellipse of semi-axes (a, b) in the rotated frame.
         let phi = 0.7;
         let d = rot.point(s, &[0.3, 1.0, 2.0, phi]) - Vector2::new(1.0, 2.0);
-        let (u, v) = (d.x * phi.cos() + d.y * phi.sin(), -d.x * phi.sin() + d.y * phi.cos());
+        let (u, v) = (
+            d.x * phi.cos() + d.y * phi.sin(),
+            -d.x * phi.sin() + d.y * phi.cos(),
+        );
         assert!(((u / 0.3).powi(2) + (v / b).powi(2) - 1.0).abs() < 1e-12);
     }
 }
@@ -106,8 +134,14 @@ fn egg_coefficients_are_c1_across_branch_joints() {
     for joint in [-2.0, 0.0, 2.0] {
         let ((a0, a1), (da0, da1)) = crooked_egg::coefficients(joint - eps);
         let ((b0, b1), (db0, db1)) = crooked_egg::coefficients(joint);
-        assert!((a0 - b0).abs() < 1e-8 && (a1 - b1).abs() < 1e-8, "jump at {joint}");
-        assert!((da0 - db0).abs() < 1e-6 && (da1 - db1).abs() < 1e-6, "kink at {joint}");
+        assert!(
+            (a0 - b0).abs() < 1e-8 && (a1 - b1).abs() < 1e-8,
+            "jump at {joint}"
+        );
+        assert!(
+            (da0 - db0).abs() < 1e-6 && (da1 - db1).abs() < 1e-6,
+            "kink at {joint}"
+        );
     }
     let ((a0, a1), (da0, da1)) = crooked_egg::coefficients(4.0);
     let ((b0, b1), (db0, db1)) = crooked_egg::coefficients(-4.0);
@@ -138,7 +172,10 @@ fn egg_is_traced_once() {
     let q = [0.5, 0.0, 0.0, 0.0];
     let (min_gap, _) = (0..100).fold((f64::MAX, 0), |(m, _), i| {
         let s = i as f64 / 200.0 + 0.001;
-        (m.min((model.point(s, &q) - model.point(s + 0.5, &q)).norm()), 0)
+        (
+            m.min((model.point(s, &q) - model.point(s + 0.5, &q)).norm()),
+            0,
+        )
     });
     assert!(min_gap > 1e-3, "s and s+1/2 coincide ({min_gap})");
     // Unscaled coefficients (c0, c1) = (1, 1): the true area is 5π/32 · 2, not the printed 5π/16 · 2.
@@ -164,18 +201,37 @@ fn egg_has_zero_speed_at_the_singular_forms() {
 #[test]
 fn out_of_range_parameters_are_typed_errors() {
     let e = ShapeModel::ConstantAreaEllipse { area: 0.2 };
-    assert_eq!(e.eval(0.0, &[0.0, 0.0, 0.0, 0.0]), Err(ShapeError::NonPositiveAxis { index: 0, value: 0.0 }));
-    assert!(matches!(e.eval(0.0, &[0.2, f64::NAN, 0.0, 0.0]), Err(ShapeError::NotFinite { index: 1, .. })));
+    assert_eq!(
+        e.eval(0.0, &[0.0, 0.0, 0.0, 0.0]),
+        Err(ShapeError::NonPositiveAxis {
+            index: 0,
+            value: 0.0
+        })
+    );
+    assert!(matches!(
+        e.eval(0.0, &[0.2, f64::NAN, 0.0, 0.0]),
+        Err(ShapeError::NotFinite { index: 1, .. })
+    ));
     assert!(matches!(
         ShapeModel::Ellipse.eval(0.0, &[0.2, -1.0, 0.0, 0.0]),
         Err(ShapeError::NonPositiveAxis { index: 1, .. })
     ));
     let egg = ShapeModel::CrookedEgg { area: 0.2 };
-    assert_eq!(egg.eval(0.0, &[4.5, 0.0, 0.0, 0.0]), Err(ShapeError::EggFormOutOfRange { value: 4.5 }));
+    assert_eq!(
+        egg.eval(0.0, &[4.5, 0.0, 0.0, 0.0]),
+        Err(ShapeError::EggFormOutOfRange { value: 4.5 })
+    );
     assert!(egg.eval(0.0, &[4.0, 0.0, 0.0, 0.0]).is_ok());
     assert!(matches!(
         ShapeModel::CrookedEgg { area: -1.0 }.eval(0.0, &[0.0; 4]),
         Err(ShapeError::BadArea { .. })
     ));
-    assert!(matches!(egg.config(&[1.0, 2.0]), Err(ShapeError::WrongDof { expected: 3, got: 2, .. })));
+    assert!(matches!(
+        egg.config(&[1.0, 2.0]),
+        Err(ShapeError::WrongDof {
+            expected: 3,
+            got: 2,
+            ..
+        })
+    ));
 }

@@ -25,7 +25,9 @@ fn oracle(b: &Boundary, v: f64, s0: f64, h: f64) -> Vec<(f64, f64)> {
         for i in 0..n {
             // Evaluate stages strictly inside the segment so differences never straddle a knot.
             let t_i = seg.t0 + i as f64 * step;
-            let f = |dt: f64, s: f64| paper_rate(b, v, (t_i + dt).clamp(seg.t0 + 2e-6, seg.t1() - 2e-6), s);
+            let f = |dt: f64, s: f64| {
+                paper_rate(b, v, (t_i + dt).clamp(seg.t0 + 2e-6, seg.t1() - 2e-6), s)
+            };
             let k1 = f(0.0, s);
             let k2 = f(step / 2.0, s + step * k1 / 2.0);
             let k3 = f(step / 2.0, s + step * k2 / 2.0);
@@ -47,7 +49,11 @@ fn check_speed_and_curve(traj: &Trajectory, v: f64) {
     for i in 1..=n {
         let t = b.t_start() + (t_stop - b.t_start()) * i as f64 / n as f64 + 1e-4;
         let smp = traj.sample(t);
-        assert!((smp.velocity.norm() - v).abs() <= 1e-6 * v, "speed {} at t={t}", smp.velocity.norm());
+        assert!(
+            (smp.velocity.norm() - v).abs() <= 1e-6 * v,
+            "speed {} at t={t}",
+            smp.velocity.norm()
+        );
         assert!((smp.position - b.point(t, smp.s)).norm() <= 1e-12);
     }
 }
@@ -55,7 +61,13 @@ fn check_speed_and_curve(traj: &Trajectory, v: f64) {
 #[test]
 fn static_circle_closed_form() {
     let (r, v) = (0.25, 0.1);
-    let b = single(ShapeModel::Ellipse, 20.0, &[r, r, 1.0, 2.0], &[0.0; 4], &[0.0; 4]);
+    let b = single(
+        ShapeModel::Ellipse,
+        20.0,
+        &[r, r, 1.0, 2.0],
+        &[0.0; 4],
+        &[0.0; 4],
+    );
     let traj = Trajectory::constant_speed(b.clone(), v, 0.1).unwrap();
     for i in 0..500 {
         let t = i as f64 * 0.173;
@@ -79,7 +91,11 @@ fn translating_circle_matches_quadrature() {
     let dphi = 2.0 * PI / 4000.0;
     while t < 30.0 {
         let (s, _) = traj.s_at(t);
-        assert!((s - phi / (2.0 * PI)).abs() < 2e-10, "t={t}: {s} vs {}", phi / (2.0 * PI));
+        assert!(
+            (s - phi / (2.0 * PI)).abs() < 2e-10,
+            "t={t}: {s} vs {}",
+            phi / (2.0 * PI)
+        );
         t += dphi / 6.0 * (f(phi) + 4.0 * f(phi + dphi / 2.0) + f(phi + dphi));
         phi += dphi;
     }
@@ -94,7 +110,11 @@ fn growing_circle_closed_form() {
     for i in 0..=100 {
         let t = i as f64 * 0.05;
         let exact = 0.3 + (v * v - 1.0).sqrt() / (2.0 * PI) * ((r0 + t) / r0).ln();
-        assert!((traj.s_at(t).0 - exact).abs() < 1e-10, "t={t}: {} vs {exact}", traj.s_at(t).0);
+        assert!(
+            (traj.s_at(t).0 - exact).abs() < 1e-10,
+            "t={t}: {} vs {exact}",
+            traj.s_at(t).0
+        );
     }
 }
 
@@ -102,8 +122,22 @@ fn growing_circle_closed_form() {
 fn every_shape_model_matches_an_independent_integrator() {
     let v = 0.12;
     let cases = [
-        bang_coast_bang(ShapeModel::Ellipse, &[0.3, 0.2, 0.0, 0.0], &[-0.002, 0.003, 0.01, -0.005], 3.0, 4.0, 2),
-        bang_coast_bang(ShapeModel::ConstantAreaEllipse { area: 0.15 }, &[0.3, 0.0, 0.0], &[-0.003, 0.01, 0.0], 3.0, 4.0, 2),
+        bang_coast_bang(
+            ShapeModel::Ellipse,
+            &[0.3, 0.2, 0.0, 0.0],
+            &[-0.002, 0.003, 0.01, -0.005],
+            3.0,
+            4.0,
+            2,
+        ),
+        bang_coast_bang(
+            ShapeModel::ConstantAreaEllipse { area: 0.15 },
+            &[0.3, 0.0, 0.0],
+            &[-0.003, 0.01, 0.0],
+            3.0,
+            4.0,
+            2,
+        ),
         rotating_ellipse(),
         sweeping_egg(),
     ];
@@ -115,7 +149,11 @@ fn every_shape_model_matches_an_independent_integrator() {
                 let (got, _) = traj.s_at(t);
                 worst = worst.max((got - s).abs());
                 let dist = (b.point(t, got) - b.point(t, s)).norm();
-                assert!(dist < 1e-7, "{:?}: S off the oracle by {dist} m at t={t}", b.model());
+                assert!(
+                    dist < 1e-7,
+                    "{:?}: S off the oracle by {dist} m at t={t}",
+                    b.model()
+                );
             }
             assert!(worst < 1e-8, "{:?}: |Δs| = {worst}", b.model());
             check_speed_and_curve(&traj, v);
@@ -129,7 +167,10 @@ fn table_contains_every_knot() {
     let b = rotating_ellipse();
     let traj = Trajectory::constant_speed(b.clone(), 0.1, 0.0).unwrap();
     for knot in b.knots() {
-        assert!(traj.knots().iter().any(|k| k.t == knot), "knot {knot} missing");
+        assert!(
+            traj.knots().iter().any(|k| k.t == knot),
+            "knot {knot} missing"
+        );
     }
     assert_eq!(traj.knots()[traj.plan_end_index()].t, b.t_end());
 }
@@ -140,16 +181,28 @@ fn table_contains_every_knot() {
 fn egg_zero_speed_point_is_crossed_at_speed_v() {
     let v = 0.1;
     for (q0, s0) in [(1.0, 0.3), (-1.0, 0.8), (3.0, 0.0)] {
-        let b = single(ShapeModel::CrookedEgg { area: 0.1 }, 4.0, &[q0, 0.2, 0.1], &[0.0; 3], &[0.0; 3]);
+        let b = single(
+            ShapeModel::CrookedEgg { area: 0.1 },
+            4.0,
+            &[q0, 0.2, 0.1],
+            &[0.0; 3],
+            &[0.0; 3],
+        );
         let traj = Trajectory::constant_speed(b.clone(), v, s0).unwrap();
         let arc = ArcLength::new(&b, 0.0);
-        assert!((traj.lap_period() - arc.length() / v).abs() < 1e-9, "lap period");
+        assert!(
+            (traj.lap_period() - arc.length() / v).abs() < 1e-9,
+            "lap period"
+        );
         for i in 0..=300 {
             let s = s0 + i as f64 / 100.0;
             let t = (arc.sigma(s) - arc.sigma(s0)) / v;
             let (got, _) = traj.s_at(t);
             let miss = (b.point(t, got) - b.point(t, s)).norm();
-            assert!(miss < 1e-8, "q0={q0}: at t={t} robot is {miss} m from where it should be (s {got} vs {s})");
+            assert!(
+                miss < 1e-8,
+                "q0={q0}: at t={t} robot is {miss} m from where it should be (s {got} vs {s})"
+            );
         }
         check_speed_and_curve(&traj, v);
     }
@@ -160,7 +213,13 @@ fn egg_zero_speed_point_is_crossed_at_speed_v() {
 #[test]
 fn egg_passing_through_a_singular_form() {
     let v = 0.1;
-    let b = single(ShapeModel::CrookedEgg { area: 0.1 }, 6.0, &[-1.3, 0.0, 0.0], &[0.1, 0.0, 0.0], &[0.0; 3]);
+    let b = single(
+        ShapeModel::CrookedEgg { area: 0.1 },
+        6.0,
+        &[-1.3, 0.0, 0.0],
+        &[0.1, 0.0, 0.0],
+        &[0.0; 3],
+    );
     for s0 in [0.0, 0.9, 0.97] {
         let traj = Trajectory::constant_speed(b.clone(), v, s0).unwrap();
         check_speed_and_curve(&traj, v);
@@ -172,7 +231,10 @@ fn egg_passing_through_a_singular_form() {
             len += (p - prev).norm();
             prev = p;
         }
-        assert!((len - 0.6).abs() < 1e-6, "s0={s0}: travelled {len} m in 6 s at 0.1 m/s");
+        assert!(
+            (len - 0.6).abs() < 1e-6,
+            "s0={s0}: travelled {len} m in 6 s at 0.1 m/s"
+        );
     }
 }
 
@@ -189,17 +251,28 @@ fn infeasible_speed_reports_time_and_place() {
     // The paper's eq. (8) claims v > 1/√2 suffices for the growing circle; v = 0.8 fails.
     assert!(matches!(
         Trajectory::constant_speed(growing_circle(0.5, 1.0, 2.0), 0.8, 0.0),
-        Err(TrajectoryError::Infeasible { why: Infeasibility::NormalSpeedExceedsV, .. })
+        Err(TrajectoryError::Infeasible {
+            why: Infeasibility::NormalSpeedExceedsV,
+            ..
+        })
     ));
-    assert_eq!(Trajectory::constant_speed(growing_circle(0.5, 1.0, 2.0), -1.0, 0.0).unwrap_err(), TrajectoryError::BadSpeed(-1.0));
+    assert_eq!(
+        Trajectory::constant_speed(growing_circle(0.5, 1.0, 2.0), -1.0, 0.0).unwrap_err(),
+        TrajectoryError::BadSpeed(-1.0)
+    );
 }
 
 #[test]
 fn before_the_plan_the_robot_waits_at_its_start() {
-    let b = single(ShapeModel::Ellipse, 20.0, &[0.3, 0.3, 0.0, 0.0], &[0.0; 4], &[0.0; 4]);
+    let b = single(
+        ShapeModel::Ellipse,
+        20.0,
+        &[0.3, 0.3, 0.0, 0.0],
+        &[0.0; 4],
+        &[0.0; 4],
+    );
     let traj = Trajectory::constant_speed(b.clone(), 0.1, 0.25).unwrap();
     let smp = traj.sample(-5.0);
     assert_eq!(smp.velocity, Vector2::zeros());
     assert!((smp.position - b.point(0.0, 0.25)).norm() < 1e-15);
 }
-
