@@ -37,6 +37,39 @@ pub struct PlanMetadata {
     /// Remaining distance to the goal for an approximate plan (m).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub goal_distance: Option<f64>,
+    /// FNV-1a 64 hash of the scenario file's bytes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scenario_hash: Option<String>,
+    /// How the planner got there.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stats: Option<PlanStats>,
+}
+
+/// Planner statistics recorded in a plan. Wall-clock planning time is deliberately not stored,
+/// so that the same scenario and seed give byte-identical files; `planner plan` prints it.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanStats {
+    /// Tree-search iterations.
+    pub iterations: usize,
+    /// Vertices in the tree.
+    pub tree_size: usize,
+    /// Configuration validity checks (clearance evaluations).
+    pub validity_checks: u64,
+    /// Edges checked and edges found valid.
+    pub edges_checked: u64,
+    /// Edges found valid.
+    pub edges_valid: u64,
+    /// Why the search stopped: "solved", "iterations" or "time".
+    pub termination: String,
+    /// Plan duration before shortcut smoothing (s).
+    pub duration_before_smoothing: f64,
+    /// Plan duration t_f (s).
+    pub duration: f64,
+    /// Smallest clearance found by verification (m).
+    pub min_clearance: f64,
+    /// Largest boundary speed max |γ_t| found by verification (m/s).
+    pub max_boundary_speed: f64,
 }
 
 #[derive(Debug, Serialize, Deserialize)]

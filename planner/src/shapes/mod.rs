@@ -8,6 +8,7 @@
 //! `ShapeModel::eval` checks q and returns a typed error for anything outside the model's domain;
 //! `eval_unchecked` is for callers that validated q once (a `Boundary` validates every segment).
 
+mod bounds;
 mod crooked_egg;
 mod ellipse;
 

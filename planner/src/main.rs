@@ -1,0 +1,266 @@
+//! `planner`: plans the boundary motion for a scenario, verifies, plots and benchmarks plans.
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use nalgebra::Vector2;
+use planner::map::Map;
+use planner::plan_file::Plan;
+use planner::planning::{self, PlanOptions};
+use planner::scenario::Scenario;
+use planner::verify::{self, VerifyReport};
+use std::path::PathBuf;
+
+mod bench;
+
+#[derive(Parser)]
+#[command(
+    name = "planner",
+    version,
+    about = "Plans how the escorted region moves and deforms from start to goal (Perimeter)."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Plan a scenario with the kinodynamic RRT and write the plan (refuses plans that fail verification).
+    Plan {
+        /// Scenario file (TOML, see README "Scenario files").
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Seed for the ChaCha8 generator (default: the scenario's `planner.seed`).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Output plan file (JSON).
+        #[arg(long)]
+        out: PathBuf,
+        /// Also write the search tree (centroids and parents) as JSON, for `plot --tree`.
+        #[arg(long)]
+        tree: Option<PathBuf>,
+        /// Skip shortcut smoothing.
+        #[arg(long)]
+        no_smooth: bool,
+    },
+    /// Re-check a plan against its scenario with independent code; exit 1 on any failure.
+    Verify {
+        /// Scenario file.
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Plan file.
+        plan: PathBuf,
+    },
+    /// Draw a plan as SVG: arena, obstacles, the region over time, the centre path.
+    Plot {
+        /// Scenario file.
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Plan file.
+        plan: PathBuf,
+        /// Output SVG file.
+        #[arg(long)]
+        out: PathBuf,
+        /// Number of region outlines drawn.
+        #[arg(long, default_value_t = 12)]
+        frames: usize,
+        /// Tree file written by `plan --tree`.
+        #[arg(long)]
+        tree: Option<PathBuf>,
+    },
+    /// Plan over many seeds and report OMPL-style metrics, with ablations.
+    Bench(bench::BenchArgs),
+}
+
+fn print_verification(v: &VerifyReport) {
+    let (t, p) = v.min_clearance_at;
+    println!(
+        "clearance  min {:.4} m from {} at t = {t:.2} s near ({:.3}, {:.3})",
+        v.min_clearance, v.min_clearance_against, p.x, p.y
+    );
+    println!(
+        "speed      max |γ_t| = {:.4} m/s at t = {:.2} s",
+        v.max_boundary_speed, v.max_boundary_speed_at
+    );
+    println!(
+        "samples    {} at Δt ≤ {:.4} s; area error {:.1e}",
+        v.samples, v.dt, v.area_error
+    );
+    for f in &v.failures {
+        println!("FAIL       {f}");
+    }
+}
+
+fn plan_command(
+    scenario: PathBuf,
+    seed: Option<u64>,
+    out: PathBuf,
+    tree: Option<PathBuf>,
+    no_smooth: bool,
+) -> Result<()> {
+    let sc = Scenario::load(&scenario)?;
+    let options = PlanOptions {
+        seed,
+        smooth: !no_smooth,
+        ..PlanOptions::default()
+    };
+    let mut progress = |p: &planner::rrt::Progress| {
+        eprintln!(
+            "planner: {:6.1} s  {:7} iterations  {:6} vertices  best {:.3} m from the goal",
+            p.elapsed, p.iterations, p.tree_size, p.best_distance
+        );
+    };
+    let outcome = planning::plan(&sc, &options, &mut progress)
+        .with_context(|| format!("cannot plan {}", scenario.display()))?;
+    outcome.plan.save(&out)?;
+    if let Some(path) = tree {
+        let model = sc.shape.model;
+        let vertices: Vec<serde_json::Value> = outcome
+            .tree
+            .iter()
+            .map(|v| {
+                let c = model.centroid(&v.state.q);
+                serde_json::json!({ "x": c.x, "y": c.y, "parent": v.parent })
+            })
+            .collect();
+        std::fs::write(
+            &path,
+            serde_json::to_string(&serde_json::json!({ "vertices": vertices }))?,
+        )
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    let stats = outcome.plan.metadata.stats.clone().unwrap_or_default();
+    let status = if outcome.plan.metadata.approximate {
+        format!(
+            "APPROXIMATE: {:.3} m short of the goal",
+            outcome.plan.metadata.goal_distance.unwrap_or(f64::NAN)
+        )
+    } else {
+        "solved".to_string()
+    };
+    println!("scenario   {} ({})", sc.name, scenario.display());
+    println!(
+        "result     {status}; {} iterations, {} vertices, {} validity checks in {:.3} s ({:.0} checks/s)",
+        stats.iterations,
+        stats.tree_size,
+        stats.validity_checks,
+        outcome.planning_time,
+        stats.validity_checks as f64 / outcome.planning_time.max(1e-9)
+    );
+    let [tf, ts, tm, tv] = outcome.phase_times;
+    println!(
+        "phases     field {tf:.3} s, search {ts:.3} s, smoothing {tm:.3} s, verification {tv:.3} s"
+    );
+    println!(
+        "duration   {:.2} s before smoothing, {:.2} s after ({} segments)",
+        stats.duration_before_smoothing,
+        stats.duration,
+        outcome.plan.boundary.segments().len()
+    );
+    print_verification(&outcome.verification);
+    println!("wrote      {}", out.display());
+    if outcome.plan.metadata.approximate {
+        std::process::exit(2);
+    }
+    Ok(())
+}
+
+fn verify_command(scenario: PathBuf, plan: PathBuf) -> Result<()> {
+    let sc = Scenario::load(&scenario)?;
+    let p = Plan::load(&plan)?;
+    if p.boundary.model() != &sc.shape.model {
+        bail!(
+            "{} uses shape {:?} but {} plans {:?}",
+            plan.display(),
+            p.boundary.model(),
+            scenario.display(),
+            sc.shape.model
+        );
+    }
+    let report = verify::verify(&sc, p.boundary.segments());
+    print_verification(&report);
+    if !report.passed() {
+        bail!(
+            "{} fails verification against {} ({} problems)",
+            plan.display(),
+            scenario.display(),
+            report.failures.len()
+        );
+    }
+    println!(
+        "ok         {} is valid for {}",
+        plan.display(),
+        scenario.display()
+    );
+    Ok(())
+}
+
+fn plot_command(
+    scenario: PathBuf,
+    plan: PathBuf,
+    out: PathBuf,
+    frames: usize,
+    tree: Option<PathBuf>,
+) -> Result<()> {
+    let sc = Scenario::load(&scenario)?;
+    let p = Plan::load(&plan)?;
+    let edges = match tree {
+        Some(path) => {
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            let json: serde_json::Value = serde_json::from_str(&text)
+                .with_context(|| format!("{} is not JSON", path.display()))?;
+            let vertices = json["vertices"]
+                .as_array()
+                .with_context(|| format!("{}: expected {{\"vertices\": [...]}}", path.display()))?;
+            let point = |v: &serde_json::Value| {
+                Vector2::new(
+                    v["x"].as_f64().unwrap_or(f64::NAN),
+                    v["y"].as_f64().unwrap_or(f64::NAN),
+                )
+            };
+            let edges = vertices
+                .iter()
+                .filter_map(|v| {
+                    v["parent"]
+                        .as_u64()
+                        .and_then(|p| vertices.get(p as usize))
+                        .map(|parent| (point(parent), point(v)))
+                })
+                .collect();
+            Some(edges)
+        }
+        None => None,
+    };
+    let map = Map::new(&sc);
+    let svg = planner::plot::svg(&sc, map.outlines(), &p.boundary, frames, edges.as_ref());
+    std::fs::write(&out, svg).with_context(|| format!("cannot write {}", out.display()))?;
+    println!("wrote {}", out.display());
+    Ok(())
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Plan {
+            scenario,
+            seed,
+            out,
+            tree,
+            no_smooth,
+        } => plan_command(scenario, seed, out, tree, no_smooth),
+        Command::Verify { scenario, plan } => verify_command(scenario, plan),
+        Command::Plot {
+            scenario,
+            plan,
+            out,
+            frames,
+            tree,
+        } => plot_command(scenario, plan, out, frames, tree),
+        Command::Bench(args) => bench::run(args),
+    };
+    if let Err(e) = result {
+        eprintln!("planner: error: {e:#}");
+        std::process::exit(1);
+    }
+}

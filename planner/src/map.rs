@@ -1,0 +1,357 @@
+//! The room: arena walls and obstacles, and the clearance of a boundary polygon from them.
+//!
+//! Obstacles are solid parry shapes in one `Compound` (non-convex polygons are split into
+//! triangles by ear clipping), so a boundary that overlaps an obstacle, or lies inside one, has
+//! distance 0. An obstacle lying wholly inside the region does not touch the boundary at all,
+//! which is why the paper's check misses it: each obstacle keeps one interior point, tested for
+//! containment in the region's polygon separately.
+
+use crate::scenario::{Arena, ObstacleShape, Scenario};
+use nalgebra::Vector2;
+use parry2d_f64::math::{Pose, Vector};
+use parry2d_f64::query::{self, PointQuery};
+use parry2d_f64::shape::{Compound, ConvexPolygon, Polyline, SharedShape};
+
+/// What limits a clearance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Blocker {
+    /// Obstacle index (into `Map::names`).
+    Obstacle(usize),
+    /// The arena boundary.
+    Wall,
+}
+
+/// Clearance of a region from the room.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Clearance {
+    /// Distance from the boundary polygon to the nearest obstacle or wall; 0 when overlapping.
+    pub distance: f64,
+    /// What is nearest.
+    pub nearest: Blocker,
+    /// An obstacle lying inside the region, if any.
+    pub contains: Option<usize>,
+}
+
+/// The room, ready for queries.
+pub struct Map {
+    arena: Arena,
+    compound: Option<Compound>,
+    part_owner: Vec<usize>,
+    names: Vec<String>,
+    interior_points: Vec<Vector2<f64>>,
+    outlines: Vec<Outline>,
+    polyline: Polyline,
+}
+
+/// An obstacle's exact outline (for verification and pictures).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outline {
+    /// Polygon vertices, counter-clockwise.
+    Polygon(Vec<Vector2<f64>>),
+    /// Centre and radius.
+    Circle(Vector2<f64>, f64),
+}
+
+fn v(p: Vector2<f64>) -> Vector {
+    Vector::new(p.x, p.y)
+}
+
+/// Signed area of a polygon given as points.
+fn signed_area(points: &[Vector2<f64>]) -> f64 {
+    crate::shapes::polygon_area(points)
+}
+
+fn cross(o: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>) -> f64 {
+    (a - o).perp(&(b - o))
+}
+
+/// Triangulates a simple counter-clockwise polygon by ear clipping.
+pub fn ear_clip(points: &[Vector2<f64>]) -> Vec<[Vector2<f64>; 3]> {
+    let mut idx: Vec<usize> = (0..points.len()).collect();
+    let mut out = Vec::new();
+    while idx.len() > 3 {
+        let n = idx.len();
+        let ear = (0..n).find(|&i| {
+            let (a, b, c) = (
+                points[idx[(i + n - 1) % n]],
+                points[idx[i]],
+                points[idx[(i + 1) % n]],
+            );
+            cross(a, b, c) > 0.0
+                && idx.iter().all(|&j| {
+                    let p = points[j];
+                    p == a
+                        || p == b
+                        || p == c
+                        || !(cross(a, b, p) >= 0.0
+                            && cross(b, c, p) >= 0.0
+                            && cross(c, a, p) >= 0.0)
+                })
+        });
+        // A simple polygon always has an ear; collinear leftovers end the loop.
+        let Some(i) = ear else { break };
+        out.push([
+            points[idx[(i + n - 1) % n]],
+            points[idx[i]],
+            points[idx[(i + 1) % n]],
+        ]);
+        idx.remove(i);
+    }
+    if idx.len() == 3 {
+        out.push([points[idx[0]], points[idx[1]], points[idx[2]]]);
+    }
+    out
+}
+
+fn segments_cross(a: Vector2<f64>, b: Vector2<f64>, c: Vector2<f64>, d: Vector2<f64>) -> bool {
+    let (d1, d2) = (cross(a, b, c), cross(a, b, d));
+    let (d3, d4) = (cross(c, d, a), cross(c, d, b));
+    d1 * d2 < 0.0 && d3 * d4 < 0.0
+}
+
+/// True when two non-adjacent edges of the polygon cross.
+pub fn polygon_self_intersects(points: &[[f64; 2]]) -> bool {
+    let p: Vec<Vector2<f64>> = points.iter().map(|&[x, y]| Vector2::new(x, y)).collect();
+    let n = p.len();
+    (0..n).any(|i| {
+        (i + 2..n)
+            .any(|j| (j + 1) % n != i && segments_cross(p[i], p[(i + 1) % n], p[j], p[(j + 1) % n]))
+    })
+}
+
+/// Winding number of a closed polygon around `p` (non-zero: inside).
+pub fn winding_number(polygon: &[Vector2<f64>], p: Vector2<f64>) -> i32 {
+    let n = polygon.len();
+    let mut w = 0;
+    for i in 0..n {
+        let (a, b) = (polygon[i], polygon[(i + 1) % n]);
+        if a.y <= p.y {
+            if b.y > p.y && cross(a, b, p) > 0.0 {
+                w += 1;
+            }
+        } else if b.y <= p.y && cross(a, b, p) < 0.0 {
+            w -= 1;
+        }
+    }
+    w
+}
+
+impl Map {
+    /// Builds the room of a scenario.
+    pub fn new(scenario: &Scenario) -> Map {
+        let mut parts: Vec<(Pose, SharedShape)> = Vec::new();
+        let mut part_owner = Vec::new();
+        let mut names = Vec::new();
+        let mut interior_points = Vec::new();
+        let mut outlines = Vec::new();
+        for (i, (name, o)) in scenario.obstacles.iter().enumerate() {
+            names.push(name.clone());
+            match o {
+                ObstacleShape::Rectangle {
+                    center,
+                    size,
+                    angle_deg,
+                    ..
+                } => {
+                    let c = Vector2::new(center[0], center[1]);
+                    let angle = angle_deg.to_radians();
+                    parts.push((
+                        Pose::new(v(c), angle),
+                        SharedShape::cuboid(size[0] / 2.0, size[1] / 2.0),
+                    ));
+                    part_owner.push(i);
+                    interior_points.push(c);
+                    let (s, co) = angle.sin_cos();
+                    let corners =
+                        [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)].map(|(sx, sy)| {
+                            let (x, y) = (sx * size[0] / 2.0, sy * size[1] / 2.0);
+                            c + Vector2::new(co * x - s * y, s * x + co * y)
+                        });
+                    outlines.push(Outline::Polygon(corners.to_vec()));
+                }
+                ObstacleShape::Circle { center, radius, .. } => {
+                    let c = Vector2::new(center[0], center[1]);
+                    parts.push((Pose::new(v(c), 0.0), SharedShape::ball(*radius)));
+                    part_owner.push(i);
+                    interior_points.push(c);
+                    outlines.push(Outline::Circle(c, *radius));
+                }
+                ObstacleShape::Polygon { points, .. } => {
+                    let mut pts: Vec<Vector2<f64>> =
+                        points.iter().map(|&[x, y]| Vector2::new(x, y)).collect();
+                    if signed_area(&pts) < 0.0 {
+                        pts.reverse();
+                    }
+                    let triangles = ear_clip(&pts);
+                    for tri in &triangles {
+                        if let Some(shape) =
+                            ConvexPolygon::from_convex_polyline(tri.iter().map(|&p| v(p)).collect())
+                        {
+                            parts.push((Pose::IDENTITY, SharedShape::new(shape)));
+                            part_owner.push(i);
+                        }
+                    }
+                    interior_points
+                        .push((triangles[0][0] + triangles[0][1] + triangles[0][2]) / 3.0);
+                    outlines.push(Outline::Polygon(pts));
+                }
+            }
+        }
+        let n = scenario.planner.polygon_points;
+        let ring: Vec<Vector> = (0..n)
+            .map(|i| Vector::new((i as f64).cos(), (i as f64).sin()))
+            .collect();
+        let indices: Vec<[u32; 2]> = (0..n as u32).map(|i| [i, (i + 1) % n as u32]).collect();
+        Map {
+            arena: scenario.arena,
+            compound: (!parts.is_empty()).then(|| Compound::new(parts)),
+            part_owner,
+            names,
+            interior_points,
+            outlines,
+            polyline: Polyline::new(ring, Some(indices)),
+        }
+    }
+
+    /// Obstacle names.
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+
+    /// Obstacle outlines.
+    pub fn outlines(&self) -> &[Outline] {
+        &self.outlines
+    }
+
+    /// The arena.
+    pub fn arena(&self) -> Arena {
+        self.arena
+    }
+
+    /// Name of a blocker for messages.
+    pub fn describe(&self, b: Blocker) -> String {
+        match b {
+            Blocker::Obstacle(i) => format!("obstacle '{}'", self.names[i]),
+            Blocker::Wall => "the arena wall".to_string(),
+        }
+    }
+
+    fn wall_distance(&self, p: Vector2<f64>) -> f64 {
+        let a = self.arena;
+        (p.x - a.min[0])
+            .min(a.max[0] - p.x)
+            .min(p.y - a.min[1])
+            .min(a.max[1] - p.y)
+    }
+
+    /// Clearance of the closed boundary polygon `polygon` (counter-clockwise, as many points as
+    /// the scenario's `polygon_points`).
+    pub fn clearance(&mut self, polygon: &[Vector2<f64>]) -> Clearance {
+        let mut best = Clearance {
+            distance: f64::INFINITY,
+            nearest: Blocker::Wall,
+            contains: None,
+        };
+        for &p in polygon {
+            best.distance = best.distance.min(self.wall_distance(p).max(0.0));
+        }
+        if let Some(compound) = &self.compound {
+            let verts: Vec<Vector> = polygon.iter().map(|&p| v(p)).collect();
+            self.polyline.set_vertices(&verts);
+            if let Ok(d) =
+                query::distance(&Pose::IDENTITY, &self.polyline, &Pose::IDENTITY, compound)
+                && d.distance < best.distance
+            {
+                best.distance = d.distance;
+                best.nearest = Blocker::Obstacle(self.part_owner[d.subshape2 as usize]);
+            }
+        }
+        let (lo, hi) = polygon.iter().fold(
+            (
+                Vector2::repeat(f64::INFINITY),
+                Vector2::repeat(f64::NEG_INFINITY),
+            ),
+            |(lo, hi), p| (lo.inf(p), hi.sup(p)),
+        );
+        best.contains = self.interior_points.iter().position(|&p| {
+            p.x >= lo.x
+                && p.x <= hi.x
+                && p.y >= lo.y
+                && p.y <= hi.y
+                && winding_number(polygon, p) != 0
+        });
+        best
+    }
+
+    /// Distance from p to the nearest obstacle or wall, and which it is.
+    pub fn nearest(&self, p: Vector2<f64>) -> (f64, Blocker) {
+        let wall = self.point_distance_wall(p);
+        let mut best = (wall, Blocker::Wall);
+        for i in 0..self.names().len() {
+            let d = self.obstacle_distance(i, p);
+            if d < best.0 {
+                best = (d, Blocker::Obstacle(i));
+            }
+        }
+        best
+    }
+
+    /// Distance from a point to the arena wall (0 outside).
+    pub fn point_distance_wall(&self, p: Vector2<f64>) -> f64 {
+        self.wall_distance(p).max(0.0)
+    }
+
+    /// Distance from a point to obstacle `i` (0 inside it).
+    pub fn obstacle_distance(&self, i: usize, p: Vector2<f64>) -> f64 {
+        let Some(c) = &self.compound else {
+            return f64::INFINITY;
+        };
+        c.shapes()
+            .iter()
+            .zip(&self.part_owner)
+            .filter(|(_, owner)| **owner == i)
+            .map(|((pose, shape), _)| shape.distance_to_point(pose, v(p), true))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Distance from a point to the nearest obstacle or wall (0 inside an obstacle or outside the
+    /// arena).
+    pub fn point_distance(&self, p: Vector2<f64>) -> f64 {
+        let wall = self.wall_distance(p).max(0.0);
+        match &self.compound {
+            Some(c) => wall.min(c.distance_to_point(&Pose::IDENTITY, v(p), true)),
+            None => wall,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ear_clipping_covers_a_non_convex_polygon() {
+        let l = [
+            [0.0, 0.0],
+            [2.0, 0.0],
+            [2.0, 1.0],
+            [1.0, 1.0],
+            [1.0, 2.0],
+            [0.0, 2.0],
+        ];
+        let pts: Vec<Vector2<f64>> = l.iter().map(|&[x, y]| Vector2::new(x, y)).collect();
+        let tris = ear_clip(&pts);
+        assert_eq!(tris.len(), 4);
+        let area: f64 = tris.iter().map(|t| signed_area(t)).sum();
+        assert!((area - 3.0).abs() < 1e-12);
+        assert!(!polygon_self_intersects(&l));
+        assert!(polygon_self_intersects(&[
+            [0.0, 0.0],
+            [1.0, 1.0],
+            [1.0, 0.0],
+            [0.0, 1.0]
+        ]));
+        assert_eq!(winding_number(&pts, Vector2::new(0.5, 1.5)), 1);
+        assert_eq!(winding_number(&pts, Vector2::new(1.5, 1.5)), 0);
+    }
+}

@@ -1,0 +1,227 @@
+//! From a scenario to a verified plan: pre-checks (start, goal, reachability), the distance
+//! field, Algorithm 1, shortcut smoothing, and independent verification.
+
+use crate::boundary::Boundary;
+use crate::field::{DistanceField, FieldMethod};
+use crate::plan_file::{Plan, PlanMetadata, PlanStats};
+use crate::rrt::{self, SearchSettings, Termination, Vertex};
+use crate::scenario::Scenario;
+use crate::shortcut;
+use crate::validity::{Checker, Collision};
+use crate::verify::{self, VerifyReport};
+use nalgebra::Vector2;
+use std::time::Instant;
+
+/// Knobs that benchmarks and the command line override.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanOptions {
+    /// Seed (default: the scenario's).
+    pub seed: Option<u64>,
+    /// α (default: the scenario's).
+    pub alpha: Option<f64>,
+    /// Heuristic field solver.
+    pub field: FieldMethod,
+    /// Run shortcut smoothing.
+    pub smooth: bool,
+}
+
+impl Default for PlanOptions {
+    fn default() -> Self {
+        PlanOptions {
+            seed: None,
+            alpha: None,
+            field: FieldMethod::FastMarching,
+            smooth: true,
+        }
+    }
+}
+
+/// A finished planning run.
+#[derive(Debug, Clone)]
+pub struct PlanOutcome {
+    /// The plan (metadata filled in).
+    pub plan: Plan,
+    /// Independent verification of it.
+    pub verification: VerifyReport,
+    /// Wall-clock time of the whole run (s).
+    pub planning_time: f64,
+    /// The search tree, for pictures.
+    pub tree: Vec<Vertex>,
+    /// Wall-clock seconds spent in: distance field, tree search, smoothing, verification.
+    pub phase_times: [f64; 4],
+}
+
+/// Why no plan could be made.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    /// The start configuration is not free.
+    #[error("the start configuration {0}")]
+    Start(String),
+    /// The goal cannot hold any admissible shape.
+    #[error("the goal {0}")]
+    Goal(String),
+    /// No corridor wide enough connects start and goal.
+    #[error(
+        "the goal is unreachable: no corridor wide enough for any admissible shape connects start and goal (the centroid must keep {0:.3} m from obstacles and walls)"
+    )]
+    Unreachable(f64),
+    /// The plan failed independent verification (a planner bug: it is not written).
+    #[error("the plan failed verification: {}", .0.failures.join("; "))]
+    Verification(Box<VerifyReport>),
+    /// The chain of segments did not form a valid boundary (a planner bug).
+    #[error("internal error: {0}")]
+    Internal(String),
+}
+
+fn describe(checker: &Checker, c: Collision) -> String {
+    match c {
+        Collision::TooClose { blocker, clearance } => {
+            format!(
+                "collides with {} (clearance {clearance:.3} m, margin needed)",
+                checker.map().describe(blocker)
+            )
+        }
+        Collision::Encloses(i) => format!("encloses obstacle '{}'", checker.map().names()[i]),
+    }
+}
+
+/// Plans a scenario.
+pub fn plan(
+    scenario: &Scenario,
+    options: &PlanOptions,
+    progress: &mut dyn FnMut(&rrt::Progress),
+) -> Result<PlanOutcome, PlanError> {
+    let started = Instant::now();
+    let model = scenario.shape.model;
+    let margin = scenario.margin();
+    let mut checker = Checker::new(scenario);
+    checker
+        .check_config(&scenario.start)
+        .map_err(|c| PlanError::Start(describe(&checker, c)))?;
+
+    // The goal must have room for the smallest admissible shape.
+    let r_in = model.min_inscribed_radius(&scenario.shape.lower, &scenario.shape.upper);
+    let need = r_in + margin;
+    let goal = Vector2::new(scenario.goal.center[0], scenario.goal.center[1]);
+    if let Some((qg, _)) = &scenario.goal.q {
+        checker
+            .check_config(qg)
+            .map_err(|c| PlanError::Goal(format!("configuration {}", describe(&checker, c))))?;
+    } else {
+        let room = checker.map().point_distance(goal);
+        if room < need {
+            let (_, blocker) = checker.map().nearest(goal);
+            return Err(PlanError::Goal(format!(
+                "centre ({:.3}, {:.3}) is {room:.3} m from {}: no admissible shape fits there (needs {need:.3} m)",
+                goal.x,
+                goal.y,
+                checker.map().describe(blocker)
+            )));
+        }
+    }
+    let arena = scenario.arena;
+    let cell = scenario
+        .planner
+        .grid_cell
+        .unwrap_or((arena.max[0] - arena.min[0]).max(arena.max[1] - arena.min[1]) / 200.0);
+    let t_field = Instant::now();
+    let field = DistanceField::new(checker.map(), goal, need, cell, options.field);
+    let field_time = t_field.elapsed().as_secs_f64();
+    if field
+        .distance(model.centroid(&scenario.start))
+        .is_infinite()
+    {
+        return Err(PlanError::Unreachable(need));
+    }
+
+    let p = &scenario.planner;
+    let settings = SearchSettings {
+        seed: options.seed.unwrap_or(p.seed),
+        alpha: options.alpha.unwrap_or(p.alpha),
+        k: p.k,
+        max_iterations: p.max_iterations,
+        max_time: p.max_time,
+    };
+    let t_search = Instant::now();
+    let result = rrt::search(scenario, &mut checker, &field, &settings, progress);
+    let search_time = t_search.elapsed().as_secs_f64();
+    let t_smooth = Instant::now();
+    let raw = result.segments;
+    let duration_before = shortcut::duration(&raw);
+    let solved = result.termination == Termination::Solved;
+    let segments = if solved && options.smooth && raw.len() > 1 {
+        shortcut::shortcut(
+            raw,
+            &mut checker,
+            &scenario.u_max,
+            &scenario.v_max,
+            model.dof(),
+            p.shortcut_iterations,
+            settings.seed,
+        )
+    } else {
+        raw
+    };
+    if segments.is_empty() {
+        return Err(PlanError::Internal(
+            "the search returned an empty path".into(),
+        ));
+    }
+    let smooth_time = t_smooth.elapsed().as_secs_f64();
+    let t_verify = Instant::now();
+    let verification = verify::verify(scenario, &segments);
+    let verify_time = t_verify.elapsed().as_secs_f64();
+    // An approximate plan misses the goal by construction; anything else is a real failure.
+    let real_failures: Vec<&String> = verification
+        .failures
+        .iter()
+        .filter(|f| {
+            solved
+                || !(f.contains("from the goal centre")
+                    || f.contains("goal ")
+                    || f.contains("at rest"))
+        })
+        .collect();
+    if !real_failures.is_empty() {
+        return Err(PlanError::Verification(Box::new(verification)));
+    }
+    let boundary =
+        Boundary::new(model, segments).map_err(|e| PlanError::Internal(e.to_string()))?;
+    let stats = PlanStats {
+        iterations: result.iterations,
+        tree_size: result.tree.len(),
+        validity_checks: checker.stats.configurations,
+        edges_checked: checker.stats.edges,
+        edges_valid: checker.stats.valid_edges,
+        termination: match result.termination {
+            Termination::Solved => "solved",
+            Termination::Iterations => "iterations",
+            Termination::Time => "time",
+        }
+        .into(),
+        duration_before_smoothing: duration_before,
+        duration: boundary.t_end() - boundary.t_start(),
+        min_clearance: verification.min_clearance,
+        max_boundary_speed: verification.max_boundary_speed,
+    };
+    let metadata = PlanMetadata {
+        generator: format!("planner {}", env!("CARGO_PKG_VERSION")),
+        description: Some(format!(
+            "{} robots at {} m/s",
+            scenario.robots.count, scenario.robots.speed
+        )),
+        scenario: Some(scenario.name.clone()),
+        seed: Some(settings.seed),
+        approximate: !solved,
+        goal_distance: (!solved).then_some(result.goal_distance),
+        scenario_hash: Some(scenario.hash.clone()),
+        stats: Some(stats),
+    };
+    Ok(PlanOutcome {
+        plan: Plan { boundary, metadata },
+        verification,
+        planning_time: started.elapsed().as_secs_f64(),
+        tree: result.tree,
+        phase_times: [field_time, search_time, smooth_time, verify_time],
+    })
+}

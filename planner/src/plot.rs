@@ -1,0 +1,128 @@
+//! Pictures of a plan as SVG: arena, obstacles, the region drawn at regular times from start
+//! (blue) to goal (red), the centroid path, optionally the search tree (like the paper's
+//! Fig. 1, 3–5).
+
+use crate::boundary::Boundary;
+use crate::map::Outline;
+use crate::scenario::Scenario;
+use nalgebra::Vector2;
+use std::fmt::Write;
+
+/// Tree edges as (parent centroid, child centroid).
+pub type TreeEdges = Vec<(Vector2<f64>, Vector2<f64>)>;
+
+/// Renders the plan; `frames` outlines are drawn evenly in time.
+pub fn svg(
+    scenario: &Scenario,
+    outlines: &[Outline],
+    boundary: &Boundary,
+    frames: usize,
+    tree: Option<&TreeEdges>,
+) -> String {
+    let a = scenario.arena;
+    let (w, h) = (a.max[0] - a.min[0], a.max[1] - a.min[1]);
+    let px = 900.0 / w.max(h);
+    // SVG's y axis points down; flip so the picture reads like the arena.
+    let x = |p: Vector2<f64>| (p.x - a.min[0]) * px;
+    let y = |p: Vector2<f64>| (a.max[1] - p.y) * px;
+    let path = |pts: &[Vector2<f64>], close: bool| {
+        let mut d = String::new();
+        for (i, p) in pts.iter().enumerate() {
+            let _ = write!(
+                d,
+                "{}{:.2},{:.2} ",
+                if i == 0 { "M" } else { "L" },
+                x(*p),
+                y(*p)
+            );
+        }
+        if close {
+            d.push('Z');
+        }
+        d
+    };
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{:.0}" height="{:.0}" viewBox="0 0 {:.0} {:.0}">"#,
+        w * px,
+        h * px,
+        w * px,
+        h * px
+    );
+    let _ = writeln!(
+        s,
+        r##"<rect x="0" y="0" width="{:.1}" height="{:.1}" fill="#fbfbf7" stroke="#222" stroke-width="3"/>"##,
+        w * px,
+        h * px
+    );
+    for o in outlines {
+        match o {
+            Outline::Polygon(pts) => {
+                let _ = writeln!(
+                    s,
+                    r##"<path d="{}" fill="#555" stroke="#222"/>"##,
+                    path(pts, true)
+                );
+            }
+            Outline::Circle(c, r) => {
+                let _ = writeln!(
+                    s,
+                    r##"<circle cx="{:.2}" cy="{:.2}" r="{:.2}" fill="#555" stroke="#222"/>"##,
+                    x(*c),
+                    y(*c),
+                    r * px
+                );
+            }
+        }
+    }
+    if let Some(edges) = tree {
+        let mut d = String::new();
+        for (p, q) in edges {
+            let _ = write!(d, "M{:.1},{:.1} L{:.1},{:.1} ", x(*p), y(*p), x(*q), y(*q));
+        }
+        let _ = writeln!(
+            s,
+            r##"<path d="{d}" stroke="#9a9" stroke-width="0.6" fill="none"/>"##
+        );
+    }
+    let model = boundary.model();
+    let (t0, t1) = (boundary.t_start(), boundary.t_end());
+    let centres: Vec<Vector2<f64>> = (0..=400)
+        .map(|i| model.centroid(&boundary.config(t0 + (t1 - t0) * i as f64 / 400.0)))
+        .collect();
+    let frames = frames.max(2);
+    for i in 0..frames {
+        let f = i as f64 / (frames - 1) as f64;
+        let q = boundary.config(t0 + (t1 - t0) * f);
+        let pts = model.polygon(&q, 160);
+        let (r, b) = ((40.0 + 200.0 * f) as u8, (240.0 - 200.0 * f) as u8);
+        let _ = writeln!(
+            s,
+            r##"<path d="{}" fill="none" stroke="#{r:02x}50{b:02x}" stroke-width="1.6"/>"##,
+            path(&pts, true)
+        );
+    }
+    let _ = writeln!(
+        s,
+        r##"<path d="{}" fill="none" stroke="#c80" stroke-width="2" stroke-dasharray="6 4"/>"##,
+        path(&centres, false)
+    );
+    let g = Vector2::new(scenario.goal.center[0], scenario.goal.center[1]);
+    let _ = writeln!(
+        s,
+        r##"<circle cx="{:.2}" cy="{:.2}" r="{:.2}" fill="none" stroke="#d22" stroke-width="2"/>"##,
+        x(g),
+        y(g),
+        (scenario.goal.tolerance * px).max(3.0)
+    );
+    let _ = writeln!(
+        s,
+        r##"<text x="8" y="20" font-family="sans-serif" font-size="14" fill="#222">{} — {} segments, t_f = {:.1} s</text>"##,
+        scenario.name,
+        boundary.segments().len(),
+        t1 - t0
+    );
+    s.push_str("</svg>\n");
+    s
+}

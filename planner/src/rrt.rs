@@ -1,0 +1,335 @@
+//! Algorithm 1: the kinodynamic RRT of the paper, with sound edges and exact goal connection.
+//!
+//! Each iteration picks a vertex — with probability α uniformly from the tree, otherwise
+//! uniformly among the k vertices nearest the goal by geodesic distance — applies a random
+//! constant acceleration u for one step (closed form: q + q̇t + ut²/2) and keeps the new vertex if
+//! the whole edge is valid (`validity`). As in KPIECE's goal bias, a vertex picked from the
+//! nearest set is penalised so the search does not hammer one dead end. A vertex that comes
+//! within `connect_radius` of the goal tries exact steering to the goal state at rest
+//! (`steer`); the first steering that is valid ends the search.
+
+use crate::boundary::Segment;
+use crate::field::DistanceField;
+use crate::scenario::Scenario;
+use crate::shapes::{Config, MAX_DOF, ShapeModel};
+use crate::steer::{self, State};
+use crate::validity::Checker;
+use nalgebra::Vector2;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::time::Instant;
+
+/// How many nearest-to-goal vertices are kept for goal-biased selection (KPIECE's
+/// max_close_samples).
+const CLOSE_SET: usize = 30;
+
+/// One tree vertex.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Vertex {
+    /// State.
+    pub state: State,
+    /// Parent vertex.
+    pub parent: Option<usize>,
+    /// The edge from the parent (t0 = 0).
+    pub edge: Option<Segment>,
+    /// Geodesic distance of the centroid to the goal.
+    pub heuristic: f64,
+}
+
+/// Why the search stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Termination {
+    /// Connected exactly to the goal.
+    Solved,
+    /// Iteration budget used up.
+    Iterations,
+    /// Time budget used up.
+    Time,
+}
+
+/// What the search produced.
+#[derive(Debug, Clone)]
+pub struct SearchResult {
+    /// The path: tree edges from the start, then the steering into the goal (or to rest).
+    pub segments: Vec<Segment>,
+    /// Why it stopped.
+    pub termination: Termination,
+    /// Centroid distance to the goal centre at the path's end (m).
+    pub goal_distance: f64,
+    /// Iterations run.
+    pub iterations: usize,
+    /// The tree (for pictures).
+    pub tree: Vec<Vertex>,
+}
+
+/// Search settings that benchmarks vary.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SearchSettings {
+    /// Seed.
+    pub seed: u64,
+    /// α.
+    pub alpha: f64,
+    /// k.
+    pub k: usize,
+    /// Iteration budget.
+    pub max_iterations: usize,
+    /// Time budget (s).
+    pub max_time: f64,
+}
+
+/// A progress report, sent about twice a second while the search runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// Iterations so far.
+    pub iterations: usize,
+    /// Tree size.
+    pub tree_size: usize,
+    /// Smallest centroid distance to the goal so far (m).
+    pub best_distance: f64,
+    /// Seconds since the search started.
+    pub elapsed: f64,
+}
+
+/// The goal state a vertex would steer to: at rest, centroid on the goal centre (or the full
+/// goal configuration when the scenario gives one).
+pub fn goal_state(scenario: &Scenario, q: &Config) -> State {
+    let model = scenario.shape.model;
+    let q_goal = match &scenario.goal.q {
+        Some((qg, _)) => *qg,
+        None => {
+            let (ci, cj) = model.centre_indices();
+            let c = model.centroid(q);
+            let mut g = *q;
+            g[ci] += scenario.goal.center[0] - c.x;
+            g[cj] += scenario.goal.center[1] - c.y;
+            g
+        }
+    };
+    State {
+        q: q_goal,
+        qd: [0.0; MAX_DOF],
+    }
+}
+
+/// Centroid distance to the goal centre.
+pub fn goal_distance(model: &ShapeModel, goal: [f64; 2], q: &Config) -> f64 {
+    (model.centroid(q) - Vector2::new(goal[0], goal[1])).norm()
+}
+
+/// Exact steering from `state` to the goal at rest, if it is valid.
+fn connect(scenario: &Scenario, checker: &mut Checker, state: &State) -> Option<Vec<Segment>> {
+    let goal = goal_state(scenario, &state.q);
+    if !checker.in_bounds(&goal.q) {
+        return None;
+    }
+    let tail = steer::steer(
+        state,
+        &goal,
+        &scenario.u_max,
+        &scenario.v_max,
+        scenario.shape.model.dof(),
+    )?;
+    checker.check_path(&tail).then_some(tail)
+}
+
+/// A single segment that brakes every coordinate to rest with the same duration.
+fn brake(state: &State, u_max: &Config, dof: usize) -> Option<Segment> {
+    let t = (0..dof)
+        .map(|j| {
+            if state.qd[j] == 0.0 {
+                Some(0.0)
+            } else if u_max[j] > 0.0 {
+                Some(state.qd[j].abs() / u_max[j])
+            } else {
+                None
+            }
+        })
+        .try_fold(0.0f64, |acc, x| x.map(|x| acc.max(x)))?;
+    if t == 0.0 {
+        return None;
+    }
+    let mut u = [0.0; MAX_DOF];
+    for (uj, qd) in u.iter_mut().zip(&state.qd).take(dof) {
+        *uj = -qd / t;
+    }
+    Some(Segment {
+        t0: 0.0,
+        duration: t,
+        q: state.q,
+        qd: state.qd,
+        u,
+    })
+}
+
+/// Runs Algorithm 1 from the scenario's start (assumed free).
+pub fn search(
+    scenario: &Scenario,
+    checker: &mut Checker,
+    field: &DistanceField,
+    settings: &SearchSettings,
+    progress: &mut dyn FnMut(&Progress),
+) -> SearchResult {
+    let model = scenario.shape.model;
+    let dof = model.dof();
+    let step = scenario.planner.step;
+    let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
+    let start = State {
+        q: scenario.start,
+        qd: [0.0; MAX_DOF],
+    };
+    let h0 = field.distance(model.centroid(&start.q));
+    let mut tree = vec![Vertex {
+        state: start,
+        parent: None,
+        edge: None,
+        heuristic: h0,
+    }];
+    let mut close: Vec<(f64, usize)> = if h0.is_finite() {
+        vec![(h0, 0)]
+    } else {
+        Vec::new()
+    };
+    let mut best = (
+        goal_distance(&model, scenario.goal.center, &start.q),
+        0usize,
+    );
+    let started = Instant::now();
+    let mut iterations = 0;
+    // The start itself may already be close enough to connect.
+    let mut finish: Option<(usize, Vec<Segment>)> = if best.0 <= scenario.connect_radius() {
+        connect(scenario, checker, &start).map(|tail| (0, tail))
+    } else {
+        None
+    };
+    let mut next_report = 0.5;
+    let termination = loop {
+        if finish.is_some() {
+            break Termination::Solved;
+        }
+        if iterations >= settings.max_iterations {
+            break Termination::Iterations;
+        }
+        let elapsed = started.elapsed().as_secs_f64();
+        if elapsed > settings.max_time {
+            break Termination::Time;
+        }
+        if elapsed >= next_report {
+            next_report += 0.5;
+            progress(&Progress {
+                iterations,
+                tree_size: tree.len(),
+                best_distance: best.0,
+                elapsed,
+            });
+        }
+        iterations += 1;
+
+        let from = if close.is_empty() || rng.random_bool(settings.alpha) {
+            rng.random_range(0..tree.len())
+        } else {
+            let r = rng.random_range(0..settings.k.min(close.len()));
+            let picked = close[r].1;
+            // KPIECE-style penalty: move the picked vertex down the ranking.
+            let (first, last) = (close[0].0, close[close.len() - 1].0);
+            let score = (close[r].0 * 1.1).max((first + last) / 2.0 * 1.1);
+            close.remove(r);
+            insert_close(&mut close, score, picked);
+            picked
+        };
+        let parent = tree[from].state;
+
+        // A random constant control, drawn from the accelerations that keep |q̇| ≤ v_max.
+        let mut u = [0.0; MAX_DOF];
+        for j in 0..dof {
+            let (lo, hi) = (
+                (-scenario.u_max[j]).max((-scenario.v_max[j] - parent.qd[j]) / step),
+                scenario.u_max[j].min((scenario.v_max[j] - parent.qd[j]) / step),
+            );
+            u[j] = if hi > lo {
+                rng.random_range(lo..hi)
+            } else {
+                0.5 * (lo + hi)
+            };
+        }
+        let edge = Segment {
+            t0: 0.0,
+            duration: step,
+            q: parent.q,
+            qd: parent.qd,
+            u,
+        };
+        if !checker.check_segment(&edge) {
+            continue;
+        }
+        let (q, qd) = edge.end_state();
+        let state = State { q, qd };
+        let h = field.distance(model.centroid(&q));
+        let id = tree.len();
+        tree.push(Vertex {
+            state,
+            parent: Some(from),
+            edge: Some(edge),
+            heuristic: h,
+        });
+        if h.is_finite() {
+            insert_close(&mut close, h, id);
+        }
+        let d = goal_distance(&model, scenario.goal.center, &q);
+        if d < best.0 {
+            best = (d, id);
+        }
+        if d <= scenario.connect_radius()
+            && let Some(tail) = connect(scenario, checker, &state)
+        {
+            finish = Some((id, tail));
+            break Termination::Solved;
+        }
+    };
+
+    let (end, tail, goal_dist) = match finish {
+        Some((id, tail)) => (id, tail, 0.0),
+        None => {
+            // Approximate: the vertex nearest the goal, braked to rest when that is valid.
+            let state = tree[best.1].state;
+            let tail: Vec<Segment> = brake(&state, &scenario.u_max, dof)
+                .filter(|s| checker.check_segment(s))
+                .into_iter()
+                .collect();
+            let q_end = tail.last().map(|s| s.end_state().0).unwrap_or(state.q);
+            (
+                best.1,
+                tail,
+                goal_distance(&model, scenario.goal.center, &q_end),
+            )
+        }
+    };
+    let mut edges = Vec::new();
+    let mut v = end;
+    while let Some(p) = tree[v].parent {
+        edges.push(tree[v].edge.expect("non-root vertices have an edge"));
+        v = p;
+    }
+    edges.reverse();
+    edges.extend(tail);
+    let mut t = 0.0;
+    for e in edges.iter_mut() {
+        e.t0 = t;
+        t += e.duration;
+    }
+    SearchResult {
+        segments: edges,
+        termination,
+        goal_distance: goal_dist,
+        iterations,
+        tree,
+    }
+}
+
+fn insert_close(close: &mut Vec<(f64, usize)>, score: f64, id: usize) {
+    if close.len() >= CLOSE_SET && score >= close[close.len() - 1].0 {
+        return;
+    }
+    let at = close.partition_point(|&(s, _)| s <= score);
+    close.insert(at, (score, id));
+    close.truncate(CLOSE_SET);
+}

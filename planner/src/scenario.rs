@@ -1,0 +1,621 @@
+//! Scenario files (TOML): the room, the shape, start and goal, dynamics, robots and planner
+//! settings. The format is documented in the README ("Scenario files").
+
+use crate::shapes::{Config, MAX_DOF, ShapeError, ShapeModel};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// Arena rectangle [x_min, x_max] × [y_min, y_max] in metres.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Arena {
+    /// Lower-left corner.
+    #[serde(default)]
+    pub min: [f64; 2],
+    /// Upper-right corner.
+    pub max: [f64; 2],
+}
+
+/// One obstacle's geometry.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ObstacleShape {
+    /// A rectangle of `size` centred at `center`, rotated by `angle_deg` counter-clockwise.
+    Rectangle {
+        /// Name used in messages.
+        name: Option<String>,
+        /// Centre (m).
+        center: [f64; 2],
+        /// Width and height (m).
+        size: [f64; 2],
+        /// Rotation in degrees.
+        #[serde(default)]
+        angle_deg: f64,
+    },
+    /// A disc.
+    Circle {
+        /// Name used in messages.
+        name: Option<String>,
+        /// Centre (m).
+        center: [f64; 2],
+        /// Radius (m).
+        radius: f64,
+    },
+    /// A simple polygon, convex or not, vertices in either orientation.
+    Polygon {
+        /// Name used in messages.
+        name: Option<String>,
+        /// Vertices (m).
+        points: Vec<[f64; 2]>,
+    },
+}
+
+impl ObstacleShape {
+    fn given_name(&self) -> Option<&str> {
+        match self {
+            ObstacleShape::Rectangle { name, .. }
+            | ObstacleShape::Circle { name, .. }
+            | ObstacleShape::Polygon { name, .. } => name.as_deref(),
+        }
+    }
+}
+
+/// The deformable shape and its admissible parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShapeSpec {
+    /// Model and constants.
+    pub model: ShapeModel,
+    /// Lower bound of every parameter.
+    pub lower: Config,
+    /// Upper bound of every parameter.
+    pub upper: Config,
+}
+
+/// Where the shape must end (at rest).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Goal {
+    /// Goal for the region's centroid (m).
+    pub center: [f64; 2],
+    /// Allowed distance of the centroid from `center` (m).
+    pub tolerance: f64,
+    /// Optional full configuration with per-parameter tolerances.
+    pub q: Option<(Config, Config)>,
+}
+
+/// Robots that will patrol the boundary.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Robots {
+    /// How many.
+    pub count: usize,
+    /// Patrol speed v (m/s).
+    pub speed: f64,
+    /// Body radius (m).
+    #[serde(default = "default_radius")]
+    pub radius: f64,
+    /// Tracking gain k of eq. (7) (1/s).
+    #[serde(default = "default_gain")]
+    pub k: f64,
+    /// Offset d of eq. (12) (m).
+    #[serde(default = "default_offset")]
+    pub d: f64,
+}
+
+fn default_radius() -> f64 {
+    0.035
+}
+fn default_gain() -> f64 {
+    2.0
+}
+fn default_offset() -> f64 {
+    0.02
+}
+
+/// Safety margins.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Safety {
+    /// Tracking allowance added to the robot radius to give the clearance margin (m).
+    #[serde(default = "default_allowance")]
+    pub tracking_allowance: f64,
+    /// ε: the boundary may move at most (1 − ε)·v anywhere.
+    #[serde(default = "default_speed_margin")]
+    pub speed_margin: f64,
+}
+
+fn default_allowance() -> f64 {
+    0.02
+}
+fn default_speed_margin() -> f64 {
+    0.1
+}
+
+impl Default for Safety {
+    fn default() -> Self {
+        Safety {
+            tracking_allowance: default_allowance(),
+            speed_margin: default_speed_margin(),
+        }
+    }
+}
+
+/// Planner settings.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlannerSettings {
+    /// Seed of the ChaCha8 generator.
+    pub seed: u64,
+    /// Iteration budget of the tree search.
+    pub max_iterations: usize,
+    /// Wall-clock budget of the tree search (s).
+    pub max_time: f64,
+    /// Duration of one random control (s).
+    pub step: f64,
+    /// Probability of expanding a uniformly random vertex (else one of the k best).
+    pub alpha: f64,
+    /// How many of the vertices nearest the goal (geodesically) to choose among.
+    pub k: usize,
+    /// Try exact steering to the goal from vertices this close (m); default 4 × goal tolerance.
+    pub connect_radius: Option<f64>,
+    /// Shortcut attempts on the found path.
+    pub shortcut_iterations: usize,
+    /// Points of the boundary polygon used for collision checks.
+    pub polygon_points: usize,
+    /// Cell size of the distance field (m); default: 1/200 of the arena's longer side.
+    pub grid_cell: Option<f64>,
+}
+
+impl Default for PlannerSettings {
+    fn default() -> Self {
+        PlannerSettings {
+            seed: 1,
+            max_iterations: 50_000,
+            max_time: 10.0,
+            step: 0.5,
+            alpha: 0.1,
+            k: 6,
+            connect_radius: None,
+            shortcut_iterations: 150,
+            polygon_points: 128,
+            grid_cell: None,
+        }
+    }
+}
+
+/// A loaded and checked scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Free text name.
+    pub name: String,
+    /// The file it came from.
+    pub path: PathBuf,
+    /// FNV-1a 64-bit hash of the file's bytes, hex.
+    pub hash: String,
+    /// Arena.
+    pub arena: Arena,
+    /// Obstacles with their display names.
+    pub obstacles: Vec<(String, ObstacleShape)>,
+    /// Shape model and bounds.
+    pub shape: ShapeSpec,
+    /// Start configuration (at rest).
+    pub start: Config,
+    /// Goal.
+    pub goal: Goal,
+    /// |u_j| ≤ u_max_j.
+    pub u_max: Config,
+    /// |q̇_j| ≤ v_max_j.
+    pub v_max: Config,
+    /// Robots.
+    pub robots: Robots,
+    /// Safety settings.
+    pub safety: Safety,
+    /// Planner settings.
+    pub planner: PlannerSettings,
+}
+
+impl Scenario {
+    /// Clearance the boundary keeps from obstacles and walls: body radius + tracking allowance.
+    pub fn margin(&self) -> f64 {
+        self.robots.radius + self.safety.tracking_allowance
+    }
+
+    /// Highest boundary speed allowed anywhere: (1 − ε)·v.
+    pub fn speed_limit(&self) -> f64 {
+        (1.0 - self.safety.speed_margin) * self.robots.speed
+    }
+
+    /// Radius within which exact goal steering is tried.
+    pub fn connect_radius(&self) -> f64 {
+        self.planner
+            .connect_radius
+            .unwrap_or(4.0 * self.goal.tolerance)
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ShapeRecord {
+    model: String,
+    area: Option<f64>,
+    #[serde(default)]
+    bounds: std::collections::BTreeMap<String, [f64; 2]>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StartRecord {
+    q: Vec<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GoalRecord {
+    center: [f64; 2],
+    tolerance: f64,
+    q: Option<Vec<f64>>,
+    q_tolerance: Option<Vec<f64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DynamicsRecord {
+    u_max: Vec<f64>,
+    v_max: Vec<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScenarioRecord {
+    #[serde(default)]
+    name: String,
+    #[serde(default)]
+    description: String,
+    arena: Arena,
+    #[serde(default, rename = "obstacle")]
+    obstacles: Vec<ObstacleShape>,
+    shape: ShapeRecord,
+    start: StartRecord,
+    goal: GoalRecord,
+    dynamics: DynamicsRecord,
+    robots: Robots,
+    #[serde(default)]
+    safety: Safety,
+    #[serde(default)]
+    planner: PlannerSettings,
+}
+
+/// Why a scenario file cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("{}: {error}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        error: std::io::Error,
+    },
+    /// TOML syntax or a field of the wrong type (the message has line, column and what was expected).
+    #[error("{}: {message}", path.display())]
+    Syntax {
+        /// The file.
+        path: PathBuf,
+        /// toml's message.
+        message: String,
+    },
+    /// A value that parses but makes no sense.
+    #[error("{}: {message}", path.display())]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// FNV-1a, 64 bit: a stable fingerprint of the scenario bytes recorded in plans.
+pub fn fnv1a(bytes: &[u8]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+impl Scenario {
+    /// Reads and checks a scenario file.
+    pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|error| ScenarioError::Io {
+            path: path.into(),
+            error,
+        })?;
+        Scenario::parse(&text, path)
+    }
+
+    /// Parses scenario text; `path` names it in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Scenario, ScenarioError> {
+        let record: ScenarioRecord = toml::from_str(text).map_err(|e| ScenarioError::Syntax {
+            path: path.into(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        let invalid = |message: String| ScenarioError::Invalid {
+            path: path.into(),
+            message,
+        };
+        let model = parse_model(&record.shape).map_err(invalid)?;
+        model
+            .check_model()
+            .map_err(|e| invalid(format!("[shape]: {e}")))?;
+        let names = model.parameter_names();
+        let vector = |field: &str, values: &[f64]| -> Result<Config, ScenarioError> {
+            let q = model
+                .pad(values)
+                .map_err(|e| invalid(format!("{field}: {e} ({})", names.join(", "))))?;
+            if q.iter().any(|x| !x.is_finite()) {
+                return Err(invalid(format!(
+                    "{field}: every entry must be a finite number"
+                )));
+            }
+            Ok(q)
+        };
+
+        let arena = record.arena;
+        if !(arena.max[0] > arena.min[0] && arena.max[1] > arena.min[1])
+            || arena.min.iter().chain(&arena.max).any(|x| !x.is_finite())
+        {
+            return Err(invalid(
+                "[arena]: `max` must be finite and above `min` in both x and y".into(),
+            ));
+        }
+
+        // Parameter bounds: centre bounds default to the arena, the rest must be given unless
+        // the model has a natural range (crooked egg q0 ∈ [−4, 4]).
+        let (ci, cj) = model.centre_indices();
+        let mut lower = [0.0; MAX_DOF];
+        let mut upper = [0.0; MAX_DOF];
+        for (j, name) in names.iter().enumerate() {
+            let default = if j == ci {
+                Some([arena.min[0], arena.max[0]])
+            } else if j == cj {
+                Some([arena.min[1], arena.max[1]])
+            } else if matches!(model, ShapeModel::CrookedEgg { .. }) && j == 0 {
+                Some([-4.0, 4.0])
+            } else {
+                None
+            };
+            let [lo, hi] = record
+                .shape
+                .bounds
+                .get(*name)
+                .copied()
+                .or(default)
+                .ok_or_else(|| {
+                    invalid(format!(
+                        "[shape.bounds]: missing `{name} = [lower, upper]` (parameters: {})",
+                        names.join(", ")
+                    ))
+                })?;
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(invalid(format!(
+                    "[shape.bounds]: `{name}` = [{lo}, {hi}] must be finite with lower ≤ upper"
+                )));
+            }
+            (lower[j], upper[j]) = (lo, hi);
+        }
+        if let Some(extra) = record
+            .shape
+            .bounds
+            .keys()
+            .find(|k| !names.contains(&k.as_str()))
+        {
+            return Err(invalid(format!(
+                "[shape.bounds]: unknown parameter `{extra}` (parameters: {})",
+                names.join(", ")
+            )));
+        }
+        for q in [&lower, &upper] {
+            model
+                .check(q)
+                .map_err(|e| invalid(format!("[shape.bounds]: {e}")))?;
+        }
+
+        let start = vector("[start] q", &record.start.q)?;
+        check_in_bounds(&model, &start, &lower, &upper)
+            .map_err(|m| invalid(format!("[start] q: {m}")))?;
+
+        let g = record.goal;
+        if !(g.tolerance.is_finite() && g.tolerance > 0.0) {
+            return Err(invalid(
+                "[goal] tolerance must be a positive number of metres".into(),
+            ));
+        }
+        let goal_q = match (g.q, g.q_tolerance) {
+            (Some(q), Some(tol)) => {
+                let (q, tol) = (vector("[goal] q", &q)?, vector("[goal] q_tolerance", &tol)?);
+                check_in_bounds(&model, &q, &lower, &upper)
+                    .map_err(|m| invalid(format!("[goal] q: {m}")))?;
+                if tol[..model.dof()].iter().any(|&t| t < 0.0) {
+                    return Err(invalid("[goal] q_tolerance entries must be ≥ 0".into()));
+                }
+                Some((q, tol))
+            }
+            (None, None) => None,
+            _ => {
+                return Err(invalid(
+                    "[goal]: `q` and `q_tolerance` must be given together".into(),
+                ));
+            }
+        };
+
+        let u_max = vector("[dynamics] u_max", &record.dynamics.u_max)?;
+        let v_max = vector("[dynamics] v_max", &record.dynamics.v_max)?;
+        if u_max[..model.dof()]
+            .iter()
+            .chain(&v_max[..model.dof()])
+            .any(|&x| x < 0.0)
+        {
+            return Err(invalid("[dynamics]: u_max and v_max must be ≥ 0".into()));
+        }
+
+        let r = record.robots;
+        if r.count == 0
+            || !positive(r.speed)
+            || !non_negative(r.radius)
+            || !positive(r.k)
+            || !positive(r.d)
+        {
+            return Err(invalid(
+                "[robots]: need count ≥ 1, speed > 0, radius ≥ 0, k > 0, d > 0".into(),
+            ));
+        }
+        let s = record.safety;
+        if !non_negative(s.tracking_allowance) || !(0.0..1.0).contains(&s.speed_margin) {
+            return Err(invalid(
+                "[safety]: tracking_allowance must be ≥ 0 and speed_margin in [0, 1)".into(),
+            ));
+        }
+        let p = record.planner;
+        if !positive(p.step)
+            || !(0.0..=1.0).contains(&p.alpha)
+            || p.k == 0
+            || p.polygon_points < 16
+            || !positive(p.max_time)
+        {
+            return Err(invalid("[planner]: need step > 0, alpha in [0, 1], k ≥ 1, polygon_points ≥ 16, max_time > 0".into()));
+        }
+        if p.grid_cell.is_some_and(|c| !positive(c))
+            || p.connect_radius.is_some_and(|c| !positive(c))
+        {
+            return Err(invalid(
+                "[planner]: grid_cell and connect_radius must be positive".into(),
+            ));
+        }
+
+        let mut obstacles = Vec::new();
+        for (i, o) in record.obstacles.into_iter().enumerate() {
+            let name = o
+                .given_name()
+                .map(str::to_string)
+                .unwrap_or_else(|| format!("obstacle {}", i + 1));
+            check_obstacle(&o).map_err(|m| invalid(format!("{name}: {m}")))?;
+            obstacles.push((name, o));
+        }
+
+        let name = if record.name.is_empty() {
+            path.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        } else {
+            record.name
+        };
+        let _ = record.description;
+        Ok(Scenario {
+            name,
+            path: path.into(),
+            hash: fnv1a(text.as_bytes()),
+            arena,
+            obstacles,
+            shape: ShapeSpec {
+                model,
+                lower,
+                upper,
+            },
+            start,
+            goal: Goal {
+                center: g.center,
+                tolerance: g.tolerance,
+                q: goal_q,
+            },
+            u_max,
+            v_max,
+            robots: r,
+            safety: s,
+            planner: p,
+        })
+    }
+}
+
+/// A positive finite number (false for NaN).
+fn positive(x: f64) -> bool {
+    x > 0.0 && x.is_finite()
+}
+
+/// A non-negative finite number (false for NaN).
+fn non_negative(x: f64) -> bool {
+    x >= 0.0 && x.is_finite()
+}
+
+fn parse_model(record: &ShapeRecord) -> Result<ShapeModel, String> {
+    let area = || {
+        record
+            .area
+            .ok_or_else(|| format!("[shape]: model `{}` needs `area` (m²)", record.model))
+    };
+    Ok(match record.model.as_str() {
+        "ellipse" => ShapeModel::Ellipse,
+        "constant-area-ellipse" => ShapeModel::ConstantAreaEllipse { area: area()? },
+        "rotated-ellipse" => ShapeModel::RotatedEllipse { area: area()? },
+        "crooked-egg" => ShapeModel::CrookedEgg { area: area()? },
+        other => {
+            return Err(format!(
+                "[shape]: unknown model `{other}`, expected one of ellipse, constant-area-ellipse, rotated-ellipse, crooked-egg"
+            ));
+        }
+    })
+}
+
+fn check_in_bounds(
+    model: &ShapeModel,
+    q: &Config,
+    lower: &Config,
+    upper: &Config,
+) -> Result<(), String> {
+    model.check(q).map_err(|e: ShapeError| e.to_string())?;
+    for (j, name) in model.parameter_names().iter().enumerate() {
+        if q[j] < lower[j] || q[j] > upper[j] {
+            return Err(format!(
+                "{name} = {} is outside its bounds [{}, {}]",
+                q[j], lower[j], upper[j]
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn check_obstacle(o: &ObstacleShape) -> Result<(), String> {
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    match o {
+        ObstacleShape::Rectangle {
+            center,
+            size,
+            angle_deg,
+            ..
+        } => {
+            if !(finite(center)
+                && angle_deg.is_finite()
+                && size[0] > 0.0
+                && size[1] > 0.0
+                && finite(size))
+            {
+                return Err(
+                    "a rectangle needs a finite centre and angle and a positive size".into(),
+                );
+            }
+        }
+        ObstacleShape::Circle { center, radius, .. } => {
+            if !(finite(center) && *radius > 0.0 && radius.is_finite()) {
+                return Err("a circle needs a finite centre and a positive radius".into());
+            }
+        }
+        ObstacleShape::Polygon { points, .. } => {
+            if points.len() < 3 || !points.iter().all(|p| finite(p)) {
+                return Err("a polygon needs at least 3 finite points".into());
+            }
+            if crate::map::polygon_self_intersects(points) {
+                return Err("the polygon's edges cross: it must be simple".into());
+            }
+        }
+    }
+    Ok(())
+}

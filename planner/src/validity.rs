@@ -1,0 +1,192 @@
+//! Validity of configurations and of whole tree edges (the paper checks only end states and
+//! misses obstacles inside the region: errata E7).
+//!
+//! A configuration is free when (a) its region contains no obstacle and (b) its boundary keeps at
+//! least `margin` from every obstacle and wall. (b) is measured on an n-point polygon; the true
+//! curve lies within the chord error δ = max|Φ_ss| / (8 n²) of it, so the clearance used is the
+//! polygon's minus δ.
+//!
+//! An edge (one segment of constant acceleration) is valid when its configurations stay inside
+//! the parameter bounds, its rates inside v_max, the boundary speed below (1 − ε) v and every
+//! intermediate configuration is free. The last part is conservative advancement: with V an
+//! upper bound on the speed of every boundary point over the edge, if the clearance at t_k is
+//! c_k ≥ margin + η then no boundary point can come closer than margin to any obstacle before
+//! t_k + (c_k − margin)/V, so the next check is taken there. Because the boundary never touches
+//! an obstacle in between, no obstacle point can cross into the region, and "no obstacle inside"
+//! checked at t_k holds throughout. Clearances below margin + η end the edge as invalid, which
+//! only rejects motions that graze the margin.
+
+use crate::boundary::Segment;
+use crate::map::{Blocker, Map};
+use crate::scenario::Scenario;
+use crate::shapes::{Config, MAX_DOF, ShapeModel};
+use nalgebra::Vector2;
+
+/// Smallest excess clearance over the margin that lets conservative advancement move on (m).
+const ETA: f64 = 1e-3;
+
+/// Why a configuration is not free.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Collision {
+    /// The boundary comes closer than the margin to something.
+    TooClose {
+        /// What.
+        blocker: Blocker,
+        /// Clearance found (m), chord error taken off.
+        clearance: f64,
+    },
+    /// An obstacle lies inside the region.
+    Encloses(usize),
+}
+
+/// Counters of the work done, for planner statistics.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CheckStats {
+    /// Configuration clearance evaluations.
+    pub configurations: u64,
+    /// Edges checked.
+    pub edges: u64,
+    /// Edges found valid.
+    pub valid_edges: u64,
+}
+
+/// The planner's validity checker for one scenario.
+pub struct Checker {
+    map: Map,
+    model: ShapeModel,
+    lower: Config,
+    upper: Config,
+    u_max: Config,
+    v_max: Config,
+    margin: f64,
+    speed_limit: f64,
+    n: usize,
+    polygon: Vec<Vector2<f64>>,
+    /// Work counters.
+    pub stats: CheckStats,
+}
+
+/// Per-coordinate extremes of a quadratic segment.
+pub fn segment_box(seg: &Segment, dof: usize) -> (Config, Config) {
+    let (mut lo, mut hi) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
+    let (end, _) = seg.end_state();
+    for j in 0..dof {
+        let (mut a, mut b) = (seg.q[j].min(end[j]), seg.q[j].max(end[j]));
+        if seg.u[j] != 0.0 {
+            let tv = -seg.qd[j] / seg.u[j];
+            if tv > 0.0 && tv < seg.duration {
+                let x = seg.q[j] + tv * (seg.qd[j] + 0.5 * tv * seg.u[j]);
+                a = a.min(x);
+                b = b.max(x);
+            }
+        }
+        (lo[j], hi[j]) = (a, b);
+    }
+    (lo, hi)
+}
+
+impl Checker {
+    /// A checker for the scenario's room, shape and limits.
+    pub fn new(scenario: &Scenario) -> Checker {
+        Checker {
+            map: Map::new(scenario),
+            model: scenario.shape.model,
+            lower: scenario.shape.lower,
+            upper: scenario.shape.upper,
+            u_max: scenario.u_max,
+            v_max: scenario.v_max,
+            margin: scenario.margin(),
+            speed_limit: scenario.speed_limit(),
+            n: scenario.planner.polygon_points,
+            polygon: Vec::with_capacity(scenario.planner.polygon_points),
+            stats: CheckStats::default(),
+        }
+    }
+
+    /// The room.
+    pub fn map(&self) -> &Map {
+        &self.map
+    }
+
+    /// Clearance of configuration q (chord error `chord` taken off) and whether it encloses an
+    /// obstacle.
+    fn clearance(&mut self, q: &Config, chord: f64) -> (f64, Blocker, Option<usize>) {
+        self.stats.configurations += 1;
+        self.polygon.clear();
+        let n = self.n;
+        self.polygon
+            .extend((0..n).map(|i| self.model.point(i as f64 / n as f64, q)));
+        let c = self.map.clearance(&self.polygon);
+        (c.distance - chord, c.nearest, c.contains)
+    }
+
+    fn chord_error(&self, lo: &Config, hi: &Config) -> f64 {
+        self.model.curvature_bound(lo, hi) / (8.0 * (self.n * self.n) as f64)
+    }
+
+    /// Is q free (margin kept, nothing enclosed)? Also checks the parameter bounds' domain.
+    pub fn check_config(&mut self, q: &Config) -> Result<f64, Collision> {
+        let chord = self.chord_error(q, q);
+        let (c, blocker, contains) = self.clearance(q, chord);
+        if let Some(i) = contains {
+            return Err(Collision::Encloses(i));
+        }
+        if c < self.margin {
+            return Err(Collision::TooClose {
+                blocker,
+                clearance: c,
+            });
+        }
+        Ok(c)
+    }
+
+    /// Whether q lies inside the scenario's parameter bounds.
+    pub fn in_bounds(&self, q: &Config) -> bool {
+        (0..self.model.dof()).all(|j| q[j] >= self.lower[j] && q[j] <= self.upper[j])
+    }
+
+    /// Validity of a whole edge (see the module comment for why this is sound).
+    pub fn check_segment(&mut self, seg: &Segment) -> bool {
+        self.stats.edges += 1;
+        let dof = self.model.dof();
+        let (lo, hi) = segment_box(seg, dof);
+        if !self.in_bounds(&lo) || !self.in_bounds(&hi) {
+            return false;
+        }
+        let (_, qd_end) = seg.end_state();
+        let mut rate = [0.0; MAX_DOF];
+        for j in 0..dof {
+            rate[j] = seg.qd[j].abs().max(qd_end[j].abs());
+            let slack = 1e-9 * (1.0 + self.v_max[j]);
+            if rate[j] > self.v_max[j] + slack
+                || seg.u[j].abs() > self.u_max[j] * (1.0 + 1e-9) + 1e-12
+            {
+                return false;
+            }
+        }
+        let speed = self.model.speed_bound(&lo, &hi, &rate);
+        if speed > self.speed_limit {
+            return false;
+        }
+        let chord = self.chord_error(&lo, &hi);
+        let mut t = 0.0;
+        loop {
+            let (q, _) = seg.state_after(t);
+            let (c, _, contains) = self.clearance(&q, chord);
+            if contains.is_some() || c < self.margin + ETA {
+                return false;
+            }
+            if t >= seg.duration || speed == 0.0 {
+                break;
+            }
+            t = (t + (c - self.margin) / speed).min(seg.duration);
+        }
+        self.stats.valid_edges += 1;
+        true
+    }
+
+    /// Validity of a chain of segments.
+    pub fn check_path(&mut self, segments: &[Segment]) -> bool {
+        segments.iter().all(|s| self.check_segment(s))
+    }
+}

@@ -1,0 +1,364 @@
+//! `planner verify`: re-checks a plan against its scenario with separate, simpler code than the
+//! planner's checker — brute-force geometry on a finer polygon, γ_t by finite differences of
+//! points, dense time sampling — so a bug in one is unlikely to hide in the other.
+//!
+//! The time step is derived from the plan itself: with V the largest boundary speed found on a
+//! first pass (plus 25 %), samples are Δt = margin / (4V) apart, so no boundary point moves more
+//! than a quarter of the margin between two samples.
+
+use crate::boundary::Segment;
+use crate::map::{Outline, winding_number};
+use crate::scenario::{ObstacleShape, Scenario};
+use crate::shapes::{Config, MAX_DOF, polygon_area};
+use nalgebra::Vector2;
+
+/// Points of the verification polygon.
+const FINE: usize = 512;
+
+/// What verification found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VerifyReport {
+    /// Smallest boundary clearance from obstacles and walls over all samples (m).
+    pub min_clearance: f64,
+    /// When (s) and where (boundary point) it happens.
+    pub min_clearance_at: (f64, Vector2<f64>),
+    /// What it is measured against.
+    pub min_clearance_against: String,
+    /// Largest boundary speed |γ_t| sampled (m/s).
+    pub max_boundary_speed: f64,
+    /// When it happens (s).
+    pub max_boundary_speed_at: f64,
+    /// Largest relative deviation of the polygon's area from the model's constant area.
+    pub area_error: f64,
+    /// Time samples checked.
+    pub samples: usize,
+    /// Their spacing (s).
+    pub dt: f64,
+    /// Every failed check, as a sentence.
+    pub failures: Vec<String>,
+}
+
+impl VerifyReport {
+    /// True when every check passed.
+    pub fn passed(&self) -> bool {
+        self.failures.is_empty()
+    }
+}
+
+fn point_segment(p: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>) -> f64 {
+    let ab = b - a;
+    let t = if ab.norm_squared() > 0.0 {
+        ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (a + ab * t - p).norm()
+}
+
+fn segments_intersect(a: Vector2<f64>, b: Vector2<f64>, c: Vector2<f64>, d: Vector2<f64>) -> bool {
+    let o = |p: Vector2<f64>, q: Vector2<f64>, r: Vector2<f64>| (q - p).perp(&(r - p));
+    o(a, b, c) * o(a, b, d) <= 0.0 && o(c, d, a) * o(c, d, b) <= 0.0
+}
+
+fn segment_segment(a: Vector2<f64>, b: Vector2<f64>, c: Vector2<f64>, d: Vector2<f64>) -> f64 {
+    if segments_intersect(a, b, c, d) {
+        return 0.0;
+    }
+    point_segment(a, c, d)
+        .min(point_segment(b, c, d))
+        .min(point_segment(c, a, b))
+        .min(point_segment(d, a, b))
+}
+
+/// Clearance of the region `poly` from one obstacle outline; `Err(())` if it encloses it.
+fn obstacle_clearance(poly: &[Vector2<f64>], outline: &Outline) -> Result<(f64, Vector2<f64>), ()> {
+    let n = poly.len();
+    let mut best = (f64::INFINITY, poly[0]);
+    match outline {
+        Outline::Circle(c, r) => {
+            if winding_number(poly, *c) != 0 {
+                return Err(());
+            }
+            for i in 0..n {
+                let d = point_segment(*c, poly[i], poly[(i + 1) % n]) - r;
+                if d < best.0 {
+                    best = (d.max(0.0), poly[i]);
+                }
+            }
+        }
+        Outline::Polygon(obs) => {
+            if obs.iter().any(|&p| winding_number(poly, p) != 0) {
+                return Err(());
+            }
+            if poly.iter().any(|&p| winding_number(obs, p) != 0) {
+                return Ok((0.0, poly[0]));
+            }
+            let m = obs.len();
+            for i in 0..n {
+                for k in 0..m {
+                    let d = segment_segment(poly[i], poly[(i + 1) % n], obs[k], obs[(k + 1) % m]);
+                    if d < best.0 {
+                        best = (d, poly[i]);
+                    }
+                }
+            }
+        }
+    }
+    Ok(best)
+}
+
+fn outlines(scenario: &Scenario) -> Vec<(String, Outline)> {
+    // Built here from the scenario directly, not from the planner's map.
+    scenario
+        .obstacles
+        .iter()
+        .map(|(name, o)| {
+            let outline = match o {
+                ObstacleShape::Circle { center, radius, .. } => {
+                    Outline::Circle(Vector2::new(center[0], center[1]), *radius)
+                }
+                ObstacleShape::Rectangle {
+                    center,
+                    size,
+                    angle_deg,
+                    ..
+                } => {
+                    let (s, c) = angle_deg.to_radians().sin_cos();
+                    let pts = [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)]
+                        .iter()
+                        .map(|&(u, v)| {
+                            let (x, y) = (u * size[0], v * size[1]);
+                            Vector2::new(center[0] + c * x - s * y, center[1] + s * x + c * y)
+                        })
+                        .collect();
+                    Outline::Polygon(pts)
+                }
+                ObstacleShape::Polygon { points, .. } => {
+                    Outline::Polygon(points.iter().map(|&[x, y]| Vector2::new(x, y)).collect())
+                }
+            };
+            (name.clone(), outline)
+        })
+        .collect()
+}
+
+/// q and q̇ of a raw segment chain at time t (own evaluation, not `Boundary`'s).
+fn state(segments: &[Segment], t: f64) -> (Config, Config) {
+    let seg = segments
+        .iter()
+        .rev()
+        .find(|s| s.t0 <= t)
+        .unwrap_or(&segments[0]);
+    let dt = (t - seg.t0).clamp(0.0, seg.duration);
+    let mut q = [0.0; MAX_DOF];
+    let mut qd = [0.0; MAX_DOF];
+    for j in 0..MAX_DOF {
+        q[j] = seg.q[j] + seg.qd[j] * dt + 0.5 * seg.u[j] * dt * dt;
+        qd[j] = seg.qd[j] + seg.u[j] * dt;
+    }
+    (q, qd)
+}
+
+/// Checks a plan's segments against the scenario.
+pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
+    let model = scenario.shape.model;
+    let dof = model.dof();
+    let names = model.parameter_names();
+    let mut failures = Vec::new();
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * (1.0 + a.abs().max(b.abs()));
+
+    // Continuity, start, limits.
+    for i in 1..segments.len() {
+        let (p, s) = (&segments[i - 1], &segments[i]);
+        let t = p.duration;
+        for j in 0..dof {
+            let (q_end, qd_end) = (
+                p.q[j] + p.qd[j] * t + 0.5 * p.u[j] * t * t,
+                p.qd[j] + p.u[j] * t,
+            );
+            if !close(q_end, s.q[j]) || !close(qd_end, s.qd[j]) || !close(p.t0 + t, s.t0) {
+                failures.push(format!(
+                    "not C¹ at knot {i} ({} at t = {:.3} s)",
+                    names[j], s.t0
+                ));
+                break;
+            }
+        }
+    }
+    let first = &segments[0];
+    if (0..dof).any(|j| !close(first.q[j], scenario.start[j]) || first.qd[j] != 0.0) {
+        failures
+            .push("the plan does not start at rest at the scenario's start configuration".into());
+    }
+    for (i, s) in segments.iter().enumerate() {
+        for j in 0..dof {
+            let qd_end = s.qd[j] + s.u[j] * s.duration;
+            if s.u[j].abs() > scenario.u_max[j] * (1.0 + 1e-9) + 1e-12 {
+                failures.push(format!(
+                    "segment {i}: |u_{}| = {} exceeds u_max = {}",
+                    names[j],
+                    s.u[j].abs(),
+                    scenario.u_max[j]
+                ));
+            }
+            if s.qd[j].abs().max(qd_end.abs()) > scenario.v_max[j] * (1.0 + 1e-9) + 1e-12 {
+                failures.push(format!(
+                    "segment {i}: |q̇_{}| exceeds v_max = {}",
+                    names[j], scenario.v_max[j]
+                ));
+            }
+        }
+    }
+
+    // Goal.
+    let t_end = segments.last().map(|s| s.t0 + s.duration).unwrap_or(0.0);
+    let (q_end, qd_end) = state(segments, t_end);
+    let goal = Vector2::new(scenario.goal.center[0], scenario.goal.center[1]);
+    let miss = (model.centroid(&q_end) - goal).norm();
+    if miss > scenario.goal.tolerance * (1.0 + 1e-9) {
+        failures.push(format!(
+            "the plan ends {miss:.3} m from the goal centre (tolerance {} m)",
+            scenario.goal.tolerance
+        ));
+    }
+    if let Some((qg, tol)) = &scenario.goal.q {
+        for j in 0..dof {
+            if (q_end[j] - qg[j]).abs() > tol[j] * (1.0 + 1e-9) + 1e-12 {
+                failures.push(format!(
+                    "final {} = {:.4} is outside goal {} ± {}",
+                    names[j], q_end[j], qg[j], tol[j]
+                ));
+            }
+        }
+    }
+    if qd_end[..dof].iter().any(|v| v.abs() > 1e-9) {
+        failures.push("the plan does not end at rest".into());
+    }
+
+    // Boundary speed by central differences of points, γ_t ≈ (Φ(s, τ(t+h)) − Φ(s, τ(t−h)))/2h,
+    // clamped inside each segment so the difference never straddles a knot.
+    let speed_at = |seg: &Segment, t: f64, s: f64| {
+        let h = (1e-6f64).min(seg.duration / 4.0);
+        let (ta, tb) = ((t - h).max(seg.t0), (t + h).min(seg.t0 + seg.duration));
+        let (qa, _) = seg.state_after(ta - seg.t0);
+        let (qb, _) = seg.state_after(tb - seg.t0);
+        ((model.point(s, &qb) - model.point(s, &qa)) / (tb - ta)).norm()
+    };
+    let mut v_est: f64 = 0.0;
+    for seg in segments {
+        for i in 0..=4 {
+            let t = seg.t0 + seg.duration * i as f64 / 4.0;
+            for k in 0..64 {
+                v_est = v_est.max(speed_at(seg, t, k as f64 / 64.0));
+            }
+        }
+    }
+    let margin = scenario.margin();
+    let dt = if v_est > 0.0 {
+        margin / (4.0 * 1.25 * v_est)
+    } else {
+        f64::INFINITY
+    };
+
+    let obstacles = outlines(scenario);
+    let arena = scenario.arena;
+    let chord = model.curvature_bound(&scenario.shape.lower, &scenario.shape.upper)
+        / (8.0 * (FINE * FINE) as f64);
+    let mut report = VerifyReport {
+        min_clearance: f64::INFINITY,
+        min_clearance_at: (0.0, Vector2::zeros()),
+        min_clearance_against: String::new(),
+        max_boundary_speed: 0.0,
+        max_boundary_speed_at: 0.0,
+        area_error: 0.0,
+        samples: 0,
+        dt,
+        failures: Vec::new(),
+    };
+    let mut enclosure_reported = false;
+    for seg in segments {
+        let n = ((seg.duration / dt).ceil() as usize).max(1);
+        for i in 0..=n {
+            let t = seg.t0 + seg.duration * i as f64 / n as f64;
+            let (q, _) = seg.state_after(t - seg.t0);
+            report.samples += 1;
+            if (0..dof).any(|j| {
+                q[j] < scenario.shape.lower[j] - 1e-9 || q[j] > scenario.shape.upper[j] + 1e-9
+            }) {
+                failures.push(format!(
+                    "at t = {t:.3} s the configuration leaves the scenario's parameter bounds"
+                ));
+            }
+            let poly: Vec<Vector2<f64>> = (0..FINE)
+                .map(|k| model.point(k as f64 / FINE as f64, &q))
+                .collect();
+            if let Some(area) = model.area_constant() {
+                report.area_error = report
+                    .area_error
+                    .max((polygon_area(&poly) - area).abs() / area);
+            }
+            for &p in &poly {
+                let wall = (p.x - arena.min[0])
+                    .min(arena.max[0] - p.x)
+                    .min(p.y - arena.min[1])
+                    .min(arena.max[1] - p.y);
+                if wall < report.min_clearance {
+                    (
+                        report.min_clearance,
+                        report.min_clearance_at,
+                        report.min_clearance_against,
+                    ) = (wall, (t, p), "the arena wall".into());
+                }
+            }
+            for (name, outline) in &obstacles {
+                match obstacle_clearance(&poly, outline) {
+                    Ok((d, p)) if d < report.min_clearance => {
+                        (
+                            report.min_clearance,
+                            report.min_clearance_at,
+                            report.min_clearance_against,
+                        ) = (d, (t, p), format!("obstacle '{name}'"));
+                    }
+                    Ok(_) => {}
+                    Err(()) if !enclosure_reported => {
+                        enclosure_reported = true;
+                        failures.push(format!(
+                            "at t = {t:.3} s obstacle '{name}' lies inside the region"
+                        ));
+                    }
+                    Err(()) => {}
+                }
+            }
+            for k in 0..64 {
+                let v = speed_at(seg, t, k as f64 / 64.0);
+                if v > report.max_boundary_speed {
+                    (report.max_boundary_speed, report.max_boundary_speed_at) = (v, t);
+                }
+            }
+        }
+    }
+    if report.min_clearance < margin - chord - 1e-9 {
+        let (t, p) = report.min_clearance_at;
+        failures.push(format!(
+            "clearance {:.4} m from {} at t = {t:.3} s near ({:.3}, {:.3}) is below the margin {margin:.4} m",
+            report.min_clearance, report.min_clearance_against, p.x, p.y
+        ));
+    }
+    if report.max_boundary_speed > scenario.speed_limit() * (1.0 + 1e-6) {
+        failures.push(format!(
+            "boundary speed {:.4} m/s at t = {:.3} s exceeds (1 − ε)·v = {:.4} m/s",
+            report.max_boundary_speed,
+            report.max_boundary_speed_at,
+            scenario.speed_limit()
+        ));
+    }
+    if report.area_error > 1e-3 {
+        failures.push(format!(
+            "area deviates by {:.2e} (relative) from the model's constant",
+            report.area_error
+        ));
+    }
+    failures.dedup();
+    report.failures = failures;
+    report
+}
