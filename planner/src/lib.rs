@@ -8,6 +8,7 @@
 pub mod arclength;
 pub mod boundary;
 pub mod field;
+pub mod heuristic;
 pub mod map;
 pub mod plan_file;
 pub mod planning;

@@ -245,40 +245,41 @@ impl Map {
     }
 
     /// Clearance of the closed boundary polygon `polygon` (counter-clockwise, as many points as
-    /// the scenario's `polygon_points`).
-    pub fn clearance(&mut self, polygon: &[Vector2<f64>]) -> Clearance {
-        let mut best = Clearance {
-            distance: f64::INFINITY,
-            nearest: Blocker::Wall,
-            contains: None,
-        };
+    /// the scenario's `polygon_points`); `convex` when the region is convex (ellipses).
+    pub fn clearance(&mut self, polygon: &[Vector2<f64>], convex: bool) -> Clearance {
+        let mut best = Clearance { distance: f64::INFINITY, nearest: Blocker::Wall, contains: None };
         for &p in polygon {
             best.distance = best.distance.min(self.wall_distance(p).max(0.0));
         }
-        if let Some(compound) = &self.compound {
-            let verts: Vec<Vector> = polygon.iter().map(|&p| v(p)).collect();
-            self.polyline.set_vertices(&verts);
-            if let Ok(d) =
-                query::distance(&Pose::IDENTITY, &self.polyline, &Pose::IDENTITY, compound)
+        let Some(compound) = &self.compound else { return best };
+        let verts: Vec<Vector> = polygon.iter().map(|&p| v(p)).collect();
+        // A convex region is queried as a solid: one GJK per nearby obstacle part, and an
+        // obstacle inside the region has distance 0 like one that overlaps it.
+        if convex && let Some(solid) = ConvexPolygon::from_convex_polyline(verts.clone()) {
+            if let Ok(d) = query::distance(&Pose::IDENTITY, &solid, &Pose::IDENTITY, compound)
                 && d.distance < best.distance
             {
                 best.distance = d.distance;
                 best.nearest = Blocker::Obstacle(self.part_owner[d.subshape2 as usize]);
+                if d.distance == 0.0 {
+                    best.contains = self.interior_points.iter().position(|&p| winding_number(polygon, p) != 0);
+                }
             }
+            return best;
+        }
+        self.polyline.set_vertices(&verts);
+        if let Ok(d) = query::distance(&Pose::IDENTITY, &self.polyline, &Pose::IDENTITY, compound)
+            && d.distance < best.distance
+        {
+            best.distance = d.distance;
+            best.nearest = Blocker::Obstacle(self.part_owner[d.subshape2 as usize]);
         }
         let (lo, hi) = polygon.iter().fold(
-            (
-                Vector2::repeat(f64::INFINITY),
-                Vector2::repeat(f64::NEG_INFINITY),
-            ),
+            (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY)),
             |(lo, hi), p| (lo.inf(p), hi.sup(p)),
         );
         best.contains = self.interior_points.iter().position(|&p| {
-            p.x >= lo.x
-                && p.x <= hi.x
-                && p.y >= lo.y
-                && p.y <= hi.y
-                && winding_number(polygon, p) != 0
+            p.x >= lo.x && p.x <= hi.x && p.y >= lo.y && p.y <= hi.y && winding_number(polygon, p) != 0
         });
         best
     }

@@ -2,7 +2,8 @@
 //! field, Algorithm 1, shortcut smoothing, and independent verification.
 
 use crate::boundary::Boundary;
-use crate::field::{DistanceField, FieldMethod};
+use crate::field::FieldMethod;
+use crate::heuristic::Heuristic;
 use crate::plan_file::{Plan, PlanMetadata, PlanStats};
 use crate::rrt::{self, SearchSettings, Termination, Vertex};
 use crate::scenario::Scenario;
@@ -125,12 +126,10 @@ pub fn plan(
         .grid_cell
         .unwrap_or((arena.max[0] - arena.min[0]).max(arena.max[1] - arena.min[1]) / 200.0);
     let t_field = Instant::now();
-    let field = DistanceField::new(checker.map(), goal, need, cell, options.field);
+    let (lo, hi) = (&scenario.shape.lower, &scenario.shape.upper);
+    let heuristic = Heuristic::new(checker.map(), goal, model, lo, hi, margin, cell, options.field);
     let field_time = t_field.elapsed().as_secs_f64();
-    if field
-        .distance(model.centroid(&scenario.start))
-        .is_infinite()
-    {
+    if heuristic.thinnest().distance(model.centroid(&scenario.start)).is_infinite() {
         return Err(PlanError::Unreachable(need));
     }
 
@@ -141,9 +140,10 @@ pub fn plan(
         k: p.k,
         max_iterations: p.max_iterations,
         max_time: p.max_time,
+        controls: p.controls,
     };
     let t_search = Instant::now();
-    let result = rrt::search(scenario, &mut checker, &field, &settings, progress);
+    let result = rrt::search(scenario, &mut checker, &heuristic, &settings, progress);
     let search_time = t_search.elapsed().as_secs_f64();
     let t_smooth = Instant::now();
     let raw = result.segments;

@@ -9,7 +9,7 @@
 //! (`steer`); the first steering that is valid ends the search.
 
 use crate::boundary::Segment;
-use crate::field::DistanceField;
+use crate::heuristic::Heuristic;
 use crate::scenario::Scenario;
 use crate::shapes::{Config, MAX_DOF, ShapeModel};
 use crate::steer::{self, State};
@@ -75,6 +75,8 @@ pub struct SearchSettings {
     pub max_iterations: usize,
     /// Time budget (s).
     pub max_time: f64,
+    /// Random controls sampled per expansion (1: the paper).
+    pub controls: usize,
 }
 
 /// A progress report, sent about twice a second while the search runs.
@@ -165,7 +167,7 @@ fn brake(state: &State, u_max: &Config, dof: usize) -> Option<Segment> {
 pub fn search(
     scenario: &Scenario,
     checker: &mut Checker,
-    field: &DistanceField,
+    heuristic: &Heuristic,
     settings: &SearchSettings,
     progress: &mut dyn FnMut(&Progress),
 ) -> SearchResult {
@@ -177,7 +179,7 @@ pub fn search(
         q: scenario.start,
         qd: [0.0; MAX_DOF],
     };
-    let h0 = field.distance(model.centroid(&start.q));
+    let h0 = heuristic.value(&start.q);
     let mut tree = vec![Vertex {
         state: start,
         parent: None,
@@ -202,6 +204,7 @@ pub fn search(
         None
     };
     let mut next_report = 0.5;
+    let mut candidates: Vec<(f64, Segment)> = Vec::with_capacity(settings.controls);
     let termination = loop {
         if finish.is_some() {
             break Termination::Solved;
@@ -238,32 +241,27 @@ pub fn search(
         };
         let parent = tree[from].state;
 
-        // A random constant control, drawn from the accelerations that keep |q̇| ≤ v_max.
-        let mut u = [0.0; MAX_DOF];
-        for j in 0..dof {
-            let (lo, hi) = (
-                (-scenario.u_max[j]).max((-scenario.v_max[j] - parent.qd[j]) / step),
-                scenario.u_max[j].min((scenario.v_max[j] - parent.qd[j]) / step),
-            );
-            u[j] = if hi > lo {
-                rng.random_range(lo..hi)
-            } else {
-                0.5 * (lo + hi)
-            };
+        // Random constant controls, drawn from the accelerations that keep |q̇| ≤ v_max. With
+        // more than one per expansion (OMPL's directed control sampling) the candidates are
+        // tried best heuristic first, and the first valid one is kept.
+        candidates.clear();
+        for _ in 0..settings.controls {
+            let mut u = [0.0; MAX_DOF];
+            for j in 0..dof {
+                let (lo, hi) = (
+                    (-scenario.u_max[j]).max((-scenario.v_max[j] - parent.qd[j]) / step),
+                    scenario.u_max[j].min((scenario.v_max[j] - parent.qd[j]) / step),
+                );
+                u[j] = if hi > lo { rng.random_range(lo..hi) } else { 0.5 * (lo + hi) };
+            }
+            let edge = Segment { t0: 0.0, duration: step, q: parent.q, qd: parent.qd, u };
+            let h = heuristic.value(&edge.end_state().0);
+            candidates.push((h, edge));
         }
-        let edge = Segment {
-            t0: 0.0,
-            duration: step,
-            q: parent.q,
-            qd: parent.qd,
-            u,
-        };
-        if !checker.check_segment(&edge) {
-            continue;
-        }
+        candidates.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let Some(&(h, edge)) = candidates.iter().find(|(_, e)| checker.check_segment(e)) else { continue };
         let (q, qd) = edge.end_state();
         let state = State { q, qd };
-        let h = field.distance(model.centroid(&q));
         let id = tree.len();
         tree.push(Vertex {
             state,

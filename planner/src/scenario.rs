@@ -155,6 +155,9 @@ pub struct PlannerSettings {
     pub alpha: f64,
     /// How many of the vertices nearest the goal (geodesically) to choose among.
     pub k: usize,
+    /// Random controls sampled per expansion; the best by heuristic that is valid is kept
+    /// (1 = the paper's single random control).
+    pub controls: usize,
     /// Try exact steering to the goal from vertices this close (m); default 4 × goal tolerance.
     pub connect_radius: Option<f64>,
     /// Shortcut attempts on the found path.
@@ -174,6 +177,7 @@ impl Default for PlannerSettings {
             step: 0.5,
             alpha: 0.1,
             k: 6,
+            controls: 1,
             connect_radius: None,
             shortcut_iterations: 150,
             polygon_points: 128,
@@ -482,7 +486,7 @@ impl Scenario {
             || p.polygon_points < 16
             || !positive(p.max_time)
         {
-            return Err(invalid("[planner]: need step > 0, alpha in [0, 1], k ≥ 1, polygon_points ≥ 16, max_time > 0".into()));
+            return Err(invalid("[planner]: need step > 0, alpha in [0, 1], k ≥ 1, controls ≥ 1, polygon_points ≥ 16, max_time > 0".into()));
         }
         if p.grid_cell.is_some_and(|c| !positive(c))
             || p.connect_radius.is_some_and(|c| !positive(c))

@@ -116,7 +116,8 @@ impl Checker {
         let n = self.n;
         self.polygon
             .extend((0..n).map(|i| self.model.point(i as f64 / n as f64, q)));
-        let c = self.map.clearance(&self.polygon);
+        let convex = !matches!(self.model, ShapeModel::CrookedEgg { .. });
+        let c = self.map.clearance(&self.polygon, convex);
         (c.distance - chord, c.nearest, c.contains)
     }
 

@@ -107,6 +107,10 @@ fn obstacle_clearance(poly: &[Vector2<f64>], outline: &Outline) -> Result<(f64, 
     Ok(best)
 }
 
+fn bounding_box(points: &[Vector2<f64>]) -> (Vector2<f64>, Vector2<f64>) {
+    points.iter().fold((Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY)), |(lo, hi), p| (lo.inf(p), hi.sup(p)))
+}
+
 fn outlines(scenario: &Scenario) -> Vec<(String, Outline)> {
     // Built here from the scenario directly, not from the planner's map.
     scenario
@@ -261,6 +265,13 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
     };
 
     let obstacles = outlines(scenario);
+    let boxes: Vec<(Vector2<f64>, Vector2<f64>)> = obstacles
+        .iter()
+        .map(|(_, o)| match o {
+            Outline::Circle(c, r) => (c - Vector2::repeat(*r), c + Vector2::repeat(*r)),
+            Outline::Polygon(p) => bounding_box(p),
+        })
+        .collect();
     let arena = scenario.arena;
     let chord = model.curvature_bound(&scenario.shape.lower, &scenario.shape.upper)
         / (8.0 * (FINE * FINE) as f64);
@@ -310,7 +321,15 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
                     ) = (wall, (t, p), "the arena wall".into());
                 }
             }
-            for (name, outline) in &obstacles {
+            let (lo, hi) = bounding_box(&poly);
+            for ((name, outline), (olo, ohi)) in obstacles.iter().zip(&boxes) {
+                // Box-to-box distance is a lower bound of the true one: an obstacle whose box is
+                // farther than the smallest clearance found so far cannot lower it (nor lie
+                // inside the region).
+                let gap = (olo - hi).sup(&(lo - ohi)).sup(&Vector2::zeros()).norm();
+                if gap >= report.min_clearance {
+                    continue;
+                }
                 match obstacle_clearance(&poly, outline) {
                     Ok((d, p)) if d < report.min_clearance => {
                         (

@@ -48,35 +48,56 @@ impl ShapeModel {
         }
     }
 
-    /// A lower bound on the radius of the disc around the centroid that every admissible region
-    /// (q in [lo, hi]) contains: the centroid must keep this far from obstacles.
-    pub fn min_inscribed_radius(&self, lo: &Config, hi: &Config) -> f64 {
+    /// Radius of the largest disc around the centroid inside the region of q: the semi-minor
+    /// axis for ellipses; for the crooked egg the centroid-to-boundary distance on a fine polygon
+    /// less its chord error (so never an overestimate). 0 if the centroid lies outside.
+    pub fn inscribed_radius(&self, q: &Config) -> f64 {
         match *self {
-            ShapeModel::Ellipse => lo[0].min(lo[1]),
-            ShapeModel::ConstantAreaEllipse { area } | ShapeModel::RotatedEllipse { area } => {
-                lo[0].min(area / (PI * hi[0]))
-            }
-            // No closed form: scan the form parameter and measure centroid-to-boundary distance
-            // on a fine polygon, minus its chord error.
+            ShapeModel::Ellipse => q[0].min(q[1]),
+            ShapeModel::ConstantAreaEllipse { area } | ShapeModel::RotatedEllipse { area } => q[0].min(area / (PI * q[0])),
             ShapeModel::CrookedEgg { .. } => {
                 let n = 512;
-                let chord = self.curvature_bound(lo, hi) / (8.0 * (n * n) as f64);
+                let chord = self.curvature_bound(q, q) / (8.0 * (n * n) as f64);
+                let c = self.centroid(q);
+                let poly = self.polygon(q, n);
+                if crate::map::winding_number(&poly, c) == 0 {
+                    return 0.0;
+                }
                 let mut best = f64::INFINITY;
-                for i in 0..=400 {
-                    let mut q = *lo;
-                    q[0] = lo[0] + (hi[0] - lo[0]) * i as f64 / 400.0;
-                    let c = self.centroid(&q);
-                    let poly = self.polygon(&q, n);
-                    for k in 0..n {
-                        let (a, b) = (poly[k], poly[(k + 1) % n]);
-                        let t = ((c - a).dot(&(b - a)) / (b - a).norm_squared().max(1e-300))
-                            .clamp(0.0, 1.0);
-                        best = best.min((a + (b - a) * t - c).norm());
-                    }
+                for k in 0..n {
+                    let (a, b) = (poly[k], poly[(k + 1) % n]);
+                    let t = ((c - a).dot(&(b - a)) / (b - a).norm_squared().max(1e-300)).clamp(0.0, 1.0);
+                    best = best.min((a + (b - a) * t - c).norm());
                 }
                 (best - chord).max(0.0)
             }
         }
+    }
+
+    /// Smallest and largest `inscribed_radius` over the box [lo, hi] (only the form parameters
+    /// matter: a and b, or q0). Closed form for ellipses, a 401-point scan for the egg.
+    pub fn inscribed_radius_range(&self, lo: &Config, hi: &Config) -> (f64, f64) {
+        match *self {
+            ShapeModel::Ellipse => (lo[0].min(lo[1]), hi[0].min(hi[1])),
+            ShapeModel::ConstantAreaEllipse { area } | ShapeModel::RotatedEllipse { area } => {
+                // min(a, A/(πa)) rises to √(A/π) at a = √(A/π) and falls after it.
+                let peak = (area / PI).sqrt().clamp(lo[0], hi[0]);
+                let r = |a: f64| a.min(area / (PI * a));
+                (r(lo[0]).min(r(hi[0])), r(peak))
+            }
+            ShapeModel::CrookedEgg { .. } => (0..=400).fold((f64::INFINITY, 0.0f64), |(mn, mx), i| {
+                let mut q = *lo;
+                q[0] = lo[0] + (hi[0] - lo[0]) * i as f64 / 400.0;
+                let r = self.inscribed_radius(&q);
+                (mn.min(r), mx.max(r))
+            }),
+        }
+    }
+
+    /// A lower bound on the radius of the disc around the centroid that every admissible region
+    /// (q in [lo, hi]) contains: the centroid must keep this far from obstacles.
+    pub fn min_inscribed_radius(&self, lo: &Config, hi: &Config) -> f64 {
+        self.inscribed_radius_range(lo, hi).0
     }
 }
 
