@@ -22,6 +22,9 @@ pub struct BenchArgs {
     /// Only the default configuration, no ablations.
     #[arg(long)]
     no_ablations: bool,
+    /// Time budget per run in seconds (default: the scenario's `planner.max_time`).
+    #[arg(long)]
+    max_time: Option<f64>,
 }
 
 struct Run {

@@ -32,12 +32,25 @@ const EGG_TABLE: usize = 801;
 impl Heuristic {
     /// Builds the fields for shapes with parameters in [lo, hi].
     #[allow(clippy::too_many_arguments)]
-    pub fn new(map: &Map, goal: Vector2<f64>, model: ShapeModel, lo: &Config, hi: &Config, margin: f64, cell: f64, method: FieldMethod) -> Self {
+    pub fn new(
+        map: &Map,
+        goal: Vector2<f64>,
+        model: ShapeModel,
+        lo: &Config,
+        hi: &Config,
+        margin: f64,
+        cell: f64,
+        method: FieldMethod,
+    ) -> Self {
         let (r_min, r_max) = model.inscribed_radius_range(lo, hi);
         let count = if r_max - r_min > 1e-3 { LEVELS } else { 1 };
         let levels = (0..count)
             .map(|k| {
-                let r = if count == 1 { r_min } else { r_min + (r_max - r_min) * k as f64 / (count - 1) as f64 };
+                let r = if count == 1 {
+                    r_min
+                } else {
+                    r_min + (r_max - r_min) * k as f64 / (count - 1) as f64
+                };
                 (r, DistanceField::new(map, goal, r + margin, cell, method))
             })
             .collect();
@@ -52,7 +65,12 @@ impl Heuristic {
         });
         let a = map.arena();
         let penalty = (a.max[0] - a.min[0]).hypot(a.max[1] - a.min[1]);
-        Heuristic { model, levels, penalty, egg_radius }
+        Heuristic {
+            model,
+            levels,
+            penalty,
+            egg_radius,
+        }
     }
 
     /// The field of the thinnest admissible shape: infinite here means no shape gets through.
@@ -63,7 +81,8 @@ impl Heuristic {
     fn radius(&self, q: &Config) -> f64 {
         match &self.egg_radius {
             Some(table) => {
-                let x = ((q[0] + 4.0) / 8.0 * (EGG_TABLE - 1) as f64).clamp(0.0, (EGG_TABLE - 1) as f64);
+                let x = ((q[0] + 4.0) / 8.0 * (EGG_TABLE - 1) as f64)
+                    .clamp(0.0, (EGG_TABLE - 1) as f64);
                 let i = (x as usize).min(EGG_TABLE - 2);
                 let f = x - i as f64;
                 table[i] * (1.0 - f) + table[i + 1] * f
@@ -76,8 +95,16 @@ impl Heuristic {
     pub fn value(&self, q: &Config) -> f64 {
         let c = self.model.centroid(q);
         let r = self.radius(q);
-        let level = self.levels.iter().rposition(|(radius, _)| *radius <= r + 1e-12).unwrap_or(0);
+        let level = self
+            .levels
+            .iter()
+            .rposition(|(radius, _)| *radius <= r + 1e-12)
+            .unwrap_or(0);
         let d = self.levels[level].1.distance(c);
-        if d.is_finite() { d } else { self.thinnest().distance(c) + self.penalty }
+        if d.is_finite() {
+            d
+        } else {
+            self.thinnest().distance(c) + self.penalty
+        }
     }
 }

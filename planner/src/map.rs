@@ -247,11 +247,17 @@ impl Map {
     /// Clearance of the closed boundary polygon `polygon` (counter-clockwise, as many points as
     /// the scenario's `polygon_points`); `convex` when the region is convex (ellipses).
     pub fn clearance(&mut self, polygon: &[Vector2<f64>], convex: bool) -> Clearance {
-        let mut best = Clearance { distance: f64::INFINITY, nearest: Blocker::Wall, contains: None };
+        let mut best = Clearance {
+            distance: f64::INFINITY,
+            nearest: Blocker::Wall,
+            contains: None,
+        };
         for &p in polygon {
             best.distance = best.distance.min(self.wall_distance(p).max(0.0));
         }
-        let Some(compound) = &self.compound else { return best };
+        let Some(compound) = &self.compound else {
+            return best;
+        };
         let verts: Vec<Vector> = polygon.iter().map(|&p| v(p)).collect();
         // A convex region is queried as a solid: one GJK per nearby obstacle part, and an
         // obstacle inside the region has distance 0 like one that overlaps it.
@@ -262,7 +268,10 @@ impl Map {
                 best.distance = d.distance;
                 best.nearest = Blocker::Obstacle(self.part_owner[d.subshape2 as usize]);
                 if d.distance == 0.0 {
-                    best.contains = self.interior_points.iter().position(|&p| winding_number(polygon, p) != 0);
+                    best.contains = self
+                        .interior_points
+                        .iter()
+                        .position(|&p| winding_number(polygon, p) != 0);
                 }
             }
             return best;
@@ -275,11 +284,18 @@ impl Map {
             best.nearest = Blocker::Obstacle(self.part_owner[d.subshape2 as usize]);
         }
         let (lo, hi) = polygon.iter().fold(
-            (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY)),
+            (
+                Vector2::repeat(f64::INFINITY),
+                Vector2::repeat(f64::NEG_INFINITY),
+            ),
             |(lo, hi), p| (lo.inf(p), hi.sup(p)),
         );
         best.contains = self.interior_points.iter().position(|&p| {
-            p.x >= lo.x && p.x <= hi.x && p.y >= lo.y && p.y <= hi.y && winding_number(polygon, p) != 0
+            p.x >= lo.x
+                && p.x <= hi.x
+                && p.y >= lo.y
+                && p.y <= hi.y
+                && winding_number(polygon, p) != 0
         });
         best
     }

@@ -24,6 +24,8 @@ pub struct PlanOptions {
     pub field: FieldMethod,
     /// Run shortcut smoothing.
     pub smooth: bool,
+    /// Time budget of the search (default: the scenario's).
+    pub max_time: Option<f64>,
 }
 
 impl Default for PlanOptions {
@@ -33,6 +35,7 @@ impl Default for PlanOptions {
             alpha: None,
             field: FieldMethod::FastMarching,
             smooth: true,
+            max_time: None,
         }
     }
 }
@@ -127,9 +130,22 @@ pub fn plan(
         .unwrap_or((arena.max[0] - arena.min[0]).max(arena.max[1] - arena.min[1]) / 200.0);
     let t_field = Instant::now();
     let (lo, hi) = (&scenario.shape.lower, &scenario.shape.upper);
-    let heuristic = Heuristic::new(checker.map(), goal, model, lo, hi, margin, cell, options.field);
+    let heuristic = Heuristic::new(
+        checker.map(),
+        goal,
+        model,
+        lo,
+        hi,
+        margin,
+        cell,
+        options.field,
+    );
     let field_time = t_field.elapsed().as_secs_f64();
-    if heuristic.thinnest().distance(model.centroid(&scenario.start)).is_infinite() {
+    if heuristic
+        .thinnest()
+        .distance(model.centroid(&scenario.start))
+        .is_infinite()
+    {
         return Err(PlanError::Unreachable(need));
     }
 
@@ -139,7 +155,7 @@ pub fn plan(
         alpha: options.alpha.unwrap_or(p.alpha),
         k: p.k,
         max_iterations: p.max_iterations,
-        max_time: p.max_time,
+        max_time: options.max_time.unwrap_or(p.max_time),
         controls: p.controls,
     };
     let t_search = Instant::now();

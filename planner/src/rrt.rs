@@ -252,14 +252,26 @@ pub fn search(
                     (-scenario.u_max[j]).max((-scenario.v_max[j] - parent.qd[j]) / step),
                     scenario.u_max[j].min((scenario.v_max[j] - parent.qd[j]) / step),
                 );
-                u[j] = if hi > lo { rng.random_range(lo..hi) } else { 0.5 * (lo + hi) };
+                u[j] = if hi > lo {
+                    rng.random_range(lo..hi)
+                } else {
+                    0.5 * (lo + hi)
+                };
             }
-            let edge = Segment { t0: 0.0, duration: step, q: parent.q, qd: parent.qd, u };
+            let edge = Segment {
+                t0: 0.0,
+                duration: step,
+                q: parent.q,
+                qd: parent.qd,
+                u,
+            };
             let h = heuristic.value(&edge.end_state().0);
             candidates.push((h, edge));
         }
         candidates.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let Some(&(h, edge)) = candidates.iter().find(|(_, e)| checker.check_segment(e)) else { continue };
+        let Some(&(h, edge)) = candidates.iter().find(|(_, e)| checker.check_segment(e)) else {
+            continue;
+        };
         let (q, qd) = edge.end_state();
         let state = State { q, qd };
         let id = tree.len();

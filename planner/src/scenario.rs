@@ -17,25 +17,20 @@ pub struct Arena {
 }
 
 /// One obstacle's geometry.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum ObstacleShape {
-    /// A rectangle of `size` centred at `center`, rotated by `angle_deg` counter-clockwise.
+    /// A rectangle of `size` (width, height) centred at `center`, rotated by `angle_deg`
+    /// counter-clockwise.
     Rectangle {
-        /// Name used in messages.
-        name: Option<String>,
         /// Centre (m).
         center: [f64; 2],
         /// Width and height (m).
         size: [f64; 2],
         /// Rotation in degrees.
-        #[serde(default)]
         angle_deg: f64,
     },
     /// A disc.
     Circle {
-        /// Name used in messages.
-        name: Option<String>,
         /// Centre (m).
         center: [f64; 2],
         /// Radius (m).
@@ -43,19 +38,69 @@ pub enum ObstacleShape {
     },
     /// A simple polygon, convex or not, vertices in either orientation.
     Polygon {
-        /// Name used in messages.
-        name: Option<String>,
         /// Vertices (m).
         points: Vec<[f64; 2]>,
     },
 }
 
-impl ObstacleShape {
-    fn given_name(&self) -> Option<&str> {
-        match self {
-            ObstacleShape::Rectangle { name, .. }
-            | ObstacleShape::Circle { name, .. }
-            | ObstacleShape::Polygon { name, .. } => name.as_deref(),
+/// `[[obstacle]]` as written: a flat table, so that toml's errors keep the line of the field.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObstacleRecord {
+    name: Option<String>,
+    #[serde(rename = "type")]
+    kind: String,
+    center: Option<[f64; 2]>,
+    size: Option<[f64; 2]>,
+    #[serde(default)]
+    angle_deg: f64,
+    radius: Option<f64>,
+    points: Option<Vec<[f64; 2]>>,
+}
+
+impl ObstacleRecord {
+    fn shape(self) -> Result<ObstacleShape, String> {
+        let need = |what: &str| format!("a {} needs `{what}`", self.kind);
+        let unused = |fields: &[(&str, bool)]| match fields.iter().find(|(_, present)| *present) {
+            Some((f, _)) => Err(format!("`{f}` does not apply to a {}", self.kind)),
+            None => Ok(()),
+        };
+        match self.kind.as_str() {
+            "rectangle" => {
+                unused(&[
+                    ("radius", self.radius.is_some()),
+                    ("points", self.points.is_some()),
+                ])?;
+                Ok(ObstacleShape::Rectangle {
+                    center: self.center.ok_or_else(|| need("center"))?,
+                    size: self.size.ok_or_else(|| need("size"))?,
+                    angle_deg: self.angle_deg,
+                })
+            }
+            "circle" => {
+                unused(&[
+                    ("size", self.size.is_some()),
+                    ("points", self.points.is_some()),
+                    ("angle_deg", self.angle_deg != 0.0),
+                ])?;
+                Ok(ObstacleShape::Circle {
+                    center: self.center.ok_or_else(|| need("center"))?,
+                    radius: self.radius.ok_or_else(|| need("radius"))?,
+                })
+            }
+            "polygon" => {
+                unused(&[
+                    ("center", self.center.is_some()),
+                    ("size", self.size.is_some()),
+                    ("radius", self.radius.is_some()),
+                ])?;
+                Ok(ObstacleShape::Polygon {
+                    points: self.points.clone().ok_or_else(|| need("points"))?,
+                })
+            }
+            other => Err(format!(
+                "unknown obstacle type `{other}`, expected rectangle, circle or polygon"
+            )),
         }
     }
 }
@@ -276,7 +321,7 @@ struct ScenarioRecord {
     description: String,
     arena: Arena,
     #[serde(default, rename = "obstacle")]
-    obstacles: Vec<ObstacleShape>,
+    obstacles: Vec<ObstacleRecord>,
     shape: ShapeRecord,
     start: StartRecord,
     goal: GoalRecord,
@@ -499,11 +544,14 @@ impl Scenario {
         let mut obstacles = Vec::new();
         for (i, o) in record.obstacles.into_iter().enumerate() {
             let name = o
-                .given_name()
-                .map(str::to_string)
+                .name
+                .clone()
                 .unwrap_or_else(|| format!("obstacle {}", i + 1));
-            check_obstacle(&o).map_err(|m| invalid(format!("{name}: {m}")))?;
-            obstacles.push((name, o));
+            let shape = o
+                .shape()
+                .map_err(|m| invalid(format!("[[obstacle]] '{name}': {m}")))?;
+            check_obstacle(&shape).map_err(|m| invalid(format!("[[obstacle]] '{name}': {m}")))?;
+            obstacles.push((name, shape));
         }
 
         let name = if record.name.is_empty() {

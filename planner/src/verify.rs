@@ -108,7 +108,13 @@ fn obstacle_clearance(poly: &[Vector2<f64>], outline: &Outline) -> Result<(f64, 
 }
 
 fn bounding_box(points: &[Vector2<f64>]) -> (Vector2<f64>, Vector2<f64>) {
-    points.iter().fold((Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY)), |(lo, hi), p| (lo.inf(p), hi.sup(p)))
+    points.iter().fold(
+        (
+            Vector2::repeat(f64::INFINITY),
+            Vector2::repeat(f64::NEG_INFINITY),
+        ),
+        |(lo, hi), p| (lo.inf(p), hi.sup(p)),
+    )
 }
 
 fn outlines(scenario: &Scenario) -> Vec<(String, Outline)> {

@@ -54,7 +54,9 @@ impl ShapeModel {
     pub fn inscribed_radius(&self, q: &Config) -> f64 {
         match *self {
             ShapeModel::Ellipse => q[0].min(q[1]),
-            ShapeModel::ConstantAreaEllipse { area } | ShapeModel::RotatedEllipse { area } => q[0].min(area / (PI * q[0])),
+            ShapeModel::ConstantAreaEllipse { area } | ShapeModel::RotatedEllipse { area } => {
+                q[0].min(area / (PI * q[0]))
+            }
             ShapeModel::CrookedEgg { .. } => {
                 let n = 512;
                 let chord = self.curvature_bound(q, q) / (8.0 * (n * n) as f64);
@@ -66,7 +68,8 @@ impl ShapeModel {
                 let mut best = f64::INFINITY;
                 for k in 0..n {
                     let (a, b) = (poly[k], poly[(k + 1) % n]);
-                    let t = ((c - a).dot(&(b - a)) / (b - a).norm_squared().max(1e-300)).clamp(0.0, 1.0);
+                    let t = ((c - a).dot(&(b - a)) / (b - a).norm_squared().max(1e-300))
+                        .clamp(0.0, 1.0);
                     best = best.min((a + (b - a) * t - c).norm());
                 }
                 (best - chord).max(0.0)
@@ -85,12 +88,14 @@ impl ShapeModel {
                 let r = |a: f64| a.min(area / (PI * a));
                 (r(lo[0]).min(r(hi[0])), r(peak))
             }
-            ShapeModel::CrookedEgg { .. } => (0..=400).fold((f64::INFINITY, 0.0f64), |(mn, mx), i| {
-                let mut q = *lo;
-                q[0] = lo[0] + (hi[0] - lo[0]) * i as f64 / 400.0;
-                let r = self.inscribed_radius(&q);
-                (mn.min(r), mx.max(r))
-            }),
+            ShapeModel::CrookedEgg { .. } => {
+                (0..=400).fold((f64::INFINITY, 0.0f64), |(mn, mx), i| {
+                    let mut q = *lo;
+                    q[0] = lo[0] + (hi[0] - lo[0]) * i as f64 / 400.0;
+                    let r = self.inscribed_radius(&q);
+                    (mn.min(r), mx.max(r))
+                })
+            }
         }
     }
 

@@ -1,0 +1,200 @@
+//! Planning end to end in-process: solutions, determinism, approximate results, errors before
+//! planning, and verification catching bad plans.
+
+mod common;
+
+use planner::Segment;
+use planner::planning::{self, PlanError, PlanOptions};
+use planner::scenario::Scenario;
+use planner::verify;
+use std::path::Path;
+
+fn plan(sc: &Scenario) -> planning::PlanOutcome {
+    planning::plan(sc, &PlanOptions::default(), &mut |_| {}).unwrap()
+}
+
+#[test]
+fn the_lab_scenario_solves_with_a_verified_smoothed_plan() {
+    let sc = common::load("epuck_lab.toml");
+    let out = plan(&sc);
+    let meta = &out.plan.metadata;
+    assert!(!meta.approximate);
+    assert!(out.verification.passed(), "{:?}", out.verification.failures);
+    let stats = meta.stats.as_ref().unwrap();
+    assert!(stats.duration <= stats.duration_before_smoothing + 1e-9);
+    assert!(stats.min_clearance >= sc.margin() - 1e-6);
+    assert!(stats.max_boundary_speed <= sc.speed_limit());
+    assert_eq!(meta.scenario_hash.as_deref(), Some(sc.hash.as_str()));
+    // Starts at rest at the start, ends at rest on the goal.
+    let b = &out.plan.boundary;
+    assert_eq!(b.segments()[0].q, sc.start);
+    let (q_end, qd_end) = b.segments().last().unwrap().end_state();
+    let c = sc.shape.model.centroid(&q_end);
+    assert!((c.x - sc.goal.center[0]).hypot(c.y - sc.goal.center[1]) <= sc.goal.tolerance);
+    assert!(qd_end.iter().all(|v| v.abs() < 1e-9));
+}
+
+#[test]
+fn same_scenario_and_seed_give_byte_identical_plans() {
+    let sc = common::load("epuck_lab.toml");
+    let a = planning::plan(
+        &sc,
+        &PlanOptions {
+            seed: Some(7),
+            ..PlanOptions::default()
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    let b = planning::plan(
+        &sc,
+        &PlanOptions {
+            seed: Some(7),
+            ..PlanOptions::default()
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    let c = planning::plan(
+        &sc,
+        &PlanOptions {
+            seed: Some(8),
+            ..PlanOptions::default()
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(a.plan.to_json(), b.plan.to_json());
+    assert_ne!(a.plan.to_json(), c.plan.to_json());
+}
+
+#[test]
+fn an_exhausted_budget_returns_a_marked_approximate_plan() {
+    let mut sc = common::load("paper_ellipse.toml");
+    sc.planner.max_iterations = 30;
+    let out = plan(&sc);
+    let meta = &out.plan.metadata;
+    assert!(meta.approximate);
+    let d = meta.goal_distance.unwrap();
+    assert!(d > sc.goal.tolerance, "{d}");
+    assert_eq!(meta.stats.as_ref().unwrap().termination, "iterations");
+}
+
+#[test]
+fn a_start_in_collision_names_the_obstacle() {
+    let sc = common::room(
+        "[[obstacle]]\nname = \"crate\"\ntype = \"rectangle\"\ncenter = [0.55, 0.4]\nsize = [0.1, 0.1]\n",
+        [1.6, 1.6],
+    );
+    let err = planning::plan(&sc, &PlanOptions::default(), &mut |_| {}).unwrap_err();
+    assert!(matches!(err, PlanError::Start(_)));
+    assert!(err.to_string().contains("'crate'"), "{err}");
+}
+
+#[test]
+fn unreachable_goals_are_reported_before_planning() {
+    // A wall with a 0.12 m gap: the thinnest admissible ellipse (b = 0.053 m) plus the margin
+    // (0.055 m) needs 0.216 m.
+    let walls = "[[obstacle]]\nname = \"south\"\ntype = \"rectangle\"\ncenter = [1.0, 0.47]\nsize = [0.1, 0.94]\n\
+                 [[obstacle]]\nname = \"north\"\ntype = \"rectangle\"\ncenter = [1.0, 1.53]\nsize = [0.1, 0.94]\n";
+    let sc = common::room(walls, [1.6, 1.6]);
+    let err = planning::plan(&sc, &PlanOptions::default(), &mut |_| {}).unwrap_err();
+    assert!(matches!(err, PlanError::Unreachable(_)), "{err}");
+    // A goal centre next to an obstacle cannot hold any admissible shape.
+    let sc = common::room(
+        "[[obstacle]]\nname = \"pillar\"\ntype = \"circle\"\ncenter = [1.6, 1.6]\nradius = 0.1\n",
+        [1.6, 1.75],
+    );
+    let err = planning::plan(&sc, &PlanOptions::default(), &mut |_| {}).unwrap_err();
+    assert!(
+        matches!(err, PlanError::Goal(_)) && err.to_string().contains("'pillar'"),
+        "{err}"
+    );
+}
+
+#[test]
+fn verification_catches_a_plan_through_a_wall_and_too_fast_motion() {
+    let sc = common::room(
+        "[[obstacle]]\nname = \"wall\"\ntype = \"rectangle\"\ncenter = [1.0, 0.4]\nsize = [0.02, 0.4]\n",
+        [1.6, 0.4],
+    );
+    // Straight along x from 0.4 to 1.6 at rest-to-rest: accelerate 6 s, brake 6 s (|u| = 0.0333).
+    let u = 1.2 / 36.0;
+    let first = Segment {
+        t0: 0.0,
+        duration: 6.0,
+        q: sc.start,
+        qd: [0.0; 4],
+        u: [0.0, u, 0.0, 0.0],
+    };
+    let (q, qd) = first.end_state();
+    let second = Segment {
+        t0: 6.0,
+        duration: 6.0,
+        q,
+        qd,
+        u: [0.0, -u, 0.0, 0.0],
+    };
+    let report = verify::verify(&sc, &[first, second]);
+    assert!(!report.passed());
+    assert!(
+        report
+            .failures
+            .iter()
+            .any(|f| f.contains("'wall'") && f.contains("below the margin")),
+        "{:?}",
+        report.failures
+    );
+    assert!(
+        report
+            .failures
+            .iter()
+            .any(|f| f.contains("q̇_cx") && f.contains("exceeds v_max")),
+        "{:?}",
+        report.failures
+    );
+    // The same motion in an empty room but at a speed the robots cannot follow.
+    let mut fast = common::room("", [1.6, 0.4]);
+    fast.robots.speed = 0.1;
+    fast.v_max = [1.0; 4];
+    let report = verify::verify(&fast, &[first, second]);
+    assert!(
+        report.failures.iter().any(|f| f.contains("boundary speed")),
+        "{:?}",
+        report.failures
+    );
+    assert!(report.min_clearance > fast.margin());
+}
+
+#[test]
+fn scenario_errors_name_line_column_and_expectation() {
+    let text = std::fs::read_to_string(common::scenario_file("epuck_lab.toml")).unwrap();
+    let bad = text.replacen("radius = 0.08", "radius = \"big\"", 1);
+    let err = Scenario::parse(&bad, Path::new("lab.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("lab.toml") && err.contains("line 33, column 10") && err.contains("expected"),
+        "{err}"
+    );
+    let bad = text.replacen("tolerance = 0.03", "tolerance = 0.03\ncolour = \"red\"", 1);
+    let err = Scenario::parse(&bad, Path::new("lab.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("unknown field `colour`"), "{err}");
+    let bad = text.replacen("q = [0.138, 0.3, 0.4, 0.0]", "q = [0.5, 0.3, 0.4, 0.0]", 1);
+    let err = Scenario::parse(&bad, Path::new("lab.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("[start] q") && err.contains("outside its bounds"),
+        "{err}"
+    );
+    let bad = text.replacen("model = \"rotated-ellipse\"", "model = \"hexagon\"", 1);
+    assert!(
+        Scenario::parse(&bad, Path::new("lab.toml"))
+            .unwrap_err()
+            .to_string()
+            .contains("unknown model `hexagon`")
+    );
+}
