@@ -6,9 +6,11 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod arclength;
+pub mod assign;
 pub mod boundary;
 pub mod field;
 pub mod heuristic;
+pub mod live;
 pub mod map;
 pub mod plan_file;
 pub mod planning;
@@ -20,6 +22,7 @@ pub mod shortcut;
 pub mod steer;
 pub mod validity;
 pub mod verify;
+pub mod wire;
 
 pub use boundary::{Boundary, BoundaryError, BoundaryEval, Segment};
 pub use shapes::{Config, MAX_DOF, ShapeError, ShapeEval, ShapeModel};

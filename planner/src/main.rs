@@ -70,6 +70,22 @@ enum Command {
     },
     /// Plan over many seeds and report OMPL-style metrics, with ablations.
     Bench(bench::BenchArgs),
+    /// Run as the pipeline's planner: wait until the camera sees every robot, plan, assign start
+    /// points, publish the armed plan, wait for the robots to gather, start the plan clock.
+    Run {
+        /// Scenario file.
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Bus namespace.
+        #[arg(long, default_value = "perimeter")]
+        namespace: String,
+        /// Seconds to wait until every robot is seen.
+        #[arg(long, default_value_t = 20.0)]
+        see_timeout: f64,
+        /// Seconds the robots may take to gather at their start points.
+        #[arg(long, default_value_t = 60.0)]
+        gather_timeout: f64,
+    },
 }
 
 fn print_verification(v: &VerifyReport) {
@@ -258,6 +274,23 @@ fn main() {
             tree,
         } => plot_command(scenario, plan, out, frames, tree),
         Command::Bench(args) => bench::run(args),
+        Command::Run {
+            scenario,
+            namespace,
+            see_timeout,
+            gather_timeout,
+        } => Scenario::load(&scenario)
+            .map_err(anyhow::Error::from)
+            .and_then(|sc| {
+                planner::live::run(
+                    &sc,
+                    &namespace,
+                    planner::live::LiveSettings {
+                        see_timeout,
+                        gather_timeout,
+                    },
+                )
+            }),
     };
     if let Err(e) = result {
         eprintln!("planner: error: {e:#}");

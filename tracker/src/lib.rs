@@ -3,7 +3,9 @@
 
 pub mod control;
 pub mod export;
+pub mod follow;
 pub mod ode;
+pub mod run;
 pub mod spacing;
 pub mod trajectory;
 pub mod vmin;

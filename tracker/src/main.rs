@@ -27,6 +27,19 @@ enum Command {
     /// Robots start at equal arc-length spacing on the initial boundary (robot 0 at s = 0) and
     /// go counter-clockwise. Prints the minimum-speed check and spacing statistics.
     Trajectories(TrajectoriesArgs),
+    /// Follow the plan on the bus with one robot: gather to its start point, then track S_i(t)
+    /// with eq. 7 and eq. 12, and keep circulating the final boundary after the plan ends.
+    ///
+    /// Publishes a wheel command for every pose frame; holds when the robot is not visible or the
+    /// pose is older than 0.3 s; sends a stop when the plan stops or on SIGINT/SIGTERM.
+    Run {
+        /// Robot id.
+        #[arg(long)]
+        robot: u32,
+        /// Bus namespace.
+        #[arg(long, default_value = "perimeter")]
+        namespace: String,
+    },
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -164,6 +177,7 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Trajectories(args) => trajectories(args),
+        Command::Run { robot, namespace } => tracker::run::run(robot, &namespace),
     };
     if let Err(e) = result {
         eprintln!("tracker: error: {e:#}");

@@ -1,0 +1,14 @@
+//! The channel contract between Perimeter's processes (`../shared/DESIGN.md`, "The channel
+//! contract"): payload types defined once, service names under a namespace, monotonic stamps,
+//! and small wrappers that pair every publish-subscribe service with an event service so
+//! consumers can sleep in a WaitSet.
+
+pub mod clock;
+pub mod payload;
+pub mod ports;
+pub mod topics;
+
+pub use clock::now_ns;
+pub use payload::*;
+pub use ports::{Bus, BusError, PlanPublisher, PlanSubscriber, Publisher, Subscriber};
+pub use topics::Topic;

@@ -1,0 +1,466 @@
+//! Opening the pipeline's ports: a `Bus` is one iceoryx2 node in an isolated namespace; its
+//! publishers notify an event service after every send, its subscribers expose the listener to
+//! attach to a WaitSet and drain to the latest value.
+
+use crate::payload::{PlanHeader, PlanSegment};
+use crate::topics::Topic;
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::*;
+use std::fmt::Debug;
+
+/// Longest plan the plan service carries.
+pub const MAX_PLAN_SEGMENTS: usize = 2048;
+
+/// Event id for "new data".
+const DATA: EventId = EventId::new(1);
+
+/// A failed iceoryx2 operation.
+#[derive(Debug, thiserror::Error)]
+#[error("{what}: {detail}")]
+pub struct BusError {
+    /// What was being done.
+    pub what: String,
+    /// iceoryx2's error.
+    pub detail: String,
+}
+
+fn fail(what: impl Into<String>) -> impl FnOnce(&dyn Debug) -> BusError {
+    let what = what.into();
+    move |e| BusError {
+        what,
+        detail: format!("{e:?}"),
+    }
+}
+
+macro_rules! tri {
+    ($e:expr, $what:expr) => {
+        $e.map_err(|e| fail($what)(&e))?
+    };
+}
+
+/// Checks a namespace: 1–40 of `[a-z0-9_-]`.
+pub fn check_namespace(ns: &str) -> Result<(), BusError> {
+    if ns.is_empty()
+        || ns.len() > 40
+        || !ns
+            .bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-' || b == b'_')
+    {
+        return Err(BusError {
+            what: format!("namespace {ns:?}"),
+            detail: "use 1 to 40 characters of a-z, 0-9, '-' and '_'".into(),
+        });
+    }
+    Ok(())
+}
+
+/// The iceoryx2 configuration of a namespace: its own root path and file prefix, so that
+/// namespaces (several labs, parallel tests) share nothing, not even node lists.
+pub fn config(ns: &str) -> Result<Config, BusError> {
+    check_namespace(ns)?;
+    let mut cfg = Config::default();
+    cfg.global.prefix = tri!(
+        FileName::new(format!("pm_{ns}_").as_bytes()),
+        "namespace prefix"
+    );
+    let root = format!("/tmp/perimeter-iox2/{ns}/");
+    cfg.global
+        .set_root_path(&tri!(Path::new(root.as_bytes()), "namespace root path"));
+    Ok(cfg)
+}
+
+/// One process's connection to the bus.
+pub struct Bus {
+    node: Node<ipc::Service>,
+    namespace: String,
+}
+
+/// A publisher that wakes its subscribers.
+pub struct Publisher<T: Debug + ZeroCopySend + Copy + 'static> {
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+}
+
+/// A subscriber with the listener its WaitSet waits on.
+pub struct Subscriber<T: Debug + ZeroCopySend + Copy + 'static> {
+    subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
+    listener: Listener<ipc::Service>,
+}
+
+/// The plan publisher (header + segments).
+pub struct PlanPublisher {
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [PlanSegment], PlanHeader>,
+    notifier: Notifier<ipc::Service>,
+}
+
+/// The plan subscriber.
+pub struct PlanSubscriber {
+    subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, [PlanSegment], PlanHeader>,
+    listener: Listener<ipc::Service>,
+}
+
+impl Bus {
+    /// Joins namespace `ns` as node `name`.
+    pub fn new(ns: &str, name: &str) -> Result<Bus, BusError> {
+        let cfg = config(ns)?;
+        let node_name = tri!(NodeName::new(name), format!("node name {name:?}"));
+        // The processes handle SIGINT/SIGTERM themselves (WaitSet results), so iceoryx2 reports
+        // them instead of terminating.
+        let node = tri!(
+            NodeBuilder::new()
+                .name(&node_name)
+                .config(&cfg)
+                .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+                .create::<ipc::Service>(),
+            format!("create node {name} in namespace {ns}")
+        );
+        Ok(Bus {
+            node,
+            namespace: ns.to_string(),
+        })
+    }
+
+    /// The node.
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    /// The namespace.
+    pub fn namespace(&self) -> &str {
+        &self.namespace
+    }
+
+    fn service_name(&self, topic: Topic) -> Result<ServiceName, BusError> {
+        let name = topic.name(&self.namespace);
+        Ok(tri!(
+            ServiceName::new(&name),
+            format!("service name {name}")
+        ))
+    }
+
+    fn event(
+        &self,
+        topic: Topic,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, BusError> {
+        let name = self.service_name(topic)?;
+        Ok(tri!(
+            self.node
+                .service_builder(&name)
+                .event()
+                .max_notifiers(8)
+                .max_listeners(48)
+                .max_nodes(64)
+                .open_or_create(),
+            format!("open event service {}", topic.name(&self.namespace))
+        ))
+    }
+
+    fn pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+        BusError,
+    > {
+        let name = self.service_name(topic)?;
+        let q = topic.qos();
+        Ok(tri!(
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<T>()
+                .history_size(q.history)
+                .subscriber_max_buffer_size(q.buffer)
+                .max_subscribers(q.max_subscribers)
+                .max_publishers(q.max_publishers)
+                .max_nodes(64)
+                .enable_safe_overflow(true)
+                .open_or_create(),
+            format!("open service {}", topic.name(&self.namespace))
+        ))
+    }
+
+    /// A publisher on `topic`.
+    pub fn publisher<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+    ) -> Result<Publisher<T>, BusError> {
+        let publisher = tri!(
+            self.pubsub::<T>(topic)?.publisher_builder().create(),
+            format!("publisher on {}", topic.name(&self.namespace))
+        );
+        let notifier = tri!(
+            self.event(topic)?
+                .notifier_builder()
+                .default_event_id(DATA)
+                .create(),
+            "notifier"
+        );
+        Ok(Publisher {
+            publisher,
+            notifier,
+        })
+    }
+
+    /// A subscriber on `topic`.
+    pub fn subscriber<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+    ) -> Result<Subscriber<T>, BusError> {
+        let subscriber = tri!(
+            self.pubsub::<T>(topic)?.subscriber_builder().create(),
+            format!("subscriber on {}", topic.name(&self.namespace))
+        );
+        let listener = tri!(self.event(topic)?.listener_builder().create(), "listener");
+        Ok(Subscriber {
+            subscriber,
+            listener,
+        })
+    }
+
+    fn plan_service(
+        &self,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+            ipc::Service,
+            [PlanSegment],
+            PlanHeader,
+        >,
+        BusError,
+    > {
+        let name = self.service_name(Topic::Plan)?;
+        let q = Topic::Plan.qos();
+        Ok(tri!(
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<[PlanSegment]>()
+                .user_header::<PlanHeader>()
+                .history_size(q.history)
+                .subscriber_max_buffer_size(q.buffer)
+                .subscriber_max_borrowed_samples(1)
+                .max_subscribers(q.max_subscribers)
+                .max_publishers(q.max_publishers)
+                .max_nodes(64)
+                .enable_safe_overflow(true)
+                .open_or_create(),
+            "open the plan service"
+        ))
+    }
+
+    /// The plan publisher.
+    pub fn plan_publisher(&self) -> Result<PlanPublisher, BusError> {
+        let publisher = tri!(
+            self.plan_service()?
+                .publisher_builder()
+                .max_loaned_samples(1)
+                .initial_max_slice_len(MAX_PLAN_SEGMENTS)
+                .create(),
+            "plan publisher"
+        );
+        let notifier = tri!(
+            self.event(Topic::Plan)?
+                .notifier_builder()
+                .default_event_id(DATA)
+                .create(),
+            "plan notifier"
+        );
+        Ok(PlanPublisher {
+            publisher,
+            notifier,
+        })
+    }
+
+    /// A plan subscriber (receives the current plan at once, from history).
+    pub fn plan_subscriber(&self) -> Result<PlanSubscriber, BusError> {
+        let subscriber = tri!(
+            self.plan_service()?.subscriber_builder().create(),
+            "plan subscriber"
+        );
+        let listener = tri!(
+            self.event(Topic::Plan)?.listener_builder().create(),
+            "plan listener"
+        );
+        Ok(PlanSubscriber {
+            subscriber,
+            listener,
+        })
+    }
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Publisher<T> {
+    /// Sends a copy and wakes the subscribers; returns how many subscribers got it.
+    pub fn send(&self, value: T) -> Result<usize, BusError> {
+        let n = tri!(self.publisher.send_copy(value), "send");
+        tri!(self.notifier.notify(), "notify");
+        Ok(n)
+    }
+
+    /// Delivers history to subscribers that joined since the last send.
+    pub fn update_connections(&self) -> Result<(), BusError> {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        tri!(self.publisher.update_connections(), "update connections");
+        Ok(())
+    }
+}
+
+fn drain(listener: &Listener<ipc::Service>) -> Result<(), BusError> {
+    // Events coalesce: consume them all, then drain the data; otherwise the WaitSet spins.
+    tri!(listener.try_wait(|_| {}), "drain listener");
+    Ok(())
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
+    /// The listener to attach to a WaitSet.
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    /// Consumes pending events and samples; returns the newest sample, if any.
+    pub fn latest(&self) -> Result<Option<T>, BusError> {
+        drain(&self.listener)?;
+        let mut last = None;
+        while let Some(sample) = tri!(self.subscriber.receive(), "receive") {
+            last = Some(*sample);
+        }
+        Ok(last)
+    }
+
+    /// Consumes pending events and returns every pending sample, oldest first.
+    pub fn all(&self, out: &mut Vec<T>) -> Result<(), BusError> {
+        drain(&self.listener)?;
+        while let Some(sample) = tri!(self.subscriber.receive(), "receive") {
+            out.push(*sample);
+        }
+        Ok(())
+    }
+}
+
+impl PlanPublisher {
+    /// Publishes a plan.
+    pub fn send(&self, header: &PlanHeader, segments: &[PlanSegment]) -> Result<(), BusError> {
+        if segments.len() > MAX_PLAN_SEGMENTS {
+            return Err(BusError {
+                what: "publish plan".into(),
+                detail: format!(
+                    "{} segments exceed the maximum of {MAX_PLAN_SEGMENTS}",
+                    segments.len()
+                ),
+            });
+        }
+        let mut sample = tri!(
+            self.publisher.loan_slice_uninit(segments.len()),
+            "loan plan sample"
+        );
+        *sample.user_header_mut() = PlanHeader {
+            segment_count: segments.len() as u32,
+            ..*header
+        };
+        let sample = sample.write_from_slice(segments);
+        tri!(sample.send(), "send plan");
+        tri!(self.notifier.notify(), "notify plan");
+        Ok(())
+    }
+}
+
+impl PlanPublisher {
+    /// Delivers the current plan (history) to subscribers that joined since the last send.
+    pub fn update_connections(&self) -> Result<(), BusError> {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        tri!(
+            self.publisher.update_connections(),
+            "update plan connections"
+        );
+        Ok(())
+    }
+}
+
+impl PlanSubscriber {
+    /// The listener to attach to a WaitSet.
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    /// The newest plan received since the last call, if any.
+    pub fn latest(&self) -> Result<Option<(PlanHeader, Vec<PlanSegment>)>, BusError> {
+        drain(&self.listener)?;
+        let mut last = None;
+        while let Some(sample) = tri!(self.subscriber.receive(), "receive plan") {
+            last = Some((*sample.user_header(), sample.payload().to_vec()));
+        }
+        Ok(last)
+    }
+}
+
+/// Removes what dead nodes of namespace `ns` left behind; returns how many were cleaned.
+pub fn cleanup_dead_nodes(ns: &str) -> Result<usize, BusError> {
+    let cfg = config(ns)?;
+    let mut cleaned = 0;
+    tri!(
+        Node::<ipc::Service>::list(&cfg, |state| {
+            if let NodeState::Dead(view) = state
+                && view.try_remove_stale_resources().is_ok()
+            {
+                cleaned += 1;
+            }
+            CallbackProgression::Continue
+        }),
+        "list nodes"
+    );
+    Ok(cleaned)
+}
+
+/// Names of the live nodes of namespace `ns` (for supervision and tests).
+pub fn live_nodes(ns: &str) -> Result<Vec<String>, BusError> {
+    let cfg = config(ns)?;
+    let mut names = Vec::new();
+    tri!(
+        Node::<ipc::Service>::list(&cfg, |state| {
+            if let NodeState::Alive(view) = state {
+                names.push(
+                    view.details()
+                        .as_ref()
+                        .map(|d| d.name().to_string())
+                        .unwrap_or_default(),
+                );
+            }
+            CallbackProgression::Continue
+        }),
+        "list nodes"
+    );
+    Ok(names)
+}
+
+/// Removes every file of namespace `ns` once no process uses it: stale nodes, the root
+/// directory and the shared-memory objects with the namespace's prefix.
+pub fn remove_namespace(ns: &str) -> Result<(), BusError> {
+    cleanup_dead_nodes(ns)?;
+    let _ = std::fs::remove_dir_all(format!("/tmp/perimeter-iox2/{ns}"));
+    let prefix = format!("pm_{ns}_");
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        for e in entries.flatten() {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Files of namespace `ns` still present (root directory entries and shared memory).
+pub fn namespace_files(ns: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let prefix = format!("pm_{ns}_");
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        out.extend(
+            entries
+                .flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(&prefix)),
+        );
+    }
+    if std::path::Path::new(&format!("/tmp/perimeter-iox2/{ns}")).exists() {
+        out.push(format!("/tmp/perimeter-iox2/{ns}"));
+    }
+    out
+}

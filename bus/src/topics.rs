@@ -1,0 +1,79 @@
+//! Service names and their quality of service. Every name lives under the namespace, and each
+//! publish-subscribe service has an event service of the same name.
+
+/// A channel of the pipeline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topic {
+    /// `PoseFrame`s from the camera bridge.
+    Poses,
+    /// The plan (header + segments), history 1.
+    Plan,
+    /// `WheelCommand`s of one robot.
+    Command(u32),
+    /// `LinkStatus` of every robot, from the driver.
+    Link,
+    /// The latched `EStop`, history 1.
+    EStop,
+}
+
+/// Queue settings of a topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Qos {
+    /// Samples kept for late subscribers.
+    pub history: usize,
+    /// Queue depth per subscriber (oldest dropped when full: latest value wins).
+    pub buffer: usize,
+    /// Subscribers.
+    pub max_subscribers: usize,
+    /// Publishers (room for a restarted one whose dead port is not yet cleaned).
+    pub max_publishers: usize,
+}
+
+impl Topic {
+    /// The service name under `namespace`.
+    pub fn name(&self, namespace: &str) -> String {
+        match self {
+            Topic::Poses => format!("{namespace}/poses"),
+            Topic::Plan => format!("{namespace}/plan"),
+            Topic::Command(id) => format!("{namespace}/robots/{id}/command"),
+            Topic::Link => format!("{namespace}/link"),
+            Topic::EStop => format!("{namespace}/estop"),
+        }
+    }
+
+    /// Its QoS.
+    pub fn qos(&self) -> Qos {
+        match self {
+            Topic::Poses => Qos {
+                history: 1,
+                buffer: 1,
+                max_subscribers: 40,
+                max_publishers: 2,
+            },
+            Topic::Plan => Qos {
+                history: 1,
+                buffer: 2,
+                max_subscribers: 40,
+                max_publishers: 2,
+            },
+            Topic::Command(_) => Qos {
+                history: 0,
+                buffer: 1,
+                max_subscribers: 4,
+                max_publishers: 2,
+            },
+            Topic::Link => Qos {
+                history: 0,
+                buffer: 64,
+                max_subscribers: 4,
+                max_publishers: 2,
+            },
+            Topic::EStop => Qos {
+                history: 1,
+                buffer: 2,
+                max_subscribers: 8,
+                max_publishers: 4,
+            },
+        }
+    }
+}

@@ -1,0 +1,159 @@
+//! Simulated e-puck2 robots behind the WiFi protocol.
+
+use bus::now_ns;
+use robot_driver::wifi::{self, Command, REQUEST_SENSORS, Sensors};
+use std::io::{BufWriter, Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tracker::control::EPUCK;
+
+/// The e-puck's speed limit (steps/s); faster commands are clamped, as the firmware does.
+pub const SPEED_LIMIT: i16 = 1000;
+
+/// One robot's true state.
+#[derive(Debug, Clone, Copy)]
+pub struct Robot {
+    /// x (m).
+    pub x: f64,
+    /// y (m).
+    pub y: f64,
+    /// Heading (rad).
+    pub theta: f64,
+    /// Wheel speeds being executed (steps/s).
+    pub left: i16,
+    /// Wheel speeds being executed (steps/s).
+    pub right: i16,
+    /// Step counters (fractional, wrapped to i16 on the wire).
+    pub steps: (f64, f64),
+}
+
+/// Every robot of the arena.
+#[derive(Debug)]
+pub struct World {
+    /// Robots by id.
+    pub robots: Vec<Robot>,
+}
+
+impl World {
+    /// Robots at rest at the given poses.
+    pub fn new(poses: &[[f64; 3]]) -> World {
+        World {
+            robots: poses
+                .iter()
+                .map(|&[x, y, theta]| Robot {
+                    x,
+                    y,
+                    theta,
+                    left: 0,
+                    right: 0,
+                    steps: (0.0, 0.0),
+                })
+                .collect(),
+        }
+    }
+
+    /// Advances every robot by `dt` seconds of differential-drive motion (exact arcs).
+    pub fn step(&mut self, dt: f64) {
+        let mps = EPUCK.metres_per_step();
+        for r in &mut self.robots {
+            let (vl, vr) = (r.left as f64 * mps, r.right as f64 * mps);
+            let (v, w) = ((vl + vr) / 2.0, (vr - vl) / EPUCK.axle);
+            if w.abs() < 1e-12 {
+                r.x += v * dt * r.theta.cos();
+                r.y += v * dt * r.theta.sin();
+            } else {
+                let th = r.theta + w * dt;
+                r.x += v / w * (th.sin() - r.theta.sin());
+                r.y -= v / w * (th.cos() - r.theta.cos());
+                r.theta = th;
+            }
+            r.theta = r.theta.rem_euclid(std::f64::consts::TAU);
+            r.steps.0 += r.left as f64 * dt;
+            r.steps.1 += r.right as f64 * dt;
+        }
+    }
+}
+
+fn lock(world: &Mutex<World>) -> std::sync::MutexGuard<'_, World> {
+    world.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Physics at 200 Hz in its own thread.
+pub fn spawn_physics(world: Arc<Mutex<World>>) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        let mut last = now_ns();
+        while !crate::signals::requested() {
+            std::thread::sleep(Duration::from_millis(5));
+            let now = now_ns();
+            lock(&world).step((now - last) as f64 * 1e-9);
+            last = now;
+        }
+    })
+}
+
+/// Serves robot `id` on an ephemeral loopback port; returns "127.0.0.1:port".
+pub fn serve(
+    id: usize,
+    world: Arc<Mutex<World>>,
+    wire: Arc<Mutex<BufWriter<std::fs::File>>>,
+) -> std::io::Result<String> {
+    let listener = TcpListener::bind("127.0.0.1:0")?;
+    let address = listener.local_addr()?.to_string();
+    std::thread::spawn(move || {
+        for stream in listener.incoming().flatten() {
+            // One client at a time, like the robot's TCP server.
+            let _ = talk(id, stream, &world, &wire);
+        }
+    });
+    Ok(address)
+}
+
+fn talk(
+    id: usize,
+    mut stream: TcpStream,
+    world: &Mutex<World>,
+    wire: &Mutex<BufWriter<std::fs::File>>,
+) -> std::io::Result<()> {
+    stream.set_nodelay(true)?;
+    let mut packet = [0u8; wifi::COMMAND_LEN];
+    loop {
+        stream.read_exact(&mut packet)?;
+        let Some(cmd) = Command::decode(&packet) else {
+            // Not a 0x80 packet: the stream is out of step; the firmware would misread it too.
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                "not a 0x80 packet",
+            ));
+        };
+        let (left, right) = (
+            cmd.left.clamp(-SPEED_LIMIT, SPEED_LIMIT),
+            cmd.right.clamp(-SPEED_LIMIT, SPEED_LIMIT),
+        );
+        let steps = {
+            let mut w = lock(world);
+            let r = &mut w.robots[id];
+            r.left = left;
+            r.right = right;
+            r.steps
+        };
+        {
+            let mut log = wire.lock().unwrap_or_else(|e| e.into_inner());
+            writeln!(log, "{},{id},{left},{right}", now_ns())?;
+            log.flush()?;
+        }
+        if cmd.request & REQUEST_SENSORS != 0 {
+            let wrap = |x: f64| (x.round() as i64 as u16) as i16;
+            let s = Sensors {
+                steps_left: wrap(steps.0),
+                steps_right: wrap(steps.1),
+                battery_raw: 3300,
+            };
+            let mut reply = vec![0x02];
+            reply.extend_from_slice(&wifi::encode_sensors(&s));
+            stream.write_all(&reply)?;
+        } else {
+            stream.write_all(&[0x03])?;
+        }
+    }
+}

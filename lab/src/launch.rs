@@ -1,0 +1,180 @@
+//! Starting, watching and stopping the pipeline's processes. Each child's stderr goes to
+//! `DIR/<name>.log`; stopping is SIGTERM, then SIGKILL after a grace period, and every child is
+//! reaped so none is left behind (a zombie would look alive to iceoryx2's dead-node detection).
+
+use anyhow::{Context, Result, bail};
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdout, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// A running child.
+pub struct Process {
+    /// Name used in messages and log files.
+    pub name: String,
+    /// The child.
+    pub child: Child,
+    /// Its exit status, once reaped.
+    pub status: Option<ExitStatus>,
+}
+
+/// The pipeline's children.
+pub struct Launcher {
+    bin_dir: PathBuf,
+    log_dir: PathBuf,
+    /// Children, in start order.
+    pub processes: Vec<Process>,
+}
+
+/// Directory of the workspace's binaries (next to this executable). When run through cargo and
+/// some are missing, builds them first.
+pub fn binaries() -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locate the lab executable")?;
+    let dir = exe.parent().context("executable directory")?.to_path_buf();
+    let names = ["planner", "tracker", "camera_bridge", "robot_driver"];
+    if names.iter().all(|n| dir.join(n).exists()) {
+        return Ok(dir);
+    }
+    let Ok(cargo) = std::env::var("CARGO") else {
+        bail!(
+            "the pipeline's binaries ({}) are not next to {}: build them with `cargo build --release --workspace`",
+            names.join(", "),
+            exe.display()
+        );
+    };
+    let workspace = dir
+        .parent()
+        .and_then(Path::parent)
+        .context("workspace directory")?;
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(workspace)
+        .args(["build", "--bins", "--workspace", "--quiet"]);
+    if dir.file_name().is_some_and(|n| n == "release") {
+        cmd.arg("--release");
+    }
+    eprintln!("lab: building the pipeline's binaries");
+    let status = cmd.status().context("run cargo build")?;
+    if !status.success() {
+        bail!("cargo build --bins failed ({status})");
+    }
+    Ok(dir)
+}
+
+impl Launcher {
+    /// A launcher for binaries in `bin_dir`, logging to `log_dir`.
+    pub fn new(bin_dir: PathBuf, log_dir: PathBuf) -> Launcher {
+        Launcher {
+            bin_dir,
+            log_dir,
+            processes: Vec::new(),
+        }
+    }
+
+    /// Starts `program args…` as `name`; with `stdout` its standard output is returned for
+    /// reading, else it goes to the log too.
+    pub fn spawn(
+        &mut self,
+        name: &str,
+        program: &str,
+        args: &[String],
+        stdout: bool,
+    ) -> Result<Option<ChildStdout>> {
+        let log = std::fs::File::create(self.log_dir.join(format!("{name}.log")))
+            .with_context(|| format!("log file for {name}"))?;
+        let mut cmd = Command::new(self.bin_dir.join(program));
+        cmd.args(args).stdin(Stdio::null()).stderr(log.try_clone()?);
+        cmd.stdout(if stdout {
+            Stdio::piped()
+        } else {
+            Stdio::from(log)
+        });
+        let mut child = cmd
+            .spawn()
+            .with_context(|| format!("start {name} ({})", self.bin_dir.join(program).display()))?;
+        let out = child.stdout.take();
+        self.processes.push(Process {
+            name: name.to_string(),
+            child,
+            status: None,
+        });
+        Ok(out)
+    }
+
+    /// Reaps exited children; returns the first newly exited one (name, status).
+    pub fn poll(&mut self) -> Option<(String, ExitStatus)> {
+        let mut first = None;
+        for p in self.processes.iter_mut().filter(|p| p.status.is_none()) {
+            if let Ok(Some(s)) = p.child.try_wait() {
+                p.status = Some(s);
+                if first.is_none() {
+                    first = Some((p.name.clone(), s));
+                }
+            }
+        }
+        first
+    }
+
+    /// Process ids by name.
+    pub fn pids(&self) -> Vec<(String, u32)> {
+        self.processes
+            .iter()
+            .map(|p| (p.name.clone(), p.child.id()))
+            .collect()
+    }
+
+    /// Sends SIGTERM to the named children (all when `names` is empty) and waits up to `grace`
+    /// for them, then SIGKILLs the rest. Every one is reaped.
+    pub fn stop(&mut self, names: &[&str], grace: Duration) {
+        let selected =
+            |p: &Process| names.is_empty() || names.iter().any(|n| p.name.starts_with(n));
+        for p in self
+            .processes
+            .iter()
+            .filter(|p| p.status.is_none() && selected(p))
+        {
+            // SAFETY: kill(2) on our own unreaped child's pid.
+            unsafe { libc::kill(p.child.id() as libc::pid_t, libc::SIGTERM) };
+        }
+        let deadline = Instant::now() + grace;
+        while Instant::now() < deadline
+            && self
+                .processes
+                .iter()
+                .any(|p| p.status.is_none() && selected(p))
+        {
+            self.poll();
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        for p in self
+            .processes
+            .iter_mut()
+            .filter(|p| p.status.is_none() && selected(p))
+        {
+            eprintln!("lab: {} did not stop within {grace:?}; killing it", p.name);
+            let _ = p.child.kill();
+            p.status = p.child.wait().ok();
+        }
+    }
+}
+
+/// Reads lines from a child's stdout until `pick` accepts one (or the stream ends).
+pub fn read_until<T>(
+    out: ChildStdout,
+    timeout: Duration,
+    mut pick: impl FnMut(&str) -> Option<T> + Send + 'static,
+) -> Result<T>
+where
+    T: Send + 'static,
+{
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if let Some(v) = pick(&line) {
+                let _ = tx.send(v);
+                return;
+            }
+        }
+    });
+    rx.recv_timeout(timeout)
+        .map_err(|_| anyhow::anyhow!("no startup line within {timeout:?}"))
+}

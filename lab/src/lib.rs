@@ -1,0 +1,12 @@
+//! `lab`: the operator's tool — the simulated arena, launching and supervising the pipeline,
+//! recording every channel and the end-of-run report.
+
+// Math over parallel per-robot arrays reads better with one index.
+#![allow(clippy::needless_range_loop)]
+
+pub mod arena;
+pub mod launch;
+pub mod record;
+pub mod report;
+pub mod run;
+pub mod signals;

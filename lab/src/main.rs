@@ -1,0 +1,182 @@
+//! `lab`: the operator's tool.
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use lab::arena::{self, ArenaSettings};
+use lab::run::{self, RunSettings};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(
+    name = "lab",
+    version,
+    about = "Runs Perimeter: the whole pipeline, the simulated arena, reports (Perimeter)."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Launch and supervise the whole pipeline, then write DIR/report.html and DIR/metrics.json.
+    ///
+    /// Without arguments: the built-in e-puck lab scenario with 4 simulated robots. Ctrl-C stops
+    /// the robots first, then every process.
+    Run {
+        /// Scenario file (default: the built-in e-puck lab).
+        scenario: Option<PathBuf>,
+        /// Simulated arena (the default).
+        #[arg(long, conflicts_with = "fleet")]
+        sim: bool,
+        /// Drive real robots from this fleet file instead of the simulated arena.
+        #[arg(long)]
+        fleet: Option<PathBuf>,
+        /// With --fleet: the UDP address the camera bridge listens on.
+        #[arg(long, default_value = "0.0.0.0:5600")]
+        listen: String,
+        /// Stop after this many seconds of wall time.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Seconds of patrolling the final boundary after the plan ends.
+        #[arg(long, default_value_t = 5.0)]
+        patrol: f64,
+        /// Report directory (default: a new folder under runs/).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Bus namespace (isolates several labs or tests on one host).
+        #[arg(long, default_value = "perimeter")]
+        namespace: String,
+        /// Simulated start poses "x,y,theta;x,y,theta;..." (default: around the start region).
+        #[arg(long)]
+        robot_poses: Option<String>,
+        /// Simulated camera: frames per second.
+        #[arg(long, default_value_t = 30.0)]
+        camera_rate: f64,
+        /// Simulated camera: position noise standard deviation (m).
+        #[arg(long, default_value_t = 0.002)]
+        camera_noise: f64,
+        /// Simulated camera: capture-to-send latency (s).
+        #[arg(long, default_value_t = 0.01)]
+        camera_latency: f64,
+        /// Simulated camera: probability of dropping a frame.
+        #[arg(long, default_value_t = 0.0)]
+        camera_drop: f64,
+    },
+    /// The simulated lab: e-puck2 WiFi robots on loopback TCP and an overhead camera emulator.
+    ///
+    /// Prints {"robots": [{"id", "address"}]} on the first line, then runs until SIGINT/SIGTERM.
+    Arena {
+        /// Start poses "x,y,theta;x,y,theta;..." (robot ids 0, 1, ...).
+        #[arg(long)]
+        robots: String,
+        /// UDP address to send detection datagrams to.
+        #[arg(long)]
+        camera_to: String,
+        /// Frames per second.
+        #[arg(long, default_value_t = 30.0)]
+        rate: f64,
+        /// Position noise standard deviation (m).
+        #[arg(long, default_value_t = 0.002)]
+        noise: f64,
+        /// Heading noise standard deviation (rad).
+        #[arg(long, default_value_t = 0.01)]
+        heading_noise: f64,
+        /// Capture-to-send latency (s).
+        #[arg(long, default_value_t = 0.01)]
+        latency: f64,
+        /// Probability of dropping a frame.
+        #[arg(long, default_value_t = 0.0)]
+        drop: f64,
+        /// Noise seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Directory for wire.csv and truth.csv.
+        #[arg(long, default_value = ".")]
+        log_dir: PathBuf,
+    },
+}
+
+fn parse_poses(text: &str) -> Result<Vec<[f64; 3]>> {
+    text.split(';')
+        .filter(|p| !p.trim().is_empty())
+        .map(|p| {
+            let v: Vec<f64> = p
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| anyhow::anyhow!("pose `{p}`: expected x,y,theta numbers"))?;
+            match v[..] {
+                [x, y, t] if v.iter().all(|x| x.is_finite()) => Ok([x, y, t]),
+                _ => anyhow::bail!("pose `{p}`: expected x,y,theta"),
+            }
+        })
+        .collect()
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run {
+            scenario,
+            sim: _,
+            fleet,
+            listen,
+            duration,
+            patrol,
+            out,
+            namespace,
+            robot_poses,
+            camera_rate,
+            camera_noise,
+            camera_latency,
+            camera_drop,
+        } => robot_poses
+            .map(|p| parse_poses(&p))
+            .transpose()
+            .and_then(|robot_poses| {
+                run::run(RunSettings {
+                    scenario,
+                    fleet,
+                    listen,
+                    duration,
+                    patrol,
+                    out,
+                    namespace,
+                    robot_poses,
+                    camera: (camera_rate, camera_noise, camera_latency, camera_drop),
+                })
+                .map(|_| ())
+            }),
+        Command::Arena {
+            robots,
+            camera_to,
+            rate,
+            noise,
+            heading_noise,
+            latency,
+            drop,
+            seed,
+            log_dir,
+        } => parse_poses(&robots).and_then(|robots| {
+            if !(rate > 0.0 && rate.is_finite()) {
+                anyhow::bail!("--rate must be positive");
+            }
+            arena::run(ArenaSettings {
+                robots,
+                camera_to,
+                rate,
+                noise,
+                heading_noise,
+                latency,
+                drop,
+                seed,
+                log_dir,
+            })
+        }),
+    };
+    if let Err(e) = result {
+        eprintln!("lab: error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,369 @@
+//! `lab run`: launches the pipeline (with the simulated arena, or a real fleet), shows the
+//! phase and progress, supervises the processes, records the bus, and writes the report.
+//!
+//! Start order: camera bridge (its UDP port), arena (the robots' TCP ports, written into a fleet
+//! file), driver, trackers, planner. Stop order: trackers and planner (their last word is a stop
+//! command), driver (stops every robot and confirms), bridge, arena. A process that dies is
+//! reported by name and exit status and ends the run the same way; nothing is restarted, because
+//! a restarted tracker or planner would resume a plan whose clock kept running.
+
+use crate::launch::{self, Launcher};
+use crate::record::{Recorder, Recording};
+use crate::report;
+use anyhow::{Context, Result, bail};
+use bus::{Bus, now_ns, plan_state};
+use iceoryx2::prelude::*;
+use planner::scenario::Scenario;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// The built-in default scenario (the e-puck lab).
+pub const DEFAULT_SCENARIO: &str = include_str!("../../scenarios/epuck_lab.toml");
+
+/// Settings of `lab run`.
+#[derive(Debug, Clone)]
+pub struct RunSettings {
+    /// Scenario file; None: the built-in e-puck lab.
+    pub scenario: Option<PathBuf>,
+    /// Real robots instead of the simulated arena (then `listen` is the detector's UDP target).
+    pub fleet: Option<PathBuf>,
+    /// UDP address the camera bridge listens on with a real fleet.
+    pub listen: String,
+    /// Stop after this many seconds of wall time.
+    pub duration: Option<f64>,
+    /// Seconds of patrolling the final boundary after the plan ends.
+    pub patrol: f64,
+    /// Report directory; None: a new folder under `runs/`.
+    pub out: Option<PathBuf>,
+    /// Bus namespace.
+    pub namespace: String,
+    /// Simulated robots' start poses; None: around the start region.
+    pub robot_poses: Option<Vec<[f64; 3]>>,
+    /// Camera settings for the simulation: rate (Hz), noise (m), latency (s), drop probability.
+    pub camera: (f64, f64, f64, f64),
+}
+
+fn run_dir() -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    let base = format!(
+        "runs/{year:04}{month:02}{day:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    );
+    let mut dir = PathBuf::from(&base);
+    let mut k = 1;
+    while dir.exists() {
+        k += 1;
+        dir = PathBuf::from(format!("{base}-{k}"));
+    }
+    dir
+}
+
+/// Default start poses: robots spread around the start region, just outside it.
+fn default_poses(sc: &Scenario) -> Vec<[f64; 3]> {
+    let model = sc.shape.model;
+    let c = model.centroid(&sc.start);
+    let r = model
+        .polygon(&sc.start, 64)
+        .iter()
+        .map(|p| (p - c).norm())
+        .fold(0.0, f64::max)
+        + 0.08;
+    let n = sc.robots.count;
+    (0..n)
+        .map(|i| {
+            let a = std::f64::consts::TAU * (i as f64 + 0.5) / n as f64;
+            let x = (c.x + r * a.cos()).clamp(sc.arena.min[0] + 0.05, sc.arena.max[0] - 0.05);
+            let y = (c.y + r * a.sin()).clamp(sc.arena.min[1] + 0.05, sc.arena.max[1] - 0.05);
+            [x, y, a + std::f64::consts::FRAC_PI_2]
+        })
+        .collect()
+}
+
+fn phase(rec: &Recording) -> (String, Option<(f64, f64)>) {
+    let Some((h, segs)) = &rec.plan else {
+        return ("planning".into(), None);
+    };
+    let Ok(b) = planner::wire::from_wire(h.model, h.area, segs) else {
+        return ("planning".into(), None);
+    };
+    match h.state {
+        plan_state::ARMED => ("gathering".into(), None),
+        plan_state::STOP => ("stopped".into(), None),
+        _ => {
+            let t = b.t_start() + (now_ns() as f64 - h.start_ns as f64) * 1e-9;
+            let phase = if t < b.t_start() {
+                "starting"
+            } else if t <= b.t_end() {
+                "escorting"
+            } else {
+                "patrolling"
+            };
+            (
+                phase.into(),
+                Some((t - b.t_start(), b.t_end() - b.t_start())),
+            )
+        }
+    }
+}
+
+/// Runs the lab; returns the report directory.
+pub fn run(settings: RunSettings) -> Result<PathBuf> {
+    let dir = settings.out.clone().unwrap_or_else(run_dir);
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let scenario_path = match &settings.scenario {
+        Some(p) => p.clone(),
+        None => {
+            let p = dir.join("scenario.toml");
+            std::fs::write(&p, DEFAULT_SCENARIO)?;
+            p
+        }
+    };
+    let sc = Scenario::load(&scenario_path)?;
+    let n = sc.robots.count;
+    let ns = settings.namespace.clone();
+    bus::ports::check_namespace(&ns)?;
+    // A previous run that crashed may have left its files behind.
+    let _ = bus::ports::cleanup_dead_nodes(&ns);
+
+    let bins = launch::binaries()?;
+    let mut launcher = Launcher::new(bins, dir.clone());
+    let nsarg = |v: &mut Vec<String>| v.extend(["--namespace".to_string(), ns.clone()]);
+    let outcome = (|| -> Result<(String, bool)> {
+        // Camera bridge first: the arena needs its port.
+        let listen = if settings.fleet.is_some() {
+            settings.listen.clone()
+        } else {
+            "127.0.0.1:0".to_string()
+        };
+        let mut args = vec!["run".into(), "--listen".into(), listen];
+        nsarg(&mut args);
+        let out = launcher
+            .spawn("camera_bridge", "camera_bridge", &args, true)?
+            .context("bridge stdout")?;
+        let bridge_addr = launch::read_until(out, Duration::from_secs(10), |l| {
+            l.strip_prefix("listening ").map(str::to_string)
+        })?;
+        let fleet_path = match &settings.fleet {
+            Some(f) => f.clone(),
+            None => {
+                let poses = settings
+                    .robot_poses
+                    .clone()
+                    .unwrap_or_else(|| default_poses(&sc));
+                if poses.len() != n {
+                    bail!("{} start poses for {n} robots", poses.len());
+                }
+                let spec: Vec<String> = poses
+                    .iter()
+                    .map(|p| format!("{},{},{}", p[0], p[1], p[2]))
+                    .collect();
+                let (rate, noise, latency, drop) = settings.camera;
+                let args = vec![
+                    "arena".into(),
+                    "--robots".into(),
+                    spec.join(";"),
+                    "--camera-to".into(),
+                    bridge_addr.clone(),
+                    "--rate".into(),
+                    rate.to_string(),
+                    "--noise".into(),
+                    noise.to_string(),
+                    "--latency".into(),
+                    latency.to_string(),
+                    "--drop".into(),
+                    drop.to_string(),
+                    "--log-dir".into(),
+                    dir.to_string_lossy().into_owned(),
+                ];
+                let out = launcher
+                    .spawn("arena", "lab", &args, true)?
+                    .context("arena stdout")?;
+                let json = launch::read_until(out, Duration::from_secs(10), |l| {
+                    serde_json::from_str::<serde_json::Value>(l).ok()
+                })?;
+                let mut fleet = String::from("# written by lab run for the simulated arena\n");
+                for r in json["robots"].as_array().context("arena robots")? {
+                    fleet.push_str(&format!(
+                        "\n[[robot]]\nid = {}\nprotocol = \"epuck2-wifi\"\naddress = \"{}\"\n",
+                        r["id"],
+                        r["address"].as_str().unwrap_or_default()
+                    ));
+                }
+                let p = dir.join("fleet.toml");
+                std::fs::write(&p, fleet)?;
+                p
+            }
+        };
+        let mut args = vec![
+            "run".into(),
+            "--fleet".into(),
+            fleet_path.to_string_lossy().into_owned(),
+        ];
+        nsarg(&mut args);
+        launcher.spawn("robot_driver", "robot_driver", &args, false)?;
+        for id in 0..n {
+            let mut args = vec!["run".into(), "--robot".into(), id.to_string()];
+            nsarg(&mut args);
+            launcher.spawn(&format!("tracker-{id}"), "tracker", &args, false)?;
+        }
+        let mut args = vec![
+            "run".into(),
+            "--scenario".into(),
+            scenario_path.to_string_lossy().into_owned(),
+        ];
+        nsarg(&mut args);
+        launcher.spawn("planner", "planner", &args, false)?;
+        let pids: serde_json::Map<String, serde_json::Value> = launcher
+            .pids()
+            .into_iter()
+            .map(|(k, v)| (k, v.into()))
+            .collect();
+        std::fs::write(dir.join("pids.json"), serde_json::to_string_pretty(&pids)?)?;
+
+        // Record and supervise.
+        let bus = Bus::new(&ns, "lab")?;
+        let recorder = Recorder::new(&bus, n as u32)?;
+        let mut rec = Recording::default();
+        let waitset = WaitSetBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let mut guards = vec![
+            waitset
+                .attach_notification(recorder.poses.listener())
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+            waitset
+                .attach_notification(recorder.plan.listener())
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+            waitset
+                .attach_notification(recorder.links.listener())
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        ];
+        for c in &recorder.commands {
+            guards.push(
+                waitset
+                    .attach_notification(c.listener())
+                    .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+            );
+        }
+        let tick = waitset
+            .attach_interval(Duration::from_millis(100))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let started = Instant::now();
+        let mut last_print = Instant::now();
+        let mut ending = String::from("interrupted");
+        let mut ok = false;
+        let mut failure: Option<anyhow::Error> = None;
+        let result = waitset.wait_and_process(|_| {
+            if let Err(e) = recorder.drain(&mut rec) {
+                failure = Some(e.into());
+                return CallbackProgression::Stop;
+            }
+            if let Some((name, status)) = launcher.poll() {
+                ending = format!("{name} exited unexpectedly ({status})");
+                return CallbackProgression::Stop;
+            }
+            let (ph, progress) = phase(&rec);
+            if last_print.elapsed() > Duration::from_secs(1) {
+                last_print = Instant::now();
+                match progress {
+                    Some((t, total)) => eprintln!(
+                        "lab: [{ph}] plan time {t:.1} / {total:.1} s, {} frames",
+                        rec.frames.len()
+                    ),
+                    None => eprintln!(
+                        "lab: [{ph}] {:.0} s, {} frames",
+                        started.elapsed().as_secs_f64(),
+                        rec.frames.len()
+                    ),
+                }
+            }
+            if progress.is_some_and(|(t, total)| t >= total + settings.patrol) {
+                ending = format!("completed the plan and {} s of patrolling", settings.patrol);
+                ok = true;
+                return CallbackProgression::Stop;
+            }
+            if settings
+                .duration
+                .is_some_and(|d| started.elapsed().as_secs_f64() >= d)
+            {
+                ending = format!(
+                    "reached --duration {} s",
+                    settings.duration.unwrap_or_default()
+                );
+                ok = true;
+                return CallbackProgression::Stop;
+            }
+            CallbackProgression::Continue
+        });
+        if let Ok(
+            iceoryx2::waitset::WaitSetRunResult::TerminationRequest
+            | iceoryx2::waitset::WaitSetRunResult::Interrupt,
+        ) = result
+        {
+            ending = "stopped by the operator (signal)".into();
+        }
+        let (ph, _) = phase(&rec);
+        eprintln!("lab: {ending}; stopping the robots and shutting down");
+        // Stop order: producers of commands, then the driver (stops every robot), then the rest.
+        launcher.stop(&["tracker", "planner"], Duration::from_secs(3));
+        launcher.stop(&["robot_driver"], Duration::from_secs(3));
+        std::thread::sleep(Duration::from_millis(100));
+        let _ = recorder.drain(&mut rec);
+        launcher.stop(&[], Duration::from_secs(3));
+        drop(tick);
+        drop(guards);
+        drop(waitset);
+        drop(recorder);
+        drop(bus);
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        let m = report::metrics(&sc, &rec, &ph, &ending);
+        report::write(&dir, &sc, &rec, &m)?;
+        eprintln!(
+            "lab: tracking error mean {:.2} cm, max {:.2} cm; closest obstacle {:.1} cm; latency capture→wire p50 {:.2} ms, p99 {:.2} ms",
+            m.mean_tracking_error_m * 100.0,
+            m.max_tracking_error_m * 100.0,
+            m.min_obstacle_distance_m * 100.0,
+            m.latency_capture_to_wire.p50_ms,
+            m.latency_capture_to_wire.p99_ms
+        );
+        Ok((ending, ok))
+    })();
+    // Whatever happened, no child outlives the lab and the namespace is left clean.
+    launcher.stop(&["tracker", "planner"], Duration::from_secs(3));
+    launcher.stop(&["robot_driver"], Duration::from_secs(3));
+    launcher.stop(&[], Duration::from_secs(3));
+    for p in &launcher.processes {
+        eprintln!(
+            "lab: {:<14} {}",
+            p.name,
+            p.status
+                .map(|s| s.to_string())
+                .unwrap_or_else(|| "still running?".into())
+        );
+    }
+    let _ = bus::ports::remove_namespace(&ns);
+    let (ending, ok) = outcome?;
+    println!("report: {}", dir.join("report.html").display());
+    if !ok {
+        bail!("{ending} (report in {})", dir.display());
+    }
+    Ok(dir)
+}

@@ -1,0 +1,191 @@
+//! `planner run`: the planner as a process of the pipeline. Waits until the camera sees every
+//! robot, plans, assigns robots to start points on the initial boundary minimising the longest
+//! walk, publishes the armed plan, waits until every robot has gathered, then starts the plan
+//! clock. It stays up (the plan's history serves late-joining trackers) until SIGINT/SIGTERM,
+//! when it publishes a stop.
+
+use crate::arclength::ArcLength;
+use crate::assign;
+use crate::planning::{self, PlanOptions};
+use crate::scenario::Scenario;
+use crate::wire;
+use anyhow::{Result, anyhow, bail};
+use bus::{Assignment, Bus, MAX_ROBOTS, PlanHeader, PoseFrame, Topic, now_ns, plan_state};
+use iceoryx2::prelude::*;
+use nalgebra::Vector2;
+use std::time::{Duration, Instant};
+
+/// Offset point within this of its start point counts as gathered (m).
+pub const GATHER_TOLERANCE: f64 = 0.03;
+/// Lead time between "everyone gathered" and plan time t0 (s).
+const START_LEAD: f64 = 0.5;
+
+/// Settings of `planner run`.
+#[derive(Debug, Clone, Copy)]
+pub struct LiveSettings {
+    /// How long to wait for every robot to be seen (s).
+    pub see_timeout: f64,
+    /// How long robots may take to gather (s).
+    pub gather_timeout: f64,
+}
+
+fn offset_point(p: &bus::RobotPose, d: f64) -> Vector2<f64> {
+    Vector2::new(p.x + d * p.theta.cos(), p.y + d * p.theta.sin())
+}
+
+/// Runs the planner process.
+pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Result<()> {
+    let n = scenario.robots.count;
+    if n > MAX_ROBOTS {
+        bail!("{n} robots: the bus carries at most {MAX_ROBOTS}");
+    }
+    let bus = Bus::new(namespace, "planner")?;
+    let poses = bus.subscriber::<PoseFrame>(Topic::Poses)?;
+    let plan_pub = bus.plan_publisher()?;
+    let ids: Vec<u32> = (0..n as u32).collect();
+    let d = scenario.robots.d;
+
+    // 1. Every robot in view.
+    eprintln!("planner: waiting for the camera to see robots {ids:?}");
+    let deadline = Instant::now() + Duration::from_secs_f64(settings.see_timeout);
+    let frame = loop {
+        if bus.node().wait(Duration::from_millis(20)).is_err() {
+            return Ok(());
+        }
+        if let Some(f) = poses.latest()?
+            && ids.iter().all(|&id| f.visible(id).is_some())
+        {
+            break f;
+        }
+        if Instant::now() > deadline {
+            bail!(
+                "the camera did not see every robot ({ids:?}) within {} s",
+                settings.see_timeout
+            );
+        }
+    };
+
+    // 2. Plan.
+    eprintln!("planner: planning {}", scenario.name);
+    let outcome = planning::plan(scenario, &PlanOptions::default(), &mut |p| {
+        eprintln!(
+            "planner: {:.1} s, {} iterations, best {:.3} m from the goal",
+            p.elapsed, p.iterations, p.best_distance
+        )
+    })?;
+    if outcome.plan.metadata.approximate {
+        bail!(
+            "no plan reaches the goal within the budget (best stops {:.3} m short)",
+            outcome.plan.metadata.goal_distance.unwrap_or(f64::NAN)
+        );
+    }
+    let boundary = &outcome.plan.boundary;
+    eprintln!(
+        "planner: plan of {} segments, {:.1} s, in {:.2} s",
+        boundary.segments().len(),
+        boundary.t_end() - boundary.t_start(),
+        outcome.planning_time
+    );
+
+    // 3. Start points at equal arc length, robots assigned to minimise the longest walk.
+    let arc = ArcLength::new(boundary, boundary.t_start());
+    let s0: Vec<f64> = (0..n)
+        .map(|i| arc.inverse(i as f64 * arc.length() / n as f64))
+        .collect();
+    let starts: Vec<Vector2<f64>> = s0
+        .iter()
+        .map(|&s| boundary.point(boundary.t_start(), s))
+        .collect();
+    let robots: Vec<Vector2<f64>> = ids
+        .iter()
+        .map(|&id| offset_point(frame.visible(id).expect("seen"), d))
+        .collect();
+    let (assignment, longest) = assign::bottleneck(&robots, &starts);
+    let (model, area) = wire::model_code(boundary.model());
+    let mut header = PlanHeader {
+        plan_id: now_ns(),
+        start_ns: 0,
+        state: plan_state::ARMED,
+        model,
+        area,
+        speed: scenario.robots.speed,
+        k: scenario.robots.k,
+        d,
+        robot_count: n as u32,
+        ..Default::default()
+    };
+    for (i, &k) in assignment.iter().enumerate() {
+        header.assignments[i] = Assignment {
+            robot_id: ids[i],
+            _pad: 0,
+            s0: s0[k],
+        };
+    }
+    let segments = wire::to_wire(boundary);
+    plan_pub.send(&header, &segments)?;
+    eprintln!("planner: plan armed; robots gathering (longest walk {longest:.2} m)");
+
+    // 4. Gather, then start the clock.
+    let deadline = Instant::now() + Duration::from_secs_f64(settings.gather_timeout);
+    let mut last = frame;
+    loop {
+        if bus.node().wait(Duration::from_millis(20)).is_err() {
+            header.state = plan_state::STOP;
+            plan_pub.send(&header, &segments)?;
+            return Ok(());
+        }
+        if let Some(f) = poses.latest()? {
+            last = f;
+        }
+        let missing: Vec<String> = assignment
+            .iter()
+            .enumerate()
+            .filter_map(|(i, &k)| {
+                let dist = last
+                    .visible(ids[i])
+                    .map(|p| (offset_point(p, d) - starts[k]).norm());
+                match dist {
+                    Some(x) if x <= GATHER_TOLERANCE => None,
+                    Some(x) => Some(format!("robot {} is {x:.3} m away", ids[i])),
+                    None => Some(format!("robot {} is not visible", ids[i])),
+                }
+            })
+            .collect();
+        if missing.is_empty() {
+            break;
+        }
+        if Instant::now() > deadline {
+            header.state = plan_state::STOP;
+            plan_pub.send(&header, &segments)?;
+            bail!(
+                "robots did not gather within {} s: {}",
+                settings.gather_timeout,
+                missing.join(", ")
+            );
+        }
+    }
+    header.state = plan_state::RUNNING;
+    header.start_ns = now_ns() + (START_LEAD * 1e9) as u64;
+    plan_pub.send(&header, &segments)?;
+    eprintln!("planner: every robot gathered; plan running");
+
+    // 5. Serve the plan until told to stop.
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("WaitSet: {e:?}"))?;
+    let _tick = waitset
+        .attach_interval(Duration::from_millis(200))
+        .map_err(|e| anyhow!("{e:?}"))?;
+    let _ = waitset.wait_and_process(|_| {
+        let _ = poses.latest();
+        // History reaches late joiners (a restarted tracker) only when the publisher acts.
+        if let Err(e) = plan_pub.update_connections() {
+            eprintln!("planner: {e}");
+        }
+        CallbackProgression::Continue
+    });
+    header.state = plan_state::STOP;
+    plan_pub.send(&header, &segments)?;
+    eprintln!("planner: plan stopped");
+    Ok(())
+}

@@ -1,0 +1,72 @@
+//! The plan on the bus: `Boundary` ↔ (`shape_model` code, area, `[PlanSegment]`).
+
+use crate::boundary::{Boundary, BoundaryError, Segment};
+use crate::shapes::ShapeModel;
+use bus::{PlanSegment, shape_model};
+
+/// The model's wire code and area constant (0 for the free ellipse).
+pub fn model_code(model: &ShapeModel) -> (u32, f64) {
+    match *model {
+        ShapeModel::Ellipse => (shape_model::ELLIPSE, 0.0),
+        ShapeModel::ConstantAreaEllipse { area } => (shape_model::CONSTANT_AREA_ELLIPSE, area),
+        ShapeModel::RotatedEllipse { area } => (shape_model::ROTATED_ELLIPSE, area),
+        ShapeModel::CrookedEgg { area } => (shape_model::CROOKED_EGG, area),
+    }
+}
+
+/// The segments as sent.
+pub fn to_wire(boundary: &Boundary) -> Vec<PlanSegment> {
+    boundary
+        .segments()
+        .iter()
+        .map(|s| PlanSegment {
+            t0: s.t0,
+            duration: s.duration,
+            q: s.q,
+            qd: s.qd,
+            u: s.u,
+        })
+        .collect()
+}
+
+/// Rebuilds (and re-validates) a boundary from the wire.
+pub fn from_wire(code: u32, area: f64, segments: &[PlanSegment]) -> Result<Boundary, String> {
+    let model = match code {
+        shape_model::ELLIPSE => ShapeModel::Ellipse,
+        shape_model::CONSTANT_AREA_ELLIPSE => ShapeModel::ConstantAreaEllipse { area },
+        shape_model::ROTATED_ELLIPSE => ShapeModel::RotatedEllipse { area },
+        shape_model::CROOKED_EGG => ShapeModel::CrookedEgg { area },
+        other => return Err(format!("unknown shape model code {other}")),
+    };
+    let segs = segments
+        .iter()
+        .map(|s| Segment {
+            t0: s.t0,
+            duration: s.duration,
+            q: s.q,
+            qd: s.qd,
+            u: s.u,
+        })
+        .collect();
+    Boundary::new(model, segs).map_err(|e: BoundaryError| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip() {
+        let seg = Segment {
+            t0: 0.0,
+            duration: 2.0,
+            q: [0.3, 0.1, 0.2, 0.5],
+            qd: [0.0, 0.1, 0.0, 0.0],
+            u: [0.0; 4],
+        };
+        let b = Boundary::new(ShapeModel::RotatedEllipse { area: 0.1 }, vec![seg]).unwrap();
+        let (code, area) = model_code(b.model());
+        assert_eq!(from_wire(code, area, &to_wire(&b)).unwrap(), b);
+        assert!(from_wire(9, 0.1, &to_wire(&b)).is_err());
+    }
+}

@@ -1,0 +1,189 @@
+//! `robot_driver`: talks to the e-pucks and keeps them safe.
+
+use anyhow::{Context, Result};
+use bus::{Bus, EStop, LinkStatus, Topic, WheelCommand, link_state, now_ns};
+use clap::{Parser, Subcommand};
+use iceoryx2::prelude::*;
+use robot_driver::fleet::Fleet;
+use robot_driver::link::Link;
+use robot_driver::watchdog::{Verdict, Watchdog};
+use std::path::PathBuf;
+use std::sync::mpsc;
+use std::time::Duration;
+
+#[derive(Parser)]
+#[command(
+    name = "robot_driver",
+    version,
+    about = "Drives the e-pucks from the trackers' commands and stops them when anything goes stale (Perimeter)."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Connect to every robot of the fleet and execute the trackers' wheel commands.
+    ///
+    /// A robot is stopped when its commands stop arriving for cmd_timeout, when a command answers
+    /// a pose older than max_pose_age, while the e-stop is latched, and on SIGINT/SIGTERM
+    /// (every robot gets a stop before the process exits).
+    Run {
+        /// Fleet file (TOML, see README "Fleet files").
+        #[arg(long)]
+        fleet: PathBuf,
+        /// Bus namespace.
+        #[arg(long, default_value = "perimeter")]
+        namespace: String,
+    },
+}
+
+struct Robot {
+    link: Link,
+    watchdog: Watchdog,
+    verdict: Verdict,
+    max_speed: i16,
+    stale_stops: u64,
+}
+
+fn run(fleet_path: PathBuf, namespace: String) -> Result<()> {
+    let fleet = Fleet::load(&fleet_path)?;
+    let bus = Bus::new(&namespace, "robot_driver")?;
+    let commands = fleet
+        .robots
+        .iter()
+        .map(|r| bus.subscriber::<WheelCommand>(Topic::Command(r.id)))
+        .collect::<Result<Vec<_>, _>>()?;
+    let estop_sub = bus.subscriber::<EStop>(Topic::EStop)?;
+    let status_pub = bus.publisher::<LinkStatus>(Topic::Link)?;
+    let (tx, rx) = mpsc::channel();
+    let mut robots: Vec<Robot> = fleet
+        .robots
+        .iter()
+        .map(|r| Robot {
+            link: Link::spawn(r.clone(), tx.clone()),
+            watchdog: Watchdog::default(),
+            verdict: Verdict::NoCommand,
+            max_speed: r.max_speed,
+            stale_stops: 0,
+        })
+        .collect();
+    let cmd_timeout = fleet.driver.cmd_timeout_ms * 1_000_000;
+    let max_age = fleet.driver.max_pose_age_ms * 1_000_000;
+    let mut estop = false;
+
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .context("create WaitSet")?;
+    let guards = commands
+        .iter()
+        .map(|c| waitset.attach_notification(c.listener()))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let estop_guard = waitset
+        .attach_notification(estop_sub.listener())
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    // The watchdog tick: stale commands are noticed within cmd_timeout + one tick.
+    let tick = waitset
+        .attach_interval(Duration::from_millis(10))
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    eprintln!(
+        "robot_driver: {} robots, namespace {namespace}",
+        robots.len()
+    );
+
+    let mut failure: Option<String> = None;
+    let result = waitset.wait_and_process(|id| {
+        let now = now_ns();
+        if id.has_event_from(&estop_guard) {
+            match estop_sub.latest() {
+                Ok(Some(e)) => estop = e.latched != 0,
+                Ok(None) => {}
+                Err(e) => eprintln!("robot_driver: e-stop channel: {e}"),
+            }
+        }
+        for (i, g) in guards.iter().enumerate() {
+            if id.has_event_from(g) {
+                match commands[i].latest() {
+                    Ok(Some(cmd)) if cmd.robot_id == robots[i].link.id => {
+                        robots[i].watchdog.command(cmd, now)
+                    }
+                    Ok(Some(cmd)) => eprintln!(
+                        "robot_driver: command for robot {} on robot {}'s channel ignored",
+                        cmd.robot_id, robots[i].link.id
+                    ),
+                    Ok(None) => {}
+                    Err(e) => {
+                        failure = Some(e.to_string());
+                        return CallbackProgression::Stop;
+                    }
+                }
+            }
+        }
+        let _ = id.has_event_from(&tick);
+        for r in robots.iter_mut() {
+            let verdict = r
+                .watchdog
+                .verdict(now, cmd_timeout, max_age, estop, r.max_speed);
+            if matches!(verdict, Verdict::StaleCommand | Verdict::StalePose)
+                && matches!(r.verdict, Verdict::Drive(..))
+            {
+                r.stale_stops += 1;
+                eprintln!("robot_driver: robot {} stopped: {verdict:?}", r.link.id);
+            }
+            r.verdict = verdict;
+            let (l, rr) = verdict.speeds();
+            let (cmd, received) = r.watchdog.last().copied().unwrap_or_default();
+            r.link.set(l, rr, cmd, received);
+        }
+        while let Ok(mut s) = rx.try_recv() {
+            if let Some(r) = robots.iter().find(|r| r.link.id == s.robot_id) {
+                if s.state != link_state::DISCONNECTED {
+                    s.state = match r.verdict {
+                        Verdict::Drive(..) | Verdict::NoCommand => link_state::ACTIVE,
+                        Verdict::EStop => link_state::ESTOPPED,
+                        _ => link_state::STALE_STOP,
+                    };
+                }
+                s.stale_stops = r.stale_stops;
+            }
+            let _ = status_pub.send(s);
+        }
+        CallbackProgression::Continue
+    });
+
+    // Whatever ended the loop — a signal, an error — every robot gets a stop first.
+    let mut unconfirmed = Vec::new();
+    for r in robots {
+        let id = r.link.id;
+        if !r.link.shutdown() {
+            unconfirmed.push(id);
+        }
+    }
+    while let Ok(s) = rx.try_recv() {
+        let _ = status_pub.send(s);
+    }
+    if !unconfirmed.is_empty() {
+        eprintln!(
+            "robot_driver: could not confirm the stop to robots {unconfirmed:?} (not connected)"
+        );
+    }
+    eprintln!("robot_driver: stopped every robot, exiting");
+    if let Some(f) = failure {
+        anyhow::bail!("bus failure: {f}");
+    }
+    result.map_err(|e| anyhow::anyhow!("WaitSet: {e:?}"))?;
+    Ok(())
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run { fleet, namespace } => run(fleet, namespace),
+    };
+    if let Err(e) = result {
+        eprintln!("robot_driver: error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,232 @@
+//! The pipeline end to end: `lab run` with the simulated arena, every process real and
+//! separate, each test in its own bus namespace so they can run in parallel.
+
+use e2e::{bin, scratch, workspace};
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn namespace(test: &str) -> String {
+    format!("e2e-{}-{test}", std::process::id())
+}
+
+/// (t_ns, robot, left, right) rows of the arena's wire log.
+fn wire(dir: &Path) -> Vec<(u64, u32, i32, i32)> {
+    let text = std::fs::read_to_string(dir.join("wire.csv")).unwrap();
+    text.lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Some((
+                f.first()?.parse().ok()?,
+                f.get(1)?.parse().ok()?,
+                f.get(2)?.parse().ok()?,
+                f.get(3)?.parse().ok()?,
+            ))
+        })
+        .collect()
+}
+
+fn pids(dir: &Path) -> Vec<(String, i32)> {
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("pids.json")).unwrap()).unwrap();
+    json.as_object()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.clone(), v.as_i64().unwrap() as i32))
+        .collect()
+}
+
+fn alive(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks for existence.
+    unsafe { libc::kill(pid, 0) == 0 }
+}
+
+fn assert_clean(dir: &Path, ns: &str) {
+    for (name, pid) in pids(dir) {
+        assert!(!alive(pid), "{name} (pid {pid}) is still running");
+    }
+    assert_eq!(
+        bus::ports::namespace_files(ns),
+        Vec::<String>::new(),
+        "iceoryx2 files of {ns} remain"
+    );
+}
+
+fn last_commands_are_stops(dir: &Path, robots: u32) {
+    let log = wire(dir);
+    for r in 0..robots {
+        let last = log
+            .iter()
+            .rev()
+            .find(|w| w.1 == r)
+            .unwrap_or_else(|| panic!("robot {r} never got a command"));
+        assert_eq!(
+            (last.2, last.3),
+            (0, 0),
+            "robot {r}'s last command is not a stop"
+        );
+    }
+}
+
+#[test]
+fn four_robots_gather_escort_and_stop() {
+    let dir = scratch("pipeline-run");
+    let ns = namespace("run");
+    let out = Command::new(bin("lab"))
+        .current_dir(workspace())
+        .args([
+            "run",
+            "tests/data/short_lab.toml",
+            "--namespace",
+            &ns,
+            "--patrol",
+            "3",
+            "--out",
+            dir.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "lab run failed:\n{stderr}");
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
+    assert!(m["gather_time_s"].as_f64().unwrap() > 0.0, "{m}");
+    assert!(
+        m["plan_time_covered_s"].as_f64().unwrap() >= m["plan_duration_s"].as_f64().unwrap(),
+        "{m}"
+    );
+    let (mean, max) = (
+        m["mean_tracking_error_m"].as_f64().unwrap(),
+        m["max_tracking_error_m"].as_f64().unwrap(),
+    );
+    assert!(
+        mean <= 0.02 && max <= 0.05,
+        "tracking error mean {mean} m, max {max} m"
+    );
+    for r in m["robots"].as_array().unwrap() {
+        assert!(r["samples"].as_u64().unwrap() > 100, "{r}");
+    }
+    assert!(
+        m["min_obstacle_distance_m"].as_f64().unwrap() >= m["body_radius_m"].as_f64().unwrap(),
+        "{m}"
+    );
+    assert!(m["latency_capture_to_wire"]["samples"].as_u64().unwrap() > 100);
+    assert!(
+        std::fs::read_to_string(dir.join("report.html"))
+            .unwrap()
+            .contains("<svg")
+    );
+    last_commands_are_stops(&dir, 4);
+    assert_clean(&dir, &ns);
+}
+
+/// Starts `lab run` on the short scenario and waits until the plan is being escorted.
+fn start_escorting(
+    test: &str,
+) -> (
+    std::process::Child,
+    std::path::PathBuf,
+    String,
+    std::sync::mpsc::Receiver<String>,
+) {
+    let dir = scratch(test);
+    let ns = namespace(test);
+    let mut child = Command::new(bin("lab"))
+        .current_dir(workspace())
+        .args([
+            "run",
+            "tests/data/short_lab.toml",
+            "--namespace",
+            &ns,
+            "--patrol",
+            "30",
+            "--out",
+            dir.to_str().unwrap(),
+        ])
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let stderr = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let deadline = Instant::now() + Duration::from_secs(90);
+    loop {
+        let line = rx
+            .recv_timeout(Duration::from_secs(90))
+            .expect("lab output");
+        if line.contains("[escorting]") {
+            break;
+        }
+        assert!(Instant::now() < deadline, "never reached escorting");
+    }
+    (child, dir, ns, rx)
+}
+
+fn first_stop_after(dir: &Path, robot: u32, t: u64) -> Option<u64> {
+    wire(dir)
+        .into_iter()
+        .find(|w| w.1 == robot && w.0 >= t && w.2 == 0 && w.3 == 0)
+        .map(|w| w.0)
+}
+
+#[test]
+fn a_killed_tracker_stops_its_robot_and_is_reported() {
+    let (mut child, dir, ns, rx) = start_escorting("kill-tracker");
+    std::thread::sleep(Duration::from_secs(1));
+    let (_, pid) = pids(&dir)
+        .into_iter()
+        .find(|(n, _)| n == "tracker-1")
+        .unwrap();
+    let killed = bus::now_ns();
+    // SAFETY: killing a process this test started (through lab).
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let status = child.wait().unwrap();
+    let output: Vec<String> = rx.try_iter().collect();
+    assert!(!status.success());
+    assert!(
+        output
+            .iter()
+            .any(|l| l.contains("tracker-1 exited unexpectedly") && l.contains("9")),
+        "{output:#?}"
+    );
+    let stop = first_stop_after(&dir, 1, killed).expect("robot 1 was never stopped");
+    assert!(
+        stop - killed <= 500_000_000,
+        "robot 1 stopped {} ms after the kill",
+        (stop - killed) / 1_000_000
+    );
+    last_commands_are_stops(&dir, 4);
+    assert_clean(&dir, &ns);
+}
+
+#[test]
+fn a_killed_camera_bridge_stops_every_robot() {
+    let (mut child, dir, ns, _rx) = start_escorting("kill-camera");
+    std::thread::sleep(Duration::from_secs(1));
+    let (_, pid) = pids(&dir)
+        .into_iter()
+        .find(|(n, _)| n == "camera_bridge")
+        .unwrap();
+    let killed = bus::now_ns();
+    // SAFETY: killing a process this test started (through lab).
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let status = child.wait().unwrap();
+    assert!(!status.success());
+    for r in 0..4 {
+        let stop = first_stop_after(&dir, r, killed)
+            .unwrap_or_else(|| panic!("robot {r} was never stopped"));
+        assert!(
+            stop - killed <= 500_000_000,
+            "robot {r} stopped {} ms after the kill",
+            (stop - killed) / 1_000_000
+        );
+    }
+    assert_clean(&dir, &ns);
+}

@@ -1,0 +1,119 @@
+//! `tracker run`: the per-robot process on the bus.
+
+use crate::control::EPUCK;
+use crate::follow::{Follower, MAX_POSE_AGE};
+use crate::trajectory::Trajectory;
+use anyhow::{Result, anyhow};
+use bus::{Bus, PoseFrame, Topic, WheelCommand, mode, now_ns};
+use iceoryx2::prelude::*;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Runs robot `robot`'s tracker until SIGINT/SIGTERM.
+pub fn run(robot: u32, namespace: &str) -> Result<()> {
+    let bus = Bus::new(namespace, &format!("tracker-{robot}"))?;
+    let poses = bus.subscriber::<PoseFrame>(Topic::Poses)?;
+    let plans = bus.plan_subscriber()?;
+    let commands = bus.publisher::<WheelCommand>(Topic::Command(robot))?;
+    let mut follower = Follower::new(robot, EPUCK);
+    let mut sequence = 0u64;
+    let mut last_frame: Option<PoseFrame> = None;
+
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("WaitSet: {e:?}"))?;
+    // No pose for MAX_POSE_AGE: the deadline fires and the robot is told to hold.
+    let pose_guard = waitset
+        .attach_deadline(poses.listener(), Duration::from_secs_f64(MAX_POSE_AGE))
+        .map_err(|e| anyhow!("{e:?}"))?;
+    let plan_guard = waitset
+        .attach_notification(plans.listener())
+        .map_err(|e| anyhow!("{e:?}"))?;
+    let mut failure: Option<anyhow::Error> = None;
+    let mut send = |follower: &Follower, frame: Option<&PoseFrame>, received: u64| -> Result<()> {
+        let now = now_ns();
+        let pose = frame.and_then(|f| f.visible(robot));
+        let age = frame
+            .map(|f| (now as f64 - f.capture_ns as f64) * 1e-9)
+            .unwrap_or(f64::INFINITY);
+        let out = follower.command(pose, age, now);
+        sequence += 1;
+        let cmd = WheelCommand {
+            sequence,
+            robot_id: robot,
+            mode: out.mode,
+            v: out.v,
+            omega: out.omega,
+            left: out.left as i32,
+            right: out.right as i32,
+            capture_ns: frame.map(|f| f.capture_ns).unwrap_or(0),
+            bridge_publish_ns: frame.map(|f| f.publish_ns).unwrap_or(0),
+            tracker_receive_ns: received,
+            tracker_publish_ns: now_ns(),
+        };
+        commands.send(cmd)?;
+        Ok(())
+    };
+    eprintln!("tracker {robot}: waiting for a plan (namespace {namespace})");
+    let result = waitset.wait_and_process(|id| {
+        let received = now_ns();
+        let step = (|| -> Result<()> {
+            if id.has_event_from(&plan_guard)
+                && let Some((header, segments)) = plans.latest()?
+                && !follower.update_header(header)
+            {
+                let boundary = planner::wire::from_wire(header.model, header.area, &segments)
+                    .map_err(|e| anyhow!("plan {}: {e}", header.plan_id))?;
+                let s0 = header.assignments[..header.robot_count as usize]
+                    .iter()
+                    .find(|a| a.robot_id == robot)
+                    .map(|a| a.s0)
+                    .ok_or_else(|| {
+                        anyhow!(
+                            "plan {} has no start point for robot {robot}",
+                            header.plan_id
+                        )
+                    })?;
+                let trajectory = Trajectory::constant_speed(Arc::new(boundary), header.speed, s0)?;
+                eprintln!(
+                    "tracker {robot}: plan {} ({} segments), start s0 = {s0:.4}",
+                    header.plan_id,
+                    segments.len()
+                );
+                follower.set_plan(header, trajectory);
+            }
+            if id.has_event_from(&pose_guard) {
+                if let Some(frame) = poses.latest()? {
+                    last_frame = Some(frame);
+                }
+                send(&follower, last_frame.as_ref(), received)?;
+            } else if id.has_missed_deadline(&pose_guard) {
+                send(&follower, last_frame.as_ref(), received)?;
+            }
+            Ok(())
+        })();
+        match step {
+            Ok(()) => CallbackProgression::Continue,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
+            }
+        }
+    });
+    // Leaving, for whatever reason: the last word to the driver is a stop.
+    sequence += 1;
+    let _ = commands.send(WheelCommand {
+        sequence,
+        robot_id: robot,
+        mode: mode::STOP,
+        tracker_publish_ns: now_ns(),
+        capture_ns: now_ns(),
+        ..Default::default()
+    });
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    result.map_err(|e| anyhow!("WaitSet: {e:?}"))?;
+    eprintln!("tracker {robot}: stopped");
+    Ok(())
+}
