@@ -135,7 +135,7 @@ mod tests {
                 .unwrap_err()
                 .to_string();
         assert!(
-            err.contains("line 2") && err.contains("unknown variant"),
+            err.contains("line 3") && err.contains("unknown variant"),
             "{err}"
         );
     }

@@ -137,7 +137,13 @@ mod tests {
             Verdict::EStop
         );
         // An older command arriving late (lower sequence, older stamp) is ignored.
-        w.command(WheelCommand { tracker_publish_ns: t0, ..cmd(1, t0 - MS, 999, 999) }, t0 + 262 * MS);
+        w.command(
+            WheelCommand {
+                tracker_publish_ns: 0,
+                ..cmd(1, t0 - MS, 999, 999)
+            },
+            t0 + 262 * MS,
+        );
         assert_eq!(w.last().unwrap().0.sequence, 3);
     }
 
