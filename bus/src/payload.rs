@@ -219,6 +219,10 @@ pub struct LinkStatus {
     pub right: i32,
     /// Packets written.
     pub sent: u64,
+    /// Bytes written.
+    pub bytes: u64,
+    /// Commands clamped to the robot's speed limit.
+    pub clamped: u64,
     /// Link errors (failed writes, bad replies).
     pub errors: u64,
     /// Reconnections.

@@ -56,18 +56,35 @@ pub fn check_namespace(ns: &str) -> Result<(), BusError> {
     Ok(())
 }
 
+/// 32-bit FNV-1a of the namespace, hex: keeps iceoryx2's socket paths short (Unix socket paths
+/// have a 108-byte limit) whatever the namespace's length.
+fn tag(ns: &str) -> String {
+    let h = ns.bytes().fold(0x811c_9dc5u32, |h, b| {
+        (h ^ b as u32).wrapping_mul(0x0100_0193)
+    });
+    format!("{h:08x}")
+}
+
+/// The namespace's iceoryx2 root directory.
+pub fn root_dir(ns: &str) -> String {
+    format!("/tmp/pmx/{}/", tag(ns))
+}
+
+/// The namespace's iceoryx2 file prefix (also on its shared-memory objects).
+pub fn prefix(ns: &str) -> String {
+    format!("pm{}_", tag(ns))
+}
+
 /// The iceoryx2 configuration of a namespace: its own root path and file prefix, so that
 /// namespaces (several labs, parallel tests) share nothing, not even node lists.
 pub fn config(ns: &str) -> Result<Config, BusError> {
     check_namespace(ns)?;
     let mut cfg = Config::default();
-    cfg.global.prefix = tri!(
-        FileName::new(format!("pm_{ns}_").as_bytes()),
-        "namespace prefix"
-    );
-    let root = format!("/tmp/perimeter-iox2/{ns}/");
-    cfg.global
-        .set_root_path(&tri!(Path::new(root.as_bytes()), "namespace root path"));
+    cfg.global.prefix = tri!(FileName::new(prefix(ns).as_bytes()), "namespace prefix");
+    cfg.global.set_root_path(&tri!(
+        Path::new(root_dir(ns).as_bytes()),
+        "namespace root path"
+    ));
     Ok(cfg)
 }
 
@@ -435,8 +452,8 @@ pub fn live_nodes(ns: &str) -> Result<Vec<String>, BusError> {
 /// directory and the shared-memory objects with the namespace's prefix.
 pub fn remove_namespace(ns: &str) -> Result<(), BusError> {
     cleanup_dead_nodes(ns)?;
-    let _ = std::fs::remove_dir_all(format!("/tmp/perimeter-iox2/{ns}"));
-    let prefix = format!("pm_{ns}_");
+    let _ = std::fs::remove_dir_all(root_dir(ns));
+    let prefix = prefix(ns);
     if let Ok(entries) = std::fs::read_dir("/dev/shm") {
         for e in entries.flatten() {
             if e.file_name().to_string_lossy().starts_with(&prefix) {
@@ -450,7 +467,7 @@ pub fn remove_namespace(ns: &str) -> Result<(), BusError> {
 /// Files of namespace `ns` still present (root directory entries and shared memory).
 pub fn namespace_files(ns: &str) -> Vec<String> {
     let mut out = Vec::new();
-    let prefix = format!("pm_{ns}_");
+    let prefix = prefix(ns);
     if let Ok(entries) = std::fs::read_dir("/dev/shm") {
         out.extend(
             entries
@@ -459,8 +476,8 @@ pub fn namespace_files(ns: &str) -> Vec<String> {
                 .filter(|n| n.starts_with(&prefix)),
         );
     }
-    if std::path::Path::new(&format!("/tmp/perimeter-iox2/{ns}")).exists() {
-        out.push(format!("/tmp/perimeter-iox2/{ns}"));
+    if std::path::Path::new(&root_dir(ns)).exists() {
+        out.push(root_dir(ns));
     }
     out
 }

@@ -4,6 +4,7 @@
 
 use anyhow::{Context, Result, bail};
 use std::io::{BufRead, BufReader};
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdout, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -88,6 +89,15 @@ impl Launcher {
         } else {
             Stdio::from(log)
         });
+        // If the lab itself is killed, the kernel sends SIGTERM to its children: no orphans, and
+        // the driver still stops every robot.
+        // SAFETY: prctl is async-signal-safe and touches only the child's own state.
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
         let mut child = cmd
             .spawn()
             .with_context(|| format!("start {name} ({})", self.bin_dir.join(program).display()))?;

@@ -62,6 +62,18 @@ enum Command {
         /// Simulated camera: probability of dropping a frame.
         #[arg(long, default_value_t = 0.0)]
         camera_drop: f64,
+        /// Simulated robots' protocols "0=epuck1-bt,1=epuck2-bt" (others: epuck2-wifi).
+        #[arg(long, default_value = "")]
+        protocols: String,
+    },
+    /// Latch the emergency stop (every robot stops, commands are ignored) or clear it.
+    Estop {
+        /// Clear the latched e-stop instead.
+        #[arg(long)]
+        clear: bool,
+        /// Bus namespace.
+        #[arg(long, default_value = "perimeter")]
+        namespace: String,
     },
     /// The simulated lab: e-puck2 WiFi robots on loopback TCP and an overhead camera emulator.
     ///
@@ -94,6 +106,13 @@ enum Command {
         /// Directory for wire.csv and truth.csv.
         #[arg(long, default_value = ".")]
         log_dir: PathBuf,
+        /// Robot protocols "0=epuck1-bt,1=epuck2-bt" (others: epuck2-wifi). Serial robots get a
+        /// PTY whose path is printed as their "device".
+        #[arg(long, default_value = "")]
+        protocols: String,
+        /// Inject a fault: ROBOT:drop-after=N, ROBOT:stall=N:MS or ROBOT:corrupt=N (repeatable).
+        #[arg(long)]
+        fault: Vec<String>,
     },
 }
 
@@ -114,6 +133,28 @@ fn parse_poses(text: &str) -> Result<Vec<[f64; 3]>> {
         .collect()
 }
 
+fn estop(clear: bool, namespace: &str) -> Result<()> {
+    let bus = bus::Bus::new(namespace, "lab-estop")?;
+    let publisher = bus.publisher::<bus::EStop>(bus::Topic::EStop)?;
+    publisher.send(bus::EStop {
+        latched: u32::from(!clear),
+        _pad: 0,
+        stamp_ns: bus::now_ns(),
+    })?;
+    // Stay until the driver has picked it up (history serves it if the driver starts later).
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    publisher.update_connections()?;
+    println!(
+        "e-stop {}",
+        if clear {
+            "cleared"
+        } else {
+            "LATCHED: every robot stops until `lab estop --clear`"
+        }
+    );
+    Ok(())
+}
+
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -131,6 +172,7 @@ fn main() {
             camera_noise,
             camera_latency,
             camera_drop,
+            protocols,
         } => robot_poses
             .map(|p| parse_poses(&p))
             .transpose()
@@ -145,9 +187,11 @@ fn main() {
                     namespace,
                     robot_poses,
                     camera: (camera_rate, camera_noise, camera_latency, camera_drop),
+                    protocols,
                 })
                 .map(|_| ())
             }),
+        Command::Estop { clear, namespace } => estop(clear, &namespace),
         Command::Arena {
             robots,
             camera_to,
@@ -158,11 +202,17 @@ fn main() {
             drop,
             seed,
             log_dir,
+            protocols,
+            fault,
         } => parse_poses(&robots).and_then(|robots| {
             if !(rate > 0.0 && rate.is_finite()) {
                 anyhow::bail!("--rate must be positive");
             }
+            let protocols = arena::parse_protocols(&protocols, robots.len())?;
+            let faults = arena::faults::parse(&fault, robots.len()).map_err(anyhow::Error::msg)?;
             arena::run(ArenaSettings {
+                protocols,
+                faults,
                 robots,
                 camera_to,
                 rate,

@@ -41,6 +41,8 @@ pub struct RunSettings {
     pub robot_poses: Option<Vec<[f64; 3]>>,
     /// Camera settings for the simulation: rate (Hz), noise (m), latency (s), drop probability.
     pub camera: (f64, f64, f64, f64),
+    /// Simulated robots' protocols, `lab arena --protocols` syntax.
+    pub protocols: String,
 }
 
 fn run_dir() -> PathBuf {
@@ -190,6 +192,8 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                     drop.to_string(),
                     "--log-dir".into(),
                     dir.to_string_lossy().into_owned(),
+                    "--protocols".into(),
+                    settings.protocols.clone(),
                 ];
                 let out = launcher
                     .spawn("arena", "lab", &args, true)?
@@ -199,10 +203,13 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                 })?;
                 let mut fleet = String::from("# written by lab run for the simulated arena\n");
                 for r in json["robots"].as_array().context("arena robots")? {
+                    let (key, value) = match r["device"].as_str() {
+                        Some(d) => ("device", d),
+                        None => ("address", r["address"].as_str().unwrap_or_default()),
+                    };
                     fleet.push_str(&format!(
-                        "\n[[robot]]\nid = {}\nprotocol = \"epuck2-wifi\"\naddress = \"{}\"\n",
-                        r["id"],
-                        r["address"].as_str().unwrap_or_default()
+                        "\n[[robot]]\nid = {}\nprotocol = {}\n{key} = \"{value}\"\n",
+                        r["id"], r["protocol"]
                     ));
                 }
                 let p = dir.join("fleet.toml");

@@ -7,8 +7,9 @@
 //!
 //! [[robot]]
 //! id = 0
-//! protocol = "epuck2-wifi"
-//! address = "192.168.1.20:1000"
+//! protocol = "epuck2-wifi"  # or "epuck1-bt", "epuck2-bt" (advanced sercom)
+//! address = "192.168.1.20:1000"   # TCP, or:
+//! # device = "/dev/rfcomm0"       # serial tty, 115200 8N1
 //! marker = 17               # camera marker id (default: the robot id)
 //! max_speed = 1000          # steps/s (default 1000)
 //! ```
@@ -39,8 +40,26 @@ impl Default for DriverSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Protocol {
+    /// e-puck1, advanced sercom over Bluetooth serial.
+    #[serde(rename = "epuck1-bt")]
+    Epuck1Bt,
+    /// e-puck2, advanced sercom v2 over Bluetooth serial (0xF7 / 0xF8).
+    #[serde(rename = "epuck2-bt")]
+    Epuck2Bt,
     /// e-puck2 over WiFi (TCP port 1000, 0x80 packets).
+    #[serde(rename = "epuck2-wifi")]
     Epuck2Wifi,
+}
+
+impl Protocol {
+    /// The name used in fleet files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Protocol::Epuck1Bt => "epuck1-bt",
+            Protocol::Epuck2Bt => "epuck2-bt",
+            Protocol::Epuck2Wifi => "epuck2-wifi",
+        }
+    }
 }
 
 /// One robot.
@@ -51,8 +70,10 @@ pub struct RobotEntry {
     pub id: u32,
     /// Link protocol.
     pub protocol: Protocol,
-    /// host:port.
-    pub address: String,
+    /// host:port (TCP).
+    pub address: Option<String>,
+    /// Serial device (a bound `/dev/rfcommN`, or a PTY in simulation).
+    pub device: Option<String>,
     /// Camera marker id (default: the robot id).
     pub marker: Option<u32>,
     /// Largest |steps/s| sent (default 1000).
@@ -77,6 +98,14 @@ pub struct Fleet {
 }
 
 impl RobotEntry {
+    /// Where the robot is reached, for messages.
+    pub fn endpoint(&self) -> &str {
+        self.device
+            .as_deref()
+            .or(self.address.as_deref())
+            .unwrap_or_default()
+    }
+
     /// The camera marker of this robot.
     pub fn marker(&self) -> u32 {
         self.marker.unwrap_or(self.id)
@@ -104,6 +133,15 @@ impl Fleet {
             }
             if fleet.robots[..i].iter().any(|o| o.marker() == r.marker()) {
                 anyhow::bail!("camera marker {} is used by two robots", r.marker());
+            }
+            if r.address.is_some() == r.device.is_some() {
+                anyhow::bail!(
+                    "robot {}: give exactly one of `address` (TCP) or `device` (serial)",
+                    r.id
+                );
+            }
+            if r.protocol == Protocol::Epuck2Wifi && r.device.is_some() {
+                anyhow::bail!("robot {}: epuck2-wifi needs an `address`", r.id);
             }
             if r.max_speed <= 0 {
                 anyhow::bail!("robot {}: max_speed must be positive", r.id);

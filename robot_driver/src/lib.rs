@@ -5,5 +5,7 @@
 pub mod fleet;
 pub mod link;
 pub mod odometry;
+pub mod protocol;
+pub mod sercom;
 pub mod watchdog;
 pub mod wifi;

@@ -5,10 +5,8 @@
 
 use crate::fleet::RobotEntry;
 use crate::odometry::Unwrapper;
-use crate::wifi::{self, Command, REQUEST_SENSORS};
-use bus::{LinkStatus, WheelCommand, link_state, now_ns};
-use std::io::{Read, Write};
-use std::net::{TcpStream, ToSocketAddrs};
+use crate::protocol;
+use bus::{LinkStatus, WheelCommand, link_state};
 use std::sync::mpsc::Sender;
 use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
@@ -17,8 +15,6 @@ use std::time::{Duration, Instant};
 /// Re-send the current speeds this often even without a new command (reads odometry, and
 /// re-asserts a stop).
 const KEEPALIVE: Duration = Duration::from_millis(100);
-/// Socket read/write timeout: a robot that does not answer within this is treated as gone.
-const IO_TIMEOUT: Duration = Duration::from_millis(300);
 
 #[derive(Debug, Clone, Copy, Default)]
 struct Wanted {
@@ -104,54 +100,6 @@ impl Link {
     }
 }
 
-fn connect(address: &str) -> std::io::Result<TcpStream> {
-    let addr = address.to_socket_addrs()?.next().ok_or_else(|| {
-        std::io::Error::new(
-            std::io::ErrorKind::NotFound,
-            format!("cannot resolve {address}"),
-        )
-    })?;
-    let stream = TcpStream::connect_timeout(&addr, Duration::from_secs(1))?;
-    stream.set_nodelay(true)?;
-    stream.set_read_timeout(Some(IO_TIMEOUT))?;
-    stream.set_write_timeout(Some(IO_TIMEOUT))?;
-    Ok(stream)
-}
-
-/// Writes one command and reads its reply; returns the sensor counters if any.
-fn exchange(
-    stream: &mut TcpStream,
-    left: i16,
-    right: i16,
-) -> std::io::Result<(u64, Option<wifi::Sensors>)> {
-    let packet = Command {
-        request: REQUEST_SENSORS,
-        left,
-        right,
-        ..Command::default()
-    }
-    .encode();
-    stream.write_all(&packet)?;
-    stream.flush()?;
-    let written = now_ns();
-    let mut header = [0u8; 1];
-    stream.read_exact(&mut header)?;
-    let len = wifi::reply_len(header[0]).ok_or_else(|| {
-        std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            format!("unknown reply header 0x{:02X}", header[0]),
-        )
-    })?;
-    let mut payload = vec![0u8; len];
-    stream.read_exact(&mut payload)?;
-    let sensors = (len == wifi::SENSORS_LEN).then(|| {
-        let mut p = [0u8; wifi::SENSORS_LEN];
-        p.copy_from_slice(&payload);
-        wifi::decode_sensors(&p)
-    });
-    Ok((written, sensors))
-}
-
 fn run(entry: RobotEntry, shared: &Shared, status_tx: &Sender<LinkStatus>) -> bool {
     let mut status = LinkStatus {
         robot_id: entry.id,
@@ -164,14 +112,28 @@ fn run(entry: RobotEntry, shared: &Shared, status_tx: &Sender<LinkStatus>) -> bo
         if lock(shared).quit && !connected_once {
             return false;
         }
-        let mut stream = match connect(&entry.address) {
-            Ok(s) => s,
+        let opened = protocol::open(&entry).and_then(|mut port| {
+            protocol::handshake(entry.protocol, port.as_mut()).map(|v| (port, v))
+        });
+        let mut port = match opened {
+            Ok((port, version)) => {
+                if let Some(v) = version {
+                    eprintln!(
+                        "robot_driver: robot {} ({}, {}): {v}",
+                        entry.id,
+                        entry.protocol.name(),
+                        entry.endpoint()
+                    );
+                }
+                port
+            }
             Err(e) => {
                 status.state = link_state::DISCONNECTED;
                 status.errors += 1;
                 eprintln!(
                     "robot_driver: robot {} at {}: {e}; retrying in {backoff:?}",
-                    entry.id, entry.address
+                    entry.id,
+                    entry.endpoint()
                 );
                 let _ = status_tx.send(status);
                 let w = lock(shared);
@@ -204,8 +166,13 @@ fn run(entry: RobotEntry, shared: &Shared, status_tx: &Sender<LinkStatus>) -> bo
                 }
                 *w
             };
-            match exchange(&mut stream, wanted.left, wanted.right) {
-                Ok((written, sensors)) => {
+            match protocol::exchange(entry.protocol, port.as_mut(), wanted.left, wanted.right) {
+                Ok(protocol::Exchange {
+                    written_ns: written,
+                    bytes,
+                    sensors,
+                }) => {
+                    status.bytes += bytes as u64;
                     written_version = wanted.version;
                     last_write = Instant::now();
                     status.sent += 1;

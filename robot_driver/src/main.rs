@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 use iceoryx2::prelude::*;
 use robot_driver::fleet::Fleet;
 use robot_driver::link::Link;
+use robot_driver::protocol;
 use robot_driver::watchdog::{Verdict, Watchdog};
 use std::path::PathBuf;
 use std::sync::mpsc;
@@ -36,6 +37,13 @@ enum Command {
         /// Bus namespace.
         #[arg(long, default_value = "perimeter")]
         namespace: String,
+    },
+    /// Connect to every robot of the fleet once: print protocol, firmware version, battery and
+    /// round-trip time; exit 1 if any robot is unreachable. Sends only stops.
+    Probe {
+        /// Fleet file.
+        #[arg(long)]
+        fleet: PathBuf,
     },
 }
 
@@ -147,6 +155,7 @@ fn run(fleet_path: PathBuf, namespace: String) -> Result<()> {
                     };
                 }
                 s.stale_stops = r.stale_stops;
+                s.clamped = r.watchdog.clamped;
             }
             let _ = status_pub.send(s);
         }
@@ -177,10 +186,54 @@ fn run(fleet_path: PathBuf, namespace: String) -> Result<()> {
     Ok(())
 }
 
+fn probe(fleet_path: PathBuf) -> Result<()> {
+    let fleet = Fleet::load(&fleet_path)?;
+    let mut unreachable = Vec::new();
+    for r in &fleet.robots {
+        let result =
+            (|| -> std::io::Result<(Option<String>, robot_driver::protocol::Exchange, f64)> {
+                let mut port = protocol::open(r)?;
+                let version = protocol::handshake(r.protocol, port.as_mut())?;
+                let start = std::time::Instant::now();
+                let x = protocol::exchange(r.protocol, port.as_mut(), 0, 0)?;
+                Ok((version, x, start.elapsed().as_secs_f64() * 1e3))
+            })();
+        match result {
+            Ok((version, x, rtt)) => {
+                let battery = x
+                    .sensors
+                    .map(|s| s.battery_raw.to_string())
+                    .unwrap_or_else(|| "-".into());
+                println!(
+                    "robot {:<3} {:<12} {:<24} firmware {:<40} battery raw {battery:<6} rtt {rtt:.2} ms",
+                    r.id,
+                    r.protocol.name(),
+                    r.endpoint(),
+                    version.unwrap_or_else(|| "(no handshake in this protocol)".into())
+                );
+            }
+            Err(e) => {
+                println!(
+                    "robot {:<3} {:<12} {:<24} UNREACHABLE: {e}",
+                    r.id,
+                    r.protocol.name(),
+                    r.endpoint()
+                );
+                unreachable.push(r.id);
+            }
+        }
+    }
+    if !unreachable.is_empty() {
+        anyhow::bail!("robots {unreachable:?} are unreachable");
+    }
+    Ok(())
+}
+
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run { fleet, namespace } => run(fleet, namespace),
+        Command::Probe { fleet } => probe(fleet),
     };
     if let Err(e) = result {
         eprintln!("robot_driver: error: {e:#}");

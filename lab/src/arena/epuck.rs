@@ -1,5 +1,6 @@
 //! Simulated e-puck2 robots behind the WiFi protocol.
 
+use super::faults::{Action, Fault};
 use bus::now_ns;
 use robot_driver::wifi::{self, Command, REQUEST_SENSORS, Sensors};
 use std::io::{BufWriter, Read, Write};
@@ -95,15 +96,17 @@ pub fn spawn_physics(world: Arc<Mutex<World>>) -> std::thread::JoinHandle<()> {
 /// Serves robot `id` on an ephemeral loopback port; returns "127.0.0.1:port".
 pub fn serve(
     id: usize,
+    fault: Fault,
     world: Arc<Mutex<World>>,
     wire: Arc<Mutex<BufWriter<std::fs::File>>>,
 ) -> std::io::Result<String> {
     let listener = TcpListener::bind("127.0.0.1:0")?;
     let address = listener.local_addr()?.to_string();
     std::thread::spawn(move || {
+        let mut fault = fault;
         for stream in listener.incoming().flatten() {
             // One client at a time, like the robot's TCP server.
-            let _ = talk(id, stream, &world, &wire);
+            let _ = talk(id, stream, &mut fault, &world, &wire);
         }
     });
     Ok(address)
@@ -112,6 +115,7 @@ pub fn serve(
 fn talk(
     id: usize,
     mut stream: TcpStream,
+    fault: &mut Fault,
     world: &Mutex<World>,
     wire: &Mutex<BufWriter<std::fs::File>>,
 ) -> std::io::Result<()> {
@@ -141,6 +145,17 @@ fn talk(
             let mut log = wire.lock().unwrap_or_else(|e| e.into_inner());
             writeln!(log, "{},{id},{left},{right}", now_ns())?;
             log.flush()?;
+        }
+        match fault.next_command() {
+            Action::None => {}
+            // The robot goes away: connection closed, the driver must reconnect.
+            Action::Drop => return Ok(()),
+            Action::Stall(ms) => std::thread::sleep(Duration::from_millis(ms)),
+            // A header no reply has: the driver must notice it is out of step.
+            Action::Corrupt => {
+                stream.write_all(&[0x7F])?;
+                continue;
+            }
         }
         if cmd.request & REQUEST_SENSORS != 0 {
             let wrap = |x: f64| (x.round() as i64 as u16) as i16;

@@ -10,8 +10,11 @@
 
 pub mod camera;
 pub mod epuck;
+pub mod faults;
+pub mod serial;
 
 use anyhow::{Context, Result};
+use robot_driver::fleet::Protocol;
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -37,6 +40,36 @@ pub struct ArenaSettings {
     pub seed: u64,
     /// Directory for wire.csv and truth.csv.
     pub log_dir: PathBuf,
+    /// Protocol of each robot.
+    pub protocols: Vec<Protocol>,
+    /// Faults to inject, per robot.
+    pub faults: Vec<faults::Fault>,
+}
+
+/// Parses `--protocols 0=epuck1-bt,1=epuck2-bt` (others: epuck2-wifi) for `robots` robots.
+pub fn parse_protocols(text: &str, robots: usize) -> Result<Vec<Protocol>> {
+    let mut out = vec![Protocol::Epuck2Wifi; robots];
+    for pair in text.split(',').filter(|p| !p.trim().is_empty()) {
+        let (id, name) = pair
+            .split_once('=')
+            .with_context(|| format!("--protocols {pair}: expected ROBOT=PROTOCOL"))?;
+        let id: usize = id
+            .trim()
+            .parse()
+            .with_context(|| format!("--protocols {pair}: bad robot id"))?;
+        let slot = out
+            .get_mut(id)
+            .with_context(|| format!("--protocols {pair}: no robot {id}"))?;
+        *slot = match name.trim() {
+            "epuck1-bt" => Protocol::Epuck1Bt,
+            "epuck2-bt" => Protocol::Epuck2Bt,
+            "epuck2-wifi" => Protocol::Epuck2Wifi,
+            other => anyhow::bail!(
+                "--protocols: unknown protocol `{other}` (epuck1-bt, epuck2-bt, epuck2-wifi)"
+            ),
+        };
+    }
+    Ok(out)
 }
 
 /// Runs the arena until SIGINT/SIGTERM. Prints one JSON line with the robots' addresses first.
@@ -52,15 +85,30 @@ pub fn run(settings: ArenaSettings) -> Result<()> {
         "t_ns,robot,left,right"
     )?;
     let world = Arc::new(Mutex::new(epuck::World::new(&settings.robots)));
-    let mut addresses = Vec::new();
+    let mut robots = Vec::new();
     for id in 0..settings.robots.len() {
-        addresses.push(epuck::serve(id, world.clone(), wire.clone())?);
+        let protocol = settings
+            .protocols
+            .get(id)
+            .copied()
+            .unwrap_or(Protocol::Epuck2Wifi);
+        let fault = settings.faults.get(id).copied().unwrap_or_default();
+        robots.push(match protocol {
+            Protocol::Epuck2Wifi => {
+                let a = epuck::serve(id, fault, world.clone(), wire.clone())?;
+                serde_json::json!({"id": id, "protocol": protocol.name(), "address": a})
+            }
+            Protocol::Epuck1Bt | Protocol::Epuck2Bt => {
+                let dialect = if protocol == Protocol::Epuck1Bt {
+                    serial::Dialect::Epuck1
+                } else {
+                    serial::Dialect::Epuck2
+                };
+                let d = serial::serve(id, dialect, fault, world.clone(), wire.clone())?;
+                serde_json::json!({"id": id, "protocol": protocol.name(), "device": d})
+            }
+        });
     }
-    let robots: Vec<serde_json::Value> = addresses
-        .iter()
-        .enumerate()
-        .map(|(id, a)| serde_json::json!({"id": id, "address": a}))
-        .collect();
     println!("{}", serde_json::json!({ "robots": robots }));
     std::io::stdout().flush()?;
     let physics = epuck::spawn_physics(world.clone());

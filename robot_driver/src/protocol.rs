@@ -1,0 +1,184 @@
+//! One link's bytes: open the transport (TCP, or a serial tty such as a bound `/dev/rfcommN` at
+//! 115200 8N1), handshake, and exchange "set these speeds" for "here are the counters" in the
+//! robot's protocol. Any error — a timeout mid-reply, a wrong header — means the stream may be
+//! out of step: the link closes it and starts over (reopen, flush, re-handshake).
+
+use crate::fleet::{Protocol, RobotEntry};
+use crate::sercom;
+use crate::wifi::{self, Command, REQUEST_SENSORS, Sensors};
+use bus::now_ns;
+use std::io::{self, Read, Write};
+use std::net::{TcpStream, ToSocketAddrs};
+use std::time::{Duration, Instant};
+
+/// Read/write timeout of a link: a robot that does not answer within this is treated as gone.
+pub const IO_TIMEOUT: Duration = Duration::from_millis(300);
+
+/// A byte stream to a robot.
+pub trait Port: Read + Write + Send {
+    /// Sets the read timeout.
+    fn set_read_timeout(&mut self, timeout: Duration) -> io::Result<()>;
+}
+
+impl Port for TcpStream {
+    fn set_read_timeout(&mut self, timeout: Duration) -> io::Result<()> {
+        TcpStream::set_read_timeout(self, Some(timeout))
+    }
+}
+
+impl Port for Box<dyn serialport::SerialPort> {
+    fn set_read_timeout(&mut self, timeout: Duration) -> io::Result<()> {
+        self.set_timeout(timeout).map_err(io::Error::other)
+    }
+}
+
+/// Opens the robot's transport.
+pub fn open(entry: &RobotEntry) -> io::Result<Box<dyn Port>> {
+    if let Some(device) = &entry.device {
+        let port = serialport::new(device, 115_200)
+            .data_bits(serialport::DataBits::Eight)
+            .parity(serialport::Parity::None)
+            .stop_bits(serialport::StopBits::One)
+            .flow_control(serialport::FlowControl::None)
+            .timeout(IO_TIMEOUT)
+            .open()
+            .map_err(|e| io::Error::other(format!("{device}: {e}")))?;
+        return Ok(Box::new(port));
+    }
+    let address = entry.address.as_deref().unwrap_or_default();
+    let addr = address.to_socket_addrs()?.next().ok_or_else(|| {
+        io::Error::new(io::ErrorKind::NotFound, format!("cannot resolve {address}"))
+    })?;
+    let stream = TcpStream::connect_timeout(&addr, Duration::from_secs(1))?;
+    stream.set_nodelay(true)?;
+    stream.set_read_timeout(Some(IO_TIMEOUT))?;
+    stream.set_write_timeout(Some(IO_TIMEOUT))?;
+    Ok(Box::new(stream))
+}
+
+/// Reads until `quiet` passes without a byte (or `limit` elapses); returns what was read.
+fn drain(port: &mut dyn Port, quiet: Duration, limit: Duration) -> io::Result<Vec<u8>> {
+    port.set_read_timeout(quiet)?;
+    let start = Instant::now();
+    let mut out = Vec::new();
+    let mut buf = [0u8; 256];
+    while start.elapsed() < limit {
+        match port.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => out.extend_from_slice(&buf[..n]),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock
+                ) =>
+            {
+                break;
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    port.set_read_timeout(IO_TIMEOUT)?;
+    Ok(out)
+}
+
+/// Brings a fresh stream into a known state; returns the firmware version line for the serial
+/// protocols (the e-puck2 WiFi protocol has no handshake).
+pub fn handshake(protocol: Protocol, port: &mut dyn Port) -> io::Result<Option<String>> {
+    if protocol == Protocol::Epuck2Wifi {
+        return Ok(None);
+    }
+    // Flush the welcome banner and anything left from a desynchronised exchange.
+    port.write_all(b"\r")?;
+    drain(port, Duration::from_millis(150), Duration::from_secs(1))?;
+    port.write_all(b"V\r")?;
+    let text = drain(port, Duration::from_millis(150), Duration::from_secs(1))?;
+    let text = String::from_utf8_lossy(&text);
+    let version = text
+        .split(['\r', '\n'])
+        .find_map(|l| l.trim().strip_prefix("v,"))
+        .ok_or_else(|| {
+            io::Error::new(
+                io::ErrorKind::InvalidData,
+                format!("no version reply to V (got {text:?})"),
+            )
+        })?;
+    Ok(Some(version.trim().to_string()))
+}
+
+/// What one exchange did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Exchange {
+    /// When the command's bytes had been written (monotonic ns).
+    pub written_ns: u64,
+    /// Bytes written.
+    pub bytes: usize,
+    /// Counters from the reply.
+    pub sensors: Option<Sensors>,
+}
+
+/// Writes one speed command and reads its reply, exactly as long as the protocol says.
+pub fn exchange(
+    protocol: Protocol,
+    port: &mut dyn Port,
+    left: i16,
+    right: i16,
+) -> io::Result<Exchange> {
+    let cmd = Command {
+        request: REQUEST_SENSORS,
+        left,
+        right,
+        ..Command::default()
+    };
+    match protocol {
+        Protocol::Epuck1Bt => {
+            let frame = sercom::epuck1_frame(left, right);
+            port.write_all(&frame)?;
+            port.flush()?;
+            let written_ns = now_ns();
+            let mut reply = [0u8; sercom::EPUCK1_REPLY];
+            port.read_exact(&mut reply)?;
+            Ok(Exchange {
+                written_ns,
+                bytes: frame.len(),
+                sensors: Some(sercom::decode_epuck1_reply(&reply)),
+            })
+        }
+        Protocol::Epuck2Bt => {
+            let frame = sercom::epuck2_frame(&cmd);
+            port.write_all(&frame)?;
+            port.flush()?;
+            let written_ns = now_ns();
+            let mut reply = [0u8; sercom::EPUCK2_REPLY];
+            port.read_exact(&mut reply)?;
+            Ok(Exchange {
+                written_ns,
+                bytes: frame.len(),
+                sensors: Some(sercom::decode_epuck2_reply(&reply)),
+            })
+        }
+        Protocol::Epuck2Wifi => {
+            let packet = cmd.encode();
+            port.write_all(&packet)?;
+            port.flush()?;
+            let written_ns = now_ns();
+            let mut header = [0u8; 1];
+            port.read_exact(&mut header)?;
+            let len = wifi::reply_len(header[0]).ok_or_else(|| {
+                io::Error::new(
+                    io::ErrorKind::InvalidData,
+                    format!("unknown reply header 0x{:02X}", header[0]),
+                )
+            })?;
+            let mut payload = vec![0u8; len];
+            port.read_exact(&mut payload)?;
+            let sensors = <[u8; wifi::SENSORS_LEN]>::try_from(payload.as_slice())
+                .ok()
+                .map(|p| wifi::decode_sensors(&p));
+            Ok(Exchange {
+                written_ns,
+                bytes: packet.len(),
+                sensors,
+            })
+        }
+    }
+}

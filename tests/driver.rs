@@ -1,0 +1,288 @@
+//! `robot_driver` against the simulated robots of `lab arena`, every protocol: the test plays
+//! the trackers on the bus and reads what reached each robot from the arena's wire log.
+
+use bus::{Bus, EStop, LinkStatus, Topic, WheelCommand, now_ns};
+use e2e::{bin, scratch};
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const MS: u64 = 1_000_000;
+
+struct Rig {
+    arena: Child,
+    driver: Child,
+    dir: PathBuf,
+    bus: Bus,
+    commands: Vec<bus::Publisher<WheelCommand>>,
+    sequence: u64,
+}
+
+impl Rig {
+    /// Arena with robots 0 = e-puck1 BT, 1 = e-puck2 BT (both on PTYs), 2 = e-puck2 WiFi, the
+    /// given faults, and a driver on its fleet.
+    fn start(test: &str, faults: &[&str]) -> Rig {
+        let dir = scratch(test);
+        let ns = format!("e2e-{}-{test}", std::process::id());
+        let mut args = vec![
+            "arena".to_string(),
+            "--robots".into(),
+            "0.2,0.2,0;0.5,0.2,0;0.8,0.2,0".into(),
+            "--camera-to".into(),
+            "127.0.0.1:9".into(),
+            "--protocols".into(),
+            "0=epuck1-bt,1=epuck2-bt".into(),
+            "--log-dir".into(),
+            dir.to_string_lossy().into_owned(),
+        ];
+        for f in faults {
+            args.extend(["--fault".to_string(), f.to_string()]);
+        }
+        let mut arena = Command::new(bin("lab"))
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(arena.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let json: serde_json::Value = serde_json::from_str(&line).unwrap();
+        let mut fleet = String::new();
+        for r in json["robots"].as_array().unwrap() {
+            let (key, value) = match r["device"].as_str() {
+                Some(d) => ("device", d.to_string()),
+                None => ("address", r["address"].as_str().unwrap().to_string()),
+            };
+            fleet.push_str(&format!(
+                "[[robot]]\nid = {}\nprotocol = {}\n{key} = \"{value}\"\n",
+                r["id"], r["protocol"]
+            ));
+        }
+        std::fs::write(dir.join("fleet.toml"), fleet).unwrap();
+        let driver = Command::new(bin("robot_driver"))
+            .args([
+                "run",
+                "--fleet",
+                dir.join("fleet.toml").to_str().unwrap(),
+                "--namespace",
+                &ns,
+            ])
+            .stderr(std::fs::File::create(dir.join("driver.log")).unwrap())
+            .spawn()
+            .unwrap();
+        let bus = Bus::new(&ns, "test-trackers").unwrap();
+        let commands = (0..3)
+            .map(|id| bus.publisher::<WheelCommand>(Topic::Command(id)).unwrap())
+            .collect();
+        Rig {
+            arena,
+            driver,
+            dir,
+            bus,
+            commands,
+            sequence: 0,
+        }
+    }
+
+    /// Publishes (left, right) to every robot, with fresh stamps, at 30 Hz for `seconds`.
+    fn drive(&mut self, left: i32, right: i32, seconds: f64) -> u64 {
+        let end = Instant::now() + Duration::from_secs_f64(seconds);
+        let mut last = 0;
+        while Instant::now() < end {
+            self.sequence += 1;
+            let now = now_ns();
+            for (id, p) in self.commands.iter().enumerate() {
+                let c = WheelCommand {
+                    sequence: self.sequence,
+                    robot_id: id as u32,
+                    left,
+                    right,
+                    capture_ns: now,
+                    tracker_receive_ns: now,
+                    tracker_publish_ns: now,
+                    ..Default::default()
+                };
+                p.send(c).unwrap();
+            }
+            last = now;
+            std::thread::sleep(Duration::from_millis(33));
+        }
+        last
+    }
+
+    fn wire(&self) -> Vec<(u64, u32, i32, i32)> {
+        wire(&self.dir)
+    }
+
+    fn stop(mut self) -> (PathBuf, std::process::ExitStatus) {
+        // SAFETY: signalling our own child.
+        unsafe { libc::kill(self.driver.id() as i32, libc::SIGTERM) };
+        let status = self.driver.wait().unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        let _ = self.arena.kill();
+        let _ = self.arena.wait();
+        (self.dir.clone(), status)
+    }
+}
+
+fn wire(dir: &Path) -> Vec<(u64, u32, i32, i32)> {
+    std::fs::read_to_string(dir.join("wire.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Some((
+                f.first()?.parse().ok()?,
+                f.get(1)?.parse().ok()?,
+                f.get(2)?.parse().ok()?,
+                f.get(3)?.parse().ok()?,
+            ))
+        })
+        .collect()
+}
+
+#[test]
+fn every_protocol_carries_commands_and_shutdown_leaves_stops() {
+    let mut rig = Rig::start("driver-protocols", &[]);
+    rig.drive(300, -200, 2.0);
+    let log = rig.wire();
+    for r in 0..3 {
+        assert!(
+            log.iter().any(|w| w.1 == r && w.2 == 300 && w.3 == -200),
+            "robot {r} never got (300, -200): {:?}",
+            log.iter().rfind(|w| w.1 == r)
+        );
+    }
+    let (dir, status) = rig.stop();
+    assert!(status.success());
+    for r in 0..3 {
+        let last = wire(&dir).into_iter().rev().find(|w| w.1 == r).unwrap();
+        assert_eq!(
+            (last.2, last.3),
+            (0, 0),
+            "robot {r}'s last command is not a stop"
+        );
+    }
+    // The serial robots were handshaken (version query) before any command.
+    let log = std::fs::read_to_string(dir.join("driver.log")).unwrap();
+    assert_eq!(
+        log.matches("Perimeter simulated e-puck").count(),
+        2,
+        "{log}"
+    );
+}
+
+#[test]
+fn stale_commands_stop_the_robots_within_cmd_timeout() {
+    let mut rig = Rig::start("driver-stale", &[]);
+    let last = rig.drive(400, 400, 1.5);
+    std::thread::sleep(Duration::from_millis(600));
+    let log = rig.wire();
+    for r in 0..3 {
+        let stop = log
+            .iter()
+            .find(|w| w.1 == r && w.0 > last && w.2 == 0 && w.3 == 0)
+            .map(|w| w.0);
+        let stop = stop.unwrap_or_else(|| panic!("robot {r} was not stopped"));
+        // cmd_timeout 200 ms, + 50 ms allowance (watchdog tick, write).
+        assert!(
+            stop - last <= 250 * MS,
+            "robot {r} stopped {} ms after the last command",
+            (stop - last) / MS
+        );
+        assert!(
+            stop - last >= 190 * MS,
+            "robot {r} stopped too early ({} ms)",
+            (stop - last) / MS
+        );
+    }
+    rig.stop();
+}
+
+#[test]
+fn dropped_links_reconnect_within_two_seconds() {
+    // Robot 2 (TCP) closes its connection after 30 commands; robot 0 (serial) goes silent for
+    // 1.5 s after 30; robot 1 answers one reply short at command 30.
+    let mut rig = Rig::start(
+        "driver-reconnect",
+        &["2:drop-after=30", "0:drop-after=30", "1:corrupt=30"],
+    );
+    let links = rig.bus.subscriber::<LinkStatus>(Topic::Link).unwrap();
+    let mut alternate = 0;
+    let end = Instant::now() + Duration::from_secs(6);
+    while Instant::now() < end {
+        alternate += 1;
+        let v = if alternate % 2 == 0 { 250 } else { 260 };
+        rig.drive(v, v, 0.1);
+    }
+    let log = rig.wire();
+    for r in 0..3 {
+        let times: Vec<u64> = log.iter().filter(|w| w.1 == r).map(|w| w.0).collect();
+        assert!(times.len() > 60, "robot {r}: only {} packets", times.len());
+        let gap = times.windows(2).map(|w| w[1] - w[0]).max().unwrap();
+        assert!(
+            gap <= 2_000 * MS,
+            "robot {r}: link down for {} ms",
+            gap / MS
+        );
+        assert!(
+            *times.last().unwrap() > now_ns() - 500 * MS,
+            "robot {r} no longer receives commands"
+        );
+    }
+    let mut statuses = Vec::new();
+    links.all(&mut statuses).unwrap();
+    for r in [0u32, 1, 2] {
+        let s = statuses.iter().rev().find(|s| s.robot_id == r).unwrap();
+        assert!(s.reconnects >= 1 && s.errors >= 1, "robot {r}: {s:?}");
+    }
+    rig.stop();
+}
+
+#[test]
+fn the_estop_latches_until_cleared() {
+    let mut rig = Rig::start("driver-estop", &[]);
+    rig.drive(300, 300, 1.0);
+    let estop = rig.bus.publisher::<EStop>(Topic::EStop).unwrap();
+    let latched = now_ns();
+    estop
+        .send(EStop {
+            latched: 1,
+            _pad: 0,
+            stamp_ns: latched,
+        })
+        .unwrap();
+    rig.drive(300, 300, 1.5);
+    let log = rig.wire();
+    for r in 0..3 {
+        let after: Vec<_> = log
+            .iter()
+            .filter(|w| w.1 == r && w.0 > latched + 150 * MS)
+            .collect();
+        assert!(
+            !after.is_empty() && after.iter().all(|w| w.2 == 0 && w.3 == 0),
+            "robot {r} moved during the e-stop"
+        );
+    }
+    let cleared = now_ns();
+    estop
+        .send(EStop {
+            latched: 0,
+            _pad: 0,
+            stamp_ns: cleared,
+        })
+        .unwrap();
+    rig.drive(300, 300, 1.0);
+    let log = rig.wire();
+    for r in 0..3 {
+        assert!(
+            log.iter().any(|w| w.1 == r && w.0 > cleared && w.2 == 300),
+            "robot {r} did not resume after the clear"
+        );
+    }
+    rig.stop();
+}
