@@ -1,7 +1,7 @@
 //! `robot_driver` against the simulated robots of `lab arena`, every protocol: the test plays
 //! the trackers on the bus and reads what reached each robot from the arena's wire log.
 
-use bus::{Bus, EStop, LinkStatus, Topic, WheelCommand, now_ns};
+use bus::{Bus, LinkStatus, Topic, WheelCommand, now_ns};
 use e2e::{bin, scratch};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -17,6 +17,7 @@ struct Rig {
     bus: Bus,
     commands: Vec<bus::Publisher<WheelCommand>>,
     sequence: u64,
+    namespace: String,
 }
 
 impl Rig {
@@ -84,6 +85,7 @@ impl Rig {
             bus,
             commands,
             sequence: 0,
+            namespace: ns,
         }
     }
 
@@ -247,16 +249,20 @@ fn dropped_links_reconnect_within_two_seconds() {
 fn the_estop_latches_until_cleared() {
     let mut rig = Rig::start("driver-estop", &[]);
     rig.drive(300, 300, 1.0);
-    let estop = rig.bus.publisher::<EStop>(Topic::EStop).unwrap();
+    // The operator's command, as a separate process.
+    let ns = rig.namespace.clone();
+    let estop = |clear: bool| {
+        let mut cmd = Command::new(bin("lab"));
+        cmd.args(["estop", "--namespace", &ns]);
+        if clear {
+            cmd.arg("--clear");
+        }
+        cmd.spawn().unwrap()
+    };
     let latched = now_ns();
-    estop
-        .send(EStop {
-            latched: 1,
-            _pad: 0,
-            stamp_ns: latched,
-        })
-        .unwrap();
+    let mut latch = estop(false);
     rig.drive(300, 300, 1.5);
+    assert!(latch.wait().unwrap().success());
     let log = rig.wire();
     for r in 0..3 {
         let after: Vec<_> = log
@@ -269,14 +275,9 @@ fn the_estop_latches_until_cleared() {
         );
     }
     let cleared = now_ns();
-    estop
-        .send(EStop {
-            latched: 0,
-            _pad: 0,
-            stamp_ns: cleared,
-        })
-        .unwrap();
+    let mut clear = estop(true);
     rig.drive(300, 300, 1.0);
+    assert!(clear.wait().unwrap().success());
     let log = rig.wire();
     for r in 0..3 {
         assert!(
@@ -285,4 +286,71 @@ fn the_estop_latches_until_cleared() {
         );
     }
     rig.stop();
+}
+
+#[test]
+fn probe_reports_every_robot_and_fails_on_an_unreachable_one() {
+    let rig = Rig::start("driver-probe", &[]);
+    let fleet = rig.dir.join("fleet.toml");
+    // The running driver holds the links; probe a copy of the fleet against the same robots
+    // once it is gone.
+    let (dir, _) = rig.stop();
+    let mut arena = Command::new(bin("lab"))
+        .args([
+            "arena",
+            "--robots",
+            "0.2,0.2,0;0.5,0.2,0",
+            "--camera-to",
+            "127.0.0.1:9",
+            "--protocols",
+            "0=epuck1-bt",
+            "--log-dir",
+            dir.to_str().unwrap(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(arena.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let json: serde_json::Value = serde_json::from_str(&line).unwrap();
+    let r = &json["robots"];
+    let text = format!(
+        "[[robot]]\nid = 0\nprotocol = \"epuck1-bt\"\ndevice = \"{}\"\n[[robot]]\nid = 1\nprotocol = \"epuck2-wifi\"\naddress = \"{}\"\n",
+        r[0]["device"].as_str().unwrap(),
+        r[1]["address"].as_str().unwrap()
+    );
+    std::fs::write(&fleet, &text).unwrap();
+    let out = Command::new(bin("robot_driver"))
+        .args(["probe", "--fleet", fleet.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("Version 1.2.2")
+            && stdout.contains("battery raw 3300")
+            && stdout.contains("rtt"),
+        "{stdout}"
+    );
+    // A robot nobody listens for.
+    std::fs::write(
+        &fleet,
+        format!("{text}[[robot]]\nid = 2\nprotocol = \"epuck2-wifi\"\naddress = \"127.0.0.1:1\"\n"),
+    )
+    .unwrap();
+    let out = Command::new(bin("robot_driver"))
+        .args(["probe", "--fleet", fleet.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("UNREACHABLE"));
+    let _ = arena.kill();
+    let _ = arena.wait();
 }
