@@ -3,9 +3,8 @@
 
 use bus::{Bus, LinkStatus, Topic, WheelCommand, now_ns};
 use e2e::{bin, scratch};
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 const MS: u64 = 1_000_000;
@@ -40,17 +39,7 @@ impl Rig {
         for f in faults {
             args.extend(["--fault".to_string(), f.to_string()]);
         }
-        let mut arena = Command::new(bin("lab"))
-            .args(&args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        BufReader::new(arena.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        let json: serde_json::Value = serde_json::from_str(&line).unwrap();
+        let (arena, json) = e2e::arena(&args[1..]);
         let mut fleet = String::new();
         for r in json["robots"].as_array().unwrap() {
             let (key, value) = match r["device"].as_str() {
@@ -131,20 +120,7 @@ impl Rig {
 }
 
 fn wire(dir: &Path) -> Vec<(u64, u32, i32, i32)> {
-    std::fs::read_to_string(dir.join("wire.csv"))
-        .unwrap()
-        .lines()
-        .skip(1)
-        .filter_map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            Some((
-                f.first()?.parse().ok()?,
-                f.get(1)?.parse().ok()?,
-                f.get(2)?.parse().ok()?,
-                f.get(3)?.parse().ok()?,
-            ))
-        })
-        .collect()
+    e2e::wire_log(dir)
 }
 
 #[test]
@@ -295,27 +271,20 @@ fn probe_reports_every_robot_and_fails_on_an_unreachable_one() {
     // The running driver holds the links; probe a copy of the fleet against the same robots
     // once it is gone.
     let (dir, _) = rig.stop();
-    let mut arena = Command::new(bin("lab"))
-        .args([
-            "arena",
-            "--robots",
-            "0.2,0.2,0;0.5,0.2,0",
-            "--camera-to",
-            "127.0.0.1:9",
-            "--protocols",
-            "0=epuck1-bt",
-            "--log-dir",
-            dir.to_str().unwrap(),
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(arena.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let json: serde_json::Value = serde_json::from_str(&line).unwrap();
+    let args: Vec<String> = [
+        "--robots",
+        "0.2,0.2,0;0.5,0.2,0",
+        "--camera-to",
+        "127.0.0.1:9",
+        "--protocols",
+        "0=epuck1-bt",
+        "--log-dir",
+        dir.to_str().unwrap(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let (mut arena, json) = e2e::arena(&args);
     let r = &json["robots"];
     let text = format!(
         "[[robot]]\nid = 0\nprotocol = \"epuck1-bt\"\ndevice = \"{}\"\n[[robot]]\nid = 1\nprotocol = \"epuck2-wifi\"\naddress = \"{}\"\n",

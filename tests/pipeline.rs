@@ -11,21 +11,8 @@ fn namespace(test: &str) -> String {
     format!("e2e-{}-{test}", std::process::id())
 }
 
-/// (t_ns, robot, left, right) rows of the arena's wire log.
 fn wire(dir: &Path) -> Vec<(u64, u32, i32, i32)> {
-    let text = std::fs::read_to_string(dir.join("wire.csv")).unwrap();
-    text.lines()
-        .skip(1)
-        .filter_map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            Some((
-                f.first()?.parse().ok()?,
-                f.get(1)?.parse().ok()?,
-                f.get(2)?.parse().ok()?,
-                f.get(3)?.parse().ok()?,
-            ))
-        })
-        .collect()
+    e2e::wire_log(dir)
 }
 
 fn pids(dir: &Path) -> Vec<(String, i32)> {

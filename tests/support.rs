@@ -53,3 +53,41 @@ pub fn scratch(test: &str) -> PathBuf {
     std::fs::create_dir_all(&dir).expect("create scratch dir");
     dir
 }
+
+/// (t_ns, robot, left, right) rows of a `lab arena` wire log (`DIR/wire.csv`).
+pub fn wire_log(dir: &Path) -> Vec<(u64, u32, i32, i32)> {
+    std::fs::read_to_string(dir.join("wire.csv"))
+        .unwrap_or_default()
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Some((
+                f.first()?.parse().ok()?,
+                f.get(1)?.parse().ok()?,
+                f.get(2)?.parse().ok()?,
+                f.get(3)?.parse().ok()?,
+            ))
+        })
+        .collect()
+}
+
+/// Starts `lab arena` with `args` (after `arena`) and returns it with its robots line.
+pub fn arena(args: &[String]) -> (std::process::Child, serde_json::Value) {
+    use std::io::BufRead;
+    let mut child = Command::new(bin("lab"))
+        .arg("arena")
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start lab arena");
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().expect("arena stdout"))
+        .read_line(&mut line)
+        .expect("arena robots line");
+    (
+        child,
+        serde_json::from_str(&line).expect("arena robots JSON"),
+    )
+}
