@@ -38,10 +38,18 @@ pub struct PoseFrame {
     pub publish_ns: u64,
     /// Valid entries in `robots`.
     pub count: u32,
-    /// Padding.
-    pub _pad: u32,
+    /// Where `capture_ns` comes from: `stamp_source::*`.
+    pub stamp_source: u32,
     /// Poses.
     pub robots: [RobotPose; MAX_ROBOTS],
+}
+
+/// Origin of a frame's capture stamp.
+pub mod stamp_source {
+    /// The detector's own stamp (same monotonic clock).
+    pub const DETECTOR: u32 = 0;
+    /// The bridge's receive time (the detector sent none, or one from another clock).
+    pub const RECEIVE: u32 = 1;
 }
 
 impl PoseFrame {

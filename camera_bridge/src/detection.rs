@@ -1,13 +1,19 @@
-//! Detection datagrams (UDP, one per camera frame; documented in the README):
+//! Detection datagrams (UDP, one per camera frame; documented in the README), in two forms:
 //!
 //! ```json
 //! {"frame": 1234, "capture_ns": 5678901234,
 //!  "markers": [{"id": 17, "x": 0.42, "y": 0.81, "theta": 1.57, "quality": 0.9}]}
+//! {"frame": 1235,
+//!  "pixels": [{"id": 17, "u": 412.5, "v": 230.0, "angle": -0.3},
+//!             {"id": 18, "corners": [[400, 220], [420, 221], [421, 241], [401, 240]]}]}
 //! ```
 //!
-//! Positions in arena metres, θ in radians counter-clockwise from +x. `capture_ns` is the
-//! `CLOCK_MONOTONIC` stamp of the exposure on this host (the bridge uses its receive time when it
-//! is absent); `quality` defaults to 1.
+//! `markers`: positions in arena metres, θ in radians counter-clockwise from +x. `pixels`: image
+//! coordinates, mapped to the floor with the calibration homography; the heading is either
+//! `angle` (radians in image axes, mapped through the homography's Jacobian) or the marker's four
+//! `corners` (ArUco order: the first two span its forward edge), and the centre `u`, `v` may be
+//! left out when corners are given. `capture_ns` is the `CLOCK_MONOTONIC` stamp of the exposure
+//! on this host (else the bridge uses its receive time); `quality` defaults to 1.
 
 use serde::{Deserialize, Serialize};
 
@@ -32,6 +38,29 @@ fn one() -> f64 {
     1.0
 }
 
+/// One marker detected in image pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PixelMarker {
+    /// Marker id.
+    pub id: u32,
+    /// Centre column (px); optional with corners.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub u: Option<f64>,
+    /// Centre row (px); optional with corners.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub v: Option<f64>,
+    /// Heading in image axes (rad).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub angle: Option<f64>,
+    /// The four corners (px), ArUco order.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub corners: Option<[[f64; 2]; 4]>,
+    /// Detector confidence in [0, 1].
+    #[serde(default = "one")]
+    pub quality: f64,
+}
+
 /// One camera frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -41,8 +70,12 @@ pub struct Detection {
     /// Capture stamp (monotonic ns), if the sender knows it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub capture_ns: Option<u64>,
-    /// Markers seen.
+    /// Markers seen, in arena metres.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub markers: Vec<Marker>,
+    /// Markers seen, in image pixels.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub pixels: Vec<PixelMarker>,
 }
 
 impl Detection {
@@ -69,24 +102,26 @@ mod tests {
 
     #[test]
     fn round_trip_and_rejects() {
+        let marker = Marker {
+            id: 1,
+            x: 0.5,
+            y: 0.25,
+            theta: -1.0,
+            quality: 1.0,
+        };
         let d = Detection {
             frame: 3,
             capture_ns: Some(99),
-            markers: vec![Marker {
-                id: 1,
-                x: 0.5,
-                y: 0.25,
-                theta: -1.0,
-                quality: 1.0,
-            }],
+            markers: vec![marker],
+            pixels: vec![],
         };
         assert_eq!(Detection::parse(&d.encode()).unwrap(), d);
         let minimal = br#"{"frame": 1, "markers": [{"id": 2, "x": 1, "y": 2, "theta": 0}]}"#;
         assert_eq!(Detection::parse(minimal).unwrap().markers[0].quality, 1.0);
         assert!(
-            Detection::parse(b"{\"frame\": 1}")
+            Detection::parse(b"{\"markers\": []}")
                 .unwrap_err()
-                .contains("missing field `markers`")
+                .contains("missing field `frame`")
         );
         assert!(Detection::parse(b"\xff\xfe garbage").is_err());
         assert!(
@@ -94,6 +129,12 @@ mod tests {
                 br#"{"frame": 1, "markers": [{"id": 2, "x": 1e999, "y": 2, "theta": 0}]}"#
             )
             .is_err()
+        );
+        let px =
+            br#"{"frame": 2, "pixels": [{"id": 4, "corners": [[0, 0], [1, 0], [1, 1], [0, 1]]}]}"#;
+        assert_eq!(
+            Detection::parse(px).unwrap().pixels[0].corners.unwrap()[2],
+            [1.0, 1.0]
         );
     }
 }

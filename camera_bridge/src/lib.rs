@@ -1,4 +1,7 @@
 //! `camera_bridge`: turns marker detections into `PoseFrame`s.
 
+pub mod bridge;
+pub mod calibration;
 pub mod detection;
+pub mod homography;
 pub mod markers;

@@ -1,11 +1,14 @@
 //! `camera_bridge`: detection datagrams over UDP in, `PoseFrame`s on the bus out.
 
 use anyhow::{Context, Result};
-use bus::{Bus, PoseFrame, Topic, now_ns};
-use camera_bridge::detection::Detection;
+use bus::{Bus, PoseFrame, Topic, now_ns, stamp_source};
+use camera_bridge::bridge::Bridge;
+use camera_bridge::calibration::{self, Calibration};
+use camera_bridge::homography::Homography;
 use camera_bridge::markers;
 use clap::{Parser, Subcommand};
 use std::net::UdpSocket;
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 #[derive(Parser)]
@@ -27,25 +30,66 @@ enum Command {
         /// UDP address to listen on, e.g. 127.0.0.1:5600 (port 0 picks one and prints it).
         #[arg(long)]
         listen: String,
-        /// Marker to robot map, e.g. 17=0,18=1 (default: marker id = robot id).
+        /// Marker to robot map, e.g. 17=0,18=1 (default: marker id = robot id). With a map, robots
+        /// missing from a frame are published as not visible.
         #[arg(long, default_value = "")]
         markers: String,
+        /// Floor calibration (from `calibrate`) for pixel detections.
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Arena bounds x0,y0,x1,y1 (m): poses outside are dropped and counted.
+        #[arg(long)]
+        arena: Option<String>,
         /// Bus namespace.
         #[arg(long, default_value = "perimeter")]
         namespace: String,
     },
+    /// Fit the image → floor homography from measured points and write a calibration file.
+    ///
+    /// The points file has one correspondence per line, `u, v, x, y` (pixels, metres); at least
+    /// 4, not collinear. Prints the reprojection error of every point and the RMS.
+    Calibrate {
+        /// Points file (CSV).
+        #[arg(long)]
+        points: PathBuf,
+        /// Calibration file to write (TOML).
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
-fn run(listen: String, marker_map: String, namespace: String) -> Result<()> {
+fn parse_arena(text: &str) -> Result<[f64; 4]> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("--arena: expected x0,y0,x1,y1"))?;
+    match v[..] {
+        [x0, y0, x1, y1] if x1 > x0 && y1 > y0 => Ok([x0, y0, x1, y1]),
+        _ => anyhow::bail!("--arena: expected x0,y0,x1,y1 with x1 > x0 and y1 > y0"),
+    }
+}
+
+fn run(
+    listen: String,
+    marker_map: String,
+    calibration: Option<PathBuf>,
+    arena: Option<String>,
+    namespace: String,
+) -> Result<()> {
     let map = markers::parse_map(&marker_map).map_err(|e| anyhow::anyhow!("--markers: {e}"))?;
+    let calibration = calibration.map(|p| Calibration::load(&p)).transpose()?;
+    let arena = arena.map(|a| parse_arena(&a)).transpose()?;
+    let mut bridge = Bridge::new(map, calibration.map(|c| c.homography), arena);
     let bus = Bus::new(&namespace, "camera_bridge")?;
     let publisher = bus.publisher::<PoseFrame>(Topic::Poses)?;
     let socket = UdpSocket::bind(&listen).with_context(|| format!("cannot listen on {listen}"))?;
     socket.set_read_timeout(Some(Duration::from_millis(50)))?;
     println!("listening {}", socket.local_addr()?);
     let mut buf = vec![0u8; 65_536];
-    let (mut frames, mut malformed, mut unknown_markers) = (0u64, 0u64, 0u64);
     let mut last_log = Instant::now();
+    let mut errors = 0u64;
+    let mut announced = None;
     loop {
         // Also installs iceoryx2's SIGINT/SIGTERM handling on the first call.
         if bus.node().wait(Duration::ZERO).is_err() {
@@ -66,28 +110,59 @@ fn run(listen: String, marker_map: String, namespace: String) -> Result<()> {
             Err(e) => return Err(e).context("receive datagram"),
         };
         let received = now_ns();
-        match Detection::parse(&buf[..n]) {
-            Ok(d) => {
-                let capture = d.capture_ns.filter(|&c| c <= received).unwrap_or(received);
-                let (frame, unknown) = markers::frame(&d, &map, capture, now_ns());
-                unknown_markers += unknown as u64;
+        match bridge.handle(&buf[..n], received, now_ns()) {
+            Ok(Some(frame)) => {
+                if announced != Some(frame.stamp_source) {
+                    announced = Some(frame.stamp_source);
+                    let which = if frame.stamp_source == stamp_source::DETECTOR {
+                        "the detector's capture stamps"
+                    } else {
+                        "receive times (no detector stamp on this clock)"
+                    };
+                    eprintln!("camera_bridge: stamping frames with {which}");
+                }
                 publisher.send(frame)?;
-                frames += 1;
             }
+            Ok(None) => {}
             Err(e) => {
-                malformed += 1;
-                if malformed <= 10 || last_log.elapsed() > Duration::from_secs(5) {
+                errors += 1;
+                if errors <= 10 || last_log.elapsed() > Duration::from_secs(5) {
                     eprintln!(
-                        "camera_bridge: malformed datagram #{malformed} from {from} ({n} bytes): {e}"
+                        "camera_bridge: dropped datagram #{errors} from {from} ({n} bytes): {e}"
                     );
                     last_log = Instant::now();
                 }
             }
         }
     }
-    eprintln!(
-        "camera_bridge: {frames} frames published, {malformed} malformed datagrams, {unknown_markers} unknown markers"
-    );
+    eprintln!("camera_bridge: {:?}", bridge.counters);
+    Ok(())
+}
+
+fn calibrate(points: PathBuf, out: PathBuf) -> Result<()> {
+    let pts = calibration::read_points(&points)?;
+    let h = Homography::fit(&pts).with_context(|| format!("{}", points.display()))?;
+    let residuals = h.residuals(&pts);
+    for (i, (p, r)) in pts.iter().zip(&residuals).enumerate() {
+        println!(
+            "point {:<3} ({:8.1}, {:8.1}) px → ({:7.4}, {:7.4}) m: error {:.2} mm",
+            i + 1,
+            p.image.x,
+            p.image.y,
+            p.floor.x,
+            p.floor.y,
+            r * 1e3
+        );
+    }
+    let rms = (residuals.iter().map(|r| r * r).sum::<f64>() / residuals.len() as f64).sqrt();
+    println!("rms        {:.2} mm over {} points", rms * 1e3, pts.len());
+    Calibration {
+        points: pts.len(),
+        rms_m: rms,
+        homography: h,
+    }
+    .save(&out)?;
+    println!("wrote      {}", out.display());
     Ok(())
 }
 
@@ -97,8 +172,11 @@ fn main() {
         Command::Run {
             listen,
             markers,
+            calibration,
+            arena,
             namespace,
-        } => run(listen, markers, namespace),
+        } => run(listen, markers, calibration, arena, namespace),
+        Command::Calibrate { points, out } => calibrate(points, out),
     };
     if let Err(e) = result {
         eprintln!("camera_bridge: error: {e:#}");

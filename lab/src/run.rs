@@ -153,7 +153,26 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         } else {
             "127.0.0.1:0".to_string()
         };
-        let mut args = vec!["run".into(), "--listen".into(), listen];
+        // Every robot is expected in every frame (missing ones are published as not visible), and
+        // poses outside the arena are not believed.
+        let markers: Vec<String> = match &settings.fleet {
+            Some(f) => robot_driver::fleet::Fleet::load(f)?
+                .robots
+                .iter()
+                .map(|r| format!("{}={}", r.marker(), r.id))
+                .collect(),
+            None => (0..n).map(|i| format!("{i}={i}")).collect(),
+        };
+        let a = sc.arena;
+        let mut args = vec![
+            "run".into(),
+            "--listen".into(),
+            listen,
+            "--markers".into(),
+            markers.join(","),
+            "--arena".into(),
+            format!("{},{},{},{}", a.min[0], a.min[1], a.max[0], a.max[1]),
+        ];
         nsarg(&mut args);
         let out = launcher
             .spawn("camera_bridge", "camera_bridge", &args, true)?

@@ -64,6 +64,7 @@ pub fn run(settings: &ArenaSettings, world: &Mutex<World>) -> Result<()> {
                         frame,
                         capture_ns: Some(now),
                         markers,
+                        pixels: Vec::new(),
                     }
                     .encode(),
                 ));

@@ -1,0 +1,151 @@
+//! `camera_bridge` as a process: floor calibration from measured points, then pixel detections
+//! in and metric poses on the bus out; bad datagrams never stop it.
+
+use bus::{Bus, PoseFrame, Topic};
+use e2e::{bin, run, scratch};
+use std::io::{BufRead, BufReader};
+use std::net::UdpSocket;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The camera of the test: a perspective map image → floor.
+fn truth(u: f64, v: f64) -> (f64, f64) {
+    let h = [
+        [0.0021, 0.0003, -0.35],
+        [-0.0001, -0.0024, 1.55],
+        [0.00002, 0.00011, 1.0],
+    ];
+    let w = h[2][0] * u + h[2][1] * v + h[2][2];
+    (
+        (h[0][0] * u + h[0][1] * v + h[0][2]) / w,
+        (h[1][0] * u + h[1][1] * v + h[1][2]) / w,
+    )
+}
+
+#[test]
+fn calibrated_pixel_detections_become_floor_poses() {
+    let dir = scratch("camera");
+    // Measured points, with ±0.5 mm tape-measure error.
+    let mut points = String::from("u,v,x,y\n");
+    for (k, (u, v)) in [
+        (80.0, 60.0),
+        (560.0, 70.0),
+        (600.0, 420.0),
+        (90.0, 400.0),
+        (330.0, 240.0),
+        (200.0, 150.0),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let (x, y) = truth(*u, *v);
+        let e = if k % 2 == 0 { 0.0005 } else { -0.0005 };
+        points.push_str(&format!("{u}, {v}, {}, {}\n", x + e, y - e));
+    }
+    std::fs::write(dir.join("points.csv"), &points).unwrap();
+    let cal = dir.join("cal.toml");
+    let o = run(
+        "camera_bridge",
+        &[
+            "calibrate",
+            "--points",
+            dir.join("points.csv").to_str().unwrap(),
+            "--out",
+            cal.to_str().unwrap(),
+        ],
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && out.contains("rms") && out.matches("error").count() == 6,
+        "{out}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // Three points are refused.
+    std::fs::write(
+        dir.join("three.csv"),
+        points.lines().take(4).collect::<Vec<_>>().join("\n"),
+    )
+    .unwrap();
+    let o = run(
+        "camera_bridge",
+        &[
+            "calibrate",
+            "--points",
+            dir.join("three.csv").to_str().unwrap(),
+            "--out",
+            dir.join("x.toml").to_str().unwrap(),
+        ],
+    );
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("at least 4"));
+
+    let ns = format!("e2e-{}-camera", std::process::id());
+    let mut bridge = Command::new(bin("camera_bridge"))
+        .args([
+            "run",
+            "--listen",
+            "127.0.0.1:0",
+            "--calibration",
+            cal.to_str().unwrap(),
+            "--markers",
+            "17=0,18=1",
+            "--arena",
+            "0,0,1.5,1.25",
+            "--namespace",
+            &ns,
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(bridge.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line.trim().strip_prefix("listening ").unwrap().to_string();
+    let bus = Bus::new(&ns, "test-camera").unwrap();
+    let poses = bus.subscriber::<PoseFrame>(Topic::Poses).unwrap();
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let wait = |want: u64| -> PoseFrame {
+        let end = Instant::now() + Duration::from_secs(5);
+        loop {
+            if let Some(f) = poses.latest().unwrap()
+                && f.sequence == want
+            {
+                return f;
+            }
+            assert!(Instant::now() < end, "frame {want} never arrived");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    };
+    std::thread::sleep(Duration::from_millis(200));
+    socket
+        .send_to(b"\x00\x01 definitely not json", &addr)
+        .unwrap();
+    socket
+        .send_to(
+            br#"{"frame": 1, "pixels": [{"id": 17, "u": 330, "v": 240, "angle": 1.0}]}"#,
+            &addr,
+        )
+        .unwrap();
+    let f = wait(1);
+    let p = f.visible(0).expect("robot 0 visible");
+    let (x, y) = truth(330.0, 240.0);
+    assert!(
+        (p.x - x).abs() < 0.002 && (p.y - y).abs() < 0.002,
+        "({}, {}) vs ({x}, {y})",
+        p.x,
+        p.y
+    );
+    assert!(f.visible(1).is_none() && f.poses().iter().any(|r| r.id == 1 && r.visible == 0));
+    // Outside the arena: dropped from the frame.
+    socket
+        .send_to(
+            br#"{"frame": 2, "markers": [{"id": 17, "x": 3.0, "y": 0.5, "theta": 0}]}"#,
+            &addr,
+        )
+        .unwrap();
+    assert!(wait(2).visible(0).is_none());
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(bridge.id() as i32, libc::SIGTERM) };
+    assert!(bridge.wait().unwrap().success());
+}
