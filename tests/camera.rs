@@ -145,6 +145,58 @@ fn calibrated_pixel_detections_become_floor_poses() {
         )
         .unwrap();
     assert!(wait(2).visible(0).is_none());
+
+    // `lab record` keeps every frame of a 100 Hz stream.
+    let mcap_path = dir.join("rec.mcap");
+    let recorder = Command::new(bin("lab"))
+        .args([
+            "record",
+            "--namespace",
+            &ns,
+            "--out",
+            mcap_path.to_str().unwrap(),
+            "--robots",
+            "2",
+            "--duration",
+            "3",
+        ])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    for k in 0..150u64 {
+        let d = format!(
+            r#"{{"frame": {}, "markers": [{{"id": 17, "x": 0.5, "y": {}, "theta": 0}}]}}"#,
+            3 + k,
+            0.1 + 0.001 * k as f64
+        );
+        socket.send_to(d.as_bytes(), &addr).unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let out = recorder.wait_with_output().unwrap();
+    assert!(out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("(0 sequence gaps)"),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let bytes = std::fs::read(&mcap_path).unwrap();
+    let seqs: Vec<u64> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic == "/poses")
+        .map(|m| {
+            serde_json::from_slice::<serde_json::Value>(&m.data).unwrap()["sequence"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(
+        seqs,
+        (2..153).collect::<Vec<u64>>(),
+        "every frame recorded once, in order (frame 2 from the history)"
+    );
+
     // SAFETY: signalling our own child.
     unsafe { libc::kill(bridge.id() as i32, libc::SIGTERM) };
     assert!(bridge.wait().unwrap().success());

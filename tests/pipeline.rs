@@ -107,6 +107,35 @@ fn four_robots_gather_escort_and_stop() {
     );
     last_commands_are_stops(&dir, 4);
     assert_clean(&dir, &ns);
+
+    // Every channel went into the MCAP recording, poses logged at their capture stamps.
+    let bytes = std::fs::read(dir.join("run.mcap")).unwrap();
+    let mut topics = std::collections::BTreeSet::new();
+    let mut sequences = Vec::new();
+    for msg in mcap::MessageStream::new(&bytes).unwrap() {
+        let msg = msg.unwrap();
+        topics.insert(msg.channel.topic.clone());
+        assert_eq!(msg.channel.message_encoding, "json");
+        if msg.channel.topic == "/poses" {
+            let v: serde_json::Value = serde_json::from_slice(&msg.data).unwrap();
+            assert_eq!(v["capture_ns"].as_u64().unwrap(), msg.log_time);
+            sequences.push(v["sequence"].as_u64().unwrap());
+        }
+    }
+    for t in [
+        "/poses",
+        "/plan",
+        "/robots/0/command",
+        "/robots/3/command",
+        "/link",
+    ] {
+        assert!(topics.contains(t), "{t} missing from {topics:?}");
+    }
+    assert_eq!(
+        sequences.len() as u64,
+        m["frames_received"].as_u64().unwrap()
+    );
+    assert!(sequences.windows(2).all(|w| w[1] > w[0]));
 }
 
 /// Starts `lab run` on the short scenario and waits until the plan is being escorted.

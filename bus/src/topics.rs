@@ -44,9 +44,10 @@ impl Topic {
     /// Its QoS.
     pub fn qos(&self) -> Qos {
         match self {
+            // Consumers drain to the latest frame; the depth lets a recorder keep every one.
             Topic::Poses => Qos {
                 history: 1,
-                buffer: 1,
+                buffer: 8,
                 max_subscribers: 40,
                 max_publishers: 2,
             },

@@ -6,6 +6,7 @@
 
 pub mod arena;
 pub mod launch;
+pub mod mcap_file;
 pub mod record;
 pub mod report;
 pub mod run;

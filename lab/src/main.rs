@@ -66,6 +66,22 @@ enum Command {
         #[arg(long, default_value = "")]
         protocols: String,
     },
+    /// Record every channel of a running pipeline into an MCAP file (JSON, opens in Foxglove)
+    /// until SIGINT/SIGTERM or --duration.
+    Record {
+        /// Bus namespace.
+        #[arg(long, default_value = "perimeter")]
+        namespace: String,
+        /// Output file.
+        #[arg(long)]
+        out: PathBuf,
+        /// Robots whose command channels to record.
+        #[arg(long, default_value_t = 4)]
+        robots: u32,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+    },
     /// Latch the emergency stop (every robot stops, commands are ignored) or clear it.
     Estop {
         /// Clear the latched e-stop instead.
@@ -133,6 +149,52 @@ fn parse_poses(text: &str) -> Result<Vec<[f64; 3]>> {
         .collect()
 }
 
+fn record(
+    namespace: &str,
+    out: &std::path::Path,
+    robots: u32,
+    duration: Option<f64>,
+) -> Result<()> {
+    use iceoryx2::prelude::*;
+    let bus = bus::Bus::new(namespace, "lab-record")?;
+    let recorder = lab::record::Recorder::new(&bus, robots)?;
+    let mut rec = lab::record::Recording::default();
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let _poses = waitset
+        .attach_notification(recorder.poses.listener())
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let _tick = waitset
+        .attach_interval(std::time::Duration::from_millis(50))
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let start = std::time::Instant::now();
+    let mut failure = None;
+    let _ = waitset.wait_and_process(|_| {
+        if let Err(e) = recorder.drain(&mut rec) {
+            failure = Some(e);
+            return CallbackProgression::Stop;
+        }
+        if duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    if let Some(e) = failure {
+        return Err(e.into());
+    }
+    let w = lab::mcap_file::write(out, &rec)?;
+    println!(
+        "recorded {} messages, {} pose frames ({} sequence gaps), {} bytes in {}",
+        w.messages,
+        w.frames,
+        w.frame_gaps,
+        w.bytes,
+        out.display()
+    );
+    Ok(())
+}
+
 fn estop(clear: bool, namespace: &str) -> Result<()> {
     let bus = bus::Bus::new(namespace, "lab-estop")?;
     let publisher = bus.publisher::<bus::EStop>(bus::Topic::EStop)?;
@@ -192,6 +254,12 @@ fn main() {
                 .map(|_| ())
             }),
         Command::Estop { clear, namespace } => estop(clear, &namespace),
+        Command::Record {
+            namespace,
+            out,
+            robots,
+            duration,
+        } => record(&namespace, &out, robots, duration),
         Command::Arena {
             robots,
             camera_to,

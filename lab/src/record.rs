@@ -1,7 +1,8 @@
 //! Everything the lab hears on the bus during a run, kept in memory for the report.
 
 use bus::{
-    Bus, BusError, LinkStatus, PlanHeader, PlanSegment, PoseFrame, Subscriber, Topic, WheelCommand,
+    Bus, BusError, EStop, LinkStatus, PlanHeader, PlanSegment, PoseFrame, Subscriber, Topic,
+    WheelCommand,
 };
 
 /// The recorded channels.
@@ -15,6 +16,8 @@ pub struct Recording {
     pub links: Vec<LinkStatus>,
     /// Every wheel command.
     pub commands: Vec<WheelCommand>,
+    /// Every e-stop message.
+    pub estops: Vec<EStop>,
 }
 
 /// The lab's subscriptions.
@@ -27,6 +30,8 @@ pub struct Recorder {
     pub links: Subscriber<LinkStatus>,
     /// Commands, one per robot.
     pub commands: Vec<Subscriber<WheelCommand>>,
+    /// E-stop.
+    pub estop: Subscriber<EStop>,
 }
 
 impl Recorder {
@@ -39,6 +44,7 @@ impl Recorder {
             commands: (0..robots)
                 .map(|id| bus.subscriber(Topic::Command(id)))
                 .collect::<Result<_, _>>()?,
+            estop: bus.subscriber(Topic::EStop)?,
         })
     }
 
@@ -55,6 +61,7 @@ impl Recorder {
         for c in &self.commands {
             c.all(&mut rec.commands)?;
         }
+        self.estop.all(&mut rec.estops)?;
         Ok(())
     }
 }

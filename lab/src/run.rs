@@ -362,6 +362,15 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         }
         let m = report::metrics(&sc, &rec, &ph, &ending);
         report::write(&dir, &sc, &rec, &m)?;
+        let w = crate::mcap_file::write(&dir.join("run.mcap"), &rec)?;
+        eprintln!(
+            "lab: recorded {} messages ({} pose frames, {} sequence gaps) in {} ({:.1} MiB)",
+            w.messages,
+            w.frames,
+            w.frame_gaps,
+            dir.join("run.mcap").display(),
+            w.bytes as f64 / 1048576.0
+        );
         eprintln!(
             "lab: tracking error mean {:.2} cm, max {:.2} cm; closest obstacle {:.1} cm; latency capture→wire p50 {:.2} ms, p99 {:.2} ms",
             m.mean_tracking_error_m * 100.0,
