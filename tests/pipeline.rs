@@ -246,3 +246,110 @@ fn a_killed_camera_bridge_stops_every_robot() {
     }
     assert_clean(&dir, &ns);
 }
+
+/// A command's (mode, v, ω, left, right).
+type Cmd = (u64, f64, f64, i64, i64);
+
+/// (robot, frame sequence) → command, for every command in a recording.
+fn commands_by_frame(path: &Path) -> std::collections::BTreeMap<(u64, u64), Cmd> {
+    let bytes = std::fs::read(path).unwrap();
+    let msgs: Vec<(String, serde_json::Value)> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .map(|m| {
+            (
+                m.channel.topic.clone(),
+                serde_json::from_slice(&m.data).unwrap(),
+            )
+        })
+        .collect();
+    let frame_of: std::collections::HashMap<u64, u64> = msgs
+        .iter()
+        .filter(|(t, _)| t == "/poses")
+        .map(|(_, v)| {
+            (
+                v["capture_ns"].as_u64().unwrap(),
+                v["sequence"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    msgs.iter()
+        .filter(|(t, _)| t.ends_with("/command"))
+        .filter_map(|(_, v)| {
+            let seq = *frame_of.get(&v["capture_ns"].as_u64()?)?;
+            Some((
+                (v["robot_id"].as_u64()?, seq),
+                (
+                    v["mode"].as_u64()?,
+                    v["v"].as_f64()?,
+                    v["omega"].as_f64()?,
+                    v["left"].as_i64()?,
+                    v["right"].as_i64()?,
+                ),
+            ))
+        })
+        .collect()
+}
+
+#[test]
+fn a_replay_reproduces_the_trackers_commands() {
+    let live = scratch("replay-live");
+    let (ns_live, ns_replay) = (namespace("replay-live"), namespace("replay-again"));
+    let run = |args: &[&str]| {
+        let o = Command::new(bin("lab"))
+            .current_dir(workspace())
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    run(&[
+        "run",
+        "tests/data/short_lab.toml",
+        "--namespace",
+        &ns_live,
+        "--patrol",
+        "2",
+        "--out",
+        live.to_str().unwrap(),
+    ]);
+    let again = scratch("replay-again");
+    let recording = live.join("run.mcap");
+    run(&[
+        "run",
+        "tests/data/short_lab.toml",
+        "--replay",
+        recording.to_str().unwrap(),
+        "--namespace",
+        &ns_replay,
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    assert!(
+        !again.join("wire.csv").exists(),
+        "robots stay off in a replay"
+    );
+    let (a, b) = (
+        commands_by_frame(&recording),
+        commands_by_frame(&again.join("run.mcap")),
+    );
+    let mut compared = 0;
+    for (key, x) in &a {
+        let Some(y) = b.get(key) else { continue };
+        if x.0 != 0 || y.0 != 0 {
+            continue; // compare tracking commands
+        }
+        compared += 1;
+        assert!(
+            (x.1 - y.1).abs() < 1e-9 && (x.2 - y.2).abs() < 1e-9 && x.3 == y.3 && x.4 == y.4,
+            "robot {} frame {}: {x:?} vs {y:?}",
+            key.0,
+            key.1
+        );
+    }
+    assert!(
+        compared > 400,
+        "only {compared} tracking commands in common"
+    );
+    assert_clean(&again, &ns_replay);
+}

@@ -5,3 +5,4 @@ pub mod calibration;
 pub mod detection;
 pub mod homography;
 pub mod markers;
+pub mod replay;

@@ -44,6 +44,27 @@ enum Command {
         #[arg(long, default_value = "perimeter")]
         namespace: String,
     },
+    /// Publish the pose frames of a recording (MCAP, from `lab run` or `lab record`) on the live
+    /// channel, on absolute deadlines, with capture stamps shifted to now.
+    Replay {
+        /// The recording.
+        file: PathBuf,
+        /// Speed factor (2 = twice as fast).
+        #[arg(long, default_value_t = 1.0)]
+        rate: f64,
+        /// Start over at the end (sequence numbers keep increasing).
+        #[arg(long = "loop")]
+        repeat: bool,
+        /// Skip this many seconds at the start of the recording.
+        #[arg(long, default_value_t = 0.0)]
+        start_offset: f64,
+        /// Seconds to wait before the first frame, so subscribers can connect.
+        #[arg(long, default_value_t = 1.0)]
+        lead: f64,
+        /// Bus namespace.
+        #[arg(long, default_value = "perimeter")]
+        namespace: String,
+    },
     /// Fit the image → floor homography from measured points and write a calibration file.
     ///
     /// The points file has one correspondence per line, `u, v, x, y` (pixels, metres); at least
@@ -139,6 +160,71 @@ fn run(
     Ok(())
 }
 
+fn replay(
+    file: PathBuf,
+    rate: f64,
+    repeat: bool,
+    start_offset: f64,
+    lead: f64,
+    namespace: String,
+) -> Result<()> {
+    if !(rate > 0.0 && rate.is_finite()) {
+        anyhow::bail!("--rate must be positive");
+    }
+    let frames = camera_bridge::replay::load(&file, start_offset)?;
+    let bus = Bus::new(&namespace, "camera_bridge")?;
+    let publisher = bus.publisher::<PoseFrame>(Topic::Poses)?;
+    println!("replaying {} frames from {}", frames.len(), file.display());
+    let span_seq = frames[frames.len() - 1].sequence - frames[0].sequence + 1;
+    let period = if frames.len() > 1 {
+        (frames[frames.len() - 1].capture_ns - frames[0].capture_ns) / (frames.len() as u64 - 1)
+    } else {
+        33_333_333
+    };
+    let mut t_start = now_ns() + (lead.max(0.0) * 1e9) as u64;
+    let (mut sent, mut worst_late) = (0u64, 0u64);
+    'passes: for pass in 0u64.. {
+        for k in 0..frames.len() {
+            let due = camera_bridge::replay::deadline(&frames, k, t_start, rate);
+            // Sleep to just before the deadline, then spin the rest: no drift, sub-ms accuracy.
+            loop {
+                if bus.node().wait(Duration::ZERO).is_err() {
+                    break 'passes;
+                }
+                let now = now_ns();
+                if now >= due {
+                    break;
+                }
+                let left = due - now;
+                if left > 2_000_000 {
+                    std::thread::sleep(Duration::from_nanos(left - 1_500_000));
+                } else {
+                    std::hint::spin_loop();
+                }
+            }
+            let mut f = frames[k];
+            f.sequence += pass * span_seq;
+            f.capture_ns = due;
+            f.publish_ns = now_ns();
+            worst_late = worst_late.max(f.publish_ns - due);
+            publisher.send(f)?;
+            sent += 1;
+        }
+        if !repeat {
+            break;
+        }
+        t_start = camera_bridge::replay::deadline(&frames, frames.len() - 1, t_start, rate)
+            + (period as f64 / rate) as u64;
+    }
+    eprintln!(
+        "camera_bridge: replayed {sent} frames, latest send {:.3} ms after its deadline",
+        worst_late as f64 / 1e6
+    );
+    // Let subscribers take the last frame before the publisher goes away.
+    std::thread::sleep(Duration::from_millis(200));
+    Ok(())
+}
+
 fn calibrate(points: PathBuf, out: PathBuf) -> Result<()> {
     let pts = calibration::read_points(&points)?;
     let h = Homography::fit(&pts).with_context(|| format!("{}", points.display()))?;
@@ -177,6 +263,14 @@ fn main() {
             namespace,
         } => run(listen, markers, calibration, arena, namespace),
         Command::Calibrate { points, out } => calibrate(points, out),
+        Command::Replay {
+            file,
+            rate,
+            repeat,
+            start_offset,
+            lead,
+            namespace,
+        } => replay(file, rate, repeat, start_offset, lead, namespace),
     };
     if let Err(e) = result {
         eprintln!("camera_bridge: error: {e:#}");

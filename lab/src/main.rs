@@ -65,6 +65,9 @@ enum Command {
         /// Simulated robots' protocols "0=epuck1-bt,1=epuck2-bt" (others: epuck2-wifi).
         #[arg(long, default_value = "")]
         protocols: String,
+        /// Run the pipeline on a recording's pose frames (MCAP), robots off: no arena, no driver.
+        #[arg(long, conflicts_with_all = ["fleet", "sim"])]
+        replay: Option<PathBuf>,
     },
     /// Record every channel of a running pipeline into an MCAP file (JSON, opens in Foxglove)
     /// until SIGINT/SIGTERM or --duration.
@@ -235,6 +238,7 @@ fn main() {
             camera_latency,
             camera_drop,
             protocols,
+            replay,
         } => robot_poses
             .map(|p| parse_poses(&p))
             .transpose()
@@ -250,6 +254,7 @@ fn main() {
                     robot_poses,
                     camera: (camera_rate, camera_noise, camera_latency, camera_drop),
                     protocols,
+                    replay,
                 })
                 .map(|_| ())
             }),

@@ -43,6 +43,8 @@ pub struct RunSettings {
     pub camera: (f64, f64, f64, f64),
     /// Simulated robots' protocols, `lab arena --protocols` syntax.
     pub protocols: String,
+    /// Run on a recording's pose frames instead of a camera, robots off.
+    pub replay: Option<PathBuf>,
 }
 
 fn run_dir() -> PathBuf {
@@ -148,101 +150,108 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
     let nsarg = |v: &mut Vec<String>| v.extend(["--namespace".to_string(), ns.clone()]);
     let outcome = (|| -> Result<(String, bool)> {
         // Camera bridge first: the arena needs its port.
-        let listen = if settings.fleet.is_some() {
-            settings.listen.clone()
+        if let Some(file) = &settings.replay {
+            // Robots off: the recorded frames stand in for the camera; no arena, no driver.
+            let mut args = vec!["replay".into(), file.to_string_lossy().into_owned()];
+            nsarg(&mut args);
+            launcher.spawn("camera_bridge", "camera_bridge", &args, false)?;
         } else {
-            "127.0.0.1:0".to_string()
-        };
-        // Every robot is expected in every frame (missing ones are published as not visible), and
-        // poses outside the arena are not believed.
-        let markers: Vec<String> = match &settings.fleet {
-            Some(f) => robot_driver::fleet::Fleet::load(f)?
-                .robots
-                .iter()
-                .map(|r| format!("{}={}", r.marker(), r.id))
-                .collect(),
-            None => (0..n).map(|i| format!("{i}={i}")).collect(),
-        };
-        let a = sc.arena;
-        let mut args = vec![
-            "run".into(),
-            "--listen".into(),
-            listen,
-            "--markers".into(),
-            markers.join(","),
-            "--arena".into(),
-            format!("{},{},{},{}", a.min[0], a.min[1], a.max[0], a.max[1]),
-        ];
-        nsarg(&mut args);
-        let out = launcher
-            .spawn("camera_bridge", "camera_bridge", &args, true)?
-            .context("bridge stdout")?;
-        let bridge_addr = launch::read_until(out, Duration::from_secs(10), |l| {
-            l.strip_prefix("listening ").map(str::to_string)
-        })?;
-        let fleet_path = match &settings.fleet {
-            Some(f) => f.clone(),
-            None => {
-                let poses = settings
-                    .robot_poses
-                    .clone()
-                    .unwrap_or_else(|| default_poses(&sc));
-                if poses.len() != n {
-                    bail!("{} start poses for {n} robots", poses.len());
-                }
-                let spec: Vec<String> = poses
+            let listen = if settings.fleet.is_some() {
+                settings.listen.clone()
+            } else {
+                "127.0.0.1:0".to_string()
+            };
+            // Every robot is expected in every frame (missing ones are published as not visible), and
+            // poses outside the arena are not believed.
+            let markers: Vec<String> = match &settings.fleet {
+                Some(f) => robot_driver::fleet::Fleet::load(f)?
+                    .robots
                     .iter()
-                    .map(|p| format!("{},{},{}", p[0], p[1], p[2]))
-                    .collect();
-                let (rate, noise, latency, drop) = settings.camera;
-                let args = vec![
-                    "arena".into(),
-                    "--robots".into(),
-                    spec.join(";"),
-                    "--camera-to".into(),
-                    bridge_addr.clone(),
-                    "--rate".into(),
-                    rate.to_string(),
-                    "--noise".into(),
-                    noise.to_string(),
-                    "--latency".into(),
-                    latency.to_string(),
-                    "--drop".into(),
-                    drop.to_string(),
-                    "--log-dir".into(),
-                    dir.to_string_lossy().into_owned(),
-                    "--protocols".into(),
-                    settings.protocols.clone(),
-                ];
-                let out = launcher
-                    .spawn("arena", "lab", &args, true)?
-                    .context("arena stdout")?;
-                let json = launch::read_until(out, Duration::from_secs(10), |l| {
-                    serde_json::from_str::<serde_json::Value>(l).ok()
-                })?;
-                let mut fleet = String::from("# written by lab run for the simulated arena\n");
-                for r in json["robots"].as_array().context("arena robots")? {
-                    let (key, value) = match r["device"].as_str() {
-                        Some(d) => ("device", d),
-                        None => ("address", r["address"].as_str().unwrap_or_default()),
-                    };
-                    fleet.push_str(&format!(
-                        "\n[[robot]]\nid = {}\nprotocol = {}\n{key} = \"{value}\"\n",
-                        r["id"], r["protocol"]
-                    ));
+                    .map(|r| format!("{}={}", r.marker(), r.id))
+                    .collect(),
+                None => (0..n).map(|i| format!("{i}={i}")).collect(),
+            };
+            let a = sc.arena;
+            let mut args = vec![
+                "run".into(),
+                "--listen".into(),
+                listen,
+                "--markers".into(),
+                markers.join(","),
+                "--arena".into(),
+                format!("{},{},{},{}", a.min[0], a.min[1], a.max[0], a.max[1]),
+            ];
+            nsarg(&mut args);
+            let out = launcher
+                .spawn("camera_bridge", "camera_bridge", &args, true)?
+                .context("bridge stdout")?;
+            let bridge_addr = launch::read_until(out, Duration::from_secs(10), |l| {
+                l.strip_prefix("listening ").map(str::to_string)
+            })?;
+            let fleet_path = match &settings.fleet {
+                Some(f) => f.clone(),
+                None => {
+                    let poses = settings
+                        .robot_poses
+                        .clone()
+                        .unwrap_or_else(|| default_poses(&sc));
+                    if poses.len() != n {
+                        bail!("{} start poses for {n} robots", poses.len());
+                    }
+                    let spec: Vec<String> = poses
+                        .iter()
+                        .map(|p| format!("{},{},{}", p[0], p[1], p[2]))
+                        .collect();
+                    let (rate, noise, latency, drop) = settings.camera;
+                    let args = vec![
+                        "arena".into(),
+                        "--robots".into(),
+                        spec.join(";"),
+                        "--camera-to".into(),
+                        bridge_addr.clone(),
+                        "--rate".into(),
+                        rate.to_string(),
+                        "--noise".into(),
+                        noise.to_string(),
+                        "--latency".into(),
+                        latency.to_string(),
+                        "--drop".into(),
+                        drop.to_string(),
+                        "--log-dir".into(),
+                        dir.to_string_lossy().into_owned(),
+                        "--protocols".into(),
+                        settings.protocols.clone(),
+                    ];
+                    let out = launcher
+                        .spawn("arena", "lab", &args, true)?
+                        .context("arena stdout")?;
+                    let json = launch::read_until(out, Duration::from_secs(10), |l| {
+                        serde_json::from_str::<serde_json::Value>(l).ok()
+                    })?;
+                    let mut fleet = String::from("# written by lab run for the simulated arena\n");
+                    for r in json["robots"].as_array().context("arena robots")? {
+                        let (key, value) = match r["device"].as_str() {
+                            Some(d) => ("device", d),
+                            None => ("address", r["address"].as_str().unwrap_or_default()),
+                        };
+                        fleet.push_str(&format!(
+                            "\n[[robot]]\nid = {}\nprotocol = {}\n{key} = \"{value}\"\n",
+                            r["id"], r["protocol"]
+                        ));
+                    }
+                    let p = dir.join("fleet.toml");
+                    std::fs::write(&p, fleet)?;
+                    p
                 }
-                let p = dir.join("fleet.toml");
-                std::fs::write(&p, fleet)?;
-                p
-            }
-        };
-        let mut args = vec![
-            "run".into(),
-            "--fleet".into(),
-            fleet_path.to_string_lossy().into_owned(),
-        ];
-        nsarg(&mut args);
-        launcher.spawn("robot_driver", "robot_driver", &args, false)?;
+            };
+            let mut args = vec![
+                "run".into(),
+                "--fleet".into(),
+                fleet_path.to_string_lossy().into_owned(),
+            ];
+            nsarg(&mut args);
+            launcher.spawn("robot_driver", "robot_driver", &args, false)?;
+        }
         for id in 0..n {
             let mut args = vec!["run".into(), "--robot".into(), id.to_string()];
             nsarg(&mut args);
@@ -301,7 +310,12 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                 return CallbackProgression::Stop;
             }
             if let Some((name, status)) = launcher.poll() {
-                ending = format!("{name} exited unexpectedly ({status})");
+                if settings.replay.is_some() && name == "camera_bridge" && status.success() {
+                    ending = "the replay finished".into();
+                    ok = true;
+                } else {
+                    ending = format!("{name} exited unexpectedly ({status})");
+                }
                 return CallbackProgression::Stop;
             }
             let (ph, progress) = phase(&rec);

@@ -52,8 +52,11 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
         if bus.node().wait(Duration::from_millis(20)).is_err() {
             return Ok(());
         }
-        if let Some(f) = poses.latest()?
-            && ids.iter().all(|&id| f.visible(id).is_some())
+        let mut seen = Vec::new();
+        poses.all(&mut seen)?;
+        if let Some(f) = seen
+            .into_iter()
+            .find(|f| ids.iter().all(|&id| f.visible(id).is_some()))
         {
             break f;
         }
@@ -128,31 +131,38 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
     // 4. Gather, then start the clock.
     let deadline = Instant::now() + Duration::from_secs_f64(settings.gather_timeout);
     let mut last = frame;
-    loop {
-        if bus.node().wait(Duration::from_millis(20)).is_err() {
-            header.state = plan_state::STOP;
-            plan_pub.send(&header, &segments)?;
-            return Ok(());
-        }
-        if let Some(f) = poses.latest()? {
-            last = f;
-        }
-        let missing: Vec<String> = assignment
+    let mut pending = Vec::new();
+    let missing_of = |f: &PoseFrame| -> Vec<String> {
+        assignment
             .iter()
             .enumerate()
             .filter_map(|(i, &k)| {
-                let dist = last
+                match f
                     .visible(ids[i])
-                    .map(|p| (offset_point(p, d) - starts[k]).norm());
-                match dist {
+                    .map(|p| (offset_point(p, d) - starts[k]).norm())
+                {
                     Some(x) if x <= GATHER_TOLERANCE => None,
                     Some(x) => Some(format!("robot {} is {x:.3} m away", ids[i])),
                     None => Some(format!("robot {} is not visible", ids[i])),
                 }
             })
-            .collect();
-        if missing.is_empty() {
-            break;
+            .collect()
+    };
+    'gather: loop {
+        if bus.node().wait(Duration::from_millis(20)).is_err() {
+            header.state = plan_state::STOP;
+            plan_pub.send(&header, &segments)?;
+            return Ok(());
+        }
+        // Every frame in order, not just the newest: the clock starts at the first frame that
+        // shows everyone gathered, whatever the scheduling (a replay then starts it identically).
+        pending.clear();
+        poses.all(&mut pending)?;
+        for f in &pending {
+            last = *f;
+            if missing_of(f).is_empty() {
+                break 'gather;
+            }
         }
         if Instant::now() > deadline {
             header.state = plan_state::STOP;
@@ -160,12 +170,14 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
             bail!(
                 "robots did not gather within {} s: {}",
                 settings.gather_timeout,
-                missing.join(", ")
+                missing_of(&last).join(", ")
             );
         }
     }
     header.state = plan_state::RUNNING;
-    header.start_ns = now_ns() + (START_LEAD * 1e9) as u64;
+    // On the camera's clock: the plan starts a fixed lead after the frame that showed everyone
+    // gathered, so a replay of the same frames starts it at the same frame.
+    header.start_ns = last.capture_ns + (START_LEAD * 1e9) as u64;
     plan_pub.send(&header, &segments)?;
     eprintln!("planner: every robot gathered; plan running");
 

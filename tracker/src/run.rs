@@ -36,7 +36,11 @@ pub fn run(robot: u32, namespace: &str) -> Result<()> {
         let age = frame
             .map(|f| (now as f64 - f.capture_ns as f64) * 1e-9)
             .unwrap_or(f64::INFINITY);
-        let out = follower.command(pose, age, now);
+        // S_i is evaluated at the pose's capture time, so a command is a function of the frame
+        // alone and a replay reproduces it exactly; the camera latency this leaves in the loop
+        // (~10 ms) is ~1 mm at 0.1 m/s.
+        let at = frame.map(|f| f.capture_ns).unwrap_or(now);
+        let out = follower.command(pose, age, at);
         sequence += 1;
         let cmd = WheelCommand {
             sequence,
