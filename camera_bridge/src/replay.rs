@@ -70,6 +70,68 @@ pub fn deadline(frames: &[PoseFrame], k: usize, t_start: u64, rate: f64) -> u64 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    fn recording(path: &Path, frames: u64) {
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(path).unwrap(),
+        ))
+        .unwrap();
+        let schema = w
+            .add_schema("perimeter.PoseFrame", "jsonschema", b"{}")
+            .unwrap();
+        let ch = w
+            .add_channel(schema, "/poses", "json", &Default::default())
+            .unwrap();
+        for k in 0..frames {
+            let v = serde_json::json!({"sequence": k, "capture_ns": 1000 + k * 10_000_000, "robots": [{"id": 0, "visible": true, "x": 0.1, "y": 0.2, "theta": 0.3}]});
+            let header = mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: k as u32,
+                log_time: 1000 + k * 10_000_000,
+                publish_time: 0,
+            };
+            w.write_to_known_channel(&header, &serde_json::to_vec(&v).unwrap())
+                .unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    #[test]
+    fn loads_frames_and_survives_corrupted_files() {
+        let dir = std::env::temp_dir().join(format!("replay-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("ok.mcap");
+        recording(&path, 50);
+        let frames = load(&path, 0.0).unwrap();
+        assert_eq!(frames.len(), 50);
+        assert_eq!((frames[3].sequence, frames[3].robots[0].y), (3, 0.2));
+        assert_eq!(
+            load(&path, 0.1).unwrap().len(),
+            40,
+            "--start-offset skips 0.1 s of 10 ms frames"
+        );
+        // Truncated and corrupted copies: an error naming the file, never a panic.
+        let bytes = std::fs::read(&path).unwrap();
+        let bad = dir.join("bad.mcap");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for i in 0..300 {
+            let mut b = bytes.clone();
+            if i % 3 == 0 {
+                b.truncate(rng.random_range(0..bytes.len()));
+            } else {
+                for _ in 0..rng.random_range(1..8usize) {
+                    let k = rng.random_range(0..b.len());
+                    b[k] = rng.random_range(0..=255u8);
+                }
+            }
+            std::fs::write(&bad, &b).unwrap();
+            if let Err(e) = load(&bad, 0.0) {
+                assert!(e.to_string().contains("bad.mcap"), "{e}");
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn deadlines_scale_with_rate_and_do_not_accumulate() {
