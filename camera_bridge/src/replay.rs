@@ -29,6 +29,43 @@ fn frame_from_json(v: &serde_json::Value) -> Option<PoseFrame> {
     Some(f)
 }
 
+/// Byte offsets of the message records of an uncompressed MCAP file, in stream order, found
+/// by walking the records (top level and inside uncompressed chunks) without trusting anything
+/// beyond the lengths. Stops where the structure breaks.
+fn message_offsets(bytes: &[u8]) -> Vec<usize> {
+    fn u64_at(b: &[u8], i: usize) -> Option<u64> {
+        Some(u64::from_le_bytes(b.get(i..i + 8)?.try_into().ok()?))
+    }
+    fn u32_at(b: &[u8], i: usize) -> Option<u32> {
+        Some(u32::from_le_bytes(b.get(i..i + 4)?.try_into().ok()?))
+    }
+    fn walk(b: &[u8], mut i: usize, end: usize, base: usize, out: &mut Vec<usize>) -> Option<()> {
+        while i + 9 <= end {
+            let (op, len) = (b[i], u64_at(b, i + 1)? as usize);
+            let content = i + 9;
+            let next = content.checked_add(len).filter(|&n| n <= end)?;
+            match op {
+                0x05 => out.push(base + i),
+                0x06 => {
+                    // Chunk: start, end, uncompressed size, crc, compression, records length, records.
+                    let clen = u32_at(b, content + 28)? as usize;
+                    let compression = b.get(content + 32..content + 32 + clen)?;
+                    let records = content + 32 + clen + 8;
+                    if compression.is_empty() && records <= next {
+                        walk(b, records, next, base, out)?;
+                    }
+                }
+                _ => {}
+            }
+            i = next;
+        }
+        Some(())
+    }
+    let mut out = Vec::new();
+    let _ = walk(bytes, 8, bytes.len(), 0, &mut out);
+    out
+}
+
 /// The `/poses` frames of a recording, skipping the first `start_offset` seconds.
 pub fn load(path: &Path, start_offset: f64) -> Result<Vec<PoseFrame>> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -41,12 +78,21 @@ pub fn load(path: &Path, start_offset: f64) -> Result<Vec<PoseFrame>> {
         if m.channel.topic != "/poses" {
             continue;
         }
-        let v: serde_json::Value = serde_json::from_slice(&m.data)
-            .with_context(|| format!("{}: record {k} is not JSON", path.display()))?;
-        frames.push(
-            frame_from_json(&v)
-                .with_context(|| format!("{}: record {k} is not a pose frame", path.display()))?,
-        );
+        // Where this message's record sits in the file.
+        let at = || match message_offsets(&bytes).get(k) {
+            Some(o) => format!("byte {o}"),
+            None => format!("record {k}"),
+        };
+        let v: serde_json::Value = serde_json::from_slice(&m.data).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: corrupt at {}: message is not JSON: {e}",
+                path.display(),
+                at()
+            )
+        })?;
+        frames.push(frame_from_json(&v).ok_or_else(|| {
+            anyhow::anyhow!("{}: corrupt at {}: not a pose frame", path.display(), at())
+        })?);
     }
     let Some(first) = frames.first().map(|f| f.capture_ns) else {
         bail!("{} has no /poses frames", path.display())
@@ -130,6 +176,24 @@ mod tests {
                 assert!(e.to_string().contains("bad.mcap"), "{e}");
             }
         }
+        // A message record overwritten in the middle: the offset names where the damage is.
+        let mut b = bytes.clone();
+        let at = b.len() / 2;
+        for x in &mut b[at..at + 16] {
+            *x = 0xEE;
+        }
+        std::fs::write(&bad, &b).unwrap();
+        let e = load(&bad, 0.0).unwrap_err().to_string();
+        let offset: usize = e
+            .split("corrupt at byte ")
+            .nth(1)
+            .and_then(|r| r.split([' ', ':']).next())
+            .and_then(|x| x.parse().ok())
+            .unwrap_or_else(|| panic!("{e}"));
+        assert!(
+            offset <= at && at - offset < 200,
+            "reported {offset}, damage at {at}: {e}"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 
