@@ -169,11 +169,22 @@ pub fn exchange(
                     format!("unknown reply header 0x{:02X}", header[0]),
                 )
             })?;
-            let mut payload = vec![0u8; len];
-            port.read_exact(&mut payload)?;
-            let sensors = <[u8; wifi::SENSORS_LEN]>::try_from(payload.as_slice())
-                .ok()
-                .map(|p| wifi::decode_sensors(&p));
+            // Fixed buffers: the per-command path allocates nothing. An image (never requested)
+            // is read through and discarded.
+            let mut sensors = None;
+            if len == wifi::SENSORS_LEN {
+                let mut p = [0u8; wifi::SENSORS_LEN];
+                port.read_exact(&mut p)?;
+                sensors = Some(wifi::decode_sensors(&p));
+            } else {
+                let mut left = len;
+                let mut chunk = [0u8; 512];
+                while left > 0 {
+                    let n = left.min(chunk.len());
+                    port.read_exact(&mut chunk[..n])?;
+                    left -= n;
+                }
+            }
             Ok(Exchange {
                 written_ns,
                 bytes: packet.len(),
