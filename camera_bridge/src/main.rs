@@ -182,7 +182,9 @@ fn replay(
         33_333_333
     };
     let mut t_start = now_ns() + (lead.max(0.0) * 1e9) as u64;
-    let (mut sent, mut worst_late) = (0u64, 0u64);
+    let mut sent = 0u64;
+    // (last frame's lateness, worst lateness), ns.
+    let mut late = (0u64, 0u64);
     'passes: for pass in 0u64.. {
         for k in 0..frames.len() {
             let due = camera_bridge::replay::deadline(&frames, k, t_start, rate);
@@ -206,7 +208,7 @@ fn replay(
             f.sequence += pass * span_seq;
             f.capture_ns = due;
             f.publish_ns = now_ns();
-            worst_late = worst_late.max(f.publish_ns - due);
+            late = (f.publish_ns - due, late.1.max(f.publish_ns - due));
             publisher.send(f)?;
             sent += 1;
         }
