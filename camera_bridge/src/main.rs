@@ -219,8 +219,9 @@ fn replay(
             + (period as f64 / rate) as u64;
     }
     eprintln!(
-        "camera_bridge: replayed {sent} frames, latest send {:.3} ms after its deadline",
-        worst_late as f64 / 1e6
+        "camera_bridge: replayed {sent} frames; the last was sent {:.3} ms after its deadline, the latest {:.3} ms",
+        late.0 as f64 / 1e6,
+        late.1 as f64 / 1e6
     );
     // Let subscribers take the last frame before the publisher goes away.
     std::thread::sleep(Duration::from_millis(200));
