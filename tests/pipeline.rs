@@ -192,17 +192,20 @@ fn first_stop_after(dir: &Path, robot: u32, t: u64) -> Option<u64> {
         .map(|w| w.0)
 }
 
-#[test]
-fn a_killed_tracker_stops_its_robot_and_is_reported() {
-    let (mut child, dir, ns, rx) = start_escorting("kill-tracker");
+/// One second into escorting, SIGKILLs the named process of the run; returns when (monotonic ns).
+fn kill_soon(dir: &Path, name: &str) -> u64 {
     std::thread::sleep(Duration::from_secs(1));
-    let (_, pid) = pids(&dir)
-        .into_iter()
-        .find(|(n, _)| n == "tracker-1")
-        .unwrap();
+    let (_, pid) = pids(dir).into_iter().find(|(n, _)| n == name).unwrap();
     let killed = bus::now_ns();
     // SAFETY: killing a process this test started (through lab).
     unsafe { libc::kill(pid, libc::SIGKILL) };
+    killed
+}
+
+#[test]
+fn a_killed_tracker_stops_its_robot_and_is_reported() {
+    let (mut child, dir, ns, rx) = start_escorting("kill-tracker");
+    let killed = kill_soon(&dir, "tracker-1");
     let status = child.wait().unwrap();
     let output: Vec<String> = rx.try_iter().collect();
     assert!(!status.success());
@@ -225,14 +228,7 @@ fn a_killed_tracker_stops_its_robot_and_is_reported() {
 #[test]
 fn a_killed_camera_bridge_stops_every_robot() {
     let (mut child, dir, ns, _rx) = start_escorting("kill-camera");
-    std::thread::sleep(Duration::from_secs(1));
-    let (_, pid) = pids(&dir)
-        .into_iter()
-        .find(|(n, _)| n == "camera_bridge")
-        .unwrap();
-    let killed = bus::now_ns();
-    // SAFETY: killing a process this test started (through lab).
-    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let killed = kill_soon(&dir, "camera_bridge");
     let status = child.wait().unwrap();
     assert!(!status.success());
     for r in 0..4 {
