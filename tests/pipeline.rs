@@ -57,11 +57,80 @@ fn last_commands_are_stops(dir: &Path, robots: u32) {
     }
 }
 
+/// `lab latency RUN.mcap` against an independent reading of the same recording: the first
+/// write of each command that answers a new frame, capture → wire.
+fn offline_latency_matches_the_recording(dir: &Path) {
+    let mcap = dir.join("run.mcap");
+    let (svg, trace) = (dir.join("latency.svg"), dir.join("trace.json"));
+    let out = Command::new(bin("lab"))
+        .args(["latency", mcap.to_str().unwrap(), "--json"])
+        .args([
+            "--svg",
+            svg.to_str().unwrap(),
+            "--trace",
+            trace.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let got: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+
+    let bytes = std::fs::read(&mcap).unwrap();
+    let mut last: std::collections::HashMap<u64, (u64, u64)> = Default::default();
+    let mut e2e = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic != "/link" {
+            continue;
+        }
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        let n = |k: &str| v[k].as_u64().unwrap();
+        if n("sent") == 0 || n("capture_ns") == 0 || n("tracker_receive_ns") == 0 {
+            continue;
+        }
+        let (seq, capture) = (n("sequence"), n("capture_ns"));
+        let prev = last.insert(n("robot_id"), (seq, capture));
+        if prev.is_some_and(|(s, c)| s == seq || c == capture) {
+            continue;
+        }
+        e2e.push(n("wire_write_ns") - capture);
+    }
+    e2e.sort_unstable();
+    let end = &got["hops"][5];
+    assert_eq!(end["count"].as_u64().unwrap(), e2e.len() as u64, "{end}");
+    let exact = |p: f64| e2e[((e2e.len() as f64 * p).ceil() as usize).max(1) - 1] as f64 * 1e-3;
+    for (key, p) in [("p50_us", 0.5), ("p99_us", 0.99)] {
+        let v = end[key].as_f64().unwrap();
+        assert!(
+            (v - exact(p)).abs() <= exact(p) * 1e-3 + 1e-3,
+            "{key}: {v} vs {}",
+            exact(p)
+        );
+    }
+    assert!(std::fs::read_to_string(&svg).unwrap().starts_with("<svg"));
+    let t: serde_json::Value = serde_json::from_slice(&std::fs::read(&trace).unwrap()).unwrap();
+    let events = t["traceEvents"].as_array().unwrap();
+    let flows_ended = events.iter().filter(|e| e["ph"] == "f").count();
+    assert_eq!(flows_ended as u64, end["count"].as_u64().unwrap());
+    let names: Vec<&str> = events
+        .iter()
+        .filter(|e| e["name"] == "process_name")
+        .filter_map(|e| e["args"]["name"].as_str())
+        .collect();
+    for p in ["camera_bridge", "tracker 0", "tracker 3", "robot_driver"] {
+        assert!(names.contains(&p), "no {p} track in {names:?}");
+    }
+}
+
 #[test]
 fn four_robots_gather_escort_and_stop() {
     let dir = scratch("pipeline-run");
     let ns = namespace("run");
-    let out = Command::new(bin("lab"))
+    let run = Command::new(bin("lab"))
         .current_dir(workspace())
         .args([
             "run",
@@ -73,10 +142,35 @@ fn four_robots_gather_escort_and_stop() {
             "--out",
             dir.to_str().unwrap(),
         ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Live latency, alongside the run once it is under way.
+    std::thread::sleep(Duration::from_secs(4));
+    let live = Command::new(bin("lab"))
+        .args(["latency", "--namespace", &ns, "--duration", "3", "--json"])
         .output()
         .unwrap();
+    let out = run.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "lab run failed:\n{stderr}");
+    assert!(
+        live.status.success(),
+        "lab latency (live) failed: {}",
+        String::from_utf8_lossy(&live.stderr)
+    );
+    let live: serde_json::Value = serde_json::from_slice(&live.stdout).unwrap();
+    // Three seconds at 30 Hz, four robots: every hop measured, nearly every frame answered.
+    let hops = live["hops"].as_array().unwrap();
+    assert_eq!(hops.len(), 6);
+    assert!(live["frames"].as_u64().unwrap() >= 60, "{live}");
+    for h in hops {
+        assert!(h["count"].as_u64().unwrap() >= 60, "{h}");
+        assert!(h["p50_us"].as_f64().unwrap() <= h["p99_us"].as_f64().unwrap());
+    }
+    assert_eq!(live["robots"].as_array().unwrap().len(), 4);
+    offline_latency_matches_the_recording(&dir);
     let m: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
     assert!(m["gather_time_s"].as_f64().unwrap() > 0.0, "{m}");
@@ -99,7 +193,7 @@ fn four_robots_gather_escort_and_stop() {
         m["min_obstacle_distance_m"].as_f64().unwrap() >= m["body_radius_m"].as_f64().unwrap(),
         "{m}"
     );
-    assert!(m["latency_capture_to_wire"]["samples"].as_u64().unwrap() > 100);
+    assert!(m["latency"]["hops"][5]["count"].as_u64().unwrap() > 100);
     assert!(
         std::fs::read_to_string(dir.join("report.html"))
             .unwrap()

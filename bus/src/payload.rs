@@ -184,6 +184,10 @@ pub struct WheelCommand {
     pub tracker_receive_ns: u64,
     /// When the tracker published this command.
     pub tracker_publish_ns: u64,
+    /// Sequence of the pose frame this command answers (meaningful when `capture_ns` is not 0).
+    /// A command sent again for the same frame (no new pose came) repeats it, so latency tools
+    /// count each frame once.
+    pub frame_sequence: u64,
 }
 
 /// Link states.
@@ -221,6 +225,8 @@ pub struct LinkStatus {
     pub driver_receive_ns: u64,
     /// When its bytes were written to the link.
     pub wire_write_ns: u64,
+    /// Sequence of the pose frame that command answers.
+    pub frame_sequence: u64,
     /// Left wheel speed written (steps/s).
     pub left: i32,
     /// Right wheel speed written (steps/s).

@@ -11,7 +11,7 @@ use iceoryx2::prelude::*;
 use std::fmt::Debug;
 
 /// Longest plan the plan service carries.
-pub const MAX_PLAN_SEGMENTS: usize = 2048;
+pub const MAX_PLAN_SEGMENTS: usize = 4096;
 
 /// Event id for "new data".
 const DATA: EventId = EventId::new(1);
@@ -174,7 +174,9 @@ impl Bus {
         ))
     }
 
-    fn pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
+    /// The publish-subscribe service of `topic` with the pipeline's QoS, for raw ports (the
+    /// benchmark's spin mode polls without the event service).
+    pub fn pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
         &self,
         topic: Topic,
     ) -> Result<
@@ -236,7 +238,8 @@ impl Bus {
         })
     }
 
-    fn plan_service(
+    /// The plan's publish-subscribe service, for raw ports.
+    pub fn plan_service(
         &self,
     ) -> Result<
         iceoryx2::service::port_factory::publish_subscribe::PortFactory<
@@ -255,7 +258,7 @@ impl Bus {
                 .user_header::<PlanHeader>()
                 .history_size(q.history)
                 .subscriber_max_buffer_size(q.buffer)
-                .subscriber_max_borrowed_samples(1)
+                .subscriber_max_borrowed_samples(2)
                 .max_subscribers(q.max_subscribers)
                 .max_publishers(q.max_publishers)
                 .max_nodes(64)
@@ -356,24 +359,30 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
 impl PlanPublisher {
     /// Publishes a plan.
     pub fn send(&self, header: &PlanHeader, segments: &[PlanSegment]) -> Result<(), BusError> {
-        if segments.len() > MAX_PLAN_SEGMENTS {
+        self.send_built(segments.len(), |i| segments[i], || *header)
+    }
+
+    /// Publishes a plan of `len` segments built in place in shared memory (`segment(i)` is the
+    /// i-th; nothing is copied afterwards), with the header `header()` returns once they are
+    /// written.
+    pub fn send_built(
+        &self,
+        len: usize,
+        segment: impl FnMut(usize) -> PlanSegment,
+        header: impl FnOnce() -> PlanHeader,
+    ) -> Result<(), BusError> {
+        if len > MAX_PLAN_SEGMENTS {
             return Err(BusError {
                 what: "publish plan".into(),
-                detail: format!(
-                    "{} segments exceed the maximum of {MAX_PLAN_SEGMENTS}",
-                    segments.len()
-                ),
+                detail: format!("{len} segments exceed the maximum of {MAX_PLAN_SEGMENTS}"),
             });
         }
-        let mut sample = tri!(
-            self.publisher.loan_slice_uninit(segments.len()),
-            "loan plan sample"
-        );
+        let sample = tri!(self.publisher.loan_slice_uninit(len), "loan plan sample");
+        let mut sample = sample.write_from_fn(segment);
         *sample.user_header_mut() = PlanHeader {
-            segment_count: segments.len() as u32,
-            ..*header
+            segment_count: len as u32,
+            ..header()
         };
-        let sample = sample.write_from_slice(segments);
         tri!(sample.send(), "send plan");
         tri!(self.notifier.notify(), "notify plan");
         Ok(())
@@ -400,12 +409,35 @@ impl PlanSubscriber {
 
     /// The newest plan received since the last call, if any.
     pub fn latest(&self) -> Result<Option<(PlanHeader, Vec<PlanSegment>)>, BusError> {
+        let mut segments = Vec::new();
+        Ok(self.latest_into(&mut segments)?.map(|h| (h, segments)))
+    }
+
+    /// Like `latest`, copying the segments into `segments` (reused, so a steady stream of plans
+    /// does not allocate).
+    pub fn latest_into(
+        &self,
+        segments: &mut Vec<PlanSegment>,
+    ) -> Result<Option<PlanHeader>, BusError> {
+        self.latest_with(|header, s| {
+            segments.clear();
+            segments.extend_from_slice(s);
+            *header
+        })
+    }
+
+    /// Calls `f` on the newest plan in place, in shared memory (zero copy), if one arrived
+    /// since the last call; older ones are released unread.
+    pub fn latest_with<R>(
+        &self,
+        f: impl FnOnce(&PlanHeader, &[PlanSegment]) -> R,
+    ) -> Result<Option<R>, BusError> {
         drain(&self.listener)?;
         let mut last = None;
         while let Some(sample) = tri!(self.subscriber.receive(), "receive plan") {
-            last = Some((*sample.user_header(), sample.payload().to_vec()));
+            last = Some(sample);
         }
-        Ok(last)
+        Ok(last.map(|s| f(s.user_header(), s.payload())))
     }
 }
 

@@ -57,9 +57,10 @@ impl Topic {
                 max_subscribers: 40,
                 max_publishers: 2,
             },
+            // The driver takes the latest; the depth lets a recorder keep every command.
             Topic::Command(_) => Qos {
                 history: 0,
-                buffer: 1,
+                buffer: 16,
                 max_subscribers: 4,
                 max_publishers: 2,
             },

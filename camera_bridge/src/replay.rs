@@ -7,7 +7,8 @@ use anyhow::{Context, Result, bail};
 use bus::{MAX_ROBOTS, PoseFrame, RobotPose};
 use std::path::Path;
 
-fn frame_from_json(v: &serde_json::Value) -> Option<PoseFrame> {
+/// A pose frame from its recorded JSON form (as `lab`'s recorder writes it).
+pub fn frame_from_json(v: &serde_json::Value) -> Option<PoseFrame> {
     let mut f = PoseFrame {
         sequence: v["sequence"].as_u64()?,
         capture_ns: v["capture_ns"].as_u64()?,
@@ -32,7 +33,7 @@ fn frame_from_json(v: &serde_json::Value) -> Option<PoseFrame> {
 /// Byte offsets of the message records of an uncompressed MCAP file, in stream order, found
 /// by walking the records (top level and inside uncompressed chunks) without trusting anything
 /// beyond the lengths. Stops where the structure breaks.
-fn message_offsets(bytes: &[u8]) -> Vec<usize> {
+pub fn message_offsets(bytes: &[u8]) -> Vec<usize> {
     fn u64_at(b: &[u8], i: usize) -> Option<u64> {
         Some(u64::from_le_bytes(b.get(i..i + 8)?.try_into().ok()?))
     }

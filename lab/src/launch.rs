@@ -124,6 +124,29 @@ impl Launcher {
         first
     }
 
+    /// Waits up to `timeout` for every child to exit; true if they all did.
+    pub fn wait_all(&mut self, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        loop {
+            self.poll();
+            if self.processes.iter().all(|p| p.status.is_some()) {
+                return true;
+            }
+            if Instant::now() >= deadline {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// Exit status of child `name`, once reaped.
+    pub fn status(&self, name: &str) -> Option<ExitStatus> {
+        self.processes
+            .iter()
+            .find(|p| p.name == name)
+            .and_then(|p| p.status)
+    }
+
     /// Process ids by name.
     pub fn pids(&self) -> Vec<(String, u32)> {
         self.processes

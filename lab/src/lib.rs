@@ -5,6 +5,8 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod arena;
+pub mod bench;
+pub mod latency;
 pub mod launch;
 pub mod mcap_file;
 pub mod record;

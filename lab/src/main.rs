@@ -85,6 +85,79 @@ enum Command {
         #[arg(long)]
         duration: Option<f64>,
     },
+    /// Latency from camera capture to the bytes on the robot links, per hop and end to end:
+    /// count, min, p50, p90, p99, p99.9, max, mean, std, frames dropped and superseded.
+    ///
+    /// Offline from a recording (`lab latency RUN.mcap`) or live from a running pipeline
+    /// (`lab latency --namespace N`, until Ctrl-C or --duration).
+    Latency {
+        /// Recording to analyse (MCAP from `lab run` or `lab record`); live from the bus without.
+        recording: Option<PathBuf>,
+        /// Live: bus namespace.
+        #[arg(long, default_value = "perimeter")]
+        namespace: String,
+        /// Live: robots 0..N whose command channels to watch.
+        #[arg(long, default_value_t = 4)]
+        robots: u32,
+        /// Live: stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Live: seconds between progress lines on stderr.
+        #[arg(long, default_value_t = 5.0)]
+        every: f64,
+        /// Print JSON instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Also write the per-hop histograms as an SVG plot.
+        #[arg(long)]
+        svg: Option<PathBuf>,
+        /// Offline: also write a Chrome/Perfetto trace (open in ui.perfetto.dev).
+        #[arg(long, requires = "recording")]
+        trace: Option<PathBuf>,
+    },
+    /// Benchmark the pipeline's hops: synthetic pose frames camera → trackers → driver over the
+    /// pipeline's iceoryx2 services and over Unix domain sockets with the same payloads, in
+    /// event mode (WaitSet / poll) and spin mode, plus the delivery of a 4096-segment plan.
+    ///
+    /// Prints per-hop and end-to-end percentiles, the iceoryx2 / sockets ratios and CPU time per
+    /// process. Each configuration runs as separate processes; spin mode keeps both cores busy.
+    Bench {
+        /// Frame rates (Hz), comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "30,100,500")]
+        rates: Vec<f64>,
+        /// Fleet sizes, comma-separated (at most 32).
+        #[arg(long, value_delimiter = ',', default_value = "4,16,32")]
+        robots: Vec<u32>,
+        /// Wait modes.
+        #[arg(long, value_enum, value_delimiter = ',', default_value = "event,spin")]
+        modes: Vec<lab::bench::Mode>,
+        /// Transports.
+        #[arg(
+            long,
+            value_enum,
+            value_delimiter = ',',
+            default_value = "iceoryx2,uds"
+        )]
+        transports: Vec<lab::bench::Transport>,
+        /// Seconds of frames per configuration.
+        #[arg(long, default_value_t = 3.0)]
+        duration: f64,
+        /// Seconds discarded at the start of each configuration.
+        #[arg(long, default_value_t = 0.5)]
+        warmup: f64,
+        /// Plans per second in the plan-delivery benchmark (0 skips it).
+        #[arg(long, default_value_t = 50.0)]
+        plan_rate: f64,
+        /// Seconds of plans per configuration.
+        #[arg(long, default_value_t = 3.0)]
+        plan_duration: f64,
+        /// Also write the results as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// One process of `lab bench` (started by it).
+    #[command(hide = true)]
+    BenchNode(lab::bench::NodeArgs),
     /// Latch the emergency stop (every robot stops, commands are ignored) or clear it.
     Estop {
         /// Clear the latched e-stop instead.
@@ -198,6 +271,76 @@ fn record(
     Ok(())
 }
 
+fn bench(s: lab::bench::Settings, json: Option<PathBuf>) -> Result<()> {
+    let positive = |x: f64| x > 0.0 && x.is_finite();
+    if s.rates.iter().any(|&r| !positive(r)) || s.rates.is_empty() {
+        anyhow::bail!("--rates: expected positive frame rates");
+    }
+    if s.robots
+        .iter()
+        .any(|&n| n == 0 || n as usize > bus::MAX_ROBOTS)
+        || s.robots.is_empty()
+    {
+        anyhow::bail!(
+            "--robots: expected fleet sizes from 1 to {}",
+            bus::MAX_ROBOTS
+        );
+    }
+    if !(positive(s.duration) && s.warmup >= 0.0 && s.warmup < s.duration) {
+        anyhow::bail!("--duration must be positive and --warmup in [0, duration)");
+    }
+    if !(s.plan_rate >= 0.0 && s.plan_rate.is_finite() && positive(s.plan_duration)) {
+        anyhow::bail!("--plan-rate must be 0 or positive, --plan-duration positive");
+    }
+    let results = lab::bench::run(&s)?;
+    print!("{}", lab::bench::table(&results));
+    if let Some(path) = json {
+        std::fs::write(&path, serde_json::to_vec_pretty(&results)?)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+    }
+    Ok(())
+}
+
+struct LatencyArgs {
+    recording: Option<PathBuf>,
+    namespace: String,
+    robots: u32,
+    duration: Option<f64>,
+    every: f64,
+    json: bool,
+    svg: Option<PathBuf>,
+    trace: Option<PathBuf>,
+}
+
+fn latency(a: LatencyArgs) -> Result<()> {
+    use lab::latency;
+    if !(a.every > 0.0 && a.every.is_finite()) {
+        anyhow::bail!("--every must be a positive number of seconds");
+    }
+    let (analysis, trace) = match &a.recording {
+        Some(path) => latency::offline(path, a.trace.is_some())?,
+        None => (
+            latency::live(&a.namespace, a.robots, a.duration, a.every)?,
+            None,
+        ),
+    };
+    let summary = analysis.summary();
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{}", latency::table(&summary));
+    }
+    if let Some(path) = &a.svg {
+        std::fs::write(path, latency::svg::histograms(analysis.histograms()))
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+    }
+    if let (Some(path), Some(trace)) = (&a.trace, trace) {
+        std::fs::write(path, serde_json::to_vec(&trace.to_json())?)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+    }
+    Ok(())
+}
+
 fn estop(clear: bool, namespace: &str) -> Result<()> {
     let bus = bus::Bus::new(namespace, "lab-estop")?;
     let publisher = bus.publisher::<bus::EStop>(bus::Topic::EStop)?;
@@ -259,6 +402,49 @@ fn main() {
                 .map(|_| ())
             }),
         Command::Estop { clear, namespace } => estop(clear, &namespace),
+        Command::Bench {
+            rates,
+            robots,
+            modes,
+            transports,
+            duration,
+            warmup,
+            plan_rate,
+            plan_duration,
+            json,
+        } => bench(
+            lab::bench::Settings {
+                rates,
+                robots,
+                modes,
+                transports,
+                duration,
+                warmup,
+                plan_rate,
+                plan_duration,
+            },
+            json,
+        ),
+        Command::BenchNode(args) => lab::bench::node_main(&args),
+        Command::Latency {
+            recording,
+            namespace,
+            robots,
+            duration,
+            every,
+            json,
+            svg,
+            trace,
+        } => latency(LatencyArgs {
+            recording,
+            namespace,
+            robots,
+            duration,
+            every,
+            json,
+            svg,
+            trace,
+        }),
         Command::Record {
             namespace,
             out,

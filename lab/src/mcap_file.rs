@@ -45,13 +45,13 @@ fn plan_json(h: &PlanHeader, segments: &[PlanSegment]) -> Value {
 
 fn command_json(c: &WheelCommand) -> Value {
     json!({"sequence": c.sequence, "robot_id": c.robot_id, "mode": c.mode, "v": c.v, "omega": c.omega, "left": c.left, "right": c.right,
-           "capture_ns": c.capture_ns, "bridge_publish_ns": c.bridge_publish_ns, "tracker_receive_ns": c.tracker_receive_ns, "tracker_publish_ns": c.tracker_publish_ns})
+           "capture_ns": c.capture_ns, "bridge_publish_ns": c.bridge_publish_ns, "tracker_receive_ns": c.tracker_receive_ns, "tracker_publish_ns": c.tracker_publish_ns, "frame_sequence": c.frame_sequence})
 }
 
 fn link_json(l: &LinkStatus) -> Value {
     json!({"robot_id": l.robot_id, "state": l.state, "sequence": l.sequence, "capture_ns": l.capture_ns, "bridge_publish_ns": l.bridge_publish_ns,
            "tracker_receive_ns": l.tracker_receive_ns, "tracker_publish_ns": l.tracker_publish_ns, "driver_receive_ns": l.driver_receive_ns,
-           "wire_write_ns": l.wire_write_ns, "left": l.left, "right": l.right, "sent": l.sent, "bytes": l.bytes, "clamped": l.clamped,
+           "wire_write_ns": l.wire_write_ns, "frame_sequence": l.frame_sequence, "left": l.left, "right": l.right, "sent": l.sent, "bytes": l.bytes, "clamped": l.clamped,
            "errors": l.errors, "reconnects": l.reconnects, "stale_stops": l.stale_stops, "has_odometry": l.has_odometry != 0,
            "left_steps": l.left_steps, "right_steps": l.right_steps})
 }
@@ -181,19 +181,111 @@ pub fn write(path: &Path, rec: &Recording) -> Result<Written> {
     })
 }
 
-/// Reads a recording's pose frames back (sequence, capture stamp), checking the file.
-pub fn read_frames(path: &Path) -> Result<Vec<(u64, u64)>> {
+fn command_from_json(v: &Value) -> Option<WheelCommand> {
+    let u = |k: &str| v[k].as_u64();
+    Some(WheelCommand {
+        sequence: u("sequence")?,
+        robot_id: u("robot_id")? as u32,
+        mode: u("mode")? as u32,
+        v: v["v"].as_f64()?,
+        omega: v["omega"].as_f64()?,
+        left: v["left"].as_i64()? as i32,
+        right: v["right"].as_i64()? as i32,
+        capture_ns: u("capture_ns")?,
+        bridge_publish_ns: u("bridge_publish_ns")?,
+        tracker_receive_ns: u("tracker_receive_ns")?,
+        tracker_publish_ns: u("tracker_publish_ns")?,
+        frame_sequence: u("frame_sequence").unwrap_or(0),
+    })
+}
+
+fn link_from_json(v: &Value) -> Option<LinkStatus> {
+    let u = |k: &str| v[k].as_u64();
+    Some(LinkStatus {
+        robot_id: u("robot_id")? as u32,
+        state: u("state")? as u32,
+        sequence: u("sequence")?,
+        capture_ns: u("capture_ns")?,
+        bridge_publish_ns: u("bridge_publish_ns")?,
+        tracker_receive_ns: u("tracker_receive_ns")?,
+        tracker_publish_ns: u("tracker_publish_ns")?,
+        driver_receive_ns: u("driver_receive_ns")?,
+        wire_write_ns: u("wire_write_ns")?,
+        frame_sequence: u("frame_sequence").unwrap_or(0),
+        left: v["left"].as_i64()? as i32,
+        right: v["right"].as_i64()? as i32,
+        sent: u("sent")?,
+        bytes: u("bytes")?,
+        clamped: u("clamped")?,
+        errors: u("errors")?,
+        reconnects: u("reconnects")?,
+        stale_stops: u("stale_stops")?,
+        has_odometry: u32::from(v["has_odometry"].as_bool()?),
+        _pad: 0,
+        left_steps: v["left_steps"].as_i64()?,
+        right_steps: v["right_steps"].as_i64()?,
+    })
+}
+
+/// A message of a recording, decoded (plain copies, handed over one at a time).
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, Copy)]
+pub enum Message {
+    /// `/poses`.
+    Frame(PoseFrame),
+    /// `/robots/N/command`.
+    Command(WheelCommand),
+    /// `/link`.
+    Link(LinkStatus),
+}
+
+/// Reads the stamped channels of a recording (poses, commands, link status) in file order;
+/// other channels are skipped. A corrupt file is reported with the byte offset where it broke.
+pub fn read_messages(path: &Path, mut each: impl FnMut(Message)) -> Result<()> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut out = Vec::new();
-    for m in mcap::MessageStream::new(&bytes)
-        .with_context(|| format!("{} is not an MCAP file", path.display()))?
-    {
-        let m = m.with_context(|| format!("{}: corrupt record", path.display()))?;
-        if m.channel.topic == "/poses" {
-            let v: Value = serde_json::from_slice(&m.data)
-                .with_context(|| format!("{}: bad pose message", path.display()))?;
-            out.push((v["sequence"].as_u64().unwrap_or(0), m.log_time));
-        }
+    let stream = mcap::MessageStream::new(&bytes)
+        .map_err(|e| anyhow::anyhow!("{}: not an MCAP file: {e}", path.display()))?;
+    let at = |k: usize| match camera_bridge::replay::message_offsets(&bytes).get(k) {
+        Some(o) => format!("byte {o}"),
+        None => format!("record {k}"),
+    };
+    for (k, m) in stream.enumerate() {
+        let m = m.map_err(|e| {
+            anyhow::anyhow!(
+                "{}: corrupt at {} (after {k} messages): {e}",
+                path.display(),
+                at(k)
+            )
+        })?;
+        let topic = m.channel.topic.as_str();
+        let kind = if topic == "/poses" {
+            0
+        } else if topic == "/link" {
+            2
+        } else if topic.starts_with("/robots/") && topic.ends_with("/command") {
+            1
+        } else {
+            continue;
+        };
+        let v: Value = serde_json::from_slice(&m.data).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: corrupt at {}: message is not JSON: {e}",
+                path.display(),
+                at(k)
+            )
+        })?;
+        let msg = match kind {
+            0 => camera_bridge::replay::frame_from_json(&v).map(Message::Frame),
+            1 => command_from_json(&v).map(Message::Command),
+            _ => link_from_json(&v).map(Message::Link),
+        };
+        each(msg.ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}: corrupt at {}: not a valid {topic} message",
+                path.display(),
+                at(k)
+            )
+        })?);
     }
-    Ok(out)
+    Ok(())
 }

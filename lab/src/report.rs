@@ -15,37 +15,6 @@ use std::path::Path;
 use std::sync::Arc;
 use tracker::trajectory::Trajectory;
 
-/// Percentiles of a sample, in milliseconds.
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct Latency {
-    /// Samples.
-    pub samples: usize,
-    /// Median (ms).
-    pub p50_ms: f64,
-    /// 99th percentile (ms).
-    pub p99_ms: f64,
-    /// Largest (ms).
-    pub max_ms: f64,
-}
-
-fn latency(mut v: Vec<f64>) -> Latency {
-    v.retain(|x| x.is_finite() && *x >= 0.0);
-    v.sort_by(f64::total_cmp);
-    let at = |p: f64| {
-        if v.is_empty() {
-            f64::NAN
-        } else {
-            v[((v.len() - 1) as f64 * p).round() as usize] * 1e3
-        }
-    };
-    Latency {
-        samples: v.len(),
-        p50_ms: at(0.5),
-        p99_ms: at(0.99),
-        max_ms: at(1.0),
-    }
-}
-
 /// One robot's figures.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct RobotMetrics {
@@ -104,14 +73,8 @@ pub struct Metrics {
     pub min_obstacle_distance_m: f64,
     /// Robot body radius (m).
     pub body_radius_m: f64,
-    /// Capture stamp → bytes written to the robot link.
-    pub latency_capture_to_wire: Latency,
-    /// Capture → bridge publish.
-    pub latency_bridge: Latency,
-    /// Tracker receive → publish.
-    pub latency_tracker: Latency,
-    /// Driver receive → wire write.
-    pub latency_driver: Latency,
+    /// Latency per hop, capture to wire (as `lab latency` reports it).
+    pub latency: crate::latency::Summary,
     /// Pose frames received by the lab.
     pub frames_received: usize,
     /// Gaps in the frame sequence (frames the camera dropped or nobody received).
@@ -270,21 +233,16 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
         }
     }
 
-    // Latency per distinct command written.
-    let mut seen = std::collections::HashSet::new();
-    let (mut e2e, mut bridge, mut trk, mut drv) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for l in &rec.links {
-        // Commands that answer no pose (the trackers' final stop) have no latency to measure.
-        if l.capture_ns == 0 || l.tracker_receive_ns == 0 || !seen.insert((l.robot_id, l.sequence))
-        {
-            continue;
-        }
-        let s = |a: u64, b: u64| (b as f64 - a as f64) * 1e-9;
-        e2e.push(s(l.capture_ns, l.wire_write_ns));
-        bridge.push(s(l.capture_ns, l.bridge_publish_ns));
-        trk.push(s(l.tracker_receive_ns, l.tracker_publish_ns));
-        drv.push(s(l.driver_receive_ns, l.wire_write_ns));
-    }
+    let written: std::collections::HashSet<(u32, u64)> =
+        rec.links.iter().map(|l| (l.robot_id, l.sequence)).collect();
+    let mut lat = crate::latency::Analysis::default();
+    rec.frames.iter().for_each(|f| lat.frame(f));
+    rec.commands.iter().for_each(|c| {
+        lat.command(c);
+    });
+    rec.links.iter().for_each(|l| {
+        lat.link(l);
+    });
     let mut dropped = 0;
     for w in rec.frames.windows(2) {
         dropped += w[1].sequence.saturating_sub(w[0].sequence + 1);
@@ -327,17 +285,14 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
             })
             .fold(f64::INFINITY, f64::min),
         body_radius_m: scenario.robots.radius,
-        latency_capture_to_wire: latency(e2e),
-        latency_bridge: latency(bridge),
-        latency_tracker: latency(trk),
-        latency_driver: latency(drv),
+        latency: lat.summary(),
         frames_received: rec.frames.len(),
         frames_dropped: dropped,
         commands_published: rec.commands.len(),
         commands_not_written: rec
             .commands
             .iter()
-            .filter(|c| !seen.contains(&(c.robot_id, c.sequence)))
+            .filter(|c| !written.contains(&(c.robot_id, c.sequence)))
             .count(),
     }
 }
@@ -524,12 +479,24 @@ pub fn write(dir: &Path, scenario: &Scenario, rec: &Recording, m: &Metrics) -> R
             r.last_wheels
         );
     }
-    let l = |x: &Latency| {
-        format!(
-            "p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} samples)",
-            x.p50_ms, x.p99_ms, x.max_ms, x.samples
-        )
-    };
+    let mut latency_rows = String::new();
+    for h in &m.latency.hops {
+        let _ = write!(
+            latency_rows,
+            "<tr><td style=\"text-align:left\">{}</td><td>{}</td><td>{:.1}</td><td>{:.1}</td><td>{:.1}</td><td>{:.1}</td><td>{:.1}</td><td>{:.1}</td><td>{:.1}</td><td>{}</td><td>{}</td></tr>",
+            h.hop,
+            h.count,
+            h.p50_us,
+            h.p90_us,
+            h.p99_us,
+            h.p999_us,
+            h.max_us,
+            h.mean_us,
+            h.std_us,
+            h.dropped,
+            h.superseded
+        );
+    }
     let html = format!(
         r#"<!doctype html><html><head><meta charset="utf-8"><title>Perimeter run: {name}</title>
 <style>body{{font-family:sans-serif;margin:2em;color:#222}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}}</style></head><body>
@@ -540,7 +507,8 @@ pub fn write(dir: &Path, scenario: &Scenario, rec: &Recording, m: &Metrics) -> R
 <h2>Figures</h2>
 <p>Tracking error: mean {mean:.2} cm, max {max:.2} cm. Gaps between neighbours along the boundary: largest {lg:.2}, smallest {sg:.2} × L/N.
 Closest approach to an obstacle or wall: {obs:.1} cm (body radius {radius:.1} cm).</p>
-<p>Latency capture → wire: {e2e}<br>bridge: {br}<br>tracker: {tr}<br>driver: {dr}</p>
+<h2>Latency (µs)</h2>
+<table><tr><th>hop</th><th>count</th><th>p50</th><th>p90</th><th>p99</th><th>p99.9</th><th>max</th><th>mean</th><th>std</th><th>dropped</th><th>superseded</th></tr>{latency_rows}</table>
 <p>Frames received {frames}, dropped {dropped}; commands published {cmds}, not written to a link {unwritten}.</p>
 <table><tr><th>robot</th><th>mean err (cm)</th><th>max err (cm)</th><th>mean speed</th><th>max speed</th><th>min obstacle (cm)</th><th>commands</th><th>packets</th><th>stale stops</th><th>last wheels</th></tr>{rows}</table>
 </body></html>
@@ -559,10 +527,6 @@ Closest approach to an obstacle or wall: {obs:.1} cm (body radius {radius:.1} cm
         sg = m.smallest_gap,
         obs = m.min_obstacle_distance_m * 100.0,
         radius = m.body_radius_m * 100.0,
-        e2e = l(&m.latency_capture_to_wire),
-        br = l(&m.latency_bridge),
-        tr = l(&m.latency_tracker),
-        dr = l(&m.latency_driver),
         frames = m.frames_received,
         dropped = m.frames_dropped,
         cmds = m.commands_published,

@@ -390,8 +390,8 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             m.mean_tracking_error_m * 100.0,
             m.max_tracking_error_m * 100.0,
             m.min_obstacle_distance_m * 100.0,
-            m.latency_capture_to_wire.p50_ms,
-            m.latency_capture_to_wire.p99_ms
+            m.latency.hops[crate::latency::END_TO_END].p50_us * 1e-3,
+            m.latency.hops[crate::latency::END_TO_END].p99_us * 1e-3
         );
         Ok((ending, ok))
     })();

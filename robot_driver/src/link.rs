@@ -184,6 +184,7 @@ fn run(entry: RobotEntry, shared: &Shared, status_tx: &Sender<LinkStatus>) -> bo
                     status.tracker_publish_ns = c.tracker_publish_ns;
                     status.driver_receive_ns = wanted.received_ns;
                     status.wire_write_ns = written;
+                    status.frame_sequence = c.frame_sequence;
                     status.left = wanted.left as i32;
                     status.right = wanted.right as i32;
                     if let Some(s) = sensors {

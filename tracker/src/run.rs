@@ -54,6 +54,7 @@ pub fn run(robot: u32, namespace: &str) -> Result<()> {
             bridge_publish_ns: frame.map(|f| f.publish_ns).unwrap_or(0),
             tracker_receive_ns: received,
             tracker_publish_ns: now_ns(),
+            frame_sequence: frame.map(|f| f.sequence).unwrap_or(0),
         };
         commands.send(cmd)?;
         Ok(())

@@ -1,0 +1,632 @@
+//! The benchmark's processes: a camera source that publishes synthetic pose frames on absolute
+//! deadlines, trackers that answer each frame with a wheel command, and a driver sink that
+//! encodes the e-puck packet, writes it to /dev/null and records every hop from the stamps the
+//! messages carry (the same stamps as the pipeline's). Each prints one JSON report on exit.
+//!
+//! Event mode is the pipeline's topology: one tracker process per robot, every process asleep
+//! until a WaitSet (iceoryx2) or poll(2) (sockets) wakes it. Spin mode busy-polls without any
+//! event service, with all trackers in one process: on two cores only two pollers can spin
+//! (trackers and sink) without starving each other.
+
+use super::uds::{self, Pod};
+use super::usage::Usage;
+use crate::latency::{HopHistograms, HopSummary};
+use anyhow::{Context, Result, anyhow};
+use bus::clock::sleep_until;
+use bus::{Bus, PoseFrame, Topic, WheelCommand, now_ns};
+use iceoryx2::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::os::unix::net::UnixDatagram;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// How the hops are carried.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+pub enum Transport {
+    /// The pipeline's iceoryx2 services.
+    Iceoryx2,
+    /// Unix domain sockets with the same payload bytes.
+    Uds,
+}
+
+/// How receivers wait.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+pub enum Mode {
+    /// Sleep until woken (WaitSet / poll).
+    Event,
+    /// Busy-poll.
+    Spin,
+}
+
+/// A benchmark process's part.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Role {
+    /// The camera.
+    Source,
+    /// One robot's tracker (event mode).
+    Tracker,
+    /// Every robot's tracker in one polling loop (spin mode).
+    Trackers,
+    /// The driver.
+    Sink,
+    /// Publishes a 4096-segment plan, `rate` times a second.
+    PlanSender,
+    /// Receives the plans into its own memory.
+    PlanReceiver,
+}
+
+/// What every benchmark process is told.
+#[derive(Debug, Clone, clap::Args)]
+pub struct NodeArgs {
+    /// Part to play.
+    #[arg(long, value_enum)]
+    pub role: Role,
+    /// Transport.
+    #[arg(long, value_enum)]
+    pub transport: Transport,
+    /// Wait mode.
+    #[arg(long, value_enum)]
+    pub mode: Mode,
+    /// Frames per second.
+    #[arg(long)]
+    pub rate: f64,
+    /// Robots.
+    #[arg(long)]
+    pub robots: u32,
+    /// This tracker's robot (role tracker).
+    #[arg(long, default_value_t = 0)]
+    pub robot: u32,
+    /// Bus namespace.
+    #[arg(long)]
+    pub namespace: String,
+    /// Directory of the sockets.
+    #[arg(long)]
+    pub dir: PathBuf,
+    /// CLOCK_MONOTONIC ns of the first frame.
+    #[arg(long)]
+    pub start_ns: u64,
+    /// Seconds of frames.
+    #[arg(long)]
+    pub duration: f64,
+    /// Seconds at the start whose samples are discarded.
+    #[arg(long)]
+    pub warmup: f64,
+    /// Pin the process to this CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+}
+
+/// A process's report.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct NodeReport {
+    /// Resource usage from just before the first frame to the end.
+    pub usage: Usage,
+    /// Wall time of that span (s).
+    pub wall_s: f64,
+    /// Messages sent.
+    pub sent: u64,
+    /// Messages received.
+    pub received: u64,
+    /// Messages overtaken by a newer one before they were taken.
+    pub superseded: u64,
+    /// Sends that failed or malformed messages received.
+    pub errors: u64,
+    /// The sink's per-hop figures.
+    pub hops: Vec<HopSummary>,
+}
+
+impl NodeArgs {
+    pub(super) fn end_ns(&self) -> u64 {
+        self.start_ns + (self.duration * 1e9) as u64
+    }
+
+    /// Receivers stay a little longer than the source to take the last frames.
+    pub(super) fn stop_ns(&self) -> u64 {
+        self.end_ns() + 300_000_000
+    }
+
+    fn tracker_socket(&self, robot: u32) -> PathBuf {
+        self.dir.join(format!("t{robot}.sock"))
+    }
+
+    fn sink_socket(&self) -> PathBuf {
+        self.dir.join("sink.sock")
+    }
+}
+
+pub(super) fn ice<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> anyhow::Error {
+    move |e| anyhow!("{what}: {e:?}")
+}
+
+/// Resource usage from the moment a process is ready: it sleeps until shortly before the first
+/// frame (spinners would otherwise burn the cores other processes need to start).
+pub(super) struct Meter {
+    usage: Usage,
+    t: u64,
+}
+
+impl Meter {
+    /// Waits for the start, then starts counting.
+    pub(super) fn ready(a: &NodeArgs) -> Meter {
+        sleep_until(a.start_ns.saturating_sub(100_000_000));
+        Meter {
+            usage: Usage::now(),
+            t: now_ns(),
+        }
+    }
+
+    /// Puts the usage since `ready` into the report.
+    pub(super) fn finish(&self, report: &mut NodeReport) {
+        report.usage = Usage::now().since(&self.usage);
+        report.wall_s = (now_ns() - self.t) as f64 * 1e-9;
+    }
+}
+
+/// Runs one benchmark process and prints its report.
+pub fn run(a: &NodeArgs) -> Result<()> {
+    if let Some(cpu) = a.cpu {
+        pin(cpu)?;
+    }
+    let report = match a.role {
+        Role::Source => source(a)?,
+        Role::Tracker => tracker(a)?,
+        Role::Trackers => trackers(a)?,
+        Role::Sink => sink(a)?,
+        Role::PlanSender => super::plan::sender(a)?,
+        Role::PlanReceiver => super::plan::receiver(a)?,
+    };
+    println!("{}", serde_json::to_string(&report)?);
+    Ok(())
+}
+
+fn pin(cpu: usize) -> Result<()> {
+    // SAFETY: a zeroed cpu_set_t with one bit set, for this process.
+    let ok = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set) == 0
+    };
+    if !ok {
+        anyhow::bail!(
+            "cannot pin to CPU {cpu}: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+    Ok(())
+}
+
+fn frame_template(robots: u32) -> PoseFrame {
+    let mut f = PoseFrame {
+        count: robots.min(bus::MAX_ROBOTS as u32),
+        ..Default::default()
+    };
+    for (i, p) in f.robots[..f.count as usize].iter_mut().enumerate() {
+        p.id = i as u32;
+        p.visible = 1;
+        p.x = 0.2 + 0.05 * i as f64;
+        p.y = 0.4;
+        p.quality = 1.0;
+    }
+    f
+}
+
+fn source(a: &NodeArgs) -> Result<NodeReport> {
+    // One per process, made once: its size does not matter.
+    #[allow(clippy::large_enum_variant)]
+    enum Out {
+        Event(bus::Publisher<PoseFrame>),
+        Spin(iceoryx2::port::publisher::Publisher<ipc::Service, PoseFrame, ()>),
+        Uds(UnixDatagram, Vec<PathBuf>),
+    }
+    let bus = Bus::new(&a.namespace, "bench-source")?;
+    let out = match (a.transport, a.mode) {
+        (Transport::Iceoryx2, Mode::Event) => Out::Event(bus.publisher(Topic::Poses)?),
+        (Transport::Iceoryx2, Mode::Spin) => Out::Spin(
+            bus.pubsub::<PoseFrame>(Topic::Poses)?
+                .publisher_builder()
+                .create()
+                .map_err(ice("publisher"))?,
+        ),
+        (Transport::Uds, _) => Out::Uds(
+            UnixDatagram::unbound()?,
+            (0..a.robots).map(|r| a.tracker_socket(r)).collect(),
+        ),
+    };
+    let period = 1e9 / a.rate;
+    let mut report = NodeReport::default();
+    let mut frame = frame_template(a.robots);
+    let meter = Meter::ready(a);
+    for k in 0u64.. {
+        let due = a.start_ns + (k as f64 * period) as u64;
+        if due >= a.end_ns() {
+            break;
+        }
+        sleep_until(due);
+        frame.sequence = k + 1;
+        frame.capture_ns = now_ns();
+        frame.publish_ns = now_ns();
+        let ok = match &out {
+            Out::Event(p) => p.send(frame).is_ok(),
+            Out::Spin(p) => p.send_copy(frame).is_ok(),
+            Out::Uds(s, paths) => {
+                let bytes = uds::bytes(&frame);
+                // A fan-out: one datagram per tracker, as a socket design would have to.
+                paths.iter().all(|p| s.send_to(bytes, p).is_ok())
+            }
+        };
+        if ok {
+            report.sent += 1;
+        } else {
+            report.errors += 1;
+        }
+    }
+    meter.finish(&mut report);
+    Ok(report)
+}
+
+/// A tracker's answer to a frame (the control law itself is not what is measured here).
+fn answer(robot: u32, f: &PoseFrame, received: u64, sequence: u64) -> WheelCommand {
+    let p = f.robots[(robot as usize).min(bus::MAX_ROBOTS - 1)];
+    WheelCommand {
+        sequence,
+        robot_id: robot,
+        mode: bus::mode::TRACK,
+        v: 0.1,
+        omega: (0.5 - p.x).atan2(0.5 - p.y),
+        left: 300,
+        right: 320,
+        capture_ns: f.capture_ns,
+        bridge_publish_ns: f.publish_ns,
+        tracker_receive_ns: received,
+        tracker_publish_ns: 0,
+        frame_sequence: f.sequence,
+    }
+}
+
+/// Keeps the newest of what arrived, counting the ones it overtook.
+fn newest<T>(got: Option<T>, last: &mut Option<T>, superseded: &mut u64, received: &mut u64) {
+    if let Some(v) = got {
+        *received += 1;
+        if last.replace(v).is_some() {
+            *superseded += 1;
+        }
+    }
+}
+
+fn tracker(a: &NodeArgs) -> Result<NodeReport> {
+    let mut report = NodeReport::default();
+    let meter;
+    let r = a.robot;
+    match a.transport {
+        Transport::Iceoryx2 => {
+            let bus = Bus::new(&a.namespace, &format!("bench-tracker-{r}"))?;
+            let poses = bus.subscriber::<PoseFrame>(Topic::Poses)?;
+            let commands = bus.publisher::<WheelCommand>(Topic::Command(r))?;
+            let waitset = WaitSetBuilder::new()
+                .create::<ipc::Service>()
+                .map_err(ice("WaitSet"))?;
+            let _guard = waitset
+                .attach_notification(poses.listener())
+                .map_err(ice("attach"))?;
+            let mut buf = Vec::with_capacity(16);
+            meter = Meter::ready(a);
+            serve(&waitset, a, |_| {
+                if let Some(f) = drain_bus(&poses, &mut buf, &mut report)? {
+                    let mut c = answer(r, &f, now_ns(), report.sent + 1);
+                    c.tracker_publish_ns = now_ns();
+                    commands.send(c)?;
+                    report.sent += 1;
+                }
+                Ok(())
+            })?;
+        }
+        Transport::Uds => {
+            let sock = uds::bind(&a.tracker_socket(r))?;
+            // Blocking sends: a full datagram queue at the sink (max_dgram_qlen) waits rather
+            // than losing the command.
+            let out = UnixDatagram::unbound()?;
+            let sink = a.sink_socket();
+            let mut buf = vec![0u8; 4096];
+            let mut set = Vec::with_capacity(1);
+            meter = Meter::ready(a);
+            while now_ns() < a.stop_ns() {
+                uds::wait_readable(&[&sock], Duration::from_millis(50), &mut set);
+                let mut frame = None;
+                while let Some(f) = uds::try_recv::<PoseFrame>(&sock, &mut buf, &mut report.errors)?
+                {
+                    newest(
+                        Some(f),
+                        &mut frame,
+                        &mut report.superseded,
+                        &mut report.received,
+                    );
+                }
+                if let Some(f) = frame {
+                    let mut c = answer(r, &f, now_ns(), report.sent + 1);
+                    c.tracker_publish_ns = now_ns();
+                    send_uds(&out, &c, &sink, &mut report);
+                }
+            }
+        }
+    }
+    meter.finish(&mut report);
+    Ok(report)
+}
+
+/// The event loop of the pipeline's processes: `step` on every wake-up of `waitset` (plus a
+/// 50 ms tick to notice the end), until the receivers' stop time.
+pub(super) fn serve(
+    waitset: &WaitSet<ipc::Service>,
+    a: &NodeArgs,
+    mut step: impl FnMut(WaitSetAttachmentId<ipc::Service>) -> Result<()>,
+) -> Result<()> {
+    let _tick = waitset
+        .attach_interval(Duration::from_millis(50))
+        .map_err(ice("attach interval"))?;
+    let mut failure = None;
+    waitset
+        .wait_and_process(|id| {
+            if now_ns() >= a.stop_ns() {
+                return CallbackProgression::Stop;
+            }
+            match step(id) {
+                Ok(()) => CallbackProgression::Continue,
+                Err(e) => {
+                    failure = Some(e);
+                    CallbackProgression::Stop
+                }
+            }
+        })
+        .map_err(ice("wait"))?;
+    failure.map_or(Ok(()), Err)
+}
+
+/// Takes everything waiting on `sub` into `buf`, keeps the newest, counts the rest as
+/// superseded.
+fn drain_bus<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    sub: &bus::Subscriber<T>,
+    buf: &mut Vec<T>,
+    report: &mut NodeReport,
+) -> Result<Option<T>> {
+    buf.clear();
+    sub.all(buf)?;
+    report.received += buf.len() as u64;
+    report.superseded += (buf.len() as u64).saturating_sub(1);
+    Ok(buf.last().copied())
+}
+
+fn send_uds<T: Pod>(sock: &UnixDatagram, v: &T, to: &Path, report: &mut NodeReport) {
+    match sock.send_to(uds::bytes(v), to) {
+        Ok(_) => report.sent += 1,
+        Err(_) => report.errors += 1,
+    }
+}
+
+fn trackers(a: &NodeArgs) -> Result<NodeReport> {
+    let mut report = NodeReport::default();
+    let meter;
+    // Each pass takes every robot's newest frame first and stamps it, then answers them all:
+    // the last robot's frame is not kept waiting behind the others' answers.
+    let mut pending: Vec<Option<(PoseFrame, u64)>> = vec![None; a.robots as usize];
+    match a.transport {
+        Transport::Iceoryx2 => {
+            let bus = Bus::new(&a.namespace, "bench-trackers")?;
+            let poses = bus.pubsub::<PoseFrame>(Topic::Poses)?;
+            let subs = (0..a.robots)
+                .map(|_| {
+                    poses
+                        .subscriber_builder()
+                        .create()
+                        .map_err(ice("subscriber"))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let pubs = (0..a.robots)
+                .map(|r| {
+                    bus.pubsub::<WheelCommand>(Topic::Command(r))?
+                        .publisher_builder()
+                        .create()
+                        .map_err(ice("publisher"))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            meter = Meter::ready(a);
+            let mut polls = 0u32;
+            loop {
+                for (sub, slot) in subs.iter().zip(pending.iter_mut()) {
+                    let mut frame = None;
+                    while let Some(s) = sub.receive().map_err(ice("receive"))? {
+                        newest(
+                            Some(*s),
+                            &mut frame,
+                            &mut report.superseded,
+                            &mut report.received,
+                        );
+                    }
+                    *slot = frame.map(|f| (f, now_ns()));
+                }
+                for (r, (publ, slot)) in pubs.iter().zip(pending.iter_mut()).enumerate() {
+                    if let Some((f, received)) = slot.take() {
+                        let mut c = answer(r as u32, &f, received, report.sent + 1);
+                        c.tracker_publish_ns = now_ns();
+                        publ.send_copy(c).map_err(ice("send"))?;
+                        report.sent += 1;
+                    }
+                }
+                polls = polls.wrapping_add(1);
+                if polls.is_multiple_of(1024) && now_ns() >= a.stop_ns() {
+                    break;
+                }
+            }
+        }
+        Transport::Uds => {
+            let socks = (0..a.robots)
+                .map(|r| uds::bind(&a.tracker_socket(r)))
+                .collect::<std::io::Result<Vec<_>>>()?;
+            let out = UnixDatagram::unbound()?;
+            let sink = a.sink_socket();
+            let mut buf = vec![0u8; 4096];
+            meter = Meter::ready(a);
+            let mut polls = 0u32;
+            loop {
+                for (sock, slot) in socks.iter().zip(pending.iter_mut()) {
+                    let mut frame = None;
+                    while let Some(f) =
+                        uds::try_recv::<PoseFrame>(sock, &mut buf, &mut report.errors)?
+                    {
+                        newest(
+                            Some(f),
+                            &mut frame,
+                            &mut report.superseded,
+                            &mut report.received,
+                        );
+                    }
+                    *slot = frame.map(|f| (f, now_ns()));
+                }
+                for (r, slot) in pending.iter_mut().enumerate() {
+                    if let Some((f, received)) = slot.take() {
+                        let mut c = answer(r as u32, &f, received, report.sent + 1);
+                        c.tracker_publish_ns = now_ns();
+                        send_uds(&out, &c, &sink, &mut report);
+                    }
+                }
+                polls = polls.wrapping_add(1);
+                if polls.is_multiple_of(1024) && now_ns() >= a.stop_ns() {
+                    break;
+                }
+            }
+        }
+    }
+    meter.finish(&mut report);
+    Ok(report)
+}
+
+/// The driver's part: what it does between receiving a command and the bytes leaving.
+struct Wire {
+    null: std::fs::File,
+    hops: HopHistograms,
+    warm_from: u64,
+}
+
+impl Wire {
+    fn write(&mut self, c: &WheelCommand, received: u64, report: &mut NodeReport) {
+        let packet = robot_driver::sercom::epuck1_frame(c.left as i16, c.right as i16);
+        if self.null.write_all(&packet).is_err() {
+            report.errors += 1;
+        }
+        let wire = now_ns();
+        if c.capture_ns < self.warm_from {
+            return;
+        }
+        let h = &mut self.hops;
+        h.record(0, c.capture_ns, c.bridge_publish_ns);
+        h.record(1, c.bridge_publish_ns, c.tracker_receive_ns);
+        h.record(2, c.tracker_receive_ns, c.tracker_publish_ns);
+        h.record(3, c.tracker_publish_ns, received);
+        h.record(4, received, wire);
+        h.record(crate::latency::END_TO_END, c.capture_ns, wire);
+    }
+}
+
+fn sink(a: &NodeArgs) -> Result<NodeReport> {
+    let mut report = NodeReport::default();
+    let meter;
+    let mut wire = Wire {
+        null: std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/null")
+            .context("open /dev/null")?,
+        hops: HopHistograms::default(),
+        warm_from: a.start_ns + (a.warmup * 1e9) as u64,
+    };
+    match (a.transport, a.mode) {
+        (Transport::Iceoryx2, Mode::Event) => {
+            let bus = Bus::new(&a.namespace, "bench-sink")?;
+            let subs = (0..a.robots)
+                .map(|r| bus.subscriber::<WheelCommand>(Topic::Command(r)))
+                .collect::<Result<Vec<_>, _>>()?;
+            let waitset = WaitSetBuilder::new()
+                .create::<ipc::Service>()
+                .map_err(ice("WaitSet"))?;
+            let guards = subs
+                .iter()
+                .map(|s| waitset.attach_notification(s.listener()))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(ice("attach"))?;
+            let mut buf = Vec::with_capacity(16);
+            meter = Meter::ready(a);
+            // As the driver does: only the robots whose channel woke it.
+            serve(&waitset, a, |id| {
+                for (s, g) in subs.iter().zip(&guards) {
+                    if !id.has_event_from(g) {
+                        continue;
+                    }
+                    if let Some(c) = drain_bus(s, &mut buf, &mut report)? {
+                        wire.write(&c, now_ns(), &mut report);
+                    }
+                }
+                Ok(())
+            })?;
+        }
+        (Transport::Iceoryx2, Mode::Spin) => {
+            let bus = Bus::new(&a.namespace, "bench-sink")?;
+            let subs = (0..a.robots)
+                .map(|r| {
+                    bus.pubsub::<WheelCommand>(Topic::Command(r))?
+                        .subscriber_builder()
+                        .create()
+                        .map_err(ice("subscriber"))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            meter = Meter::ready(a);
+            let mut polls = 0u32;
+            loop {
+                for s in &subs {
+                    let mut cmd = None;
+                    while let Some(c) = s.receive().map_err(ice("receive"))? {
+                        newest(
+                            Some(*c),
+                            &mut cmd,
+                            &mut report.superseded,
+                            &mut report.received,
+                        );
+                    }
+                    if let Some(c) = cmd {
+                        wire.write(&c, now_ns(), &mut report);
+                    }
+                }
+                polls = polls.wrapping_add(1);
+                if polls.is_multiple_of(1024) && now_ns() >= a.stop_ns() {
+                    break;
+                }
+            }
+        }
+        (Transport::Uds, mode) => {
+            let sock = uds::bind(&a.sink_socket())?;
+            let mut buf = vec![0u8; 4096];
+            let mut set = Vec::with_capacity(1);
+            meter = Meter::ready(a);
+            let mut polls = 0u32;
+            loop {
+                if mode == Mode::Event {
+                    uds::wait_readable(&[&sock], Duration::from_millis(50), &mut set);
+                }
+                // One socket carries every robot: each command is the newest of its robot.
+                while let Some(c) =
+                    uds::try_recv::<WheelCommand>(&sock, &mut buf, &mut report.errors)?
+                {
+                    report.received += 1;
+                    wire.write(&c, now_ns(), &mut report);
+                }
+                polls = polls.wrapping_add(1);
+                if (mode == Mode::Event || polls.is_multiple_of(1024)) && now_ns() >= a.stop_ns() {
+                    break;
+                }
+            }
+        }
+    }
+    meter.finish(&mut report);
+    report.hops = (0..crate::latency::HOPS.len())
+        .map(|h| wire.hops.summary(h, 0, 0))
+        .collect();
+    Ok(report)
+}
