@@ -108,6 +108,8 @@ pub struct Row {
     pub errors: u64,
     /// CPU time.
     pub cpu: Cpu,
+    /// The source's publishing call (µs): part of the publish → tracker hop.
+    pub send_call: Option<HopSummary>,
 }
 
 /// One plan-delivery configuration's figures.
@@ -331,6 +333,7 @@ pub fn run(s: &Settings) -> Result<Results> {
                             tracker_processes: trackers.len(),
                             sink: per_second(&sink.usage, sink.wall_s),
                         },
+                        send_call: source.send_call.clone(),
                     });
                 }
             }
@@ -404,11 +407,12 @@ pub fn table(r: &Results) -> String {
     );
     let _ = writeln!(
         o,
-        "\n{:>5} {:>3} {:<5} {:<8} | {:>16} | {:>16} | {:>40} | {:>11} | {:>20}",
+        "\n{:>5} {:>3} {:<5} {:<8} | {:>9} | {:>16} | {:>16} | {:>40} | {:>11} | {:>20}",
         "Hz",
         "N",
         "mode",
         "via",
+        "send p50",
         "pub→tracker p50/p99",
         "→driver p50/p99",
         "end to end p50 / p90 / p99 / p99.9 / max (µs)",
@@ -420,11 +424,12 @@ pub fn table(r: &Results) -> String {
         let e = h(END_TO_END);
         let _ = writeln!(
             o,
-            "{:>5} {:>3} {:<5} {:<8} | {:>7.1} {:>8.1} | {:>7.1} {:>8.1} | {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>8.1} | {:>5}/{:<5} | {:>6.1} {:>6.1} {:>6.1}",
+            "{:>5} {:>3} {:<5} {:<8} | {:>9.1} | {:>7.1} {:>8.1} | {:>7.1} {:>8.1} | {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>8.1} | {:>5}/{:<5} | {:>6.1} {:>6.1} {:>6.1}",
             x.rate,
             x.robots,
             mode_name(x.mode),
             transport_name(x.transport),
+            x.send_call.as_ref().map_or(f64::NAN, |c| c.p50_us),
             h(1).p50_us,
             h(1).p99_us,
             h(3).p50_us,

@@ -114,6 +114,8 @@ pub struct NodeReport {
     pub errors: u64,
     /// The sink's per-hop figures.
     pub hops: Vec<HopSummary>,
+    /// The source's publishing call, per frame (all subscribers served).
+    pub send_call: Option<HopSummary>,
 }
 
 impl NodeArgs {
@@ -236,6 +238,7 @@ fn source(a: &NodeArgs) -> Result<NodeReport> {
     let period = 1e9 / a.rate;
     let mut report = NodeReport::default();
     let mut frame = frame_template(a.robots);
+    let mut send_call = HopHistograms::default();
     let meter = Meter::ready(a);
     for k in 0u64.. {
         let due = a.start_ns + (k as f64 * period) as u64;
@@ -255,6 +258,8 @@ fn source(a: &NodeArgs) -> Result<NodeReport> {
                 paths.iter().all(|p| s.send_to(bytes, p).is_ok())
             }
         };
+        // How long the publishing call itself took (every subscriber served).
+        send_call.record(0, frame.publish_ns, now_ns());
         if ok {
             report.sent += 1;
         } else {
@@ -262,6 +267,7 @@ fn source(a: &NodeArgs) -> Result<NodeReport> {
         }
     }
     meter.finish(&mut report);
+    report.send_call = Some(send_call.summary(0, 0, 0));
     Ok(report)
 }
 

@@ -320,7 +320,12 @@ mod tests {
         assert_eq!((s.frames, s.frames_dropped), (7, 2));
         let r = &s.robots[0];
         assert_eq!(
-            (r.frames_answered, r.frames_superseded, r.repeated_commands, r.written),
+            (
+                r.frames_answered,
+                r.frames_superseded,
+                r.repeated_commands,
+                r.written
+            ),
             (4, 3, 1, 3)
         );
         assert_eq!(r.superseded_at_driver, 1);
