@@ -1,6 +1,7 @@
 //! The hot path allocates nothing of its own: handling a pose frame in the tracker (bus receive,
 //! trajectory evaluation, eq. 7/12, bus send) and a command in the driver (bus receive, watchdog,
-//! encoding, the exchange with the robot in every protocol), counted by a global allocator.
+//! encoding, the exchange with the robot in every protocol), counted by a global allocator. The
+//! latency analysis records its samples into preallocated HDR histograms without allocating.
 //!
 //! One exception is upstream: iceoryx2 0.10's `Publisher::loan_uninit` (which `send_copy` uses)
 //! allocates once per published sample; receiving, notifying and waiting allocate nothing. The
@@ -200,4 +201,60 @@ fn pose_frame_to_wire_allocates_nothing() {
     );
     drop((poses_pub, poses, cmd_pub, cmds, bus));
     let _ = bus::ports::remove_namespace(&ns);
+}
+
+#[test]
+fn recording_latency_samples_allocates_nothing() {
+    use bus::LinkStatus;
+    let mut analysis = lab::latency::Analysis::default();
+    let mut allocations = 0;
+    for k in 1..20_000u64 {
+        let capture = 1_000_000_000 + k * 10_000_000;
+        let frame = PoseFrame {
+            sequence: k,
+            capture_ns: capture,
+            publish_ns: capture + 1_000 + k % 977,
+            count: 1,
+            ..Default::default()
+        };
+        let cmd = WheelCommand {
+            sequence: k,
+            robot_id: (k % 4) as u32,
+            capture_ns: capture,
+            bridge_publish_ns: frame.publish_ns,
+            tracker_receive_ns: frame.publish_ns + 20_000,
+            tracker_publish_ns: frame.publish_ns + 25_000 + k % 31_337,
+            frame_sequence: k,
+            ..Default::default()
+        };
+        let link = LinkStatus {
+            robot_id: cmd.robot_id,
+            sequence: k,
+            sent: k,
+            capture_ns: capture,
+            bridge_publish_ns: cmd.bridge_publish_ns,
+            tracker_receive_ns: cmd.tracker_receive_ns,
+            tracker_publish_ns: cmd.tracker_publish_ns,
+            driver_receive_ns: cmd.tracker_publish_ns + 30_000,
+            wire_write_ns: cmd.tracker_publish_ns + 90_000 + k % 1_000_003,
+            frame_sequence: k,
+            ..Default::default()
+        };
+        // The first samples are warm-up; every later one must be free.
+        let armed = k > 100;
+        ARMED.with(|a| a.set(armed));
+        analysis.frame(&frame);
+        analysis.command(&cmd);
+        analysis.link(&link);
+        ARMED.with(|a| a.set(false));
+        if armed {
+            allocations = COUNT.with(|c| c.get());
+        }
+    }
+    assert_eq!(allocations, 0, "recording latency samples allocated");
+    let s = analysis.summary();
+    assert_eq!(s.hops[lab::latency::END_TO_END].count, 19_999);
+    // 4 robots, each answering every 4th frame: the other 3 of each 4 were overtaken.
+    assert_eq!(s.robots.len(), 4);
+    assert!(s.robots.iter().all(|r| r.frames_superseded > 0));
 }
