@@ -197,6 +197,54 @@ fn calibrated_pixel_detections_become_floor_poses() {
         "every frame recorded once, in order (frame 2 from the history)"
     );
 
+    // Compact binary datagrams, built by hand from the README's layout: pixel corners (kind 2)
+    // with a capture stamp, then metric markers (kind 0).
+    let header = |kind: u8, flags: u8, count: u16, frame: u64, capture: u64| {
+        let mut b = b"PMD1".to_vec();
+        b.extend([kind, flags]);
+        b.extend(count.to_le_bytes());
+        b.extend(frame.to_le_bytes());
+        b.extend(capture.to_le_bytes());
+        b
+    };
+    let f32s = |b: &mut Vec<u8>, v: &[f32]| v.iter().for_each(|x| b.extend(x.to_le_bytes()));
+    let capture = bus::now_ns() - 2_000_000;
+    let mut b = header(2, 1, 1, 300, capture);
+    b.extend(17u32.to_le_bytes());
+    // A 20 px marker centred on (330, 240), facing +u.
+    f32s(
+        &mut b,
+        &[340., 230., 340., 250., 320., 250., 320., 230., 0.9],
+    );
+    socket.send_to(&b, &addr).unwrap();
+    let f = wait(300);
+    let p = f.visible(0).expect("robot 0 visible (compact pixels)");
+    let (x, y) = truth(330.0, 240.0);
+    assert!(
+        (p.x - x).abs() < 0.002 && (p.y - y).abs() < 0.002,
+        "({}, {})",
+        p.x,
+        p.y
+    );
+    assert_eq!(f.capture_ns, capture, "the detector's stamp is kept");
+    assert_eq!(f.stamp_source, bus::stamp_source::DETECTOR);
+    assert!((p.quality - 0.9).abs() < 1e-6);
+    let mut b = header(0, 0, 2, 301, 0);
+    b.extend(17u32.to_le_bytes());
+    f32s(&mut b, &[0.75, 0.5, 1.25, 1.0]);
+    b.extend(18u32.to_le_bytes());
+    f32s(&mut b, &[0.25, 1.0, -0.5, 1.0]);
+    socket.send_to(&b, &addr).unwrap();
+    let f = wait(301);
+    let (a, c) = (f.visible(0).unwrap(), f.visible(1).unwrap());
+    assert_eq!((a.x, a.y, a.theta), (0.75, 0.5, 1.25));
+    assert_eq!((c.x, c.y, c.theta), (0.25, 1.0, -0.5));
+    assert_eq!(f.stamp_source, bus::stamp_source::RECEIVE);
+    // One byte short: dropped, and the next good frame still arrives.
+    socket.send_to(&b[..b.len() - 1], &addr).unwrap();
+    socket.send_to(&header(0, 0, 0, 302, 0), &addr).unwrap();
+    assert!(wait(302).visible(0).is_none());
+
     // SAFETY: signalling our own child.
     unsafe { libc::kill(bridge.id() as i32, libc::SIGTERM) };
     assert!(bridge.wait().unwrap().success());

@@ -13,7 +13,8 @@
 //! `angle` (radians in image axes, mapped through the homography's Jacobian) or the marker's four
 //! `corners` (ArUco order: the first two span its forward edge), and the centre `u`, `v` may be
 //! left out when corners are given. `capture_ns` is the `CLOCK_MONOTONIC` stamp of the exposure
-//! on this host (else the bridge uses its receive time); `quality` defaults to 1.
+//! on this host (else the bridge uses its receive time); `quality` defaults to 1. The same content
+//! also comes as a compact binary datagram (`crate::compact`), told apart by its magic bytes.
 
 use serde::{Deserialize, Serialize};
 
@@ -79,9 +80,13 @@ pub struct Detection {
 }
 
 impl Detection {
-    /// Parses a datagram; the error says what is wrong.
+    /// Parses a datagram, JSON or compact; the error says what is wrong.
     pub fn parse(bytes: &[u8]) -> Result<Detection, String> {
-        let d: Detection = serde_json::from_slice(bytes).map_err(|e| e.to_string())?;
+        let d: Detection = if bytes.starts_with(crate::compact::MAGIC) {
+            crate::compact::parse(bytes)?
+        } else {
+            serde_json::from_slice(bytes).map_err(|e| e.to_string())?
+        };
         if let Some(m) = d.markers.iter().find(|m| {
             !(m.x.is_finite() && m.y.is_finite() && m.theta.is_finite() && m.quality.is_finite())
         }) {

@@ -2,6 +2,7 @@
 
 pub mod bridge;
 pub mod calibration;
+pub mod compact;
 pub mod detection;
 pub mod homography;
 pub mod markers;
