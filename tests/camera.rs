@@ -249,3 +249,47 @@ fn calibrated_pixel_detections_become_floor_poses() {
     unsafe { libc::kill(bridge.id() as i32, libc::SIGTERM) };
     assert!(bridge.wait().unwrap().success());
 }
+
+/// The reference detector's encoders (tools/aruco_detector.py) against the bridge's parser: both
+/// datagram forms of a fixed detection mean the same markers. Needs python3 (not OpenCV); where
+/// there is none, there is no script to check.
+#[test]
+fn reference_detector_datagrams_parse_as_documented() {
+    let Ok(out) = Command::new("python3")
+        .arg(e2e::workspace().join("tools/aruco_detector.py"))
+        .arg("--self-test")
+        .output()
+    else {
+        eprintln!("no python3: the reference detector cannot run here");
+        return;
+    };
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let datagrams: Vec<Vec<u8>> = text
+        .lines()
+        .map(|l| {
+            (0..l.len())
+                .step_by(2)
+                .map(|i| u8::from_str_radix(&l[i..i + 2], 16).unwrap())
+                .collect()
+        })
+        .collect();
+    assert_eq!(datagrams.len(), 2, "one JSON and one compact datagram");
+    let [json, compact] = [&datagrams[0], &datagrams[1]]
+        .map(|d| camera_bridge::detection::Detection::parse(d).unwrap());
+    assert!(datagrams[1].starts_with(b"PMD1") && datagrams[0].starts_with(b"{"));
+    for d in [&json, &compact] {
+        assert_eq!((d.frame, d.capture_ns), (42, Some(123_456_789)));
+        assert_eq!(d.pixels.len(), 2);
+        assert_eq!(d.pixels[0].id, 17);
+        assert_eq!(
+            d.pixels[1].corners.unwrap(),
+            [[100.5, 80.0], [120.0, 80.0], [120.0, 99.25], [100.5, 99.25]]
+        );
+    }
+    assert_eq!(json.pixels[0].corners, compact.pixels[0].corners);
+}
