@@ -146,8 +146,18 @@ fn four_robots_gather_escort_and_stop() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // Live latency, alongside the run once it is under way.
     std::thread::sleep(Duration::from_secs(4));
+    // Ctrl-Z and `fg` on a process (SIGSTOP, SIGCONT) interrupts its wait; it must carry on, or
+    // the run would end with it.
+    for (name, pid) in pids(&dir) {
+        if ["tracker-0", "robot_driver", "planner", "camera_bridge"].contains(&name.as_str()) {
+            // SAFETY: signals to our own run's processes.
+            unsafe { libc::kill(pid, libc::SIGSTOP) };
+            std::thread::sleep(Duration::from_millis(30));
+            unsafe { libc::kill(pid, libc::SIGCONT) };
+        }
+    }
+    // Live latency, alongside the run once it is under way.
     let live = Command::new(bin("lab"))
         .args(["latency", "--namespace", &ns, "--duration", "3", "--json"])
         .output()

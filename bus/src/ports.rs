@@ -8,6 +8,7 @@ use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
+use iceoryx2::waitset::{WaitSetRunError, WaitSetRunResult};
 use std::fmt::Debug;
 
 /// Longest plan the plan service carries.
@@ -142,6 +143,18 @@ impl Bus {
     /// The node.
     pub fn node(&self) -> &Node<ipc::Service> {
         &self.node
+    }
+
+    /// Sleeps for `d`; false once SIGINT or SIGTERM arrived. A sleep cut short by another
+    /// interruption (SIGSTOP and SIGCONT, a debugger) is not a reason to stop.
+    pub fn pause(&self, d: std::time::Duration) -> bool {
+        use iceoryx2::node::NodeWaitFailure;
+        match self.node.wait(d) {
+            Ok(()) => true,
+            // A real SIGINT is still pending after the EINTR: this check sees it.
+            Err(NodeWaitFailure::Interrupt) => self.node.wait(std::time::Duration::ZERO).is_ok(),
+            Err(_) => false,
+        }
     }
 
     /// The namespace.
@@ -438,6 +451,22 @@ impl PlanSubscriber {
             last = Some(sample);
         }
         Ok(last.map(|s| f(s.user_header(), s.payload())))
+    }
+}
+
+/// `waitset.wait_and_process(f)`, resumed when a wait is merely interrupted: after SIGSTOP and
+/// SIGCONT (Ctrl-Z, `fg`) or a debugger attaching, epoll_wait fails with EINTR and iceoryx2
+/// reports an interrupt, which must not end a tracker or the driver. A real SIGINT or SIGTERM
+/// ends the loop: the next wait sees it and reports a termination request.
+pub fn run_waitset(
+    waitset: &WaitSet<ipc::Service>,
+    mut f: impl FnMut(WaitSetAttachmentId<ipc::Service>) -> CallbackProgression,
+) -> Result<WaitSetRunResult, WaitSetRunError> {
+    loop {
+        match waitset.wait_and_process(&mut f)? {
+            WaitSetRunResult::Interrupt => continue,
+            result => return Ok(result),
+        }
     }
 }
 

@@ -246,7 +246,7 @@ fn record(
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     let start = std::time::Instant::now();
     let mut failure = None;
-    let _ = waitset.wait_and_process(|_| {
+    let _ = bus::ports::run_waitset(&waitset, |_| {
         if let Err(e) = recorder.drain(&mut rec) {
             failure = Some(e);
             return CallbackProgression::Stop;

@@ -304,7 +304,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         let mut ending = String::from("interrupted");
         let mut ok = false;
         let mut failure: Option<anyhow::Error> = None;
-        let result = waitset.wait_and_process(|_| {
+        let result = bus::ports::run_waitset(&waitset, |_| {
             if let Err(e) = recorder.drain(&mut rec) {
                 failure = Some(e.into());
                 return CallbackProgression::Stop;

@@ -49,7 +49,7 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
     eprintln!("planner: waiting for the camera to see robots {ids:?}");
     let deadline = Instant::now() + Duration::from_secs_f64(settings.see_timeout);
     let frame = loop {
-        if bus.node().wait(Duration::from_millis(20)).is_err() {
+        if !bus.pause(Duration::from_millis(20)) {
             return Ok(());
         }
         let mut seen = Vec::new();
@@ -149,7 +149,7 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
             .collect()
     };
     'gather: loop {
-        if bus.node().wait(Duration::from_millis(20)).is_err() {
+        if !bus.pause(Duration::from_millis(20)) {
             header.state = plan_state::STOP;
             plan_pub.send(&header, &segments)?;
             return Ok(());
@@ -188,7 +188,7 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
     let _tick = waitset
         .attach_interval(Duration::from_millis(200))
         .map_err(|e| anyhow!("{e:?}"))?;
-    let _ = waitset.wait_and_process(|_| {
+    let _ = bus::ports::run_waitset(&waitset, |_| {
         let _ = poses.latest();
         // History reaches late joiners (a restarted tracker) only when the publisher acts.
         if let Err(e) = plan_pub.update_connections() {

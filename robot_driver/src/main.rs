@@ -102,7 +102,7 @@ fn run(fleet_path: PathBuf, namespace: String) -> Result<()> {
     );
 
     let mut failure: Option<String> = None;
-    let result = waitset.wait_and_process(|id| {
+    let result = bus::ports::run_waitset(&waitset, |id| {
         let now = now_ns();
         if id.has_event_from(&estop_guard) {
             match estop_sub.latest() {

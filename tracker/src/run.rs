@@ -60,7 +60,7 @@ pub fn run(robot: u32, namespace: &str) -> Result<()> {
         Ok(())
     };
     eprintln!("tracker {robot}: waiting for a plan (namespace {namespace})");
-    let result = waitset.wait_and_process(|id| {
+    let result = bus::ports::run_waitset(&waitset, |id| {
         let received = now_ns();
         let step = (|| -> Result<()> {
             if id.has_event_from(&plan_guard)

@@ -371,20 +371,19 @@ pub(super) fn serve(
         .attach_interval(Duration::from_millis(50))
         .map_err(ice("attach interval"))?;
     let mut failure = None;
-    waitset
-        .wait_and_process(|id| {
-            if now_ns() >= a.stop_ns() {
-                return CallbackProgression::Stop;
+    bus::ports::run_waitset(waitset, |id| {
+        if now_ns() >= a.stop_ns() {
+            return CallbackProgression::Stop;
+        }
+        match step(id) {
+            Ok(()) => CallbackProgression::Continue,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
             }
-            match step(id) {
-                Ok(()) => CallbackProgression::Continue,
-                Err(e) => {
-                    failure = Some(e);
-                    CallbackProgression::Stop
-                }
-            }
-        })
-        .map_err(ice("wait"))?;
+        }
+    })
+    .map_err(ice("wait"))?;
     failure.map_or(Ok(()), Err)
 }
 

@@ -75,7 +75,7 @@ pub fn live(namespace: &str, robots: u32, duration: Option<f64>, every: f64) -> 
     let start = Instant::now();
     let mut next_print = every;
     let mut failure = None;
-    let _ = waitset.wait_and_process(|_| {
+    let _ = bus::ports::run_waitset(&waitset, |_| {
         // Frames first: a command's skipped frames must already be known as published.
         let step = (|| -> Result<(), bus::BusError> {
             poses.all(&mut fb)?;
@@ -102,7 +102,11 @@ pub fn live(namespace: &str, robots: u32, duration: Option<f64>, every: f64) -> 
             let e = a.histograms().summary(END_TO_END, 0, 0);
             eprintln!(
                 "lab latency: {t:.0} s, {} frames, end to end: {} samples, p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
-                a.summary().frames, e.count, e.p50_us, e.p99_us, e.max_us
+                a.summary().frames,
+                e.count,
+                e.p50_us,
+                e.p99_us,
+                e.max_us
             );
         }
         if duration.is_some_and(|d| t >= d) {
