@@ -317,6 +317,9 @@ fn latency(a: LatencyArgs) -> Result<()> {
     if !(a.every > 0.0 && a.every.is_finite()) {
         anyhow::bail!("--every must be a positive number of seconds");
     }
+    if a.recording.is_none() && (a.robots == 0 || a.robots as usize > bus::MAX_ROBOTS) {
+        anyhow::bail!("--robots: expected 1 to {} robots", bus::MAX_ROBOTS);
+    }
     let (analysis, trace) = match &a.recording {
         Some(path) => latency::offline(path, a.trace.is_some())?,
         None => (
