@@ -396,7 +396,7 @@ fn find(r: &Results, rate: f64, robots: u32, mode: Mode, t: Transport) -> Option
         .find(|x| x.rate == rate && x.robots == robots && x.mode == mode && x.transport == t)
 }
 
-/// The results as tables, with the iceoryx2 / sockets ratios and the targets of issue #7.
+/// The results as tables, with the iceoryx2 / sockets ratios and the latency targets.
 pub fn table(r: &Results) -> String {
     let mut o = String::new();
     let m = &r.machine;
@@ -504,7 +504,7 @@ pub fn table(r: &Results) -> String {
             }
         }
     }
-    let _ = writeln!(o, "\ntargets (issue #7):");
+    let _ = writeln!(o, "\ntargets:");
     let verdict = |ok: bool| if ok { "met" } else { "MISSED" };
     if let Some(x) = find(r, 100.0, 16, Mode::Event, Transport::Iceoryx2) {
         let p99 = x.hops[END_TO_END].p99_us;

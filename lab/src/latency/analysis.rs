@@ -60,6 +60,8 @@ pub struct Summary {
     pub frames_dropped: u64,
     /// Per robot.
     pub robots: Vec<RobotCounts>,
+    /// Messages from robots beyond the first 32 seen (not analysed).
+    pub ignored: u64,
 }
 
 /// Accumulates samples.
@@ -71,8 +73,7 @@ pub struct Analysis {
     published: Box<[u64; WINDOW]>,
     robots: [RobotState; MAX_ROBOTS],
     robot_count: usize,
-    /// Messages from robots beyond MAX_ROBOTS (ignored).
-    pub ignored: u64,
+    ignored: u64,
 }
 
 impl Default for Analysis {
@@ -240,6 +241,7 @@ impl Analysis {
             frames: self.frames,
             frames_dropped: self.frames_dropped,
             robots,
+            ignored: self.ignored,
         }
     }
 }

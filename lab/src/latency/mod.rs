@@ -170,6 +170,14 @@ pub fn table(s: &Summary) -> String {
         "frames {} (sequence gaps {})",
         s.frames, s.frames_dropped
     );
+    if s.ignored > 0 {
+        let _ = writeln!(
+            out,
+            "{} messages from robots beyond the first {} were not analysed",
+            s.ignored,
+            bus::MAX_ROBOTS
+        );
+    }
     for r in &s.robots {
         let _ = writeln!(
             out,
