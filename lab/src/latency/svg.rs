@@ -89,7 +89,9 @@ pub fn histograms(h: &HopHistograms) -> String {
             );
         }
         if !hist.is_empty() {
-            for (q, color, label) in [(0.5, "#2a2", "p50"), (0.99, "#c33", "p99")] {
+            // One label line each: p50 and p99 are often close together.
+            for (q, color, label, line) in [(0.5, "#2a2", "p50", 0.0), (0.99, "#c33", "p99", 12.0)]
+            {
                 let v = hist.value_at_quantile(q) as f64 * 1e-3;
                 let xv = x(v);
                 let _ = write!(
@@ -97,7 +99,7 @@ pub fn histograms(h: &HopHistograms) -> String {
                     r#"<line x1="{xv:.1}" y1="{}" x2="{xv:.1}" y2="{base}" stroke="{color}" stroke-dasharray="3,2"/><text x="{:.1}" y="{}" fill="{color}">{label} {v:.1} µs</text>"#,
                     top + 16.0,
                     xv + 3.0,
-                    top + 24.0
+                    top + 24.0 + line
                 );
             }
         }
