@@ -90,31 +90,7 @@ enum Command {
     ///
     /// Offline from a recording (`lab latency RUN.mcap`) or live from a running pipeline
     /// (`lab latency --namespace N`, until Ctrl-C or --duration).
-    Latency {
-        /// Recording to analyse (MCAP from `lab run` or `lab record`); live from the bus without.
-        recording: Option<PathBuf>,
-        /// Live: bus namespace.
-        #[arg(long, default_value = "perimeter")]
-        namespace: String,
-        /// Live: robots 0..N whose command channels to watch.
-        #[arg(long, default_value_t = 4)]
-        robots: u32,
-        /// Live: stop after this many seconds.
-        #[arg(long)]
-        duration: Option<f64>,
-        /// Live: seconds between progress lines on stderr.
-        #[arg(long, default_value_t = 5.0)]
-        every: f64,
-        /// Print JSON instead of the table.
-        #[arg(long)]
-        json: bool,
-        /// Also write the per-hop histograms as an SVG plot.
-        #[arg(long)]
-        svg: Option<PathBuf>,
-        /// Offline: also write a Chrome/Perfetto trace (open in ui.perfetto.dev).
-        #[arg(long, requires = "recording")]
-        trace: Option<PathBuf>,
-    },
+    Latency(LatencyArgs),
     /// Benchmark the pipeline's hops: synthetic pose frames camera → trackers → driver over the
     /// pipeline's iceoryx2 services and over Unix domain sockets with the same payloads, in
     /// event mode (WaitSet / poll) and spin mode, plus the delivery of a 4096-segment plan.
@@ -122,35 +98,8 @@ enum Command {
     /// Prints per-hop and end-to-end percentiles, the iceoryx2 / sockets ratios and CPU time per
     /// process. Each configuration runs as separate processes; spin mode keeps both cores busy.
     Bench {
-        /// Frame rates (Hz), comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "30,100,500")]
-        rates: Vec<f64>,
-        /// Fleet sizes, comma-separated (at most 32).
-        #[arg(long, value_delimiter = ',', default_value = "4,16,32")]
-        robots: Vec<u32>,
-        /// Wait modes.
-        #[arg(long, value_enum, value_delimiter = ',', default_value = "event,spin")]
-        modes: Vec<lab::bench::Mode>,
-        /// Transports.
-        #[arg(
-            long,
-            value_enum,
-            value_delimiter = ',',
-            default_value = "iceoryx2,uds"
-        )]
-        transports: Vec<lab::bench::Transport>,
-        /// Seconds of frames per configuration.
-        #[arg(long, default_value_t = 3.0)]
-        duration: f64,
-        /// Seconds discarded at the start of each configuration.
-        #[arg(long, default_value_t = 0.5)]
-        warmup: f64,
-        /// Plans per second in the plan-delivery benchmark (0 skips it).
-        #[arg(long, default_value_t = 50.0)]
-        plan_rate: f64,
-        /// Seconds of plans per configuration.
-        #[arg(long, default_value_t = 3.0)]
-        plan_duration: f64,
+        #[command(flatten)]
+        settings: lab::bench::Settings,
         /// Also write the results as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -271,6 +220,16 @@ fn record(
     Ok(())
 }
 
+/// Writes a report to stdout; a reader that went away (`| head`) is not an error.
+fn emit(text: &str) -> Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => Ok(r?),
+    }
+}
+
 fn bench(s: lab::bench::Settings, json: Option<PathBuf>) -> Result<()> {
     let positive = |x: f64| x > 0.0 && x.is_finite();
     if s.rates.iter().any(|&r| !positive(r)) || s.rates.is_empty() {
@@ -293,7 +252,7 @@ fn bench(s: lab::bench::Settings, json: Option<PathBuf>) -> Result<()> {
         anyhow::bail!("--plan-rate must be 0 or positive, --plan-duration positive");
     }
     let results = lab::bench::run(&s)?;
-    print!("{}", lab::bench::table(&results));
+    emit(&lab::bench::table(&results))?;
     if let Some(path) = json {
         std::fs::write(&path, serde_json::to_vec_pretty(&results)?)
             .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
@@ -301,14 +260,30 @@ fn bench(s: lab::bench::Settings, json: Option<PathBuf>) -> Result<()> {
     Ok(())
 }
 
+#[derive(clap::Args)]
 struct LatencyArgs {
+    /// Recording to analyse (MCAP from `lab run` or `lab record`); live from the bus without.
     recording: Option<PathBuf>,
+    /// Live: bus namespace.
+    #[arg(long, default_value = "perimeter")]
     namespace: String,
+    /// Live: robots 0..N whose command channels to watch.
+    #[arg(long, default_value_t = 4)]
     robots: u32,
+    /// Live: stop after this many seconds.
+    #[arg(long)]
     duration: Option<f64>,
+    /// Live: seconds between progress lines on stderr.
+    #[arg(long, default_value_t = 5.0)]
     every: f64,
+    /// Print JSON instead of the table.
+    #[arg(long)]
     json: bool,
+    /// Also write the per-hop histograms as an SVG plot.
+    #[arg(long)]
     svg: Option<PathBuf>,
+    /// Offline: also write a Chrome/Perfetto trace (open in ui.perfetto.dev).
+    #[arg(long, requires = "recording")]
     trace: Option<PathBuf>,
 }
 
@@ -329,9 +304,9 @@ fn latency(a: LatencyArgs) -> Result<()> {
     };
     let summary = analysis.summary();
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        emit(&(serde_json::to_string_pretty(&summary)? + "\n"))?;
     } else {
-        print!("{}", latency::table(&summary));
+        emit(&latency::table(&summary))?;
     }
     if let Some(path) = &a.svg {
         std::fs::write(path, latency::svg::histograms(analysis.histograms()))
@@ -405,49 +380,9 @@ fn main() {
                 .map(|_| ())
             }),
         Command::Estop { clear, namespace } => estop(clear, &namespace),
-        Command::Bench {
-            rates,
-            robots,
-            modes,
-            transports,
-            duration,
-            warmup,
-            plan_rate,
-            plan_duration,
-            json,
-        } => bench(
-            lab::bench::Settings {
-                rates,
-                robots,
-                modes,
-                transports,
-                duration,
-                warmup,
-                plan_rate,
-                plan_duration,
-            },
-            json,
-        ),
+        Command::Bench { settings, json } => bench(settings, json),
         Command::BenchNode(args) => lab::bench::node_main(&args),
-        Command::Latency {
-            recording,
-            namespace,
-            robots,
-            duration,
-            every,
-            json,
-            svg,
-            trace,
-        } => latency(LatencyArgs {
-            recording,
-            namespace,
-            robots,
-            duration,
-            every,
-            json,
-            svg,
-            trace,
-        }),
+        Command::Latency(args) => latency(args),
         Command::Record {
             namespace,
             out,

@@ -22,24 +22,37 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::Duration;
 
-/// What to run.
-#[derive(Debug, Clone)]
+/// What to run (the options of `lab bench`).
+#[derive(Debug, Clone, clap::Args)]
 pub struct Settings {
-    /// Frame rates (Hz).
+    /// Frame rates (Hz), comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "30,100,500")]
     pub rates: Vec<f64>,
-    /// Fleet sizes.
+    /// Fleet sizes, comma-separated (at most 32).
+    #[arg(long, value_delimiter = ',', default_value = "4,16,32")]
     pub robots: Vec<u32>,
     /// Wait modes.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "event,spin")]
     pub modes: Vec<Mode>,
     /// Transports.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "iceoryx2,uds"
+    )]
     pub transports: Vec<Transport>,
     /// Seconds of frames per configuration.
+    #[arg(long, default_value_t = 3.0)]
     pub duration: f64,
-    /// Seconds discarded at the start of each.
+    /// Seconds discarded at the start of each configuration.
+    #[arg(long, default_value_t = 0.5)]
     pub warmup: f64,
-    /// Plans per second in the plan benchmark (0: skip it).
+    /// Plans per second in the plan-delivery benchmark (0 skips it).
+    #[arg(long, default_value_t = 50.0)]
     pub plan_rate: f64,
     /// Seconds of plans per configuration.
+    #[arg(long, default_value_t = 3.0)]
     pub plan_duration: f64,
 }
 

@@ -128,6 +128,19 @@ impl NodeArgs {
         self.end_ns() + 300_000_000
     }
 
+    /// The `rate` ticks from the start to the end, each yielded once its absolute deadline has
+    /// come (no drift).
+    pub(super) fn ticks(&self) -> impl Iterator<Item = u64> + '_ {
+        let period = 1e9 / self.rate;
+        (0u64..)
+            .map(move |k| (k, self.start_ns + (k as f64 * period) as u64))
+            .take_while(|&(_, due)| due < self.end_ns())
+            .map(|(k, due)| {
+                sleep_until(due);
+                k
+            })
+    }
+
     fn tracker_socket(&self, robot: u32) -> PathBuf {
         self.dir.join(format!("t{robot}.sock"))
     }
@@ -235,17 +248,11 @@ fn source(a: &NodeArgs) -> Result<NodeReport> {
             (0..a.robots).map(|r| a.tracker_socket(r)).collect(),
         ),
     };
-    let period = 1e9 / a.rate;
     let mut report = NodeReport::default();
     let mut frame = frame_template(a.robots);
     let mut send_call = HopHistograms::default();
     let meter = Meter::ready(a);
-    for k in 0u64.. {
-        let due = a.start_ns + (k as f64 * period) as u64;
-        if due >= a.end_ns() {
-            break;
-        }
-        sleep_until(due);
+    for k in a.ticks() {
         frame.sequence = k + 1;
         frame.capture_ns = now_ns();
         frame.publish_ns = now_ns();

@@ -7,7 +7,6 @@ use super::node::{Meter, Mode, NodeArgs, NodeReport, Transport, ice, serve};
 use super::uds;
 use crate::latency::{END_TO_END, HOPS, HopHistograms};
 use anyhow::{Context, Result};
-use bus::clock::sleep_until;
 use bus::{Bus, PlanHeader, PlanSegment, now_ns};
 use iceoryx2::prelude::*;
 use std::io::{ErrorKind, Read, Write};
@@ -66,14 +65,8 @@ pub fn sender(a: &NodeArgs) -> Result<NodeReport> {
             Out::Uds(stream)
         }
     };
-    let period = 1e9 / a.rate;
     let meter = Meter::ready(a);
-    for k in 0u64.. {
-        let due = a.start_ns + (k as f64 * period) as u64;
-        if due >= a.end_ns() {
-            break;
-        }
-        sleep_until(due);
+    for k in a.ticks() {
         // The plan is stamped once it is ready in the sender's memory: for iceoryx2 it is built
         // in the loaned shared memory (as a planner can), for the socket in its own buffer.
         let header = || PlanHeader {
