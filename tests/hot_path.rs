@@ -3,9 +3,10 @@
 //! encoding, the exchange with the robot in every protocol), counted by a global allocator. The
 //! latency analysis records its samples into preallocated HDR histograms without allocating.
 //!
-//! One exception is upstream: iceoryx2 0.10's `Publisher::loan_uninit` (which `send_copy` uses)
-//! allocates once per published sample; receiving, notifying and waiting allocate nothing. The
-//! test therefore allows exactly one allocation per publish and nothing else.
+//! The exceptions are upstream, in iceoryx2 0.10, and allowed exactly: `Publisher::loan_uninit`
+//! (which `send_copy` uses) allocates once per published sample, and each WaitSet wake-up
+//! allocates twice (`WaitSet::wait_and_process_once` collects the triggered file descriptors in a
+//! fresh `Vec`, and `handle_all_attachments` another). Receiving and notifying allocate nothing.
 
 use bus::{Bus, PlanHeader, PoseFrame, RobotPose, Topic, WheelCommand, now_ns, plan_state};
 use robot_driver::fleet::Protocol;
@@ -114,6 +115,21 @@ fn pose_frame_to_wire_allocates_nothing() {
     let poses = bus.subscriber::<PoseFrame>(Topic::Poses).unwrap();
     let cmd_pub = bus.publisher::<WheelCommand>(Topic::Command(0)).unwrap();
     let cmds = bus.subscriber::<WheelCommand>(Topic::Command(0)).unwrap();
+    // The processes' event loops: each wakes on its input's notification.
+    use iceoryx2::prelude::*;
+    let tracker_ws = WaitSetBuilder::new().create::<ipc::Service>().unwrap();
+    let _t = tracker_ws.attach_notification(poses.listener()).unwrap();
+    let driver_ws = WaitSetBuilder::new().create::<ipc::Service>().unwrap();
+    let _d = driver_ws.attach_notification(cmds.listener()).unwrap();
+    let wake = |ws: &WaitSet<ipc::Service>| {
+        let mut woke = false;
+        ws.wait_and_process_once(|_| {
+            woke = true;
+            CallbackProgression::Continue
+        })
+        .unwrap();
+        assert!(woke);
+    };
     let mut watchdog = Watchdog::default();
     let mut robots: Vec<(Protocol, Canned)> = vec![
         (
@@ -160,6 +176,7 @@ fn pose_frame_to_wire_allocates_nothing() {
         };
         poses_pub.send(frame).unwrap();
         // Tracker.
+        wake(&tracker_ws);
         let f = poses.latest().unwrap().unwrap();
         let out = follower.command(f.visible(0), 0.0, f.capture_ns);
         let cmd = WheelCommand {
@@ -174,6 +191,7 @@ fn pose_frame_to_wire_allocates_nothing() {
         };
         cmd_pub.send(cmd).unwrap();
         // Driver.
+        wake(&driver_ws);
         let c = cmds.latest().unwrap().unwrap();
         watchdog.command(c, now_ns());
         let (l, r) = watchdog
@@ -193,12 +211,18 @@ fn pose_frame_to_wire_allocates_nothing() {
     }
     ARMED.with(|a| a.set(false));
     let n = COUNT.with(|c| c.get());
-    // Two publishes per step (the pose frame standing in for the bridge, the tracker's command).
+    // Per step: two publishes (the pose frame standing in for the bridge, the tracker's
+    // command) and two wake-ups (tracker, driver).
     assert_eq!(
         n,
-        2 * 1000,
-        "{n} allocations in 1000 pose-to-wire steps: only iceoryx2's two loans are allowed"
+        (2 + 2 * 2) * 1000,
+        "{n} allocations in 1000 pose-to-wire steps: only iceoryx2's two loans and two wake-ups are allowed"
     );
+    drop(step);
+    drop(_t);
+    drop(_d);
+    drop(tracker_ws);
+    drop(driver_ws);
     drop((poses_pub, poses, cmd_pub, cmds, bus));
     let _ = bus::ports::remove_namespace(&ns);
 }
