@@ -218,7 +218,6 @@ fn pose_frame_to_wire_allocates_nothing() {
         (2 + 2 * 2) * 1000,
         "{n} allocations in 1000 pose-to-wire steps: only iceoryx2's two loans and two wake-ups are allowed"
     );
-    drop(step);
     drop(_t);
     drop(_d);
     drop(tracker_ws);
