@@ -298,12 +298,10 @@ fn answer(robot: u32, f: &PoseFrame, received: u64, sequence: u64) -> WheelComma
 }
 
 /// Keeps the newest of what arrived, counting the ones it overtook.
-fn newest<T>(got: Option<T>, last: &mut Option<T>, superseded: &mut u64, received: &mut u64) {
-    if let Some(v) = got {
-        *received += 1;
-        if last.replace(v).is_some() {
-            *superseded += 1;
-        }
+fn newest<T>(v: T, last: &mut Option<T>, superseded: &mut u64, received: &mut u64) {
+    *received += 1;
+    if last.replace(v).is_some() {
+        *superseded += 1;
     }
 }
 
@@ -348,12 +346,7 @@ fn tracker(a: &NodeArgs) -> Result<NodeReport> {
                 let mut frame = None;
                 while let Some(f) = uds::try_recv::<PoseFrame>(&sock, &mut buf, &mut report.errors)?
                 {
-                    newest(
-                        Some(f),
-                        &mut frame,
-                        &mut report.superseded,
-                        &mut report.received,
-                    );
+                    newest(f, &mut frame, &mut report.superseded, &mut report.received);
                 }
                 if let Some(f) = frame {
                     let mut c = answer(r, &f, now_ns(), report.sent + 1);
@@ -447,12 +440,7 @@ fn trackers(a: &NodeArgs) -> Result<NodeReport> {
                 for (sub, slot) in subs.iter().zip(pending.iter_mut()) {
                     let mut frame = None;
                     while let Some(s) = sub.receive().map_err(ice("receive"))? {
-                        newest(
-                            Some(*s),
-                            &mut frame,
-                            &mut report.superseded,
-                            &mut report.received,
-                        );
+                        newest(*s, &mut frame, &mut report.superseded, &mut report.received);
                     }
                     *slot = frame.map(|f| (f, now_ns()));
                 }
@@ -485,12 +473,7 @@ fn trackers(a: &NodeArgs) -> Result<NodeReport> {
                     while let Some(f) =
                         uds::try_recv::<PoseFrame>(sock, &mut buf, &mut report.errors)?
                     {
-                        newest(
-                            Some(f),
-                            &mut frame,
-                            &mut report.superseded,
-                            &mut report.received,
-                        );
+                        newest(f, &mut frame, &mut report.superseded, &mut report.received);
                     }
                     *slot = frame.map(|f| (f, now_ns()));
                 }
@@ -595,12 +578,7 @@ fn sink(a: &NodeArgs) -> Result<NodeReport> {
                 for s in &subs {
                     let mut cmd = None;
                     while let Some(c) = s.receive().map_err(ice("receive"))? {
-                        newest(
-                            Some(*c),
-                            &mut cmd,
-                            &mut report.superseded,
-                            &mut report.received,
-                        );
+                        newest(*c, &mut cmd, &mut report.superseded, &mut report.received);
                     }
                     if let Some(c) = cmd {
                         wire.write(&c, now_ns(), &mut report);
