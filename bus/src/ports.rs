@@ -175,12 +175,18 @@ impl Bus {
         topic: Topic,
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, BusError> {
         let name = self.service_name(topic)?;
+        let q = topic.qos();
         Ok(tri!(
             self.node
                 .service_builder(&name)
                 .event()
-                .max_notifiers(8)
-                .max_listeners(48)
+                // One event id: a listener's drain swaps one counter per possible id, and the
+                // default (255) made it touch 2 KiB of shared memory on every wake-up.
+                .event_id_max_value(DATA.as_value())
+                // One notifier per publisher, one listener per subscriber: a notify visits every
+                // listener slot.
+                .max_notifiers(q.max_publishers)
+                .max_listeners(q.max_subscribers)
                 .max_nodes(64)
                 .open_or_create(),
             format!("open event service {}", topic.name(&self.namespace))
