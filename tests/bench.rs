@@ -1,5 +1,6 @@
 //! `lab bench` end to end, small: every configuration's processes run, the sink hears nearly
-//! every command, and the hops it measures add up to its end-to-end figure.
+//! every command, and the hops it measures add up to its end-to-end figure; event mode runs
+//! with normal and with real-time scheduling.
 
 use e2e::{bin, scratch};
 use std::process::Command;
@@ -38,8 +39,14 @@ fn bench_measures_every_hop_over_both_transports() {
     assert!(stdout.contains("iceoryx2 / sockets"), "{stdout}");
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let rows = r["rows"].as_array().unwrap();
-    // event/spin × iceoryx2/uds.
-    assert_eq!(rows.len(), 4, "{r}");
+    // (event normal, event real-time, spin) × iceoryx2/uds.
+    assert_eq!(rows.len(), 6, "{r}");
+    let realtime: Vec<_> = rows
+        .iter()
+        .filter(|x| x["scheduling"] == "Realtime")
+        .collect();
+    assert_eq!(realtime.len(), 2, "{r}");
+    assert!(realtime.iter().all(|x| x["mode"] == "Event"), "{r}");
     for row in rows {
         let frames = row["frames"].as_u64().unwrap();
         // 1.2 s at 100 Hz, on absolute deadlines.

@@ -6,6 +6,7 @@
 pub mod clock;
 pub mod payload;
 pub mod ports;
+pub mod rt;
 pub mod topics;
 
 pub use clock::now_ns;

@@ -1,6 +1,7 @@
 //! `camera_bridge`: detection datagrams over UDP in, `PoseFrame`s on the bus out.
 
 use anyhow::{Context, Result};
+use bus::rt::Realtime;
 use bus::{Bus, PoseFrame, Topic, now_ns, stamp_source};
 use camera_bridge::bridge::Bridge;
 use camera_bridge::calibration::{self, Calibration};
@@ -43,6 +44,8 @@ enum Command {
         /// Bus namespace.
         #[arg(long, default_value = "perimeter")]
         namespace: String,
+        #[command(flatten)]
+        realtime: Realtime,
     },
     /// Publish the pose frames of a recording (MCAP, from `lab run` or `lab record`) on the live
     /// channel, on absolute deadlines, with capture stamps shifted to now.
@@ -64,6 +67,8 @@ enum Command {
         /// Bus namespace.
         #[arg(long, default_value = "perimeter")]
         namespace: String,
+        #[command(flatten)]
+        realtime: Realtime,
     },
     /// Fit the image → floor homography from measured points and write a calibration file.
     ///
@@ -97,6 +102,7 @@ fn run(
     calibration: Option<PathBuf>,
     arena: Option<String>,
     namespace: String,
+    rt: Realtime,
 ) -> Result<()> {
     let map = markers::parse_map(&marker_map).map_err(|e| anyhow::anyhow!("--markers: {e}"))?;
     let calibration = calibration.map(|p| Calibration::load(&p)).transpose()?;
@@ -104,6 +110,7 @@ fn run(
     let mut bridge = Bridge::new(map, calibration.map(|c| c.homography), arena);
     let bus = Bus::new(&namespace, "camera_bridge")?;
     let publisher = bus.publisher::<PoseFrame>(Topic::Poses)?;
+    rt.setup("camera_bridge")?;
     let socket = UdpSocket::bind(&listen).with_context(|| format!("cannot listen on {listen}"))?;
     socket.set_read_timeout(Some(Duration::from_millis(50)))?;
     println!("listening {}", socket.local_addr()?);
@@ -167,6 +174,7 @@ fn replay(
     start_offset: f64,
     lead: f64,
     namespace: String,
+    rt: Realtime,
 ) -> Result<()> {
     if !(rate > 0.0 && rate.is_finite()) {
         anyhow::bail!("--rate must be positive");
@@ -174,6 +182,7 @@ fn replay(
     let frames = camera_bridge::replay::load(&file, start_offset)?;
     let bus = Bus::new(&namespace, "camera_bridge")?;
     let publisher = bus.publisher::<PoseFrame>(Topic::Poses)?;
+    rt.setup("camera_bridge")?;
     println!("replaying {} frames from {}", frames.len(), file.display());
     let span_seq = frames[frames.len() - 1].sequence - frames[0].sequence + 1;
     let period = if frames.len() > 1 {
@@ -264,7 +273,8 @@ fn main() {
             calibration,
             arena,
             namespace,
-        } => run(listen, markers, calibration, arena, namespace),
+            realtime,
+        } => run(listen, markers, calibration, arena, namespace, realtime),
         Command::Calibrate { points, out } => calibrate(points, out),
         Command::Replay {
             file,
@@ -273,7 +283,8 @@ fn main() {
             start_offset,
             lead,
             namespace,
-        } => replay(file, rate, repeat, start_offset, lead, namespace),
+            realtime,
+        } => replay(file, rate, repeat, start_offset, lead, namespace, realtime),
     };
     if let Err(e) = result {
         eprintln!("camera_bridge: error: {e:#}");

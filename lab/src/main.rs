@@ -68,6 +68,11 @@ enum Command {
         /// Run the pipeline on a recording's pose frames (MCAP), robots off: no arena, no driver.
         #[arg(long, conflicts_with_all = ["fleet", "sim"])]
         replay: Option<PathBuf>,
+        /// Real-time setup of the hot path: SCHED_FIFO (camera bridge 30, trackers 20, driver
+        /// 10), trackers pinned round-robin over the CPUs, memory locked. Needs CAP_SYS_NICE;
+        /// without it the processes warn and run normally. See README "Real-time setup".
+        #[arg(long)]
+        realtime: bool,
     },
     /// Record every channel of a running pipeline into an MCAP file (JSON, opens in Foxglove)
     /// until SIGINT/SIGTERM or --duration.
@@ -360,6 +365,7 @@ fn main() {
             camera_drop,
             protocols,
             replay,
+            realtime,
         } => robot_poses
             .map(|p| parse_poses(&p))
             .transpose()
@@ -376,6 +382,7 @@ fn main() {
                     camera: (camera_rate, camera_noise, camera_latency, camera_drop),
                     protocols,
                     replay,
+                    realtime,
                 })
                 .map(|_| ())
             }),

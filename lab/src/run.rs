@@ -45,6 +45,54 @@ pub struct RunSettings {
     pub protocols: String,
     /// Run on a recording's pose frames instead of a camera, robots off.
     pub replay: Option<PathBuf>,
+    /// Launch the hot path with the real-time setup (`realtime`).
+    pub realtime: bool,
+}
+
+/// The real-time setup of each hot-path process under `lab run --realtime`.
+///
+/// Priorities follow the frame's fan-out and fan-in. The bridge outranks the trackers, so its
+/// notification of every tracker is not preempted halfway by the first one it wakes. The driver
+/// ranks below the trackers: it runs once the trackers on its CPU are done with a frame and takes
+/// all their commands in one wake-up, instead of preempting a tracker for every command (measured
+/// with `lab bench`: at 100 Hz and 16 robots this halves the end-to-end p99 of equal priorities).
+/// It still outranks every normal process, and its watchdog deadlines (tens of ms) are far longer
+/// than a frame's burst (< 1 ms). Trackers go round-robin over the CPUs, because a socket
+/// notification is a "sync" wake-up that would otherwise queue every tracker on the bridge's CPU.
+/// The planner is left alone: it computes, and a real-time planner would starve the trackers.
+pub mod realtime {
+    use bus::rt::Realtime;
+
+    /// The camera bridge (live or replay).
+    pub fn bridge() -> Realtime {
+        Realtime {
+            rt_priority: Some(30),
+            cpus: Vec::new(),
+            lock_memory: true,
+        }
+    }
+
+    /// The tracker of the `k`-th robot, given the CPUs available.
+    pub fn tracker(k: usize, cpus: &[usize]) -> Realtime {
+        Realtime {
+            rt_priority: Some(20),
+            cpus: cpus
+                .get(k % cpus.len().max(1))
+                .copied()
+                .into_iter()
+                .collect(),
+            lock_memory: true,
+        }
+    }
+
+    /// The driver.
+    pub fn driver() -> Realtime {
+        Realtime {
+            rt_priority: Some(10),
+            cpus: Vec::new(),
+            lock_memory: true,
+        }
+    }
 }
 
 fn run_dir() -> PathBuf {
@@ -148,12 +196,19 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
     let bins = launch::binaries()?;
     let mut launcher = Launcher::new(bins, dir.clone());
     let nsarg = |v: &mut Vec<String>| v.extend(["--namespace".to_string(), ns.clone()]);
+    let cpus = bus::rt::allowed_cpus();
+    let rt = |v: &mut Vec<String>, setup: bus::rt::Realtime| {
+        if settings.realtime {
+            v.extend(setup.to_args());
+        }
+    };
     let outcome = (|| -> Result<(String, bool)> {
         // Camera bridge first: the arena needs its port.
         if let Some(file) = &settings.replay {
             // Robots off: the recorded frames stand in for the camera; no arena, no driver.
             let mut args = vec!["replay".into(), file.to_string_lossy().into_owned()];
             nsarg(&mut args);
+            rt(&mut args, realtime::bridge());
             launcher.spawn("camera_bridge", "camera_bridge", &args, false)?;
         } else {
             let listen = if settings.fleet.is_some() {
@@ -182,6 +237,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                 format!("{},{},{},{}", a.min[0], a.min[1], a.max[0], a.max[1]),
             ];
             nsarg(&mut args);
+            rt(&mut args, realtime::bridge());
             let out = launcher
                 .spawn("camera_bridge", "camera_bridge", &args, true)?
                 .context("bridge stdout")?;
@@ -250,11 +306,13 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                 fleet_path.to_string_lossy().into_owned(),
             ];
             nsarg(&mut args);
+            rt(&mut args, realtime::driver());
             launcher.spawn("robot_driver", "robot_driver", &args, false)?;
         }
         for id in 0..n {
             let mut args = vec!["run".into(), "--robot".into(), id.to_string()];
             nsarg(&mut args);
+            rt(&mut args, realtime::tracker(id, &cpus));
             launcher.spawn(&format!("tracker-{id}"), "tracker", &args, false)?;
         }
         let mut args = vec![
@@ -415,4 +473,24 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         bail!("{ending} (report in {})", dir.display());
     }
     Ok(dir)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::realtime;
+
+    #[test]
+    fn trackers_go_round_robin_over_the_cpus_below_the_bridge_and_above_the_driver() {
+        let cpus = [2, 5];
+        let placed: Vec<Vec<usize>> = (0..5).map(|k| realtime::tracker(k, &cpus).cpus).collect();
+        assert_eq!(placed, [[2], [5], [2], [5], [2]]);
+        // No CPU list known: not pinned rather than a panic.
+        assert!(realtime::tracker(3, &[]).cpus.is_empty());
+        let (b, t, d) = (
+            realtime::bridge().rt_priority,
+            realtime::tracker(0, &cpus).rt_priority,
+            realtime::driver().rt_priority,
+        );
+        assert!(b > t && t > d && d.is_some(), "{b:?} {t:?} {d:?}");
+    }
 }

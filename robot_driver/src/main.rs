@@ -37,6 +37,9 @@ enum Command {
         /// Bus namespace.
         #[arg(long, default_value = "perimeter")]
         namespace: String,
+        /// Applies to the link threads too.
+        #[command(flatten)]
+        realtime: bus::rt::Realtime,
     },
     /// Connect to every robot of the fleet once: print protocol, firmware version, battery and
     /// round-trip time; exit 1 if any robot is unreachable. Sends only stops.
@@ -55,7 +58,7 @@ struct Robot {
     stale_stops: u64,
 }
 
-fn run(fleet_path: PathBuf, namespace: String) -> Result<()> {
+fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<()> {
     let fleet = Fleet::load(&fleet_path)?;
     let bus = Bus::new(&namespace, "robot_driver")?;
     let commands = fleet
@@ -65,6 +68,8 @@ fn run(fleet_path: PathBuf, namespace: String) -> Result<()> {
         .collect::<Result<Vec<_>, _>>()?;
     let estop_sub = bus.subscriber::<EStop>(Topic::EStop)?;
     let status_pub = bus.publisher::<LinkStatus>(Topic::Link)?;
+    // Before the link threads start: they inherit priority and CPUs.
+    rt.setup("robot_driver")?;
     let (tx, rx) = mpsc::channel();
     let mut robots: Vec<Robot> = fleet
         .robots
@@ -232,7 +237,11 @@ fn probe(fleet_path: PathBuf) -> Result<()> {
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run { fleet, namespace } => run(fleet, namespace),
+        Command::Run {
+            fleet,
+            namespace,
+            realtime,
+        } => run(fleet, namespace, realtime),
         Command::Probe { fleet } => probe(fleet),
     };
     if let Err(e) = result {

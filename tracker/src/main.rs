@@ -39,6 +39,8 @@ enum Command {
         /// Bus namespace.
         #[arg(long, default_value = "perimeter")]
         namespace: String,
+        #[command(flatten)]
+        realtime: bus::rt::Realtime,
     },
 }
 
@@ -177,7 +179,11 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Trajectories(args) => trajectories(args),
-        Command::Run { robot, namespace } => tracker::run::run(robot, &namespace),
+        Command::Run {
+            robot,
+            namespace,
+            realtime,
+        } => tracker::run::run(robot, &namespace, &realtime),
     };
     if let Err(e) = result {
         eprintln!("tracker: error: {e:#}");

@@ -4,17 +4,19 @@ use crate::control::EPUCK;
 use crate::follow::{Follower, MAX_POSE_AGE};
 use crate::trajectory::Trajectory;
 use anyhow::{Result, anyhow};
+use bus::rt::Realtime;
 use bus::{Bus, PoseFrame, Topic, WheelCommand, mode, now_ns};
 use iceoryx2::prelude::*;
 use std::sync::Arc;
 use std::time::Duration;
 
-/// Runs robot `robot`'s tracker until SIGINT/SIGTERM.
-pub fn run(robot: u32, namespace: &str) -> Result<()> {
+/// Runs robot `robot`'s tracker until SIGINT/SIGTERM, with the real-time setup `rt`.
+pub fn run(robot: u32, namespace: &str, rt: &Realtime) -> Result<()> {
     let bus = Bus::new(namespace, &format!("tracker-{robot}"))?;
     let poses = bus.subscriber::<PoseFrame>(Topic::Poses)?;
     let plans = bus.plan_subscriber()?;
     let commands = bus.publisher::<WheelCommand>(Topic::Command(robot))?;
+    rt.setup(&format!("tracker {robot}"))?;
     let mut follower = Follower::new(robot, EPUCK);
     let mut sequence = 0u64;
     let mut last_frame: Option<PoseFrame> = None;

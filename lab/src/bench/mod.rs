@@ -16,7 +16,9 @@ pub use usage::Usage;
 
 use crate::latency::{END_TO_END, HopSummary};
 use crate::launch::Launcher;
+use crate::run::realtime;
 use anyhow::{Context, Result, bail};
+use bus::rt::Realtime;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -42,6 +44,15 @@ pub struct Settings {
         default_value = "iceoryx2,uds"
     )]
     pub transports: Vec<Transport>,
+    /// Scheduling of the event-mode processes (spin mode always pins its pollers and keeps
+    /// normal scheduling: two SCHED_FIFO spinners would starve everything else).
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "normal,realtime"
+    )]
+    pub scheduling: Vec<Scheduling>,
     /// Seconds of frames per configuration.
     #[arg(long, default_value_t = 3.0)]
     pub duration: f64,
@@ -54,6 +65,16 @@ pub struct Settings {
     /// Seconds of plans per configuration.
     #[arg(long, default_value_t = 3.0)]
     pub plan_duration: f64,
+}
+
+/// How the event-mode processes are scheduled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+pub enum Scheduling {
+    /// The kernel's default: no priority, no pinning.
+    Normal,
+    /// `lab run --realtime`'s setup: SCHED_FIFO (source 30, trackers 20, sink 10), trackers
+    /// pinned round-robin, memory locked.
+    Realtime,
 }
 
 /// The machine the figures come from.
@@ -107,8 +128,12 @@ pub struct Row {
     pub robots: u32,
     /// Wait mode.
     pub mode: Mode,
+    /// Scheduling.
+    pub scheduling: Scheduling,
     /// Transport.
     pub transport: Transport,
+    /// What of the real-time setup the processes were refused (empty: all in force).
+    pub refused: Vec<String>,
     /// Per hop (the sink's view), after warm-up.
     pub hops: Vec<HopSummary>,
     /// Frames the source published.
@@ -162,8 +187,8 @@ struct Config<'a> {
     robots: u32,
     duration: f64,
     warmup: f64,
-    /// (name, role, robot, CPU to pin to) of every process, started in this order.
-    processes: &'a [(String, Role, u32, Option<usize>)],
+    /// (name, role, robot, real-time setup) of every process, started in this order.
+    processes: &'a [(String, Role, u32, Realtime)],
 }
 
 /// Runs one configuration's processes; their reports by name.
@@ -183,7 +208,7 @@ fn run_config(k: usize, c: &Config) -> Result<Vec<(String, NodeReport)>> {
     let start_ns = bus::now_ns() + (setup * 1e9) as u64;
     let mut launcher = Launcher::new(bin_dir, dir.clone());
     let mut outs = Vec::new();
-    for (name, role, robot, cpu) in c.processes {
+    for (name, role, robot, realtime) in c.processes {
         let args: Vec<String> = [
             "bench-node",
             "--role",
@@ -205,7 +230,7 @@ fn run_config(k: usize, c: &Config) -> Result<Vec<(String, NodeReport)>> {
             format!("--duration={}", c.duration),
             format!("--warmup={}", c.warmup),
         ])
-        .chain(cpu.map(|c| format!("--cpu={c}")))
+        .chain(realtime.to_args())
         .collect();
         let out = launcher.spawn(name, &program, &args, true)?;
         outs.push((name.clone(), out));
@@ -258,6 +283,14 @@ fn transport_name(t: Transport) -> &'static str {
     }
 }
 
+/// "event", "ev+rt" (event mode, real-time setup) or "spin".
+fn setup_name(m: Mode, s: Scheduling) -> &'static str {
+    match (m, s) {
+        (Mode::Event, Scheduling::Realtime) => "ev+rt",
+        _ => mode_name(m),
+    }
+}
+
 fn mode_name(m: Mode) -> &'static str {
     match m {
         Mode::Event => "event",
@@ -278,28 +311,59 @@ fn per_second(u: &Usage, wall_s: f64) -> f64 {
 pub fn run(s: &Settings) -> Result<Results> {
     let mut rows = Vec::new();
     let mut k = 0;
-    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let allowed = bus::rt::allowed_cpus();
+    // Spin mode: both pollers on CPUs of their own, the (sleeping) source beside the sink; a
+    // poller that migrates or shares its CPU measures the scheduler, not the transport.
+    let spin_pin = |k: usize| Realtime {
+        cpus: (allowed.len() >= 2)
+            .then(|| allowed[k])
+            .into_iter()
+            .collect(),
+        ..Realtime::default()
+    };
     for &rate in &s.rates {
         for &robots in &s.robots {
-            for &mode in &s.modes {
+            let setups = s.modes.iter().flat_map(|&m| match m {
+                Mode::Event => s.scheduling.iter().map(|&x| (m, x)).collect::<Vec<_>>(),
+                Mode::Spin => vec![(m, Scheduling::Normal)],
+            });
+            for (mode, scheduling) in setups {
                 for &transport in &s.transports {
-                    // Spin mode pins the two pollers to their own CPUs, the (sleeping) source
-                    // beside the sink: a poller that migrates or shares a CPU with another
-                    // poller measures the scheduler, not the transport.
-                    let pin = |cpu| (mode == Mode::Spin && cpus >= 2).then_some(cpu);
-                    let mut processes = vec![("sink".to_string(), Role::Sink, 0, pin(1))];
-                    match mode {
-                        Mode::Event => processes.extend(
-                            (0..robots).map(|r| (format!("tracker-{r}"), Role::Tracker, r, None)),
-                        ),
-                        Mode::Spin => {
-                            processes.push(("trackers".into(), Role::Trackers, 0, pin(0)))
-                        }
-                    }
-                    processes.push(("source".into(), Role::Source, 0, pin(1)));
+                    let setup = |rt: Realtime| match scheduling {
+                        Scheduling::Normal => Realtime::default(),
+                        Scheduling::Realtime => rt,
+                    };
+                    let processes: Vec<(String, Role, u32, Realtime)> = match mode {
+                        Mode::Event => std::iter::once((
+                            "sink".into(),
+                            Role::Sink,
+                            0,
+                            setup(realtime::driver()),
+                        ))
+                        .chain((0..robots).map(|r| {
+                            (
+                                format!("tracker-{r}"),
+                                Role::Tracker,
+                                r,
+                                setup(realtime::tracker(r as usize, &allowed)),
+                            )
+                        }))
+                        .chain(std::iter::once((
+                            "source".into(),
+                            Role::Source,
+                            0,
+                            setup(realtime::bridge()),
+                        )))
+                        .collect(),
+                        Mode::Spin => vec![
+                            ("sink".into(), Role::Sink, 0, spin_pin(1)),
+                            ("trackers".into(), Role::Trackers, 0, spin_pin(0)),
+                            ("source".into(), Role::Source, 0, spin_pin(1)),
+                        ],
+                    };
                     eprintln!(
                         "lab bench: {rate} Hz, {robots} robots, {} mode, {} ...",
-                        mode_name(mode),
+                        setup_name(mode, scheduling),
                         transport_name(transport)
                     );
                     k += 1;
@@ -324,11 +388,17 @@ pub fn run(s: &Settings) -> Result<Results> {
                         .filter(|(n, _)| n.starts_with("tracker"))
                         .map(|r| &r.1)
                         .collect();
+                    let mut refused: Vec<String> =
+                        reports.iter().flat_map(|r| r.1.refused.clone()).collect();
+                    refused.sort();
+                    refused.dedup();
                     rows.push(Row {
                         rate,
                         robots,
                         mode,
+                        scheduling,
                         transport,
+                        refused,
                         hops: sink.hops.clone(),
                         frames: source.sent,
                         commands: sink.received,
@@ -363,7 +433,10 @@ pub fn run(s: &Settings) -> Result<Results> {
                     transport_name(transport)
                 );
                 k += 1;
-                let pin = |cpu| (mode == Mode::Spin && cpus >= 2).then_some(cpu);
+                let pin = |k| match mode {
+                    Mode::Spin => spin_pin(k),
+                    Mode::Event => Realtime::default(),
+                };
                 let processes = [
                     ("receiver".to_string(), Role::PlanReceiver, 0, pin(0)),
                     ("sender".to_string(), Role::PlanSender, 0, pin(1)),
@@ -403,10 +476,20 @@ pub fn run(s: &Settings) -> Result<Results> {
     })
 }
 
-fn find(r: &Results, rate: f64, robots: u32, mode: Mode, t: Transport) -> Option<&Row> {
-    r.rows
-        .iter()
-        .find(|x| x.rate == rate && x.robots == robots && x.mode == mode && x.transport == t)
+fn find(
+    r: &Results,
+    rate: f64,
+    robots: u32,
+    (mode, scheduling): (Mode, Scheduling),
+    t: Transport,
+) -> Option<&Row> {
+    r.rows.iter().find(|x| {
+        x.rate == rate
+            && x.robots == robots
+            && x.mode == mode
+            && x.scheduling == scheduling
+            && x.transport == t
+    })
 }
 
 /// The results as tables, with the iceoryx2 / sockets ratios and the latency targets.
@@ -440,7 +523,7 @@ pub fn table(r: &Results) -> String {
             "{:>5} {:>3} {:<5} {:<8} | {:>9.1} | {:>7.1} {:>8.1} | {:>7.1} {:>8.1} | {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>8.1} | {:>5}/{:<5} | {:>6.1} {:>6.1} {:>6.1}",
             x.rate,
             x.robots,
-            mode_name(x.mode),
+            setup_name(x.mode, x.scheduling),
             transport_name(x.transport),
             x.send_call.as_ref().map_or(f64::NAN, |c| c.p50_us),
             h(1).p50_us,
@@ -459,19 +542,25 @@ pub fn table(r: &Results) -> String {
             x.cpu.sink
         );
     }
+    let mut refused: Vec<&String> = r.rows.iter().flat_map(|x| &x.refused).collect();
+    refused.sort();
+    refused.dedup();
+    for w in refused {
+        let _ = writeln!(o, "note: the real-time setup was not in force: {w}");
+    }
     let _ = writeln!(
         o,
         "\niceoryx2 / sockets (p50; below 1 means iceoryx2 is faster):"
     );
     for x in r.rows.iter().filter(|x| x.transport == Transport::Iceoryx2) {
-        if let Some(u) = find(r, x.rate, x.robots, x.mode, Transport::Uds) {
+        if let Some(u) = find(r, x.rate, x.robots, (x.mode, x.scheduling), Transport::Uds) {
             let q = |i: usize| x.hops[i].p50_us / u.hops[i].p50_us;
             let _ = writeln!(
                 o,
                 "{:>5} Hz {:>3} robots {:<5}: pub→tracker {:.2}, tracker→driver {:.2}, end to end {:.2} (p99 {:.2}); CPU {:.2}",
                 x.rate,
                 x.robots,
-                mode_name(x.mode),
+                setup_name(x.mode, x.scheduling),
                 q(1),
                 q(3),
                 q(END_TO_END),
@@ -519,11 +608,15 @@ pub fn table(r: &Results) -> String {
     }
     let _ = writeln!(o, "\ntargets:");
     let verdict = |ok: bool| if ok { "met" } else { "MISSED" };
-    if let Some(x) = find(r, 100.0, 16, Mode::Event, Transport::Iceoryx2) {
+    for scheduling in [Scheduling::Normal, Scheduling::Realtime] {
+        let Some(x) = find(r, 100.0, 16, (Mode::Event, scheduling), Transport::Iceoryx2) else {
+            continue;
+        };
         let p99 = x.hops[END_TO_END].p99_us;
         let _ = writeln!(
             o,
-            "  event mode, 100 Hz, 16 robots: end-to-end p99 {p99:.1} µs < 500 µs: {}",
+            "  {:<5} 100 Hz, 16 robots: end-to-end p99 {p99:.1} µs < 500 µs: {}",
+            setup_name(Mode::Event, scheduling),
             verdict(p99 < 500.0)
         );
     }
@@ -537,9 +630,15 @@ pub fn table(r: &Results) -> String {
             .into_iter()
             .fold(0.0, f64::max);
         let e2e = x.hops[END_TO_END].p50_us;
-        let ratio = find(r, x.rate, x.robots, Mode::Spin, Transport::Uds)
-            .map(|u| u.hops[END_TO_END].p50_us / e2e)
-            .unwrap_or(f64::NAN);
+        let ratio = find(
+            r,
+            x.rate,
+            x.robots,
+            (Mode::Spin, Scheduling::Normal),
+            Transport::Uds,
+        )
+        .map(|u| u.hops[END_TO_END].p50_us / e2e)
+        .unwrap_or(f64::NAN);
         let _ = writeln!(
             o,
             "  spin, {:>3} Hz, {:>2} robots: transport hop p50 {worst:.2} µs < 2 µs: {}; sockets / iceoryx2 end-to-end p50 {ratio:.2} ≥ 2: {}",

@@ -92,9 +92,9 @@ pub struct NodeArgs {
     /// Seconds at the start whose samples are discarded.
     #[arg(long)]
     pub warmup: f64,
-    /// Pin the process to this CPU.
-    #[arg(long)]
-    pub cpu: Option<usize>,
+    /// Priority, CPUs, memory locking (as the pipeline's processes take them).
+    #[command(flatten)]
+    pub realtime: bus::rt::Realtime,
 }
 
 /// A process's report.
@@ -116,6 +116,8 @@ pub struct NodeReport {
     pub hops: Vec<HopSummary>,
     /// The source's publishing call, per frame (all subscribers served).
     pub send_call: Option<HopSummary>,
+    /// What of the real-time setup was refused (empty: all in force).
+    pub refused: Vec<String>,
 }
 
 impl NodeArgs {
@@ -180,10 +182,10 @@ impl Meter {
 
 /// Runs one benchmark process and prints its report.
 pub fn run(a: &NodeArgs) -> Result<()> {
-    if let Some(cpu) = a.cpu {
-        pin(cpu)?;
-    }
-    let report = match a.role {
+    // Before the ports: a spinning poller must sit on its CPU while the others connect. The
+    // benchmark's ports map nothing later that locking must cover.
+    let applied = a.realtime.apply()?;
+    let mut report = match a.role {
         Role::Source => source(a)?,
         Role::Tracker => tracker(a)?,
         Role::Trackers => trackers(a)?,
@@ -191,23 +193,8 @@ pub fn run(a: &NodeArgs) -> Result<()> {
         Role::PlanSender => super::plan::sender(a)?,
         Role::PlanReceiver => super::plan::receiver(a)?,
     };
+    report.refused = applied.warnings;
     println!("{}", serde_json::to_string(&report)?);
-    Ok(())
-}
-
-fn pin(cpu: usize) -> Result<()> {
-    // SAFETY: a zeroed cpu_set_t with one bit set, for this process.
-    let ok = unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set) == 0
-    };
-    if !ok {
-        anyhow::bail!(
-            "cannot pin to CPU {cpu}: {}",
-            std::io::Error::last_os_error()
-        );
-    }
     Ok(())
 }
 
