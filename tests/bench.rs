@@ -1,6 +1,6 @@
 //! `lab bench` end to end, small: every configuration's processes run, the sink hears nearly
 //! every command, and the hops it measures add up to its end-to-end figure; event mode runs
-//! with normal and with real-time scheduling.
+//! with normal scheduling, the real-time setup, and the real-time setup with keep-awake.
 
 use e2e::{bin, scratch};
 use std::process::Command;
@@ -39,14 +39,16 @@ fn bench_measures_every_hop_over_both_transports() {
     assert!(stdout.contains("iceoryx2 / sockets"), "{stdout}");
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let rows = r["rows"].as_array().unwrap();
-    // (event normal, event real-time, spin) × iceoryx2/uds.
-    assert_eq!(rows.len(), 6, "{r}");
-    let realtime: Vec<_> = rows
-        .iter()
-        .filter(|x| x["scheduling"] == "Realtime")
-        .collect();
-    assert_eq!(realtime.len(), 2, "{r}");
-    assert!(realtime.iter().all(|x| x["mode"] == "Event"), "{r}");
+    // (event normal, event real-time, event real-time + keep-awake, spin) × iceoryx2/uds.
+    assert_eq!(rows.len(), 8, "{r}");
+    for scheduling in ["Realtime", "Awake"] {
+        let these: Vec<_> = rows
+            .iter()
+            .filter(|x| x["scheduling"] == scheduling)
+            .collect();
+        assert_eq!(these.len(), 2, "{scheduling}: {r}");
+        assert!(these.iter().all(|x| x["mode"] == "Event"), "{r}");
+    }
     for row in rows {
         let frames = row["frames"].as_u64().unwrap();
         // 1.2 s at 100 Hz, on absolute deadlines.

@@ -73,6 +73,7 @@ fn terminate(mut child: Child) -> std::process::ExitStatus {
 
 const SCHED_OTHER: u32 = 0;
 const SCHED_FIFO: u32 = 1;
+const SCHED_IDLE: u32 = 5;
 
 #[test]
 fn tracker_runs_with_the_priority_cpu_and_locked_memory_it_was_given() {
@@ -210,4 +211,35 @@ fn priorities_outside_the_fifo_range_are_refused_by_the_parser() {
         assert_eq!(o.status.code(), Some(2), "{p}: {err}");
         assert!(err.contains("--rt-priority"), "{err}");
     }
+}
+
+#[test]
+fn keep_awake_spins_one_lowest_priority_thread_per_cpu_and_stops_on_sigterm() {
+    let cpus = bus::rt::allowed_cpus();
+    let mut cmd = Command::new(bin("lab"));
+    cmd.arg("keep-awake");
+    let (child, _) = start_until(cmd, "spinning at SCHED_IDLE");
+    let pid = child.id();
+    // The spinners start right after the line; give them a moment to set their policy.
+    std::thread::sleep(Duration::from_millis(300));
+    let mut spinners: Vec<String> = Vec::new();
+    for t in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap() {
+        let dir = t.unwrap().path();
+        let stat = std::fs::read_to_string(dir.join("stat")).unwrap();
+        if sched_of(&stat).0 == SCHED_IDLE {
+            let status = std::fs::read_to_string(dir.join("status")).unwrap();
+            let allowed = status
+                .lines()
+                .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+                .unwrap()
+                .trim()
+                .to_string();
+            spinners.push(allowed);
+        }
+    }
+    spinners.sort();
+    let mut expected: Vec<String> = cpus.iter().map(usize::to_string).collect();
+    expected.sort();
+    assert_eq!(spinners, expected, "one SCHED_IDLE thread pinned to each CPU");
+    assert!(terminate(child).success());
 }

@@ -5,6 +5,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod arena;
+pub mod awake;
 pub mod bench;
 pub mod latency;
 pub mod launch;

@@ -73,6 +73,10 @@ enum Command {
         /// without it the processes warn and run normally. See README "Real-time setup".
         #[arg(long)]
         realtime: bool,
+        /// Keep every CPU out of its idle state during the run (`lab keep-awake`): removes the
+        /// idle-exit latency of each wake-up at the price of 100 % CPU.
+        #[arg(long)]
+        keep_awake: bool,
     },
     /// Record every channel of a running pipeline into an MCAP file (JSON, opens in Foxglove)
     /// until SIGINT/SIGTERM or --duration.
@@ -112,6 +116,17 @@ enum Command {
     /// One process of `lab bench` (started by it).
     #[command(hide = true)]
     BenchNode(lab::bench::NodeArgs),
+    /// Keep CPUs out of their idle state (a SCHED_IDLE busy thread per CPU) until SIGINT/SIGTERM.
+    ///
+    /// Removes the idle-exit latency of every wake-up (tens of µs on a VM) at the price of 100 %
+    /// CPU; any other task preempts the spinners at once. Pair it with `lab run --realtime`:
+    /// normally scheduled processes still wait behind the spinners' time slices. See README
+    /// "Real-time setup".
+    KeepAwake {
+        /// CPUs to keep awake (comma-separated; default all this process may use).
+        #[arg(long = "cpu", value_delimiter = ',')]
+        cpus: Vec<usize>,
+    },
     /// Latch the emergency stop (every robot stops, commands are ignored) or clear it.
     Estop {
         /// Clear the latched e-stop instead.
@@ -366,6 +381,7 @@ fn main() {
             protocols,
             replay,
             realtime,
+            keep_awake,
         } => robot_poses
             .map(|p| parse_poses(&p))
             .transpose()
@@ -383,12 +399,14 @@ fn main() {
                     protocols,
                     replay,
                     realtime,
+                    keep_awake,
                 })
                 .map(|_| ())
             }),
         Command::Estop { clear, namespace } => estop(clear, &namespace),
         Command::Bench { settings, json } => bench(settings, json),
         Command::BenchNode(args) => lab::bench::node_main(&args),
+        Command::KeepAwake { cpus } => lab::awake::run(&cpus),
         Command::Latency(args) => latency(args),
         Command::Record {
             namespace,

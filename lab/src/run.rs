@@ -47,6 +47,8 @@ pub struct RunSettings {
     pub replay: Option<PathBuf>,
     /// Launch the hot path with the real-time setup (`realtime`).
     pub realtime: bool,
+    /// Keep the CPUs out of their idle state for the run (`lab keep-awake`).
+    pub keep_awake: bool,
 }
 
 /// The real-time setup of each hot-path process under `lab run --realtime`.
@@ -203,6 +205,9 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         }
     };
     let outcome = (|| -> Result<(String, bool)> {
+        if settings.keep_awake {
+            launcher.spawn("keep-awake", "lab", &["keep-awake".to_string()], false)?;
+        }
         // Camera bridge first: the arena needs its port.
         if let Some(file) = &settings.replay {
             // Robots off: the recorded frames stand in for the camera; no arena, no driver.

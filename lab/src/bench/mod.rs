@@ -50,7 +50,7 @@ pub struct Settings {
         long,
         value_enum,
         value_delimiter = ',',
-        default_value = "normal,realtime"
+        default_value = "normal,realtime,awake"
     )]
     pub scheduling: Vec<Scheduling>,
     /// Seconds of frames per configuration.
@@ -75,6 +75,9 @@ pub enum Scheduling {
     /// `lab run --realtime`'s setup: SCHED_FIFO (source 30, trackers 20, sink 10), trackers
     /// pinned round-robin, memory locked.
     Realtime,
+    /// The real-time setup with `lab keep-awake` spinning on every CPU (`lab run --realtime
+    /// --keep-awake`).
+    Awake,
 }
 
 /// The machine the figures come from.
@@ -273,6 +276,7 @@ fn role_name(r: Role) -> &'static str {
         Role::Sink => "sink",
         Role::PlanSender => "plan-sender",
         Role::PlanReceiver => "plan-receiver",
+        Role::KeepAwake => "keep-awake",
     }
 }
 
@@ -283,10 +287,11 @@ fn transport_name(t: Transport) -> &'static str {
     }
 }
 
-/// "event", "ev+rt" (event mode, real-time setup) or "spin".
+/// "event", "ev+rt" (event mode, real-time setup), "ev+rt+aw" (and keep-awake) or "spin".
 fn setup_name(m: Mode, s: Scheduling) -> &'static str {
     match (m, s) {
         (Mode::Event, Scheduling::Realtime) => "ev+rt",
+        (Mode::Event, Scheduling::Awake) => "ev+rt+aw",
         _ => mode_name(m),
     }
 }
@@ -331,30 +336,34 @@ pub fn run(s: &Settings) -> Result<Results> {
                 for &transport in &s.transports {
                     let setup = |rt: Realtime| match scheduling {
                         Scheduling::Normal => Realtime::default(),
-                        Scheduling::Realtime => rt,
+                        Scheduling::Realtime | Scheduling::Awake => rt,
                     };
+                    let awake = (scheduling == Scheduling::Awake)
+                        .then(|| ("keep-awake".into(), Role::KeepAwake, 0, Realtime::default()));
                     let processes: Vec<(String, Role, u32, Realtime)> = match mode {
-                        Mode::Event => std::iter::once((
-                            "sink".into(),
-                            Role::Sink,
-                            0,
-                            setup(realtime::driver()),
-                        ))
-                        .chain((0..robots).map(|r| {
-                            (
-                                format!("tracker-{r}"),
-                                Role::Tracker,
-                                r,
-                                setup(realtime::tracker(r as usize, &allowed)),
-                            )
-                        }))
-                        .chain(std::iter::once((
-                            "source".into(),
-                            Role::Source,
-                            0,
-                            setup(realtime::bridge()),
-                        )))
-                        .collect(),
+                        Mode::Event => awake
+                            .into_iter()
+                            .chain(std::iter::once((
+                                "sink".into(),
+                                Role::Sink,
+                                0,
+                                setup(realtime::driver()),
+                            )))
+                            .chain((0..robots).map(|r| {
+                                (
+                                    format!("tracker-{r}"),
+                                    Role::Tracker,
+                                    r,
+                                    setup(realtime::tracker(r as usize, &allowed)),
+                                )
+                            }))
+                            .chain(std::iter::once((
+                                "source".into(),
+                                Role::Source,
+                                0,
+                                setup(realtime::bridge()),
+                            )))
+                            .collect(),
                         Mode::Spin => vec![
                             ("sink".into(), Role::Sink, 0, spin_pin(1)),
                             ("trackers".into(), Role::Trackers, 0, spin_pin(0)),
@@ -503,7 +512,7 @@ pub fn table(r: &Results) -> String {
     );
     let _ = writeln!(
         o,
-        "\n{:>5} {:>3} {:<5} {:<8} | {:>9} | {:>16} | {:>16} | {:>40} | {:>11} | {:>20}",
+        "\n{:>5} {:>3} {:<8} {:<8} | {:>9} | {:>16} | {:>16} | {:>40} | {:>11} | {:>20}",
         "Hz",
         "N",
         "mode",
@@ -520,7 +529,7 @@ pub fn table(r: &Results) -> String {
         let e = h(END_TO_END);
         let _ = writeln!(
             o,
-            "{:>5} {:>3} {:<5} {:<8} | {:>9.1} | {:>7.1} {:>8.1} | {:>7.1} {:>8.1} | {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>8.1} | {:>5}/{:<5} | {:>6.1} {:>6.1} {:>6.1}",
+            "{:>5} {:>3} {:<8} {:<8} | {:>9.1} | {:>7.1} {:>8.1} | {:>7.1} {:>8.1} | {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>8.1} | {:>5}/{:<5} | {:>6.1} {:>6.1} {:>6.1}",
             x.rate,
             x.robots,
             setup_name(x.mode, x.scheduling),
@@ -557,7 +566,7 @@ pub fn table(r: &Results) -> String {
             let q = |i: usize| x.hops[i].p50_us / u.hops[i].p50_us;
             let _ = writeln!(
                 o,
-                "{:>5} Hz {:>3} robots {:<5}: pub→tracker {:.2}, tracker→driver {:.2}, end to end {:.2} (p99 {:.2}); CPU {:.2}",
+                "{:>5} Hz {:>3} robots {:<8}: pub→tracker {:.2}, tracker→driver {:.2}, end to end {:.2} (p99 {:.2}); CPU {:.2}",
                 x.rate,
                 x.robots,
                 setup_name(x.mode, x.scheduling),
@@ -608,14 +617,14 @@ pub fn table(r: &Results) -> String {
     }
     let _ = writeln!(o, "\ntargets:");
     let verdict = |ok: bool| if ok { "met" } else { "MISSED" };
-    for scheduling in [Scheduling::Normal, Scheduling::Realtime] {
+    for scheduling in [Scheduling::Normal, Scheduling::Realtime, Scheduling::Awake] {
         let Some(x) = find(r, 100.0, 16, (Mode::Event, scheduling), Transport::Iceoryx2) else {
             continue;
         };
         let p99 = x.hops[END_TO_END].p99_us;
         let _ = writeln!(
             o,
-            "  {:<5} 100 Hz, 16 robots: end-to-end p99 {p99:.1} µs < 500 µs: {}",
+            "  {:<8} 100 Hz, 16 robots: end-to-end p99 {p99:.1} µs < 500 µs: {}",
             setup_name(Mode::Event, scheduling),
             verdict(p99 < 500.0)
         );

@@ -54,6 +54,8 @@ pub enum Role {
     PlanSender,
     /// Receives the plans into its own memory.
     PlanReceiver,
+    /// Keeps every CPU out of its idle state (`lab keep-awake`) until the receivers stop.
+    KeepAwake,
 }
 
 /// What every benchmark process is told.
@@ -192,6 +194,10 @@ pub fn run(a: &NodeArgs) -> Result<()> {
         Role::Sink => sink(a)?,
         Role::PlanSender => super::plan::sender(a)?,
         Role::PlanReceiver => super::plan::receiver(a)?,
+        Role::KeepAwake => {
+            crate::awake::spin_all(&[], || now_ns() >= a.stop_ns())?;
+            NodeReport::default()
+        }
     };
     report.refused = applied.warnings;
     println!("{}", serde_json::to_string(&report)?);
@@ -239,13 +245,22 @@ fn source(a: &NodeArgs) -> Result<NodeReport> {
     let mut frame = frame_template(a.robots);
     let mut send_call = HopHistograms::default();
     let meter = Meter::ready(a);
+    // Spin mode loans the next sample as soon as a frame is out, so that taking a chunk (and
+    // reclaiming the returned ones) is off the path between the frame being due and sent.
+    let loan = |out: &Out| match out {
+        Out::Spin(p) => p.loan_uninit().ok(),
+        _ => None,
+    };
+    let mut ahead = loan(&out);
     for k in a.ticks() {
         frame.sequence = k + 1;
         frame.capture_ns = now_ns();
         frame.publish_ns = now_ns();
         let ok = match &out {
             Out::Event(p) => p.send(frame).is_ok(),
-            Out::Spin(p) => p.send_copy(frame).is_ok(),
+            Out::Spin(_) => ahead
+                .take()
+                .is_some_and(|s| s.write_payload(frame).send().is_ok()),
             Out::Uds(s, paths) => {
                 let bytes = uds::bytes(&frame);
                 // A fan-out: one datagram per tracker, as a socket design would have to.
@@ -254,6 +269,7 @@ fn source(a: &NodeArgs) -> Result<NodeReport> {
         };
         // How long the publishing call itself took (every subscriber served).
         send_call.record(0, frame.publish_ns, now_ns());
+        ahead = loan(&out);
         if ok {
             report.sent += 1;
         } else {
