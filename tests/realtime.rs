@@ -240,6 +240,9 @@ fn keep_awake_spins_one_lowest_priority_thread_per_cpu_and_stops_on_sigterm() {
     spinners.sort();
     let mut expected: Vec<String> = cpus.iter().map(usize::to_string).collect();
     expected.sort();
-    assert_eq!(spinners, expected, "one SCHED_IDLE thread pinned to each CPU");
+    assert_eq!(
+        spinners, expected,
+        "one SCHED_IDLE thread pinned to each CPU"
+    );
     assert!(terminate(child).success());
 }
