@@ -221,6 +221,30 @@ fn lock_memory() -> std::io::Result<Option<String>> {
         .then(|| "RLIMIT_MEMLOCK is limited: only the current mappings are locked".to_string()))
 }
 
+/// Runs `f` with normal scheduling on the calling thread, then gives the thread its policy
+/// back. For long computations in a real-time process (a tracker precomputing its trajectory,
+/// ~0.1 s): at SCHED_FIFO they would run to completion ahead of every pipeline process of equal
+/// or lower priority on that CPU, the driver included.
+pub fn at_normal_priority<R>(f: impl FnOnce() -> R) -> R {
+    let before = policy_of(0).ok().filter(|&(p, _)| p != libc::SCHED_OTHER);
+    let set = |policy: i32, priority: i32| {
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
+        // SAFETY: plain system call on the calling thread with a valid parameter. Lowering is
+        // always allowed; raising back is allowed because the thread held that priority.
+        unsafe { libc::sched_setscheduler(0, policy, &param) }
+    };
+    if before.is_some() {
+        set(libc::SCHED_OTHER, 0);
+    }
+    let r = f();
+    if let Some((policy, priority)) = before {
+        set(policy, priority);
+    }
+    r
+}
+
 /// The scheduling policy and priority of process `pid` (0: this one), as the kernel reports.
 pub fn policy_of(pid: i32) -> std::io::Result<(i32, i32)> {
     // SAFETY: plain system calls; the parameter struct is filled by the kernel.
@@ -278,6 +302,27 @@ mod tests {
         let done = Realtime::default().apply().unwrap();
         assert_eq!(done, Applied::default());
         assert_eq!((policy_of(0).unwrap(), allowed_cpus()), before);
+    }
+
+    #[test]
+    fn long_work_runs_at_normal_priority_and_the_priority_comes_back() {
+        // A thread of its own: the test harness's threads keep their scheduling.
+        std::thread::spawn(|| {
+            let rt = Realtime {
+                rt_priority: Some(3),
+                ..Default::default()
+            };
+            let fifo = rt.apply().unwrap().priority.is_some();
+            let before = policy_of(0).unwrap();
+            let during = at_normal_priority(|| policy_of(0).unwrap());
+            assert_eq!(during, (libc::SCHED_OTHER, 0));
+            assert_eq!(policy_of(0).unwrap(), before);
+            if fifo {
+                assert_eq!(before, (libc::SCHED_FIFO, 3));
+            }
+        })
+        .join()
+        .unwrap();
     }
 
     #[test]

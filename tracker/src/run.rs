@@ -81,7 +81,10 @@ pub fn run(robot: u32, namespace: &str, rt: &Realtime) -> Result<()> {
                             header.plan_id
                         )
                     })?;
-                let trajectory = Trajectory::constant_speed(Arc::new(boundary), header.speed, s0)?;
+                // ~0.1 s of computation: not at a real-time priority others wait behind.
+                let trajectory = bus::rt::at_normal_priority(|| {
+                    Trajectory::constant_speed(Arc::new(boundary), header.speed, s0)
+                })?;
                 eprintln!(
                     "tracker {robot}: plan {} ({} segments), start s0 = {s0:.4}",
                     header.plan_id,
