@@ -74,8 +74,9 @@ enum Command {
         #[arg(long)]
         realtime: bool,
         /// Keep every CPU out of its idle state during the run (`lab keep-awake`): removes the
-        /// idle-exit latency of each wake-up at the price of 100 % CPU.
-        #[arg(long)]
+        /// idle-exit latency of each wake-up at the price of 100 % CPU. Needs --realtime:
+        /// normally scheduled processes would wait behind the spinners (measured: p99 in ms).
+        #[arg(long, requires = "realtime")]
         keep_awake: bool,
     },
     /// Record every channel of a running pipeline into an MCAP file (JSON, opens in Foxglove)
