@@ -268,3 +268,41 @@ fn bad_input_gives_a_clear_error_and_nonzero_exit() {
     let o = run("tracker", &["--help"]);
     assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("trajectories"));
 }
+
+#[test]
+fn output_cut_short_ends_quietly_like_a_unix_tool() {
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::{Command, Stdio};
+    let dir = scratch("sigpipe");
+    let out = dir.join("traj.csv");
+    let mut child = Command::new(e2e::bin("tracker"))
+        .args([
+            "trajectories",
+            "--plan",
+            "scenarios/ellipse_translate_rotate_shrink.plan.json",
+            "--robots",
+            "4",
+            "--speed",
+            "0.1",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .current_dir(workspace())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The reader goes away before the first line, as `| head -0` would.
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(
+        o.status.signal(),
+        Some(libc::SIGPIPE),
+        "{:?}: {err}",
+        o.status
+    );
+    // The file was complete before the summary went to stdout.
+    assert_eq!(read_csv(&out).len(), 4);
+}

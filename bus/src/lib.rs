@@ -7,6 +7,7 @@ pub mod clock;
 pub mod payload;
 pub mod ports;
 pub mod rt;
+pub mod sigpipe;
 pub mod topics;
 
 pub use clock::now_ns;

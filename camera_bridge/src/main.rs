@@ -266,6 +266,9 @@ fn calibrate(points: PathBuf, out: PathBuf) -> Result<()> {
 
 fn main() {
     let cli = Cli::parse();
+    if matches!(cli.command, Command::Calibrate { .. }) {
+        bus::sigpipe::exit_quietly_on_broken_pipe();
+    }
     let result = match cli.command {
         Command::Run {
             listen,

@@ -257,6 +257,9 @@ fn plot_command(
 
 fn main() {
     let cli = Cli::parse();
+    if !matches!(cli.command, Command::Run { .. }) {
+        bus::sigpipe::exit_quietly_on_broken_pipe();
+    }
     let result = match cli.command {
         Command::Plan {
             scenario,

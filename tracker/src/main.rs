@@ -177,6 +177,9 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
 
 fn main() {
     let cli = Cli::parse();
+    if matches!(cli.command, Command::Trajectories(_)) {
+        bus::sigpipe::exit_quietly_on_broken_pipe();
+    }
     let result = match cli.command {
         Command::Trajectories(args) => trajectories(args),
         Command::Run {
