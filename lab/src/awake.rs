@@ -5,11 +5,11 @@
 //! with `lab bench`: at 100 Hz and 16 robots it is most of the end-to-end p99). The kernel's
 //! remedies (`idle=poll`, the haltpoll cpuidle driver, `/dev/cpu_dma_latency`) need boot options
 //! or a cpuidle driver that a guest may not have; a spinner at the lowest priority there is does
-//! the same from user space and gives way to any other task at once. The price is 100 % CPU on
+//! the same from user space, and real-time tasks preempt it at once. The price is 100 % CPU on
 //! the kept CPUs (energy, heat, a host that sees a busy guest): off by default.
 //!
 //! SCHED_IDLE needs no privilege. Use it with the real-time setup: a normal-priority pipeline
-//! still waits behind the spinners' time slices.
+//! still shares time with the spinners (measured: its p99 grows to milliseconds).
 
 use crate::signals;
 use anyhow::{Result, bail};

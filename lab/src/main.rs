@@ -120,7 +120,7 @@ enum Command {
     /// Keep CPUs out of their idle state (a SCHED_IDLE busy thread per CPU) until SIGINT/SIGTERM.
     ///
     /// Removes the idle-exit latency of every wake-up (tens of µs on a VM) at the price of 100 %
-    /// CPU; any other task preempts the spinners at once. Pair it with `lab run --realtime`:
+    /// CPU; real-time tasks preempt the spinners at once. Pair it with `lab run --realtime`:
     /// normally scheduled processes still wait behind the spinners' time slices. See README
     /// "Real-time setup".
     KeepAwake {
