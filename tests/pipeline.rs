@@ -243,8 +243,10 @@ fn four_robots_gather_escort_and_stop() {
 }
 
 /// Starts `lab run` on the short scenario and waits until the plan is being escorted.
+/// `lab run` of the short scenario with `extra` options, once it is escorting.
 fn start_escorting(
     test: &str,
+    extra: &[&str],
 ) -> (
     std::process::Child,
     std::path::PathBuf,
@@ -265,6 +267,7 @@ fn start_escorting(
             "--out",
             dir.to_str().unwrap(),
         ])
+        .args(extra)
         .stderr(Stdio::piped())
         .stdout(Stdio::null())
         .spawn()
@@ -308,7 +311,7 @@ fn kill_soon(dir: &Path, name: &str) -> u64 {
 
 #[test]
 fn a_killed_tracker_stops_its_robot_and_is_reported() {
-    let (mut child, dir, ns, rx) = start_escorting("kill-tracker");
+    let (mut child, dir, ns, rx) = start_escorting("kill-tracker", &[]);
     let killed = kill_soon(&dir, "tracker-1");
     let status = child.wait().unwrap();
     let output: Vec<String> = rx.try_iter().collect();
@@ -329,9 +332,10 @@ fn a_killed_tracker_stops_its_robot_and_is_reported() {
     assert_clean(&dir, &ns);
 }
 
+/// With the real-time setup (the safety behaviour must not depend on scheduling).
 #[test]
 fn a_killed_camera_bridge_stops_every_robot() {
-    let (mut child, dir, ns, _rx) = start_escorting("kill-camera");
+    let (mut child, dir, ns, _rx) = start_escorting("kill-camera", &["--realtime"]);
     let killed = kill_soon(&dir, "camera_bridge");
     let status = child.wait().unwrap();
     assert!(!status.success());
@@ -342,6 +346,29 @@ fn a_killed_camera_bridge_stops_every_robot() {
             stop - killed <= 500_000_000,
             "robot {r} stopped {} ms after the kill",
             (stop - killed) / 1_000_000
+        );
+    }
+    // Every hot-path process was started with its setup: the trackers pinned round-robin (which
+    // needs no privilege), priorities in force or refused with a warning.
+    let cpus = bus::rt::allowed_cpus();
+    let log = |name: &str| std::fs::read_to_string(dir.join(format!("{name}.log"))).unwrap();
+    for name in ["camera_bridge", "robot_driver"] {
+        assert!(log(name).contains(": real-time: "), "{name}: {}", log(name));
+    }
+    for k in 0..4 {
+        let text = log(&format!("tracker-{k}"));
+        let line = text
+            .lines()
+            .find(|l| l.contains("real-time:"))
+            .unwrap_or("");
+        let cpu = format!("CPU {}", cpus[k % cpus.len()]);
+        assert!(
+            line.split(", ").any(|p| p.ends_with(&cpu)),
+            "tracker-{k}: {text}"
+        );
+        assert!(
+            line.contains("memory locked") || text.contains("warning: memory not locked"),
+            "tracker-{k}: {text}"
         );
     }
     assert_clean(&dir, &ns);
