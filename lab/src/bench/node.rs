@@ -238,37 +238,62 @@ fn source(a: &NodeArgs) -> Result<NodeReport> {
         ),
         (Transport::Uds, _) => Out::Uds(
             UnixDatagram::unbound()?,
-            (0..a.robots).map(|r| a.tracker_socket(r)).collect(),
+            match a.mode {
+                Mode::Event => (0..a.robots).map(|r| a.tracker_socket(r)).collect(),
+                // Spin mode's one trackers process has one socket.
+                Mode::Spin => vec![a.tracker_socket(0)],
+            },
         ),
     };
     let mut report = NodeReport::default();
     let mut frame = frame_template(a.robots);
     let mut send_call = HopHistograms::default();
     let meter = Meter::ready(a);
-    // Spin mode loans the next sample as soon as a frame is out, so that taking a chunk (and
-    // reclaiming the returned ones) is off the path between the frame being due and sent.
+    // Spin mode builds the next frame in a loaned sample as soon as one is out, as a zero-copy
+    // bridge builds it in place: taking a chunk, reclaiming returned ones and writing the poses
+    // are off the path between the frame being due and sent; only its stamps are written then.
+    let template = frame;
     let loan = |out: &Out| match out {
-        Out::Spin(p) => p.loan_uninit().ok(),
+        Out::Spin(p) => p.loan_uninit().ok().map(|s| s.write_payload(template)),
         _ => None,
     };
     let mut ahead = loan(&out);
     for k in a.ticks() {
         frame.sequence = k + 1;
         frame.capture_ns = now_ns();
-        frame.publish_ns = now_ns();
-        let ok = match &out {
-            Out::Event(p) => p.send(frame).is_ok(),
-            Out::Spin(_) => ahead
-                .take()
-                .is_some_and(|s| s.write_payload(frame).send().is_ok()),
+        let (ok, published) = match &out {
+            Out::Event(p) => {
+                frame.publish_ns = now_ns();
+                (p.send(frame).is_ok(), frame.publish_ns)
+            }
+            Out::Spin(_) => match ahead.take() {
+                Some(mut s) => {
+                    let f = s.payload_mut();
+                    f.sequence = frame.sequence;
+                    f.capture_ns = frame.capture_ns;
+                    f.publish_ns = now_ns();
+                    let published = f.publish_ns;
+                    (s.send().is_ok(), published)
+                }
+                None => (false, now_ns()),
+            },
             Out::Uds(s, paths) => {
+                frame.publish_ns = now_ns();
                 let bytes = uds::bytes(&frame);
                 // A fan-out: one datagram per tracker, as a socket design would have to.
-                paths.iter().all(|p| s.send_to(bytes, p).is_ok())
+                (
+                    paths.iter().all(|p| s.send_to(bytes, p).is_ok()),
+                    frame.publish_ns,
+                )
             }
         };
         // How long the publishing call itself took (every subscriber served).
-        send_call.record(0, frame.publish_ns, now_ns());
+        send_call.record(0, published, now_ns());
+        if a.mode == Mode::Spin {
+            // The sink polls on this CPU: give it back at once, while this frame's commands
+            // are under way, and prepare the next sample afterwards.
+            sleep_until(published + (0.25e9 / a.rate) as u64);
+        }
         ahead = loan(&out);
         if ok {
             report.sent += 1;
@@ -414,21 +439,21 @@ fn send_uds<T: Pod>(sock: &UnixDatagram, v: &T, to: &Path, report: &mut NodeRepo
 fn trackers(a: &NodeArgs) -> Result<NodeReport> {
     let mut report = NodeReport::default();
     let meter;
-    // Each pass takes every robot's newest frame first and stamps it, then answers them all:
-    // the last robot's frame is not kept waiting behind the others' answers.
-    let mut pending: Vec<Option<(PoseFrame, u64)>> = vec![None; a.robots as usize];
+    let mut polls = 0u32;
+    let mut done = || {
+        polls = polls.wrapping_add(1);
+        polls.is_multiple_of(1024) && now_ns() >= a.stop_ns()
+    };
+    // One process answers every robot, so it takes each frame once (one subscription, one
+    // socket), as any multi-robot process would; event mode has the per-robot fan-out.
     match a.transport {
         Transport::Iceoryx2 => {
             let bus = Bus::new(&a.namespace, "bench-trackers")?;
-            let poses = bus.pubsub::<PoseFrame>(Topic::Poses)?;
-            let subs = (0..a.robots)
-                .map(|_| {
-                    poses
-                        .subscriber_builder()
-                        .create()
-                        .map_err(ice("subscriber"))
-                })
-                .collect::<Result<Vec<_>>>()?;
+            let poses = bus
+                .pubsub::<PoseFrame>(Topic::Poses)?
+                .subscriber_builder()
+                .create()
+                .map_err(ice("subscriber"))?;
             let pubs = (0..a.robots)
                 .map(|r| {
                     bus.pubsub::<WheelCommand>(Topic::Command(r))?
@@ -438,64 +463,80 @@ fn trackers(a: &NodeArgs) -> Result<NodeReport> {
                 })
                 .collect::<Result<Vec<_>>>()?;
             meter = Meter::ready(a);
-            let mut polls = 0u32;
-            loop {
-                for (sub, slot) in subs.iter().zip(pending.iter_mut()) {
-                    let mut frame = None;
-                    while let Some(s) = sub.receive().map_err(ice("receive"))? {
-                        newest(*s, &mut frame, &mut report.superseded, &mut report.received);
-                    }
-                    *slot = frame.map(|f| (f, now_ns()));
+            while !done() {
+                // Zero-copy: the frame is read where the bridge wrote it, after it is stamped
+                // received; each command is built in its loaned sample and stamped last.
+                let mut frame = None;
+                while let Some(s) = poses.receive().map_err(ice("receive"))? {
+                    let t = now_ns();
+                    newest(
+                        (s, t),
+                        &mut frame,
+                        &mut report.superseded,
+                        &mut report.received,
+                    );
                 }
-                for (r, (publ, slot)) in pubs.iter().zip(pending.iter_mut()).enumerate() {
-                    if let Some((f, received)) = slot.take() {
-                        let mut c = answer(r as u32, &f, received, report.sent + 1);
-                        c.tracker_publish_ns = now_ns();
-                        publ.send_copy(c).map_err(ice("send"))?;
+                if let Some((f, received)) = frame {
+                    answer_all(a, f.payload(), received, &mut report, |r, c, report| {
+                        let mut s = pubs[r as usize]
+                            .loan_uninit()
+                            .map_err(ice("loan"))?
+                            .write_payload(c);
+                        s.payload_mut().tracker_publish_ns = now_ns();
+                        s.send().map_err(ice("send"))?;
                         report.sent += 1;
-                    }
-                }
-                polls = polls.wrapping_add(1);
-                if polls.is_multiple_of(1024) && now_ns() >= a.stop_ns() {
-                    break;
+                        Ok(())
+                    })?;
                 }
             }
         }
         Transport::Uds => {
-            let socks = (0..a.robots)
-                .map(|r| uds::bind(&a.tracker_socket(r)))
-                .collect::<std::io::Result<Vec<_>>>()?;
+            let sock = uds::bind(&a.tracker_socket(0))?;
             let out = UnixDatagram::unbound()?;
             let sink = a.sink_socket();
             let mut buf = vec![0u8; 4096];
             meter = Meter::ready(a);
-            let mut polls = 0u32;
-            loop {
-                for (sock, slot) in socks.iter().zip(pending.iter_mut()) {
-                    let mut frame = None;
-                    while let Some(f) =
-                        uds::try_recv::<PoseFrame>(sock, &mut buf, &mut report.errors)?
-                    {
-                        newest(f, &mut frame, &mut report.superseded, &mut report.received);
-                    }
-                    *slot = frame.map(|f| (f, now_ns()));
+            while !done() {
+                let mut frame = None;
+                while let Some(f) = uds::try_recv::<PoseFrame>(&sock, &mut buf, &mut report.errors)?
+                {
+                    let t = now_ns();
+                    newest(
+                        (f, t),
+                        &mut frame,
+                        &mut report.superseded,
+                        &mut report.received,
+                    );
                 }
-                for (r, slot) in pending.iter_mut().enumerate() {
-                    if let Some((f, received)) = slot.take() {
-                        let mut c = answer(r as u32, &f, received, report.sent + 1);
+                if let Some((f, received)) = frame {
+                    answer_all(a, &f, received, &mut report, |_, mut c, report| {
                         c.tracker_publish_ns = now_ns();
-                        send_uds(&out, &c, &sink, &mut report);
-                    }
-                }
-                polls = polls.wrapping_add(1);
-                if polls.is_multiple_of(1024) && now_ns() >= a.stop_ns() {
-                    break;
+                        send_uds(&out, &c, &sink, report);
+                        Ok(())
+                    })?;
                 }
             }
         }
     }
     meter.finish(&mut report);
+    // A superseded frame is one each robot never answered.
+    report.superseded *= u64::from(a.robots);
     Ok(report)
+}
+
+/// Every robot's answer to frame `f`, in turn; `send` stamps each as it goes out.
+fn answer_all(
+    a: &NodeArgs,
+    f: &PoseFrame,
+    received: u64,
+    report: &mut NodeReport,
+    mut send: impl FnMut(u32, WheelCommand, &mut NodeReport) -> Result<()>,
+) -> Result<()> {
+    for r in 0..a.robots {
+        let c = answer(r, f, received, report.sent + 1);
+        send(r, c, report)?;
+    }
+    Ok(())
 }
 
 /// The driver's part: what it does between receiving a command and the bytes leaving.
@@ -506,6 +547,12 @@ struct Wire {
 }
 
 impl Wire {
+    fn write_all(&mut self, taken: &mut Vec<(WheelCommand, u64)>, report: &mut NodeReport) {
+        for (c, received) in taken.drain(..) {
+            self.write(&c, received, report);
+        }
+    }
+
     fn write(&mut self, c: &WheelCommand, received: u64, report: &mut NodeReport) {
         let packet = robot_driver::sercom::epuck1_frame(c.left as i16, c.right as i16);
         if self.null.write_all(&packet).is_err() {
@@ -536,6 +583,9 @@ fn sink(a: &NodeArgs) -> Result<NodeReport> {
         hops: HopHistograms::default(),
         warm_from: a.start_ns + (a.warmup * 1e9) as u64,
     };
+    // What one pass took, stamped as received; written after the pass, as the driver hands
+    // commands to its link threads rather than receiving the next robot's after a write.
+    let mut taken: Vec<(WheelCommand, u64)> = Vec::with_capacity(4 * a.robots as usize);
     match (a.transport, a.mode) {
         (Transport::Iceoryx2, Mode::Event) => {
             let bus = Bus::new(&a.namespace, "bench-sink")?;
@@ -559,9 +609,10 @@ fn sink(a: &NodeArgs) -> Result<NodeReport> {
                         continue;
                     }
                     if let Some(c) = drain_bus(s, &mut buf, &mut report)? {
-                        wire.write(&c, now_ns(), &mut report);
+                        taken.push((c, now_ns()));
                     }
                 }
+                wire.write_all(&mut taken, &mut report);
                 Ok(())
             })?;
         }
@@ -581,12 +632,17 @@ fn sink(a: &NodeArgs) -> Result<NodeReport> {
                 for s in &subs {
                     let mut cmd = None;
                     while let Some(c) = s.receive().map_err(ice("receive"))? {
-                        newest(*c, &mut cmd, &mut report.superseded, &mut report.received);
+                        let t = now_ns();
+                        newest(
+                            (*c, t),
+                            &mut cmd,
+                            &mut report.superseded,
+                            &mut report.received,
+                        );
                     }
-                    if let Some(c) = cmd {
-                        wire.write(&c, now_ns(), &mut report);
-                    }
+                    taken.extend(cmd);
                 }
+                wire.write_all(&mut taken, &mut report);
                 polls = polls.wrapping_add(1);
                 if polls.is_multiple_of(1024) && now_ns() >= a.stop_ns() {
                     break;
@@ -608,8 +664,9 @@ fn sink(a: &NodeArgs) -> Result<NodeReport> {
                     uds::try_recv::<WheelCommand>(&sock, &mut buf, &mut report.errors)?
                 {
                     report.received += 1;
-                    wire.write(&c, now_ns(), &mut report);
+                    taken.push((c, now_ns()));
                 }
+                wire.write_all(&mut taken, &mut report);
                 polls = polls.wrapping_add(1);
                 if (mode == Mode::Event || polls.is_multiple_of(1024)) && now_ns() >= a.stop_ns() {
                     break;
