@@ -4,7 +4,7 @@
 use bus::{Bus, LinkStatus, Topic, WheelCommand, now_ns};
 use e2e::{bin, scratch};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 const MS: u64 = 1_000_000;
@@ -21,8 +21,17 @@ struct Rig {
 
 impl Rig {
     /// Arena with robots 0 = e-puck1 BT, 1 = e-puck2 BT (both on PTYs), 2 = e-puck2 WiFi, the
-    /// given faults, and a driver on its fleet.
+    /// given faults, and a driver on its fleet, logging to `driver.log`.
     fn start(test: &str, faults: &[&str]) -> Rig {
+        Rig::start_with(test, faults, |dir| {
+            std::fs::File::create(dir.join("driver.log"))
+                .unwrap()
+                .into()
+        })
+    }
+
+    /// The same, with the driver's stderr made by `stderr` from the scratch directory.
+    fn start_with(test: &str, faults: &[&str], stderr: impl FnOnce(&Path) -> Stdio) -> Rig {
         let dir = scratch(test);
         let ns = format!("e2e-{}-{test}", std::process::id());
         let mut args = vec![
@@ -60,7 +69,7 @@ impl Rig {
                 "--namespace",
                 &ns,
             ])
-            .stderr(std::fs::File::create(dir.join("driver.log")).unwrap())
+            .stderr(stderr(&dir))
             .spawn()
             .unwrap();
         let bus = Bus::new(&ns, "test-trackers").unwrap();
@@ -179,6 +188,34 @@ fn stale_commands_stop_the_robots_within_cmd_timeout() {
         );
     }
     rig.stop();
+}
+
+#[test]
+fn a_closed_stderr_neither_ends_the_driver_nor_leaves_robots_moving() {
+    // stderr is a pipe nobody reads: every line the driver logs (handshakes, stale stops)
+    // fails with EPIPE, which must not panic it (serial robots would keep driving).
+    let mut rig = Rig::start_with("driver-closed-stderr", &[], |_| Stdio::piped());
+    drop(rig.driver.stderr.take());
+    let last = rig.drive(300, -200, 1.5);
+    std::thread::sleep(Duration::from_millis(600));
+    assert!(
+        rig.driver.try_wait().unwrap().is_none(),
+        "the driver exited"
+    );
+    let log = rig.wire();
+    for r in 0..3 {
+        assert!(
+            log.iter().any(|w| w.1 == r && w.2 == 300 && w.3 == -200),
+            "robot {r} never got (300, -200)"
+        );
+        assert!(
+            log.iter()
+                .any(|w| w.1 == r && w.0 > last && (w.2, w.3) == (0, 0)),
+            "robot {r} was not stopped after the commands went stale"
+        );
+    }
+    let (_, status) = rig.stop();
+    assert!(status.success(), "{status:?}");
 }
 
 #[test]

@@ -116,10 +116,10 @@ impl Realtime {
     pub fn setup(&self, who: &str) -> Result<Applied, RtError> {
         let done = self.apply()?;
         if !self.is_off() {
-            eprintln!("{who}: real-time: {}", done.describe());
+            crate::say!("{who}: real-time: {}", done.describe());
         }
         for w in &done.warnings {
-            eprintln!("{who}: warning: {w}");
+            crate::say!("{who}: warning: {w}");
         }
         Ok(done)
     }

@@ -2,7 +2,7 @@
 //! their output is cut short (`| head`): SIGPIPE ends them quietly. Rust ignores SIGPIPE so that
 //! a failed write is an error, and `println!` then panics. Processes on the bus or talking to
 //! robots keep ignoring it: a vanished peer must be an error they handle (robots stopped), not a
-//! signal that kills them.
+//! signal that kills them; `say!` keeps a closed stderr from turning into a panic there.
 
 /// Restores SIGPIPE's default action (terminate) for this process.
 pub fn exit_quietly_on_broken_pipe() {
@@ -10,4 +10,15 @@ pub fn exit_quietly_on_broken_pipe() {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+}
+
+/// `eprintln!` that drops the line when stderr is gone (a closed pipe, a full disk) instead of
+/// panicking. The driver logs with it: a panic there would leave robots on serial links, whose
+/// firmware has no watchdog, driving at their last speed.
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
 }

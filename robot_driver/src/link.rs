@@ -118,7 +118,7 @@ fn run(entry: RobotEntry, shared: &Shared, status_tx: &Sender<LinkStatus>) -> bo
         let mut port = match opened {
             Ok((port, version)) => {
                 if let Some(v) = version {
-                    eprintln!(
+                    bus::say!(
                         "robot_driver: robot {} ({}, {}): {v}",
                         entry.id,
                         entry.protocol.name(),
@@ -130,7 +130,7 @@ fn run(entry: RobotEntry, shared: &Shared, status_tx: &Sender<LinkStatus>) -> bo
             Err(e) => {
                 status.state = link_state::DISCONNECTED;
                 status.errors += 1;
-                eprintln!(
+                bus::say!(
                     "robot_driver: robot {} at {}: {e}; retrying in {backoff:?}",
                     entry.id,
                     entry.endpoint()
@@ -200,7 +200,7 @@ fn run(entry: RobotEntry, shared: &Shared, status_tx: &Sender<LinkStatus>) -> bo
                 Err(e) => {
                     status.errors += 1;
                     status.state = link_state::DISCONNECTED;
-                    eprintln!(
+                    bus::say!(
                         "robot_driver: robot {}: link error: {e}; reconnecting",
                         entry.id
                     );

@@ -101,7 +101,7 @@ fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<
     let tick = waitset
         .attach_interval(Duration::from_millis(10))
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    eprintln!(
+    bus::say!(
         "robot_driver: {} robots, namespace {namespace}",
         robots.len()
     );
@@ -113,7 +113,7 @@ fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<
             match estop_sub.latest() {
                 Ok(Some(e)) => estop = e.latched != 0,
                 Ok(None) => {}
-                Err(e) => eprintln!("robot_driver: e-stop channel: {e}"),
+                Err(e) => bus::say!("robot_driver: e-stop channel: {e}"),
             }
         }
         for (i, g) in guards.iter().enumerate() {
@@ -122,9 +122,10 @@ fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<
                     Ok(Some(cmd)) if cmd.robot_id == robots[i].link.id => {
                         robots[i].watchdog.command(cmd, now)
                     }
-                    Ok(Some(cmd)) => eprintln!(
+                    Ok(Some(cmd)) => bus::say!(
                         "robot_driver: command for robot {} on robot {}'s channel ignored",
-                        cmd.robot_id, robots[i].link.id
+                        cmd.robot_id,
+                        robots[i].link.id
                     ),
                     Ok(None) => {}
                     Err(e) => {
@@ -143,7 +144,7 @@ fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<
                 && matches!(r.verdict, Verdict::Drive(..))
             {
                 r.stale_stops += 1;
-                eprintln!("robot_driver: robot {} stopped: {verdict:?}", r.link.id);
+                bus::say!("robot_driver: robot {} stopped: {verdict:?}", r.link.id);
             }
             r.verdict = verdict;
             let (l, rr) = verdict.speeds();
@@ -179,11 +180,11 @@ fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<
         let _ = status_pub.send(s);
     }
     if !unconfirmed.is_empty() {
-        eprintln!(
+        bus::say!(
             "robot_driver: could not confirm the stop to robots {unconfirmed:?} (not connected)"
         );
     }
-    eprintln!("robot_driver: stopped every robot, exiting");
+    bus::say!("robot_driver: stopped every robot, exiting");
     if let Some(f) = failure {
         anyhow::bail!("bus failure: {f}");
     }
@@ -245,7 +246,7 @@ fn main() {
         Command::Probe { fleet } => probe(fleet),
     };
     if let Err(e) = result {
-        eprintln!("robot_driver: error: {e:#}");
+        bus::say!("robot_driver: error: {e:#}");
         std::process::exit(1);
     }
 }
