@@ -291,8 +291,8 @@ fn source(a: &NodeArgs) -> Result<NodeReport> {
         send_call.record(0, published, now_ns());
         if a.mode == Mode::Spin {
             // The sink polls on this CPU: give it back at once, while this frame's commands
-            // are under way, and prepare the next sample afterwards.
-            sleep_until(published + (0.25e9 / a.rate) as u64);
+            // are under way, and prepare the next sample a quarter period before it is due.
+            sleep_until(published + (0.75e9 / a.rate) as u64);
         }
         ahead = loan(&out);
         if ok {
