@@ -13,8 +13,8 @@ pub fn exit_quietly_on_broken_pipe() {
 }
 
 /// `eprintln!` that drops the line when stderr is gone (a closed pipe, a full disk) instead of
-/// panicking. The driver logs with it: a panic there would leave robots on serial links, whose
-/// firmware has no watchdog, driving at their last speed.
+/// panicking. The bus processes log with it; above all the driver, where a panic would leave
+/// robots on serial links, whose firmware has no watchdog, driving at their last speed.
 #[macro_export]
 macro_rules! say {
     ($($arg:tt)*) => {{

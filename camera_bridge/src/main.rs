@@ -8,6 +8,7 @@ use camera_bridge::calibration::{self, Calibration};
 use camera_bridge::homography::Homography;
 use camera_bridge::markers;
 use clap::{Parser, Subcommand};
+use std::io::Write as _;
 use std::net::UdpSocket;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -113,7 +114,8 @@ fn run(
     rt.setup("camera_bridge")?;
     let socket = UdpSocket::bind(&listen).with_context(|| format!("cannot listen on {listen}"))?;
     socket.set_read_timeout(Some(Duration::from_millis(50)))?;
-    println!("listening {}", socket.local_addr()?);
+    // On the bus a closed stdout must not panic the bridge (the line is for whoever started it).
+    let _ = writeln!(std::io::stdout(), "listening {}", socket.local_addr()?);
     let mut buf = vec![0u8; 65_536];
     let mut last_log = Instant::now();
     let mut errors = 0u64;
@@ -147,7 +149,7 @@ fn run(
                     } else {
                         "receive times (no detector stamp on this clock)"
                     };
-                    eprintln!("camera_bridge: stamping frames with {which}");
+                    bus::say!("camera_bridge: stamping frames with {which}");
                 }
                 publisher.send(frame)?;
             }
@@ -155,7 +157,7 @@ fn run(
             Err(e) => {
                 errors += 1;
                 if errors <= 10 || last_log.elapsed() > Duration::from_secs(5) {
-                    eprintln!(
+                    bus::say!(
                         "camera_bridge: dropped datagram #{errors} from {from} ({n} bytes): {e}"
                     );
                     last_log = Instant::now();
@@ -163,7 +165,7 @@ fn run(
             }
         }
     }
-    eprintln!("camera_bridge: {:?}", bridge.counters);
+    bus::say!("camera_bridge: {:?}", bridge.counters);
     Ok(())
 }
 
@@ -183,7 +185,12 @@ fn replay(
     let bus = Bus::new(&namespace, "camera_bridge")?;
     let publisher = bus.publisher::<PoseFrame>(Topic::Poses)?;
     rt.setup("camera_bridge")?;
-    println!("replaying {} frames from {}", frames.len(), file.display());
+    let _ = writeln!(
+        std::io::stdout(),
+        "replaying {} frames from {}",
+        frames.len(),
+        file.display()
+    );
     let span_seq = frames[frames.len() - 1].sequence - frames[0].sequence + 1;
     let period = if frames.len() > 1 {
         (frames[frames.len() - 1].capture_ns - frames[0].capture_ns) / (frames.len() as u64 - 1)
@@ -227,7 +234,7 @@ fn replay(
         t_start = camera_bridge::replay::deadline(&frames, frames.len() - 1, t_start, rate)
             + (period as f64 / rate) as u64;
     }
-    eprintln!(
+    bus::say!(
         "camera_bridge: replayed {sent} frames; the last was sent {:.3} ms after its deadline, the latest {:.3} ms",
         late.0 as f64 / 1e6,
         late.1 as f64 / 1e6
@@ -290,7 +297,7 @@ fn main() {
         } => replay(file, rate, repeat, start_offset, lead, namespace, realtime),
     };
     if let Err(e) = result {
-        eprintln!("camera_bridge: error: {e:#}");
+        bus::say!("camera_bridge: error: {e:#}");
         std::process::exit(1);
     }
 }

@@ -46,7 +46,7 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
     let d = scenario.robots.d;
 
     // 1. Every robot in view.
-    eprintln!("planner: waiting for the camera to see robots {ids:?}");
+    bus::say!("planner: waiting for the camera to see robots {ids:?}");
     let deadline = Instant::now() + Duration::from_secs_f64(settings.see_timeout);
     let frame = loop {
         if !bus.pause(Duration::from_millis(20)) {
@@ -69,11 +69,13 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
     };
 
     // 2. Plan.
-    eprintln!("planner: planning {}", scenario.name);
+    bus::say!("planner: planning {}", scenario.name);
     let outcome = planning::plan(scenario, &PlanOptions::default(), &mut |p| {
-        eprintln!(
+        bus::say!(
             "planner: {:.1} s, {} iterations, best {:.3} m from the goal",
-            p.elapsed, p.iterations, p.best_distance
+            p.elapsed,
+            p.iterations,
+            p.best_distance
         )
     })?;
     if outcome.plan.metadata.approximate {
@@ -83,7 +85,7 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
         );
     }
     let boundary = &outcome.plan.boundary;
-    eprintln!(
+    bus::say!(
         "planner: plan of {} segments, {:.1} s, in {:.2} s",
         boundary.segments().len(),
         boundary.t_end() - boundary.t_start(),
@@ -126,7 +128,7 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
     }
     let segments = wire::to_wire(boundary);
     plan_pub.send(&header, &segments)?;
-    eprintln!("planner: plan armed; robots gathering (longest walk {longest:.2} m)");
+    bus::say!("planner: plan armed; robots gathering (longest walk {longest:.2} m)");
 
     // 4. Gather, then start the clock.
     let deadline = Instant::now() + Duration::from_secs_f64(settings.gather_timeout);
@@ -179,7 +181,7 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
     // gathered, so a replay of the same frames starts it at the same frame.
     header.start_ns = last.capture_ns + (START_LEAD * 1e9) as u64;
     plan_pub.send(&header, &segments)?;
-    eprintln!("planner: every robot gathered; plan running");
+    bus::say!("planner: every robot gathered; plan running");
 
     // 5. Serve the plan until told to stop.
     let waitset = WaitSetBuilder::new()
@@ -192,12 +194,12 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
         let _ = poses.latest();
         // History reaches late joiners (a restarted tracker) only when the publisher acts.
         if let Err(e) = plan_pub.update_connections() {
-            eprintln!("planner: {e}");
+            bus::say!("planner: {e}");
         }
         CallbackProgression::Continue
     });
     header.state = plan_state::STOP;
     plan_pub.send(&header, &segments)?;
-    eprintln!("planner: plan stopped");
+    bus::say!("planner: plan stopped");
     Ok(())
 }

@@ -296,7 +296,7 @@ fn main() {
             }),
     };
     if let Err(e) = result {
-        eprintln!("planner: error: {e:#}");
+        bus::say!("planner: error: {e:#}");
         std::process::exit(1);
     }
 }

@@ -189,7 +189,7 @@ fn main() {
         } => tracker::run::run(robot, &namespace, &realtime),
     };
     if let Err(e) = result {
-        eprintln!("tracker: error: {e:#}");
+        bus::say!("tracker: error: {e:#}");
         std::process::exit(1);
     }
 }

@@ -61,7 +61,7 @@ pub fn run(robot: u32, namespace: &str, rt: &Realtime) -> Result<()> {
         commands.send(cmd)?;
         Ok(())
     };
-    eprintln!("tracker {robot}: waiting for a plan (namespace {namespace})");
+    bus::say!("tracker {robot}: waiting for a plan (namespace {namespace})");
     let result = bus::ports::run_waitset(&waitset, |id| {
         let received = now_ns();
         let step = (|| -> Result<()> {
@@ -85,7 +85,7 @@ pub fn run(robot: u32, namespace: &str, rt: &Realtime) -> Result<()> {
                 let trajectory = bus::rt::at_normal_priority(|| {
                     Trajectory::constant_speed(Arc::new(boundary), header.speed, s0)
                 })?;
-                eprintln!(
+                bus::say!(
                     "tracker {robot}: plan {} ({} segments), start s0 = {s0:.4}",
                     header.plan_id,
                     segments.len()
@@ -124,6 +124,6 @@ pub fn run(robot: u32, namespace: &str, rt: &Realtime) -> Result<()> {
         return Err(e);
     }
     result.map_err(|e| anyhow!("WaitSet: {e:?}"))?;
-    eprintln!("tracker {robot}: stopped");
+    bus::say!("tracker {robot}: stopped");
     Ok(())
 }
