@@ -2,7 +2,7 @@
 //! print fails with EPIPE, which must neither panic them nor change how they stop. (The driver's
 //! case, with robots moving, is in `driver.rs`.)
 
-use e2e::bin;
+use e2e::{bin, terminate};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
@@ -27,35 +27,26 @@ fn runs_then_stops(mut child: Child) -> std::process::ExitStatus {
         "it exited: {:?}",
         child.try_wait()
     );
-    // SAFETY: plain kill(2) on our own child.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    for _ in 0..100 {
-        if let Some(s) = child.try_wait().unwrap() {
-            return s;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let _ = child.kill();
-    panic!("did not exit within 5 s of SIGTERM");
+    terminate(child)
+}
+
+/// `PROGRAM ARGS… --namespace NS` with unread outputs must run, then stop cleanly on SIGTERM.
+fn survives_unread_outputs(program: &str, args: &[&str]) {
+    let ns = format!("e2e-{}-closed-{program}", std::process::id());
+    let mut cmd = Command::new(bin(program));
+    cmd.args(args).args(["--namespace", &ns]);
+    let status = runs_then_stops(start_unread(cmd));
+    assert!(status.success(), "{program}: {status:?}");
+    let _ = bus::ports::remove_namespace(&ns);
 }
 
 #[test]
 fn tracker_run_keeps_waiting_for_its_plan() {
-    let ns = format!("e2e-{}-closed-tracker", std::process::id());
-    let mut cmd = Command::new(bin("tracker"));
-    cmd.args(["run", "--robot", "0", "--namespace", &ns]);
-    let status = runs_then_stops(start_unread(cmd));
-    assert!(status.success(), "{status:?}");
-    let _ = bus::ports::remove_namespace(&ns);
+    survives_unread_outputs("tracker", &["run", "--robot", "0"]);
 }
 
 #[test]
 fn camera_bridge_run_keeps_listening() {
     // Its first line, `listening ADDR`, goes to the closed stdout.
-    let ns = format!("e2e-{}-closed-bridge", std::process::id());
-    let mut cmd = Command::new(bin("camera_bridge"));
-    cmd.args(["run", "--listen", "127.0.0.1:0", "--namespace", &ns]);
-    let status = runs_then_stops(start_unread(cmd));
-    assert!(status.success(), "{status:?}");
-    let _ = bus::ports::remove_namespace(&ns);
+    survives_unread_outputs("camera_bridge", &["run", "--listen", "127.0.0.1:0"]);
 }

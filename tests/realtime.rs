@@ -2,7 +2,7 @@
 //! processes are started for real and their scheduling is read back from /proc. Where the test
 //! may not grant SCHED_FIFO (no CAP_SYS_NICE), the processes must say so and keep running.
 
-use e2e::{bin, scratch};
+use e2e::{bin, scratch, terminate};
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
@@ -55,20 +55,6 @@ fn start_until(mut cmd: Command, until: &str) -> (Child, Vec<String>) {
     let _ = child.kill();
     let _ = child.wait();
     panic!("no line with {until:?}; stderr: {lines:#?}");
-}
-
-fn terminate(mut child: Child) -> std::process::ExitStatus {
-    // SAFETY: plain kill(2) on our own child.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    for _ in 0..100 {
-        if let Some(s) = child.try_wait().unwrap() {
-            return s;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let _ = child.kill();
-    let _ = child.wait();
-    panic!("did not exit within 5 s of SIGTERM");
 }
 
 const SCHED_OTHER: u32 = 0;

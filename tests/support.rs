@@ -91,3 +91,18 @@ pub fn arena(args: &[String]) -> (std::process::Child, serde_json::Value) {
         serde_json::from_str(&line).expect("arena robots JSON"),
     )
 }
+
+/// Sends SIGTERM to `child` and waits up to 5 s for it to exit: its exit status.
+pub fn terminate(mut child: std::process::Child) -> std::process::ExitStatus {
+    // SAFETY: plain kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    for _ in 0..100 {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    panic!("did not exit within 5 s of SIGTERM");
+}
