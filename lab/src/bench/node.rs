@@ -14,6 +14,7 @@ use crate::latency::{HopHistograms, HopSummary};
 use anyhow::{Context, Result, anyhow};
 use bus::clock::sleep_until;
 use bus::{Bus, PoseFrame, Topic, WheelCommand, now_ns};
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -135,14 +136,16 @@ impl NodeArgs {
     /// The `rate` ticks from the start to the end, each yielded once its absolute deadline has
     /// come (no drift).
     pub(super) fn ticks(&self) -> impl Iterator<Item = u64> + '_ {
+        self.ticks_ahead(0).map(|(k, _)| k)
+    }
+
+    /// The ticks with their deadlines, each yielded `lead` ns before it is due.
+    fn ticks_ahead(&self, lead: u64) -> impl Iterator<Item = (u64, u64)> + '_ {
         let period = 1e9 / self.rate;
         (0u64..)
             .map(move |k| (k, self.start_ns + (k as f64 * period) as u64))
             .take_while(|&(_, due)| due < self.end_ns())
-            .map(|(k, due)| {
-                sleep_until(due);
-                k
-            })
+            .inspect(move |&(_, due)| sleep_until(due.saturating_sub(lead)))
     }
 
     fn tracker_socket(&self, robot: u32) -> PathBuf {
@@ -219,6 +222,9 @@ fn frame_template(robots: u32) -> PoseFrame {
     f
 }
 
+/// How long before each frame the spin-mode source wakes to build it and warm its path.
+const SPIN_SOURCE_LEAD_NS: u64 = 150_000;
+
 fn source(a: &NodeArgs) -> Result<NodeReport> {
     // One per process, made once: its size does not matter.
     #[allow(clippy::large_enum_variant)]
@@ -249,16 +255,32 @@ fn source(a: &NodeArgs) -> Result<NodeReport> {
     let mut frame = frame_template(a.robots);
     let mut send_call = HopHistograms::default();
     let meter = Meter::ready(a);
-    // Spin mode builds the next frame in a loaned sample as soon as one is out, as a zero-copy
-    // bridge builds it in place: taking a chunk, reclaiming returned ones and writing the poses
-    // are off the path between the frame being due and sent; only its stamps are written then.
-    let template = frame;
-    let loan = |out: &Out| match out {
-        Out::Spin(p) => p.loan_uninit().ok().map(|s| s.write_payload(template)),
-        _ => None,
+    // Spin mode: every process should poll on a CPU of its own, but two CPUs hold only the
+    // trackers and the sink, so the source sleeps beside the sink and spins only in the last
+    // stretch before each frame (a quarter period at most, so the sink keeps its CPU while
+    // commands pass). There it builds the frame in a loaned sample, as a zero-copy bridge
+    // builds it in place, and keeps its publishing path warm until the frame is due: after a
+    // sleep the first loan and send here pay for cold caches and TLB (a send took 3-6 us at
+    // 100 Hz against 1 us at 2 kHz), so it loans and returns a chunk and refreshes its
+    // connections in a loop. Only the stamps are written once the frame is due.
+    let lead = match a.mode {
+        Mode::Spin => SPIN_SOURCE_LEAD_NS.min((0.25e9 / a.rate) as u64),
+        Mode::Event => 0,
     };
-    let mut ahead = loan(&out);
-    for k in a.ticks() {
+    let mut ahead = None;
+    for (k, due) in a.ticks_ahead(lead) {
+        if let Out::Spin(p) = &out {
+            ahead = p.loan_uninit().ok().map(|s| s.write_payload(frame));
+        }
+        while now_ns() < due {
+            // A socket has nothing to rehearse without sending: its source just waits here.
+            if let Out::Spin(p) = &out {
+                drop(p.loan_uninit());
+                // Fails only with a broken service, which the send below reports.
+                let _ = p.update_connections();
+            }
+            std::hint::spin_loop();
+        }
         frame.sequence = k + 1;
         frame.capture_ns = now_ns();
         let (ok, published) = match &out {
@@ -289,12 +311,6 @@ fn source(a: &NodeArgs) -> Result<NodeReport> {
         };
         // How long the publishing call itself took (every subscriber served).
         send_call.record(0, published, now_ns());
-        if a.mode == Mode::Spin {
-            // The sink polls on this CPU: give it back at once, while this frame's commands
-            // are under way, and prepare the next sample a quarter period before it is due.
-            sleep_until(published + (0.75e9 / a.rate) as u64);
-        }
-        ahead = loan(&out);
         if ok {
             report.sent += 1;
         } else {
