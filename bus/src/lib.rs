@@ -6,6 +6,7 @@
 pub mod clock;
 pub mod payload;
 pub mod ports;
+pub mod root;
 pub mod rt;
 pub mod sigpipe;
 pub mod topics;

@@ -68,7 +68,7 @@ fn tag(ns: &str) -> String {
 
 /// The namespace's iceoryx2 root directory.
 pub fn root_dir(ns: &str) -> String {
-    format!("/tmp/pmx/{}/", tag(ns))
+    format!("{}/{}/", crate::root::ROOT, tag(ns))
 }
 
 /// The namespace's iceoryx2 file prefix (also on its shared-memory objects).
@@ -80,6 +80,7 @@ pub fn prefix(ns: &str) -> String {
 /// namespaces (several labs, parallel tests) share nothing, not even node lists.
 pub fn config(ns: &str) -> Result<Config, BusError> {
     check_namespace(ns)?;
+    crate::root::prepare(ns, std::path::Path::new(&root_dir(ns)))?;
     let mut cfg = Config::default();
     cfg.global.prefix = tri!(FileName::new(prefix(ns).as_bytes()), "namespace prefix");
     cfg.global.set_root_path(&tri!(
