@@ -248,6 +248,8 @@ fn calibrated_pixel_detections_become_floor_poses() {
     // SAFETY: signalling our own child.
     unsafe { libc::kill(bridge.id() as i32, libc::SIGTERM) };
     assert!(bridge.wait().unwrap().success());
+    drop((poses, bus));
+    bus::ports::remove_namespace(&ns).unwrap();
 }
 
 /// The reference detector's encoders (tools/aruco_detector.py) against the bridge's parser: both

@@ -117,14 +117,25 @@ impl Rig {
         wire(&self.dir)
     }
 
-    fn stop(mut self) -> (PathBuf, std::process::ExitStatus) {
+    fn stop(self) -> (PathBuf, std::process::ExitStatus) {
+        let Rig {
+            mut arena,
+            mut driver,
+            dir,
+            bus,
+            commands,
+            namespace,
+            ..
+        } = self;
         // SAFETY: signalling our own child.
-        unsafe { libc::kill(self.driver.id() as i32, libc::SIGTERM) };
-        let status = self.driver.wait().unwrap();
+        unsafe { libc::kill(driver.id() as i32, libc::SIGTERM) };
+        let status = driver.wait().unwrap();
         std::thread::sleep(Duration::from_millis(100));
-        let _ = self.arena.kill();
-        let _ = self.arena.wait();
-        (self.dir.clone(), status)
+        let _ = arena.kill();
+        let _ = arena.wait();
+        drop((commands, bus));
+        bus::ports::remove_namespace(&namespace).unwrap();
+        (dir, status)
     }
 }
 
