@@ -39,6 +39,13 @@ fn bench_measures_every_hop_over_both_transports() {
     assert!(stdout.contains("iceoryx2 / sockets"), "{stdout}");
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let rows = r["rows"].as_array().unwrap();
+    // The machine's hand-over costs, measured before the configurations, are printed with it.
+    let same = r["machine"]["hand_over"]["same_cpu_us"].as_f64().unwrap();
+    assert!(same > 0.0 && same < 10_000.0, "{same}");
+    assert!(
+        stdout.contains(&format!("{same:.1} µs on one CPU")),
+        "{stdout}"
+    );
     // (event normal, event real-time, event real-time + keep-awake, spin) × iceoryx2/uds.
     assert_eq!(rows.len(), 8, "{r}");
     for scheduling in ["Realtime", "Awake"] {

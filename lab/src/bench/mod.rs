@@ -8,6 +8,7 @@
 
 mod node;
 mod plan;
+mod probe;
 pub mod uds;
 mod usage;
 
@@ -89,10 +90,12 @@ pub struct Machine {
     pub cpus: usize,
     /// Kernel release.
     pub kernel: String,
+    /// What handing the CPU to another process costs here (None if it could not be measured).
+    pub hand_over: Option<probe::HandOver>,
 }
 
 impl Machine {
-    fn this() -> Machine {
+    fn this(hand_over: Option<probe::HandOver>) -> Machine {
         let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
         Machine {
             cpu: cpuinfo
@@ -105,6 +108,7 @@ impl Machine {
             kernel: std::fs::read_to_string("/proc/sys/kernel/osrelease")
                 .map(|s| s.trim().to_string())
                 .unwrap_or_else(|_| "unknown".into()),
+            hand_over,
         }
     }
 }
@@ -317,6 +321,8 @@ pub fn run(s: &Settings) -> Result<Results> {
     let mut rows = Vec::new();
     let mut k = 0;
     let allowed = bus::rt::allowed_cpus();
+    // Before any configuration, on a quiet machine.
+    let hand_over = probe::measure(&allowed);
     // Spin mode: both pollers on CPUs of their own, the (sleeping) source beside the sink; a
     // poller that migrates or shares its CPU measures the scheduler, not the transport.
     let spin_pin = |k: usize| Realtime {
@@ -478,7 +484,7 @@ pub fn run(s: &Settings) -> Result<Results> {
         }
     }
     Ok(Results {
-        machine: Machine::this(),
+        machine: Machine::this(hand_over),
         duration_s: s.duration,
         rows,
         plans,
@@ -510,6 +516,17 @@ pub fn table(r: &Results) -> String {
         "machine: {} ({} CPUs), Linux {}; {} s per configuration",
         m.cpu, m.cpus, m.kernel, r.duration_s
     );
+    if let Some(h) = &m.hand_over {
+        let _ = write!(
+            o,
+            "hand-over between two processes (p50, one way): {:.1} µs on one CPU",
+            h.same_cpu_us
+        );
+        if let Some(c) = h.cross_cpu_us {
+            let _ = write!(o, ", {c:.1} µs across two");
+        }
+        let _ = writeln!(o);
+    }
     let _ = writeln!(
         o,
         "\n{:>5} {:>3} {:<8} {:<8} | {:>9} | {:>16} | {:>16} | {:>40} | {:>11} | {:>20}",
