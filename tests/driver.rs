@@ -313,6 +313,25 @@ fn the_estop_latches_until_cleared() {
 }
 
 #[test]
+fn an_estop_with_no_driver_running_says_it_stopped_nothing() {
+    let ns = format!("e2e-{}-estop-nobody", std::process::id());
+    let out = Command::new(bin("lab"))
+        .args(["estop", "--namespace", &ns])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "no robot_driver runs in namespace {ns}: the e-stop reached no robot"
+        )),
+        "{stderr}"
+    );
+    assert!(!String::from_utf8_lossy(&out.stdout).contains("LATCHED"));
+    bus::ports::remove_namespace(&ns).unwrap();
+}
+
+#[test]
 fn probe_reports_every_robot_and_fails_on_an_unreachable_one() {
     let rig = Rig::start("driver-probe", &[]);
     let fleet = rig.dir.join("fleet.toml");

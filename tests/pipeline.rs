@@ -480,3 +480,45 @@ fn a_replay_reproduces_the_trackers_commands() {
     );
     assert_clean(&again, &ns_replay);
 }
+
+#[test]
+fn a_run_refuses_a_namespace_other_processes_use_and_clears_what_a_crashed_one_left() {
+    let ns = namespace("in-use");
+    let dir = scratch("in-use");
+    let run = || {
+        Command::new(bin("lab"))
+            .current_dir(workspace())
+            .args([
+                "run",
+                "tests/data/short_lab.toml",
+                "--namespace",
+                &ns,
+                "--out",
+            ])
+            .arg(&dir)
+            .output()
+            .unwrap()
+    };
+    let mut tracker = Command::new(bin("tracker"));
+    tracker.args(["run", "--robot", "0", "--namespace", &ns]);
+    let (mut holder, _) = e2e::start_until(tracker, "waiting for a plan");
+    let o = run();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "namespace {ns} is in use by tracker-0: stop those processes or pick another \
+             --namespace"
+        )),
+        "{stderr}"
+    );
+    assert!(!dir.join("pids.json").exists(), "nothing was started");
+    // Killed without a chance to clean up, it leaves its node and files behind; the next run
+    // clears them and runs.
+    holder.kill().unwrap();
+    holder.wait().unwrap();
+    assert!(!bus::ports::namespace_files(&ns).is_empty());
+    let o = run();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_clean(&dir, &ns);
+}

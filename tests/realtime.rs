@@ -2,10 +2,8 @@
 //! processes are started for real and their scheduling is read back from /proc. Where the test
 //! may not grant SCHED_FIFO (no CAP_SYS_NICE), the processes must say so and keep running.
 
-use e2e::{bin, scratch, terminate};
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
+use e2e::{bin, scratch, start_until, terminate};
+use std::process::Command;
 use std::time::Duration;
 
 /// (policy, rt_priority) of a task from its `stat` file (fields 41 and 40).
@@ -30,31 +28,6 @@ fn threads(pid: u32) -> Vec<(u32, u32)> {
         .unwrap()
         .map(|t| sched_of(&std::fs::read_to_string(t.unwrap().path().join("stat")).unwrap()))
         .collect()
-}
-
-/// Starts `cmd` with stderr piped; returns the child and the stderr lines up to (and
-/// including) the first containing `until`.
-fn start_until(mut cmd: Command, until: &str) -> (Child, Vec<String>) {
-    let mut child = cmd.stderr(Stdio::piped()).spawn().expect("start");
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = mpsc::channel();
-    // Keeps reading to the end: a process whose stderr closes fails its last words.
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
-    let mut lines = Vec::new();
-    while let Ok(line) = rx.recv_timeout(Duration::from_secs(20)) {
-        let done = line.contains(until);
-        lines.push(line);
-        if done {
-            return (child, lines);
-        }
-    }
-    let _ = child.kill();
-    let _ = child.wait();
-    panic!("no line with {until:?}; stderr: {lines:#?}");
 }
 
 const SCHED_OTHER: u32 = 0;

@@ -1,5 +1,6 @@
 //! Helpers for end-to-end tests: build the workspace's binaries once, run them as processes.
 
+use std::io::BufRead as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
@@ -105,4 +106,38 @@ pub fn terminate(mut child: std::process::Child) -> std::process::ExitStatus {
     let _ = child.kill();
     let _ = child.wait();
     panic!("did not exit within 5 s of SIGTERM");
+}
+
+/// Starts `cmd` with stderr piped; returns the child and the stderr lines up to (and
+/// including) the first containing `until`.
+pub fn start_until(
+    mut cmd: std::process::Command,
+    until: &str,
+) -> (std::process::Child, Vec<String>) {
+    let mut child = cmd
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start");
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    // Keeps reading to the end: a process whose stderr closes fails its last words.
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(line);
+        }
+    });
+    let mut lines = Vec::new();
+    while let Ok(line) = rx.recv_timeout(std::time::Duration::from_secs(20)) {
+        let done = line.contains(until);
+        lines.push(line);
+        if done {
+            return (child, lines);
+        }
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    panic!("no line with {until:?}; stderr: {lines:#?}");
 }

@@ -477,25 +477,7 @@ pub fn run_waitset(
     }
 }
 
-/// Removes what dead nodes of namespace `ns` left behind; returns how many were cleaned.
-pub fn cleanup_dead_nodes(ns: &str) -> Result<usize, BusError> {
-    let cfg = config(ns)?;
-    let mut cleaned = 0;
-    tri!(
-        Node::<ipc::Service>::list(&cfg, |state| {
-            if let NodeState::Dead(view) = state
-                && view.try_remove_stale_resources().is_ok()
-            {
-                cleaned += 1;
-            }
-            CallbackProgression::Continue
-        }),
-        "list nodes"
-    );
-    Ok(cleaned)
-}
-
-/// Names of the live nodes of namespace `ns` (for supervision and tests).
+/// Names of the live nodes of namespace `ns`.
 pub fn live_nodes(ns: &str) -> Result<Vec<String>, BusError> {
     let cfg = config(ns)?;
     let mut names = Vec::new();
@@ -516,10 +498,12 @@ pub fn live_nodes(ns: &str) -> Result<Vec<String>, BusError> {
     Ok(names)
 }
 
-/// Removes every file of namespace `ns` once no process uses it: stale nodes, the root
-/// directory and the shared-memory objects with the namespace's prefix.
+/// Removes every file of namespace `ns` — its root directory and the shared-memory objects with
+/// its prefix — once no process uses it (after a run, or what a crashed one left). Deleting the
+/// files is complete where iceoryx2's dead-node cleanup is not: in 0.10 that waits forever on a
+/// connection whose process was killed while setting it up.
 pub fn remove_namespace(ns: &str) -> Result<(), BusError> {
-    cleanup_dead_nodes(ns)?;
+    check_namespace(ns)?;
     let _ = std::fs::remove_dir_all(root_dir(ns));
     let prefix = prefix(ns);
     if let Ok(entries) = std::fs::read_dir("/dev/shm") {

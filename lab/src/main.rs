@@ -348,9 +348,19 @@ fn estop(clear: bool, namespace: &str) -> Result<()> {
         _pad: 0,
         stamp_ns: bus::now_ns(),
     })?;
-    // Stay until the driver has picked it up (history serves it if the driver starts later).
+    // Stay until the driver has picked it up. The history lives with this publisher: a driver
+    // that starts after this process has gone does not see the e-stop, so say when none runs.
     std::thread::sleep(std::time::Duration::from_millis(300));
     publisher.update_connections()?;
+    if !bus::ports::live_nodes(namespace)?
+        .iter()
+        .any(|n| n == "robot_driver")
+    {
+        anyhow::bail!(
+            "no robot_driver runs in namespace {namespace}: the e-stop reached no robot (a \
+             driver started later will not see it)"
+        );
+    }
     println!(
         "e-stop {}",
         if clear {

@@ -192,8 +192,15 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
     let n = sc.robots.count;
     let ns = settings.namespace.clone();
     bus::ports::check_namespace(&ns)?;
-    // A previous run that crashed may have left its files behind.
-    let _ = bus::ports::cleanup_dead_nodes(&ns);
+    // A run in progress is not to be joined; what a crashed one left behind goes.
+    let live = bus::ports::live_nodes(&ns)?;
+    if !live.is_empty() {
+        bail!(
+            "namespace {ns} is in use by {}: stop those processes or pick another --namespace",
+            live.join(", ")
+        );
+    }
+    bus::ports::remove_namespace(&ns)?;
 
     let bins = launch::binaries()?;
     let mut launcher = Launcher::new(bins, dir.clone());
