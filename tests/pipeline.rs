@@ -11,6 +11,21 @@ fn namespace(test: &str) -> String {
     format!("e2e-{}-{test}", std::process::id())
 }
 
+/// `lab run` of the short scenario in namespace `ns`, writing to `dir`.
+fn short_run(ns: &str, dir: &Path) -> Command {
+    let mut cmd = Command::new(bin("lab"));
+    cmd.current_dir(workspace())
+        .args([
+            "run",
+            "tests/data/short_lab.toml",
+            "--namespace",
+            ns,
+            "--out",
+        ])
+        .arg(dir);
+    cmd
+}
+
 fn wire(dir: &Path) -> Vec<(u64, u32, i32, i32)> {
     e2e::wire_log(dir)
 }
@@ -130,18 +145,8 @@ fn offline_latency_matches_the_recording(dir: &Path) {
 fn four_robots_gather_escort_and_stop() {
     let dir = scratch("pipeline-run");
     let ns = namespace("run");
-    let run = Command::new(bin("lab"))
-        .current_dir(workspace())
-        .args([
-            "run",
-            "tests/data/short_lab.toml",
-            "--namespace",
-            &ns,
-            "--patrol",
-            "3",
-            "--out",
-            dir.to_str().unwrap(),
-        ])
+    let run = short_run(&ns, &dir)
+        .args(["--patrol", "3"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -255,18 +260,8 @@ fn start_escorting(
 ) {
     let dir = scratch(test);
     let ns = namespace(test);
-    let mut child = Command::new(bin("lab"))
-        .current_dir(workspace())
-        .args([
-            "run",
-            "tests/data/short_lab.toml",
-            "--namespace",
-            &ns,
-            "--patrol",
-            "30",
-            "--out",
-            dir.to_str().unwrap(),
-        ])
+    let mut child = short_run(&ns, &dir)
+        .args(["--patrol", "30"])
         .args(extra)
         .stderr(Stdio::piped())
         .stdout(Stdio::null())
@@ -485,20 +480,7 @@ fn a_replay_reproduces_the_trackers_commands() {
 fn a_run_refuses_a_namespace_other_processes_use_and_clears_what_a_crashed_one_left() {
     let ns = namespace("in-use");
     let dir = scratch("in-use");
-    let run = || {
-        Command::new(bin("lab"))
-            .current_dir(workspace())
-            .args([
-                "run",
-                "tests/data/short_lab.toml",
-                "--namespace",
-                &ns,
-                "--out",
-            ])
-            .arg(&dir)
-            .output()
-            .unwrap()
-    };
+    let run = || short_run(&ns, &dir).output().unwrap();
     let mut tracker = Command::new(bin("tracker"));
     tracker.args(["run", "--robot", "0", "--namespace", &ns]);
     let (mut holder, _) = e2e::start_until(tracker, "waiting for a plan");
