@@ -169,6 +169,60 @@ impl DistanceField {
 
 /// Upwind update of one cell from its known neighbours: solves
 /// (T − Tx)² + (T − Ty)² = h² when both directions contribute, else T = min + h.
+impl DistanceField {
+    /// The geodesic from `from` to the goal: steepest descent over the 8 neighbouring cells,
+    /// one cell centre per step, ending where no neighbour is lower (the goal's cell). Empty
+    /// when `from` cannot reach the goal.
+    pub fn descend(&self, from: Vector2<f64>) -> Vec<Vector2<f64>> {
+        let cell_of = |p: Vector2<f64>| {
+            let i = ((p.x - self.origin.x) / self.cell).floor();
+            let j = ((p.y - self.origin.y) / self.cell).floor();
+            (
+                (i.max(0.0) as usize).min(self.nx - 1),
+                (j.max(0.0) as usize).min(self.ny - 1),
+            )
+        };
+        let centre = |i: usize, j: usize| {
+            self.origin + Vector2::new((i as f64 + 0.5) * self.cell, (j as f64 + 0.5) * self.cell)
+        };
+        let (mut i, mut j) = cell_of(from);
+        // Start from the best finite cell next to `from` if its own cell is blocked.
+        if !self.values[j * self.nx + i].is_finite() {
+            let Some((a, b)) = self.neighbours(i, j).min_by(|x, y| {
+                self.values[x.1 * self.nx + x.0].total_cmp(&self.values[y.1 * self.nx + y.0])
+            }) else {
+                return Vec::new();
+            };
+            if !self.values[b * self.nx + a].is_finite() {
+                return Vec::new();
+            }
+            (i, j) = (a, b);
+        }
+        let mut path = vec![centre(i, j)];
+        loop {
+            let here = self.values[j * self.nx + i];
+            let next = self
+                .neighbours(i, j)
+                .map(|(a, b)| (self.values[b * self.nx + a], a, b))
+                .filter(|(v, _, _)| *v < here)
+                .min_by(|x, y| x.0.total_cmp(&y.0));
+            let Some((_, a, b)) = next else { break };
+            (i, j) = (a, b);
+            path.push(centre(i, j));
+        }
+        path
+    }
+
+    fn neighbours(&self, i: usize, j: usize) -> impl Iterator<Item = (usize, usize)> + '_ {
+        (-1i64..=1)
+            .flat_map(|dj| (-1i64..=1).map(move |di| (di, dj)))
+            .filter(|&(di, dj)| di != 0 || dj != 0)
+            .map(move |(di, dj)| (i as i64 + di, j as i64 + dj))
+            .filter(|&(a, b)| a >= 0 && b >= 0 && a < self.nx as i64 && b < self.ny as i64)
+            .map(|(a, b)| (a as usize, b as usize))
+    }
+}
+
 fn eikonal_update(
     values: &[f64],
     known: &[bool],

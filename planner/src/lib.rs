@@ -8,6 +8,7 @@
 pub mod arclength;
 pub mod assign;
 pub mod boundary;
+pub mod connect;
 pub mod field;
 pub mod heuristic;
 pub mod live;
@@ -20,6 +21,7 @@ pub mod scenario;
 pub mod shapes;
 pub mod shortcut;
 pub mod steer;
+pub mod suite;
 pub mod validity;
 pub mod verify;
 pub mod wire;

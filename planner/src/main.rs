@@ -11,6 +11,7 @@ use planner::verify::{self, VerifyReport};
 use std::path::PathBuf;
 
 mod bench;
+mod suite_cli;
 
 #[derive(Parser)]
 #[command(
@@ -70,6 +71,9 @@ enum Command {
     },
     /// Plan over many seeds and report OMPL-style metrics, with ablations.
     Bench(bench::BenchArgs),
+    /// Write the generated benchmark suite (walls with gaps, mazes, clutter, long rooms at
+    /// 1–20 m, every shape model), each scenario with a verified witness motion.
+    Suite(suite_cli::SuiteArgs),
     /// Run as the pipeline's planner: wait until the camera sees every robot, plan, assign start
     /// points, publish the armed plan, wait for the robots to gather, start the plan clock.
     Run {
@@ -277,6 +281,7 @@ fn main() {
             tree,
         } => plot_command(scenario, plan, out, frames, tree),
         Command::Bench(args) => bench::run(args),
+        Command::Suite(args) => suite_cli::run(args),
         Command::Run {
             scenario,
             namespace,

@@ -2,6 +2,7 @@
 //! field, Algorithm 1, shortcut smoothing, and independent verification.
 
 use crate::boundary::Boundary;
+use crate::connect;
 use crate::field::FieldMethod;
 use crate::heuristic::Heuristic;
 use crate::plan_file::{Plan, PlanMetadata, PlanStats};
@@ -26,6 +27,21 @@ pub struct PlanOptions {
     pub smooth: bool,
     /// Time budget of the search (default: the scenario's).
     pub max_time: Option<f64>,
+    /// Search algorithm (default: the scenario's `planner.algorithm`).
+    pub algorithm: Option<Algorithm>,
+    /// Ignore the scenario's iteration cap: only the time budget ends the search (benchmarks).
+    pub unlimited_iterations: bool,
+}
+
+/// The tree search that finds the motion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize)]
+pub enum Algorithm {
+    /// Guided bidirectional search with exact steering (`connect`): the default.
+    #[serde(rename = "connect")]
+    Connect,
+    /// The paper's Algorithm 1: random constant controls, goal-biased vertex choice (`rrt`).
+    #[serde(rename = "rrt")]
+    Paper,
 }
 
 impl Default for PlanOptions {
@@ -36,6 +52,8 @@ impl Default for PlanOptions {
             field: FieldMethod::FastMarching,
             smooth: true,
             max_time: None,
+            algorithm: None,
+            unlimited_iterations: false,
         }
     }
 }
@@ -87,6 +105,24 @@ fn describe(checker: &Checker, c: Collision) -> String {
         }
         Collision::Encloses(i) => format!("encloses obstacle '{}'", checker.map().names()[i]),
     }
+}
+
+/// Rate limits for shortcut steering. The paper's search keeps v_max and lets the checker
+/// refuse too fast bridges; the connect search's paths run at the boundary speed limit, and a
+/// bridge at full v_max would almost always outrun it, so its rates are scaled to keep the
+/// boundary within the limit over the whole configuration box (the speed bound is linear in
+/// the rates).
+fn shortcut_rates(scenario: &Scenario, algorithm: Algorithm) -> crate::Config {
+    let model = scenario.shape.model;
+    let bound = model.speed_bound(
+        &scenario.shape.lower,
+        &scenario.shape.upper,
+        &scenario.v_max,
+    );
+    if algorithm == Algorithm::Paper || bound <= scenario.speed_limit() {
+        return scenario.v_max;
+    }
+    scenario.v_max.map(|v| v * scenario.speed_limit() / bound)
 }
 
 /// Plans a scenario.
@@ -154,12 +190,22 @@ pub fn plan(
         seed: options.seed.unwrap_or(p.seed),
         alpha: options.alpha.unwrap_or(p.alpha),
         k: p.k,
-        max_iterations: p.max_iterations,
+        max_iterations: if options.unlimited_iterations {
+            usize::MAX
+        } else {
+            p.max_iterations
+        },
         max_time: options.max_time.unwrap_or(p.max_time),
         controls: p.controls,
     };
     let t_search = Instant::now();
-    let result = rrt::search(scenario, &mut checker, &heuristic, &settings, progress);
+    let algorithm = options.algorithm.unwrap_or(p.algorithm);
+    let result = match algorithm {
+        Algorithm::Connect => {
+            connect::search(scenario, &mut checker, &heuristic, &settings, progress)
+        }
+        Algorithm::Paper => rrt::search(scenario, &mut checker, &heuristic, &settings, progress),
+    };
     let search_time = t_search.elapsed().as_secs_f64();
     let t_smooth = Instant::now();
     let raw = result.segments;
@@ -170,7 +216,7 @@ pub fn plan(
             raw,
             &mut checker,
             &scenario.u_max,
-            &scenario.v_max,
+            &shortcut_rates(scenario, algorithm),
             model.dof(),
             p.shortcut_iterations,
             settings.seed,

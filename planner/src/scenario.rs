@@ -188,6 +188,8 @@ impl Default for Safety {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlannerSettings {
+    /// Search algorithm: `connect` (default) or `rrt` (the paper's Algorithm 1).
+    pub algorithm: crate::planning::Algorithm,
     /// Seed of the ChaCha8 generator.
     pub seed: u64,
     /// Iteration budget of the tree search.
@@ -216,6 +218,7 @@ pub struct PlannerSettings {
 impl Default for PlannerSettings {
     fn default() -> Self {
         PlannerSettings {
+            algorithm: crate::planning::Algorithm::Connect,
             seed: 1,
             max_iterations: 50_000,
             max_time: 10.0,

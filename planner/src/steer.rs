@@ -10,7 +10,7 @@
 //! so the cruise speed that gives the required displacement is found by bisection.
 
 use crate::boundary::Segment;
-use crate::shapes::{Config, MAX_DOF};
+use crate::shapes::{Config, MAX_DOF, ShapeModel};
 
 /// A state of the double integrator.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -178,6 +178,108 @@ pub fn steer(
         t *= 1.02;
     }
     None
+}
+
+/// A rest-to-rest move along the straight line from `from` to `to` in configuration space:
+/// q(t) = from + (to − from)·σ(t), with σ a scalar ramp 0 → 1 (accelerate, cruise, brake) as fast
+/// as the tightest coordinate allows (σ̈ ≤ min u_j/|Δ_j|, σ̇ ≤ min v_j/|Δ_j|). Every piece has
+/// one constant acceleration in every coordinate, and the motion stays on the segment, so the
+/// swept configurations are known in advance. `None` when a moving coordinate has no
+/// acceleration or rate to move with; an empty list when from = to.
+pub fn straight(
+    from: &Config,
+    to: &Config,
+    u_max: &Config,
+    v_max: &Config,
+    dof: usize,
+) -> Option<Vec<Segment>> {
+    let mut delta = [0.0; MAX_DOF];
+    let (mut acc, mut speed) = (f64::INFINITY, f64::INFINITY);
+    for j in 0..dof {
+        delta[j] = to[j] - from[j];
+        if delta[j] != 0.0 {
+            acc = acc.min(u_max[j] / delta[j].abs());
+            speed = speed.min(v_max[j] / delta[j].abs());
+        }
+    }
+    if acc.is_infinite() {
+        return Some(Vec::new());
+    }
+    if !(acc > 0.0 && speed > 0.0) {
+        return None;
+    }
+    // Triangle when the cruise speed cannot be reached within half the way.
+    let (t_ramp, t_cruise) = if speed * speed / acc >= 1.0 {
+        ((1.0 / acc).sqrt(), 0.0)
+    } else {
+        (speed / acc, (1.0 - speed * speed / acc) / speed)
+    };
+    let peak = acc * t_ramp;
+    let sigma_ramp = 0.5 * acc * t_ramp * t_ramp;
+    // (start time, duration, σ, σ̇, σ̈) of the three pieces.
+    let pieces = [
+        (0.0, t_ramp, 0.0, 0.0, acc),
+        (t_ramp, t_cruise, sigma_ramp, peak, 0.0),
+        (t_ramp + t_cruise, t_ramp, 1.0 - sigma_ramp, peak, -acc),
+    ];
+    let mut out = Vec::with_capacity(3);
+    for (t0, duration, sigma, sigma_dot, sigma_ddot) in pieces {
+        if duration <= 0.0 {
+            continue;
+        }
+        let mut seg = Segment {
+            t0,
+            duration,
+            q: *from,
+            qd: [0.0; MAX_DOF],
+            u: [0.0; MAX_DOF],
+        };
+        for j in 0..dof {
+            seg.q[j] = from[j] + delta[j] * sigma;
+            seg.qd[j] = delta[j] * sigma_dot;
+            seg.u[j] = delta[j] * sigma_ddot;
+        }
+        out.push(seg);
+    }
+    Some(out)
+}
+
+/// [`straight`] with the rates slowed down, if needed, so that no boundary point moves faster
+/// than `speed_limit` (the model's speed bound over the box the move sweeps is linear in the
+/// rates, so one scale factor is exact for the bound).
+pub fn straight_limited(
+    model: &ShapeModel,
+    from: &Config,
+    to: &Config,
+    u_max: &Config,
+    v_max: &Config,
+    speed_limit: f64,
+) -> Option<Vec<Segment>> {
+    let dof = model.dof();
+    let segs = straight(from, to, u_max, v_max, dof)?;
+    let Some(cruise) = segs.iter().map(|s| s.end_state().1).reduce(|a, b| {
+        let mut m = [0.0; MAX_DOF];
+        for j in 0..dof {
+            m[j] = a[j].abs().max(b[j].abs());
+        }
+        m
+    }) else {
+        return Some(segs);
+    };
+    let (mut lo, mut hi) = (*from, *from);
+    for j in 0..dof {
+        (lo[j], hi[j]) = (from[j].min(to[j]), from[j].max(to[j]));
+    }
+    let speed = model.speed_bound(&lo, &hi, &cruise);
+    if speed <= speed_limit {
+        return Some(segs);
+    }
+    let scale = speed_limit / speed * (1.0 - 1e-9);
+    let mut v = *v_max;
+    for j in 0..dof {
+        v[j] = cruise[j] * scale;
+    }
+    straight(from, to, u_max, &v, dof)
 }
 
 /// Cuts the synchronised ramps at every switch time into constant-acceleration segments.

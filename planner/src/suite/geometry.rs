@@ -1,0 +1,189 @@
+//! What the generators need to know of a shape model: its admissible bounds at a given size, the
+//! roundest and the thinnest shape for a direction of travel, extents, and rate limits.
+//!
+//! Every shape is placed by its reference point, q's centre coordinates (the ellipse's centre,
+//! the egg's pole), so a generator can park a region, deform it in place and translate it.
+
+use super::Common;
+use crate::shapes::{Config, MAX_DOF, ShapeModel};
+use nalgebra::Vector2;
+use std::f64::consts::PI;
+
+/// Points used to measure extents (the verifier, not this, decides validity).
+const OUTLINE: usize = 256;
+/// Egg form values scanned for the roundest and thinnest egg.
+const EGG_SCAN: usize = 161;
+
+/// A shape model at one size.
+#[derive(Debug, Clone)]
+pub struct ShapeKit {
+    /// The model.
+    pub model: ShapeModel,
+    /// Radius of the disc of the same area (m).
+    pub r0: f64,
+    /// Lower bound of every form parameter.
+    pub lo: Config,
+    /// Upper bound of every form parameter.
+    pub hi: Config,
+    /// Largest distance of any admissible boundary point from the reference point (m).
+    pub reach: f64,
+}
+
+/// The form parameters of a model: q without the centre coordinates.
+pub type Form = [f64; 2];
+
+impl ShapeKit {
+    /// The model `name` with area π r0²; ellipses may thin to `thin` · r0 across.
+    pub fn new(name: &str, r0: f64, thin: f64) -> ShapeKit {
+        let area = PI * r0 * r0;
+        let (a_lo, a_hi) = (r0 * thin, r0 / thin);
+        let (model, lo, hi) = match name {
+            "rotated-ellipse" => (
+                ShapeModel::RotatedEllipse { area },
+                [a_lo, 0.0, 0.0, -6.3],
+                [a_hi, 0.0, 0.0, 6.3],
+            ),
+            "constant-area-ellipse" => (
+                ShapeModel::ConstantAreaEllipse { area },
+                [a_lo, 0.0, 0.0, 0.0],
+                [a_hi, 0.0, 0.0, 0.0],
+            ),
+            "ellipse" => (
+                ShapeModel::Ellipse,
+                [a_lo, a_lo, 0.0, 0.0],
+                [a_hi, a_hi, 0.0, 0.0],
+            ),
+            _ => (
+                ShapeModel::CrookedEgg { area },
+                [-4.0, 0.0, 0.0, 0.0],
+                [4.0, 0.0, 0.0, 0.0],
+            ),
+        };
+        let mut kit = ShapeKit {
+            model,
+            r0,
+            lo,
+            hi,
+            reach: 0.0,
+        };
+        kit.reach = match model {
+            ShapeModel::CrookedEgg { .. } => (0..EGG_SCAN)
+                .map(|i| kit.radius(&kit.egg_form(i)))
+                .fold(0.0, f64::max),
+            _ => a_hi,
+        };
+        kit
+    }
+
+    fn egg_form(&self, i: usize) -> Form {
+        [-4.0 + 8.0 * i as f64 / (EGG_SCAN - 1) as f64, 0.0]
+    }
+
+    /// The full configuration of form `f` with its reference point at `p`.
+    pub fn config(&self, f: &Form, p: Vector2<f64>) -> Config {
+        match self.model {
+            ShapeModel::Ellipse => [f[0], f[1], p.x, p.y],
+            ShapeModel::ConstantAreaEllipse { .. } => [f[0], p.x, p.y, 0.0],
+            ShapeModel::RotatedEllipse { .. } => [f[0], p.x, p.y, f[1]],
+            ShapeModel::CrookedEgg { .. } => [f[0], p.x, p.y, 0.0],
+        }
+    }
+
+    fn outline(&self, f: &Form) -> Vec<Vector2<f64>> {
+        self.model
+            .polygon(&self.config(f, Vector2::zeros()), OUTLINE)
+    }
+
+    fn radius(&self, f: &Form) -> f64 {
+        self.outline(f).iter().map(|p| p.norm()).fold(0.0, f64::max)
+    }
+
+    /// Range of (boundary point − reference point)·dir.
+    pub fn extent(&self, f: &Form, dir: Vector2<f64>) -> (f64, f64) {
+        self.outline(f)
+            .iter()
+            .map(|p| p.dot(&dir))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
+                (lo.min(x), hi.max(x))
+            })
+    }
+
+    fn width(&self, f: &Form, dir: Vector2<f64>) -> f64 {
+        let (lo, hi) = self.extent(f, dir);
+        hi - lo
+    }
+
+    /// The shape that translates everywhere: a disc for ellipses, the egg with the smallest
+    /// bounding box.
+    pub fn round(&self) -> Form {
+        match self.model {
+            ShapeModel::Ellipse => [self.r0, self.r0],
+            ShapeModel::ConstantAreaEllipse { .. } | ShapeModel::RotatedEllipse { .. } => {
+                [self.r0, 0.0]
+            }
+            ShapeModel::CrookedEgg { .. } => {
+                let box_size =
+                    |f: &Form| self.width(f, Vector2::x()).max(self.width(f, Vector2::y()));
+                (0..EGG_SCAN)
+                    .map(|i| self.egg_form(i))
+                    .min_by(|a, b| box_size(a).total_cmp(&box_size(b)))
+                    .expect("scan is not empty")
+            }
+        }
+    }
+
+    /// The admissible shape narrowest across `dir` (the direction of travel through a gap).
+    /// Axis-aligned ellipses can only line up with an axis: they return `None` for a diagonal
+    /// direction.
+    pub fn thin(&self, dir: Vector2<f64>) -> Option<Form> {
+        let along_x = dir.x.abs() > dir.y.abs();
+        let axis_aligned = dir.x.abs().min(dir.y.abs()) < 1e-9;
+        match self.model {
+            ShapeModel::RotatedEllipse { .. } => Some([self.hi[0], dir.y.atan2(dir.x)]),
+            ShapeModel::ConstantAreaEllipse { .. } => {
+                axis_aligned.then(|| [if along_x { self.hi[0] } else { self.lo[0] }, 0.0])
+            }
+            ShapeModel::Ellipse => axis_aligned.then(|| {
+                if along_x {
+                    [self.hi[0], self.lo[1]]
+                } else {
+                    [self.lo[0], self.hi[1]]
+                }
+            }),
+            ShapeModel::CrookedEgg { .. } => {
+                let across = Vector2::new(-dir.y, dir.x);
+                (0..EGG_SCAN)
+                    .map(|i| self.egg_form(i))
+                    .min_by(|a, b| self.width(a, across).total_cmp(&self.width(b, across)))
+            }
+        }
+    }
+
+    /// `[shape] bounds` entries for the form parameters (the centre defaults to the arena).
+    pub fn bounds_toml(&self) -> String {
+        let names = self.model.parameter_names();
+        let (ci, cj) = self.model.centre_indices();
+        (0..self.model.dof())
+            .filter(|&j| j != ci && j != cj)
+            .filter(|&j| !matches!(self.model, ShapeModel::CrookedEgg { .. }) || j != 0)
+            .map(|j| format!("{} = [{:?}, {:?}]", names[j], self.lo[j], self.hi[j]))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
+    /// Rate and acceleration limits (v_max, u_max), drawn as a user would write them: lengths
+    /// at `c.length_rate` (m/s, a few tenths at 10 m), angles and the egg's form at
+    /// `c.form_rate` (1/s), with no regard for the boundary speed limit they imply — keeping
+    /// within it is the planner's job.
+    pub fn dynamics(&self, c: &Common) -> (Config, Config) {
+        let mut v = [0.0; MAX_DOF];
+        for (j, name) in self.model.parameter_names().iter().enumerate() {
+            v[j] = match *name {
+                "phi" | "q0" => c.form_rate,
+                _ => c.length_rate,
+            };
+        }
+        let u = v.map(|x| x / c.ramp_time);
+        (v, u)
+    }
+}
