@@ -7,6 +7,7 @@
 
 pub mod arclength;
 pub mod assign;
+pub mod bound_grid;
 pub mod boundary;
 pub mod connect;
 pub mod field;

@@ -6,11 +6,13 @@
 //! which is why the paper's check misses it: each obstacle keeps one interior point, tested for
 //! containment in the region's polygon separately.
 
+use crate::bound_grid::BoundGrid;
 use crate::scenario::{Arena, ObstacleShape, Scenario};
+use crate::shapes::ShapeModel;
 use nalgebra::Vector2;
 use parry2d_f64::math::{Pose, Vector};
 use parry2d_f64::query::{self, PointQuery};
-use parry2d_f64::shape::{Compound, ConvexPolygon, Polyline, SharedShape};
+use parry2d_f64::shape::{Compound, ConvexPolygon, Segment, SharedShape};
 
 /// What limits a clearance.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,7 +42,10 @@ pub struct Map {
     names: Vec<String>,
     interior_points: Vec<Vector2<f64>>,
     outlines: Vec<Outline>,
-    polyline: Polyline,
+    /// Obstacle-distance bounds for non-convex regions (built only for those models).
+    bounds: Option<BoundGrid>,
+    /// Per-edge lower bounds, reused between queries.
+    edge_bounds: Vec<(f64, usize)>,
 }
 
 /// An obstacle's exact outline (for verification and pictures).
@@ -197,19 +202,25 @@ impl Map {
                 }
             }
         }
-        let n = scenario.planner.polygon_points;
-        let ring: Vec<Vector> = (0..n)
-            .map(|i| Vector::new((i as f64).cos(), (i as f64).sin()))
-            .collect();
-        let indices: Vec<[u32; 2]> = (0..n as u32).map(|i| [i, (i + 1) % n as u32]).collect();
+        let compound = (!parts.is_empty()).then(|| Compound::new(parts));
+        let non_convex = matches!(scenario.shape.model, ShapeModel::CrookedEgg { .. });
+        let bounds = compound.as_ref().filter(|_| non_convex).map(|c| {
+            let a = scenario.arena;
+            BoundGrid::new(
+                Vector2::new(a.min[0], a.min[1]),
+                Vector2::new(a.max[0], a.max[1]),
+                |p| c.distance_to_point(&Pose::IDENTITY, v(p), true),
+            )
+        });
         Map {
             arena: scenario.arena,
-            compound: (!parts.is_empty()).then(|| Compound::new(parts)),
+            compound,
             part_owner,
             names,
             interior_points,
             outlines,
-            polyline: Polyline::new(ring, Some(indices)),
+            bounds,
+            edge_bounds: Vec::with_capacity(scenario.planner.polygon_points),
         }
     }
 
@@ -258,10 +269,12 @@ impl Map {
         let Some(compound) = &self.compound else {
             return best;
         };
-        let verts: Vec<Vector> = polygon.iter().map(|&p| v(p)).collect();
         // A convex region is queried as a solid: one GJK per nearby obstacle part, and an
         // obstacle inside the region has distance 0 like one that overlaps it.
-        if convex && let Some(solid) = ConvexPolygon::from_convex_polyline(verts.clone()) {
+        if convex
+            && let Some(solid) =
+                ConvexPolygon::from_convex_polyline(polygon.iter().map(|&p| v(p)).collect())
+        {
             if let Ok(d) = query::distance(&Pose::IDENTITY, &solid, &Pose::IDENTITY, compound)
                 && d.distance < best.distance
             {
@@ -276,12 +289,32 @@ impl Map {
             }
             return best;
         }
-        self.polyline.set_vertices(&verts);
-        if let Ok(d) = query::distance(&Pose::IDENTITY, &self.polyline, &Pose::IDENTITY, compound)
-            && d.distance < best.distance
-        {
-            best.distance = d.distance;
-            best.nearest = Blocker::Obstacle(self.part_owner[d.subshape2 as usize]);
+        // Branch and bound over the edges: exact distances only for edges whose lower bound
+        // (from the grid) is below the best exact distance so far, nearest first.
+        // (A degenerate "convex" polygon lands here without a grid: every edge is exact.)
+        let n = polygon.len();
+        self.edge_bounds.clear();
+        self.edge_bounds.extend((0..n).map(|i| {
+            let (a, b) = (polygon[i], polygon[(i + 1) % n]);
+            let lb = self.bounds.as_ref().map_or(f64::NEG_INFINITY, |g| {
+                g.lower_bound((a + b) / 2.0, (b - a).norm() / 2.0)
+            });
+            (lb, i)
+        }));
+        self.edge_bounds
+            .sort_unstable_by(|x, y| x.0.total_cmp(&y.0));
+        for &(lb, i) in &self.edge_bounds {
+            // Nothing beats a bound above the best, or an overlap.
+            if lb >= best.distance || best.distance == 0.0 {
+                break;
+            }
+            let edge = Segment::new(v(polygon[i]), v(polygon[(i + 1) % n]));
+            if let Ok(d) = query::distance(&Pose::IDENTITY, &edge, &Pose::IDENTITY, compound)
+                && d.distance < best.distance
+            {
+                best.distance = d.distance;
+                best.nearest = Blocker::Obstacle(self.part_owner[d.subshape2 as usize]);
+            }
         }
         let (lo, hi) = polygon.iter().fold(
             (

@@ -61,6 +61,8 @@ pub struct Checker {
     margin: f64,
     speed_limit: f64,
     n: usize,
+    /// The model's `ring(n)`: boundary points without trigonometry per point.
+    ring: Vec<(f64, f64)>,
     polygon: Vec<Vector2<f64>>,
     /// Work counters.
     pub stats: CheckStats,
@@ -98,6 +100,7 @@ impl Checker {
             margin: scenario.margin(),
             speed_limit: scenario.speed_limit(),
             n: scenario.planner.polygon_points,
+            ring: scenario.shape.model.ring(scenario.planner.polygon_points),
             polygon: Vec::with_capacity(scenario.planner.polygon_points),
             stats: CheckStats::default(),
         }
@@ -112,10 +115,7 @@ impl Checker {
     /// obstacle.
     fn clearance(&mut self, q: &Config, chord: f64) -> (f64, Blocker, Option<usize>) {
         self.stats.configurations += 1;
-        self.polygon.clear();
-        let n = self.n;
-        self.polygon
-            .extend((0..n).map(|i| self.model.point(i as f64 / n as f64, q)));
+        self.model.outline(q, &self.ring, &mut self.polygon);
         let convex = !matches!(self.model, ShapeModel::CrookedEgg { .. });
         let c = self.map.clearance(&self.polygon, convex);
         (c.distance - chord, c.nearest, c.contains)

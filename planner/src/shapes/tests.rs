@@ -235,3 +235,26 @@ fn out_of_range_parameters_are_typed_errors() {
         })
     ));
 }
+
+#[test]
+fn outline_from_a_ring_is_the_same_polygon_bit_for_bit() {
+    let cases = [
+        (ShapeModel::Ellipse, [0.3, 0.2, 1.0, -2.0]),
+        (
+            ShapeModel::ConstantAreaEllipse { area: 0.4 },
+            [0.5, 1.0, 2.0, 0.0],
+        ),
+        (
+            ShapeModel::RotatedEllipse { area: 0.4 },
+            [0.5, 1.0, 2.0, 0.7],
+        ),
+        (ShapeModel::CrookedEgg { area: 0.3 }, [-2.5, 1.0, 2.0, 0.0]),
+        (ShapeModel::CrookedEgg { area: 0.3 }, [3.9, -1.0, 0.5, 0.0]),
+    ];
+    for (model, q) in cases {
+        let ring = model.ring(97);
+        let mut out = Vec::new();
+        model.outline(&q, &ring, &mut out);
+        assert_eq!(out, model.polygon(&q, 97), "{model:?}");
+    }
+}
