@@ -20,7 +20,7 @@
 
 use crate::boundary::Segment;
 use crate::heuristic::Heuristic;
-use crate::rrt::{self, Progress, SearchResult, SearchSettings, Termination, Vertex};
+use crate::rrt::{Progress, SearchResult, SearchSettings, Termination, Vertex};
 use crate::scenario::Scenario;
 use crate::shapes::{Config, MAX_DOF, ShapeModel};
 use crate::steer::{self, State};
@@ -195,17 +195,39 @@ impl<'a> Space<'a> {
         self.aligned(rng, p + jitter, t)
     }
 
-    /// A goal configuration: the scenario's full goal, or the goal centroid with a form lined
-    /// up with the geodesic's last direction (or any form).
+    /// A goal candidate: the full goal configuration when every coordinate has one; else a
+    /// form lined up with the geodesic's last direction (or any form) at the goal point, with
+    /// the coordinates that have goals set inside their tolerance. The caller keeps it only if
+    /// it meets the whole goal and is free.
     fn goal(&self, rng: &mut ChaCha8Rng) -> Config {
-        if let Some((qg, _)) = &self.scenario.goal.q {
-            return *qg;
+        let goal = &self.scenario.goal;
+        if let Some(q) = goal.full(&self.model) {
+            return q;
         }
-        let c = Vector2::new(self.scenario.goal.center[0], self.scenario.goal.center[1]);
-        match self.guide.last() {
+        let [x, y] = goal.point(&self.model);
+        let c = Vector2::new(x, y);
+        let mut q = match self.guide.last() {
             Some(&(_, t)) if rng.random_bool(0.5) => self.aligned(rng, c, t),
             _ => self.place(self.uniform(rng), c),
+        };
+        for (j, g) in goal.coordinates.iter().enumerate().take(self.dof) {
+            if let Some((v, tol)) = *g {
+                q[j] = if tol > 0.0 {
+                    v + rng.random_range(-tol..tol)
+                } else {
+                    v
+                };
+            }
         }
+        // Fixing a form coordinate moves the centroid: put it back on its goal.
+        let (ci, cj) = self.model.centre_indices();
+        if goal.centroid.is_some()
+            && goal.coordinates[ci].is_none()
+            && goal.coordinates[cj].is_none()
+        {
+            q = self.place(q, c);
+        }
+        q
     }
 
     fn in_bounds(&self, q: &Config) -> bool {
@@ -383,11 +405,7 @@ pub fn search(
     let started = Instant::now();
     let mut iterations = 0;
     let mut next_report = 0.5;
-    let goal_centre = scenario.goal.center;
-    let mut best = (
-        rrt::goal_distance(&model, goal_centre, &scenario.start),
-        0usize,
-    );
+    let mut best = (scenario.goal.distance(&model, &scenario.start), 0usize);
     // (start-tree vertex, goal-tree vertex) where the trees met.
     let mut met: Option<(usize, usize)> = None;
     let termination = loop {
@@ -415,7 +433,10 @@ pub fn search(
         // the one the start tree can reach).
         if goal.q.is_empty() || (goal.q.len() < 50 && iterations % 50 == 0) {
             let q = space.goal(&mut rng);
-            if space.in_bounds(&q) && checker.check_config(&q).is_ok() {
+            if space.in_bounds(&q)
+                && scenario.goal.contains(&model, &q)
+                && checker.check_config(&q).is_ok()
+            {
                 goal.q.push(q);
                 goal.parent.push(None);
             }
@@ -435,7 +456,7 @@ pub fn search(
             Extend::Trapped => continue,
         };
         if from_start {
-            let d = rrt::goal_distance(&model, goal_centre, &a.q[new]);
+            let d = scenario.goal.distance(&model, &a.q[new]);
             if d < best.0 {
                 best = (d, new);
             }

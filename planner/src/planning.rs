@@ -142,12 +142,13 @@ pub fn plan(
     // The goal must have room for the smallest admissible shape.
     let r_in = model.min_inscribed_radius(&scenario.shape.lower, &scenario.shape.upper);
     let need = r_in + margin;
-    let goal = Vector2::new(scenario.goal.center[0], scenario.goal.center[1]);
-    if let Some((qg, _)) = &scenario.goal.q {
+    let [gx, gy] = scenario.goal.point(&model);
+    let goal = Vector2::new(gx, gy);
+    if let Some(qg) = scenario.goal.full(&model) {
         checker
-            .check_config(qg)
+            .check_config(&qg)
             .map_err(|c| PlanError::Goal(format!("configuration {}", describe(&checker, c))))?;
-    } else {
+    } else if scenario.goal.centroid.is_some() {
         let room = checker.map().point_distance(goal);
         if room < need {
             let (_, blocker) = checker.map().nearest(goal);

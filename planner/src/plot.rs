@@ -108,13 +108,14 @@ pub fn svg(
         r##"<path d="{}" fill="none" stroke="#c80" stroke-width="2" stroke-dasharray="6 4"/>"##,
         path(&centres, false)
     );
-    let g = Vector2::new(scenario.goal.center[0], scenario.goal.center[1]);
+    let [gx, gy] = scenario.goal.point(&scenario.shape.model);
+    let g = Vector2::new(gx, gy);
     let _ = writeln!(
         s,
         r##"<circle cx="{:.2}" cy="{:.2}" r="{:.2}" fill="none" stroke="#d22" stroke-width="2"/>"##,
         x(g),
         y(g),
-        (scenario.goal.tolerance * px).max(3.0)
+        (scenario.goal.tolerance.max(goal_radius(scenario)) * px).max(3.0)
     );
     let _ = writeln!(
         s,
@@ -125,4 +126,13 @@ pub fn svg(
     );
     s.push_str("</svg>\n");
     s
+}
+
+/// Radius drawn around a goal point given by q's centre coordinates: their larger tolerance.
+fn goal_radius(scenario: &Scenario) -> f64 {
+    let (ci, cj) = scenario.shape.model.centre_indices();
+    [ci, cj]
+        .iter()
+        .filter_map(|&j| scenario.goal.coordinates[j].map(|c| c.1))
+        .fold(0.0, f64::max)
 }

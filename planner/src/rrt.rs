@@ -11,10 +11,9 @@
 use crate::boundary::Segment;
 use crate::heuristic::Heuristic;
 use crate::scenario::Scenario;
-use crate::shapes::{Config, MAX_DOF, ShapeModel};
+use crate::shapes::{Config, MAX_DOF};
 use crate::steer::{self, State};
 use crate::validity::Checker;
-use nalgebra::Vector2;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
@@ -92,36 +91,36 @@ pub struct Progress {
     pub elapsed: f64,
 }
 
-/// The goal state a vertex would steer to: at rest, centroid on the goal centre (or the full
-/// goal configuration when the scenario gives one).
+/// The goal state a vertex would steer to: at rest, with every coordinate that has a goal set
+/// to it and, for a centroid goal, the centre moved so the centroid is on it.
 pub fn goal_state(scenario: &Scenario, q: &Config) -> State {
     let model = scenario.shape.model;
-    let q_goal = match &scenario.goal.q {
-        Some((qg, _)) => *qg,
-        None => {
-            let (ci, cj) = model.centre_indices();
-            let c = model.centroid(q);
-            let mut g = *q;
-            g[ci] += scenario.goal.center[0] - c.x;
-            g[cj] += scenario.goal.center[1] - c.y;
-            g
+    let goal = &scenario.goal;
+    let mut g = *q;
+    for (j, c) in goal.coordinates.iter().enumerate() {
+        if let Some((v, _)) = c {
+            g[j] = *v;
         }
-    };
+    }
+    let (ci, cj) = model.centre_indices();
+    if let Some(centre) = goal.centroid
+        && goal.coordinates[ci].is_none()
+        && goal.coordinates[cj].is_none()
+    {
+        let c = model.centroid(&g);
+        g[ci] += centre[0] - c.x;
+        g[cj] += centre[1] - c.y;
+    }
     State {
-        q: q_goal,
+        q: g,
         qd: [0.0; MAX_DOF],
     }
-}
-
-/// Centroid distance to the goal centre.
-pub fn goal_distance(model: &ShapeModel, goal: [f64; 2], q: &Config) -> f64 {
-    (model.centroid(q) - Vector2::new(goal[0], goal[1])).norm()
 }
 
 /// Exact steering from `state` to the goal at rest, if it is valid.
 fn connect(scenario: &Scenario, checker: &mut Checker, state: &State) -> Option<Vec<Segment>> {
     let goal = goal_state(scenario, &state.q);
-    if !checker.in_bounds(&goal.q) {
+    if !checker.in_bounds(&goal.q) || !scenario.goal.contains(&scenario.shape.model, &goal.q) {
         return None;
     }
     let tail = steer::steer(
@@ -191,10 +190,7 @@ pub fn search(
     } else {
         Vec::new()
     };
-    let mut best = (
-        goal_distance(&model, scenario.goal.center, &start.q),
-        0usize,
-    );
+    let mut best = (scenario.goal.distance(&model, &start.q), 0usize);
     let started = Instant::now();
     let mut iterations = 0;
     // The start itself may already be close enough to connect.
@@ -284,7 +280,7 @@ pub fn search(
         if h.is_finite() {
             insert_close(&mut close, h, id);
         }
-        let d = goal_distance(&model, scenario.goal.center, &q);
+        let d = scenario.goal.distance(&model, &q);
         if d < best.0 {
             best = (d, id);
         }
@@ -306,11 +302,7 @@ pub fn search(
                 .into_iter()
                 .collect();
             let q_end = tail.last().map(|s| s.end_state().0).unwrap_or(state.q);
-            (
-                best.1,
-                tail,
-                goal_distance(&model, scenario.goal.center, &q_end),
-            )
+            (best.1, tail, scenario.goal.distance(&model, &q_end))
         }
     };
     let mut edges = Vec::new();

@@ -116,15 +116,64 @@ pub struct ShapeSpec {
     pub upper: Config,
 }
 
-/// Where the shape must end (at rest).
+/// Where the shape must end (at rest): its centroid near a point, chosen coordinates near
+/// values, or both. Coordinates without a goal are free.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Goal {
-    /// Goal for the region's centroid (m).
-    pub center: [f64; 2],
-    /// Allowed distance of the centroid from `center` (m).
+    /// Goal for the region's centroid (m), if the centroid is constrained.
+    pub centroid: Option<[f64; 2]>,
+    /// Allowed distance of the centroid from `centroid` (m).
     pub tolerance: f64,
-    /// Optional full configuration with per-parameter tolerances.
-    pub q: Option<(Config, Config)>,
+    /// Per-coordinate goals (value, tolerance); `None` leaves a coordinate free.
+    pub coordinates: [Option<(f64, f64)>; MAX_DOF],
+}
+
+impl Goal {
+    /// The point the region heads for: the centroid goal, else the goal of q's centre
+    /// coordinates (e.g. the egg's pole). Parsing guarantees one of them.
+    pub fn point(&self, model: &ShapeModel) -> [f64; 2] {
+        let (ci, cj) = model.centre_indices();
+        match (self.centroid, self.coordinates[ci], self.coordinates[cj]) {
+            (Some(c), _, _) => c,
+            (None, Some((x, _)), Some((y, _))) => [x, y],
+            _ => unreachable!("a goal has a centroid or both centre coordinates"),
+        }
+    }
+
+    /// How far q is from the goal point, measured on what the goal constrains (m).
+    pub fn distance(&self, model: &ShapeModel, q: &Config) -> f64 {
+        let [x, y] = self.point(model);
+        let p = match self.centroid {
+            Some(_) => model.centroid(q),
+            None => {
+                let (ci, cj) = model.centre_indices();
+                nalgebra::Vector2::new(q[ci], q[cj])
+            }
+        };
+        (p - nalgebra::Vector2::new(x, y)).norm()
+    }
+
+    /// Whether q meets every part of the goal.
+    pub fn contains(&self, model: &ShapeModel, q: &Config) -> bool {
+        let centroid_ok = self
+            .centroid
+            .is_none_or(|_| self.distance(model, q) <= self.tolerance * (1.0 + 1e-9));
+        centroid_ok
+            && self
+                .coordinates
+                .iter()
+                .zip(q)
+                .all(|(g, x)| g.is_none_or(|(v, tol)| (x - v).abs() <= tol * (1.0 + 1e-9) + 1e-12))
+    }
+
+    /// The single goal configuration when every coordinate has a goal.
+    pub fn full(&self, model: &ShapeModel) -> Option<Config> {
+        let mut q = [0.0; MAX_DOF];
+        for j in 0..model.dof() {
+            q[j] = self.coordinates[j]?.0;
+        }
+        Some(q)
+    }
 }
 
 /// Robots that will patrol the boundary.
@@ -302,10 +351,18 @@ struct StartRecord {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct GoalRecord {
-    center: [f64; 2],
-    tolerance: f64,
-    q: Option<Vec<f64>>,
-    q_tolerance: Option<Vec<f64>>,
+    center: Option<[f64; 2]>,
+    tolerance: Option<f64>,
+    q: Option<Coordinates>,
+    q_tolerance: Option<Coordinates>,
+}
+
+/// Goal coordinates: every one in order (`[..]`), or some by name (`{ q0 = 1.0 }`).
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum Coordinates {
+    List(Vec<f64>),
+    Table(std::collections::BTreeMap<String, f64>),
 }
 
 #[derive(Deserialize)]
@@ -476,29 +533,7 @@ impl Scenario {
         check_in_bounds(&model, &start, &lower, &upper)
             .map_err(|m| invalid(format!("[start] q: {m}")))?;
 
-        let g = record.goal;
-        if !(g.tolerance.is_finite() && g.tolerance > 0.0) {
-            return Err(invalid(
-                "[goal] tolerance must be a positive number of metres".into(),
-            ));
-        }
-        let goal_q = match (g.q, g.q_tolerance) {
-            (Some(q), Some(tol)) => {
-                let (q, tol) = (vector("[goal] q", &q)?, vector("[goal] q_tolerance", &tol)?);
-                check_in_bounds(&model, &q, &lower, &upper)
-                    .map_err(|m| invalid(format!("[goal] q: {m}")))?;
-                if tol[..model.dof()].iter().any(|&t| t < 0.0) {
-                    return Err(invalid("[goal] q_tolerance entries must be ≥ 0".into()));
-                }
-                Some((q, tol))
-            }
-            (None, None) => None,
-            _ => {
-                return Err(invalid(
-                    "[goal]: `q` and `q_tolerance` must be given together".into(),
-                ));
-            }
-        };
+        let goal = parse_goal(record.goal, &model, &lower, &upper).map_err(invalid)?;
 
         let u_max = vector("[dynamics] u_max", &record.dynamics.u_max)?;
         let v_max = vector("[dynamics] v_max", &record.dynamics.v_max)?;
@@ -577,11 +612,7 @@ impl Scenario {
                 upper,
             },
             start,
-            goal: Goal {
-                center: g.center,
-                tolerance: g.tolerance,
-                q: goal_q,
-            },
+            goal,
             u_max,
             v_max,
             robots: r,
@@ -589,6 +620,110 @@ impl Scenario {
             planner: p,
         })
     }
+}
+
+/// `[goal]`: a centroid goal (`center`, `tolerance`), coordinate goals (`q`, `q_tolerance`:
+/// all of them as a list or some by name), or both.
+fn parse_goal(
+    g: GoalRecord,
+    model: &ShapeModel,
+    lower: &Config,
+    upper: &Config,
+) -> Result<Goal, String> {
+    let names = model.parameter_names();
+    let mut coordinates = [None; MAX_DOF];
+    let to_map = |field: &str, c: Coordinates| -> Result<Vec<(usize, f64)>, String> {
+        match c {
+            Coordinates::List(v) => {
+                if v.len() != model.dof() {
+                    return Err(format!(
+                        "[goal] {field}: {} takes {} values ({}), got {}; name a subset as {field} = {{ {} = … }}",
+                        model.name(),
+                        model.dof(),
+                        names.join(", "),
+                        v.len(),
+                        names[0]
+                    ));
+                }
+                Ok(v.into_iter().enumerate().collect())
+            }
+            Coordinates::Table(t) => t
+                .into_iter()
+                .map(|(k, x)| {
+                    names
+                        .iter()
+                        .position(|n| *n == k)
+                        .map(|j| (j, x))
+                        .ok_or_else(|| {
+                            format!(
+                                "[goal] {field}: unknown parameter `{k}` (parameters: {})",
+                                names.join(", ")
+                            )
+                        })
+                })
+                .collect(),
+        }
+    };
+    match (g.q, g.q_tolerance) {
+        (Some(q), Some(tol)) => {
+            let (q, tol) = (to_map("q", q)?, to_map("q_tolerance", tol)?);
+            let given: Vec<usize> = q.iter().map(|(j, _)| *j).collect();
+            let tolerated: Vec<usize> = tol.iter().map(|(j, _)| *j).collect();
+            if given != tolerated {
+                return Err("[goal]: `q` and `q_tolerance` must name the same parameters".into());
+            }
+            for ((j, x), (_, t)) in q.into_iter().zip(tol) {
+                if !(x.is_finite() && t.is_finite() && t >= 0.0) {
+                    return Err(format!(
+                        "[goal] {}: the value must be finite and its tolerance ≥ 0",
+                        names[j]
+                    ));
+                }
+                if x < lower[j] || x > upper[j] {
+                    return Err(format!(
+                        "[goal] q: {} = {x} is outside its bounds [{}, {}]",
+                        names[j], lower[j], upper[j]
+                    ));
+                }
+                coordinates[j] = Some((x, t));
+            }
+        }
+        (None, None) => {}
+        _ => return Err("[goal]: `q` and `q_tolerance` must be given together".into()),
+    }
+    let centroid = match (g.center, g.tolerance) {
+        (Some(c), Some(t)) => {
+            if !(t.is_finite() && t > 0.0) || !c.iter().all(|x| x.is_finite()) {
+                return Err(
+                    "[goal]: `center` must be finite and `tolerance` a positive number of metres"
+                        .into(),
+                );
+            }
+            Some(c)
+        }
+        (None, None) => None,
+        _ => return Err("[goal]: `center` and `tolerance` must be given together".into()),
+    };
+    let (ci, cj) = model.centre_indices();
+    if centroid.is_none() && (coordinates[ci].is_none() || coordinates[cj].is_none()) {
+        return Err(format!(
+            "[goal]: give the centroid's `center` and `tolerance`, or goals for both centre coordinates `{}` and `{}` in `q`",
+            names[ci], names[cj]
+        ));
+    }
+    if let Some(q) = (0..model.dof())
+        .map(|j| coordinates[j].map(|c| c.0))
+        .collect::<Option<Vec<f64>>>()
+    {
+        model
+            .check(&model.pad(&q).map_err(|e| e.to_string())?)
+            .map_err(|e| format!("[goal] q: {e}"))?;
+    }
+    Ok(Goal {
+        centroid,
+        tolerance: g.tolerance.unwrap_or(0.0),
+        coordinates,
+    })
 }
 
 /// A positive finite number (false for NaN).

@@ -223,22 +223,23 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
     // Goal.
     let t_end = segments.last().map(|s| s.t0 + s.duration).unwrap_or(0.0);
     let (q_end, qd_end) = state(segments, t_end);
-    let goal = Vector2::new(scenario.goal.center[0], scenario.goal.center[1]);
-    let miss = (model.centroid(&q_end) - goal).norm();
-    if miss > scenario.goal.tolerance * (1.0 + 1e-9) {
-        failures.push(format!(
-            "the plan ends {miss:.3} m from the goal centre (tolerance {} m)",
-            scenario.goal.tolerance
-        ));
+    if let Some(centre) = scenario.goal.centroid {
+        let miss = (model.centroid(&q_end) - Vector2::new(centre[0], centre[1])).norm();
+        if miss > scenario.goal.tolerance * (1.0 + 1e-9) {
+            failures.push(format!(
+                "the plan ends {miss:.3} m from the goal centre (tolerance {} m)",
+                scenario.goal.tolerance
+            ));
+        }
     }
-    if let Some((qg, tol)) = &scenario.goal.q {
-        for j in 0..dof {
-            if (q_end[j] - qg[j]).abs() > tol[j] * (1.0 + 1e-9) + 1e-12 {
-                failures.push(format!(
-                    "final {} = {:.4} is outside goal {} ± {}",
-                    names[j], q_end[j], qg[j], tol[j]
-                ));
-            }
+    for (j, g) in scenario.goal.coordinates.iter().enumerate().take(dof) {
+        if let Some((v, tol)) = g
+            && (q_end[j] - v).abs() > tol * (1.0 + 1e-9) + 1e-12
+        {
+            failures.push(format!(
+                "final {} = {:.4} is outside goal {v} ± {tol}",
+                names[j], q_end[j]
+            ));
         }
     }
     if qd_end[..dof].iter().any(|v| v.abs() > 1e-9) {

@@ -4,7 +4,7 @@
 mod common;
 
 use planner::Segment;
-use planner::planning::{self, PlanError, PlanOptions};
+use planner::planning::{self, Algorithm, PlanError, PlanOptions};
 use planner::scenario::Scenario;
 use planner::verify;
 use std::path::Path;
@@ -30,7 +30,8 @@ fn the_lab_scenario_solves_with_a_verified_smoothed_plan() {
     assert_eq!(b.segments()[0].q, sc.start);
     let (q_end, qd_end) = b.segments().last().unwrap().end_state();
     let c = sc.shape.model.centroid(&q_end);
-    assert!((c.x - sc.goal.center[0]).hypot(c.y - sc.goal.center[1]) <= sc.goal.tolerance);
+    let goal = sc.goal.centroid.unwrap();
+    assert!((c.x - goal[0]).hypot(c.y - goal[1]) <= sc.goal.tolerance);
     assert!(qd_end.iter().all(|v| v.abs() < 1e-9));
 }
 
@@ -78,6 +79,81 @@ fn an_exhausted_budget_returns_a_marked_approximate_plan() {
     let d = meta.goal_distance.unwrap();
     assert!(d > sc.goal.tolerance, "{d}");
     assert_eq!(meta.stats.as_ref().unwrap().termination, "iterations");
+}
+
+#[test]
+fn the_papers_rrt_still_solves_the_lab() {
+    let sc = common::load("epuck_lab.toml");
+    let options = PlanOptions {
+        algorithm: Some(Algorithm::Paper),
+        ..PlanOptions::default()
+    };
+    let out = planning::plan(&sc, &options, &mut |_| {}).unwrap();
+    assert!(!out.plan.metadata.approximate);
+    assert!(out.verification.passed(), "{:?}", out.verification.failures);
+}
+
+#[test]
+fn a_goal_on_the_eggs_pole_leaves_its_form_free() {
+    // The maze egg's pole must end within 5 cm of (4.2, 4.0); q0 is free.
+    let text = std::fs::read_to_string(common::scenario_file("paper_egg_maze.toml")).unwrap();
+    let text = text.replace(
+        "center = [4.2, 4.2]\ntolerance = 0.1",
+        "q = { cx = 4.2, cy = 4.0 }\nq_tolerance = { cx = 0.05, cy = 0.05 }",
+    );
+    assert!(text.contains("q_tolerance = { cx"));
+    let sc = Scenario::parse(&text, Path::new("pole.toml")).unwrap();
+    assert!(sc.goal.centroid.is_none());
+    let out = plan(&sc);
+    assert!(!out.plan.metadata.approximate);
+    assert!(out.verification.passed(), "{:?}", out.verification.failures);
+    let (q_end, _) = out.plan.boundary.segments().last().unwrap().end_state();
+    assert!(
+        (q_end[1] - 4.2).abs() <= 0.05 && (q_end[2] - 4.0).abs() <= 0.05,
+        "{q_end:?}"
+    );
+    // A plan that ends elsewhere fails verification on the pole, not on the centroid.
+    let elsewhere = planning::plan(
+        &common::load("paper_egg_maze.toml"),
+        &PlanOptions::default(),
+        &mut |_| {},
+    )
+    .unwrap();
+    let report = verify::verify(&sc, elsewhere.plan.boundary.segments());
+    assert!(
+        report.failures.iter().any(|f| f.contains("final cx")),
+        "{:?}",
+        report.failures
+    );
+}
+
+#[test]
+fn goal_coordinates_are_checked_when_the_scenario_loads() {
+    let base = std::fs::read_to_string(common::scenario_file("paper_egg_maze.toml")).unwrap();
+    let bad = [
+        (
+            "q = { cx = 4.2 }\nq_tolerance = { cx = 0.1 }",
+            "both centre coordinates",
+        ),
+        (
+            "q = { qq = 4.2, cx = 1.0, cy = 1.0 }\nq_tolerance = { qq = 0.1, cx = 0.1, cy = 0.1 }",
+            "unknown parameter `qq`",
+        ),
+        (
+            "q = { cx = 4.2, cy = 4.0 }\nq_tolerance = { cx = 0.1 }",
+            "same parameters",
+        ),
+        ("q = [1.0, 2.0]\nq_tolerance = [0.1, 0.1]", "takes 3 values"),
+        ("center = [4.2, 4.2]", "must be given together"),
+    ];
+    for (goal, expected) in bad {
+        let text = base.replace("center = [4.2, 4.2]\ntolerance = 0.1", goal);
+        let err = Scenario::parse(&text, Path::new("bad.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(expected), "{goal}: {err}");
+        assert!(err.contains("bad.toml"), "{err}");
+    }
 }
 
 #[test]
