@@ -693,7 +693,7 @@ fn parse_goal(
     }
     let centroid = match (g.center, g.tolerance) {
         (Some(c), Some(t)) => {
-            if !(t.is_finite() && t > 0.0) || !c.iter().all(|x| x.is_finite()) {
+            if !(t.is_finite() && t > 0.0 && c.iter().all(|x| x.is_finite())) {
                 return Err(
                     "[goal]: `center` must be finite and `tolerance` a positive number of metres"
                         .into(),
