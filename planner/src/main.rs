@@ -103,6 +103,10 @@ fn print_verification(v: &VerifyReport) {
         v.max_boundary_speed, v.max_boundary_speed_at
     );
     println!(
+        "curvature  min radius {:.4} m at t = {:.2} s (the tightest turn a robot on the boundary makes)",
+        v.min_turn_radius, v.min_turn_radius_at
+    );
+    println!(
         "samples    {} at Δt ≤ {:.4} s; area error {:.1e}",
         v.samples, v.dt, v.area_error
     );

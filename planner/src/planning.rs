@@ -104,6 +104,9 @@ fn describe(checker: &Checker, c: Collision) -> String {
             )
         }
         Collision::Encloses(i) => format!("encloses obstacle '{}'", checker.map().names()[i]),
+        Collision::TooSharp(r) => {
+            format!("turns with a radius of {r:.4} m, below the scenario's min_turn_radius")
+        }
     }
 }
 

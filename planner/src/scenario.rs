@@ -215,6 +215,10 @@ pub struct Safety {
     /// ε: the boundary may move at most (1 − ε)·v anywhere.
     #[serde(default = "default_speed_margin")]
     pub speed_margin: f64,
+    /// Smallest radius of curvature the boundary may have anywhere (m): robots following it
+    /// turn no tighter (0: no limit).
+    #[serde(default)]
+    pub min_turn_radius: f64,
 }
 
 fn default_allowance() -> f64 {
@@ -229,6 +233,7 @@ impl Default for Safety {
         Safety {
             tracking_allowance: default_allowance(),
             speed_margin: default_speed_margin(),
+            min_turn_radius: 0.0,
         }
     }
 }
@@ -557,9 +562,12 @@ impl Scenario {
             ));
         }
         let s = record.safety;
-        if !non_negative(s.tracking_allowance) || !(0.0..1.0).contains(&s.speed_margin) {
+        if !non_negative(s.tracking_allowance)
+            || !(0.0..1.0).contains(&s.speed_margin)
+            || !non_negative(s.min_turn_radius)
+        {
             return Err(invalid(
-                "[safety]: tracking_allowance must be ≥ 0 and speed_margin in [0, 1)".into(),
+                "[safety]: tracking_allowance and min_turn_radius must be ≥ 0 and speed_margin in [0, 1)".into(),
             ));
         }
         let p = record.planner;

@@ -37,6 +37,62 @@ pub enum Collision {
     },
     /// An obstacle lies inside the region.
     Encloses(usize),
+    /// The boundary turns tighter than the scenario's `min_turn_radius` (radius found, m).
+    TooSharp(f64),
+}
+
+/// The scenario's `min_turn_radius`, with what it takes to bound the radius over a box.
+struct TurnLimit {
+    radius: f64,
+    /// Crooked egg: the smallest radius of curvature tabulated over q0 ∈ [−4, 4].
+    egg: Vec<f64>,
+}
+
+/// Entries of the egg's table.
+const EGG_TURNS: usize = 801;
+
+impl TurnLimit {
+    fn new(model: &ShapeModel, radius: f64) -> TurnLimit {
+        let egg = match model {
+            ShapeModel::CrookedEgg { .. } => (0..EGG_TURNS)
+                .map(|i| {
+                    let q0 = -4.0 + 8.0 * i as f64 / (EGG_TURNS - 1) as f64;
+                    model.curvature_radius(&[q0, 0.0, 0.0, 0.0])
+                })
+                .collect(),
+            _ => Vec::new(),
+        };
+        TurnLimit { radius, egg }
+    }
+
+    /// The smallest radius of curvature over the box [lo, hi]. Ellipses: min(a, b)²/max(a, b)
+    /// grows with the shorter axis and shrinks with the longer, so the extremes are at the
+    /// box's corners. Egg: the table's entries over the q0 range and one on either side.
+    fn smallest(&self, model: &ShapeModel, lo: &Config, hi: &Config) -> f64 {
+        match model {
+            ShapeModel::CrookedEgg { .. } => {
+                let h = 8.0 / (EGG_TURNS - 1) as f64;
+                let i0 = (((lo[0] + 4.0) / h).floor() as usize).saturating_sub(1);
+                let i1 = (((hi[0] + 4.0) / h).ceil() as usize + 1).min(EGG_TURNS - 1);
+                self.egg[i0.min(i1)..=i1]
+                    .iter()
+                    .copied()
+                    .fold(f64::INFINITY, f64::min)
+            }
+            ShapeModel::Ellipse => [
+                (lo[0], hi[1]),
+                (hi[0], lo[1]),
+                (lo[0], lo[1]),
+                (hi[0], hi[1]),
+            ]
+            .iter()
+            .map(|&(a, b)| model.curvature_radius(&[a, b, 0.0, 0.0]))
+            .fold(f64::INFINITY, f64::min),
+            _ => model
+                .curvature_radius(&[lo[0], 0.0, 0.0, 0.0])
+                .min(model.curvature_radius(&[hi[0], 0.0, 0.0, 0.0])),
+        }
+    }
 }
 
 /// Counters of the work done, for planner statistics.
@@ -64,6 +120,7 @@ pub struct Checker {
     /// The model's `ring(n)`: boundary points without trigonometry per point.
     ring: Vec<(f64, f64)>,
     polygon: Vec<Vector2<f64>>,
+    turn: Option<TurnLimit>,
     /// Work counters.
     pub stats: CheckStats,
 }
@@ -102,6 +159,8 @@ impl Checker {
             n: scenario.planner.polygon_points,
             ring: scenario.shape.model.ring(scenario.planner.polygon_points),
             polygon: Vec::with_capacity(scenario.planner.polygon_points),
+            turn: (scenario.safety.min_turn_radius > 0.0)
+                .then(|| TurnLimit::new(&scenario.shape.model, scenario.safety.min_turn_radius)),
             stats: CheckStats::default(),
         }
     }
@@ -127,6 +186,12 @@ impl Checker {
 
     /// Is q free (margin kept, nothing enclosed)? Also checks the parameter bounds' domain.
     pub fn check_config(&mut self, q: &Config) -> Result<f64, Collision> {
+        if let Some(turn) = &self.turn {
+            let r = turn.smallest(&self.model, q, q);
+            if r < turn.radius {
+                return Err(Collision::TooSharp(r));
+            }
+        }
         let chord = self.chord_error(q, q);
         let (c, blocker, contains) = self.clearance(q, chord);
         if let Some(i) = contains {
@@ -167,6 +232,11 @@ impl Checker {
         }
         let speed = self.model.speed_bound(&lo, &hi, &rate);
         if speed > self.speed_limit {
+            return false;
+        }
+        if let Some(turn) = &self.turn
+            && turn.smallest(&self.model, &lo, &hi) < turn.radius
+        {
             return false;
         }
         let chord = self.chord_error(&lo, &hi);

@@ -28,6 +28,11 @@ pub struct VerifyReport {
     pub max_boundary_speed: f64,
     /// When it happens (s).
     pub max_boundary_speed_at: f64,
+    /// Smallest radius of curvature of the boundary over all samples (m): the tightest turn
+    /// a robot following it makes.
+    pub min_turn_radius: f64,
+    /// When it happens (s).
+    pub min_turn_radius_at: f64,
     /// Largest relative deviation of the polygon's area from the model's constant area.
     pub area_error: f64,
     /// Time samples checked.
@@ -288,6 +293,8 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
         min_clearance_against: String::new(),
         max_boundary_speed: 0.0,
         max_boundary_speed_at: 0.0,
+        min_turn_radius: f64::INFINITY,
+        min_turn_radius_at: 0.0,
         area_error: 0.0,
         samples: 0,
         dt,
@@ -355,6 +362,21 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
                     Err(()) => {}
                 }
             }
+            // Radius of curvature |Φ_s|³ / |Φ_s × Φ_ss| at the polygon's points.
+            for k in 0..FINE {
+                let e = model.eval_unchecked(k as f64 / FINE as f64, &q);
+                let cross = e.ds.perp(&e.dss).abs();
+                let r = if cross > 0.0 {
+                    e.ds.norm().powi(3) / cross
+                } else if e.ds.norm() > 0.0 {
+                    f64::INFINITY
+                } else {
+                    0.0
+                };
+                if r < report.min_turn_radius {
+                    (report.min_turn_radius, report.min_turn_radius_at) = (r, t);
+                }
+            }
             for k in 0..64 {
                 let v = speed_at(seg, t, k as f64 / 64.0);
                 if v > report.max_boundary_speed {
@@ -376,6 +398,13 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
             report.max_boundary_speed,
             report.max_boundary_speed_at,
             scenario.speed_limit()
+        ));
+    }
+    let turn = scenario.safety.min_turn_radius;
+    if report.min_turn_radius < turn * (1.0 - 1e-6) {
+        failures.push(format!(
+            "the boundary turns with radius {:.4} m at t = {:.3} s, below min_turn_radius = {turn} m",
+            report.min_turn_radius, report.min_turn_radius_at
         ));
     }
     if report.area_error > 1e-3 {

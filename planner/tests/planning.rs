@@ -274,3 +274,52 @@ fn scenario_errors_name_line_column_and_expectation() {
             .contains("unknown model `hexagon`")
     );
 }
+
+#[test]
+fn min_turn_radius_keeps_the_egg_away_from_its_sharp_forms() {
+    // Without a limit the maze plan passes forms whose pole is a point (radius → 0).
+    let free = plan(&common::load("paper_egg_maze.toml"));
+    assert!(
+        free.verification.min_turn_radius < 0.01,
+        "{}",
+        free.verification.min_turn_radius
+    );
+    let mut sc = common::load("paper_egg_maze.toml");
+    sc.safety.min_turn_radius = 0.05;
+    let report = verify::verify(&sc, free.plan.boundary.segments());
+    assert!(
+        report
+            .failures
+            .iter()
+            .any(|f| f.contains("min_turn_radius")),
+        "{:?}",
+        report.failures
+    );
+    // A start sharper than the limit is refused before planning.
+    sc.safety.min_turn_radius = 10.0;
+    let err = planning::plan(&sc, &PlanOptions::default(), &mut |_| {}).unwrap_err();
+    assert!(err.to_string().contains("min_turn_radius"), "{err}");
+
+    // A cluttered room whose witness keeps one form: half its radius is a limit it can meet.
+    let g = planner::suite::generate(planner::suite::Family::Clutter, "crooked-egg", 3.0, 2, 0)
+        .unwrap();
+    let mut sc = g.scenario.clone();
+    let model = sc.shape.model;
+    sc.safety.min_turn_radius = 0.5 * model.curvature_radius(&sc.start);
+    let limit = sc.safety.min_turn_radius;
+    let out = plan(&sc);
+    assert!(!out.plan.metadata.approximate);
+    assert!(out.verification.passed(), "{:?}", out.verification.failures);
+    assert!(
+        out.verification.min_turn_radius >= limit,
+        "{}",
+        out.verification.min_turn_radius
+    );
+    // An independent check of the whole plan: dense samples of the exact curvature.
+    let b = &out.plan.boundary;
+    for i in 0..=400 {
+        let t = b.t_start() + (b.t_end() - b.t_start()) * i as f64 / 400.0;
+        let r = model.curvature_radius(&b.config(t));
+        assert!(r >= limit * (1.0 - 1e-6), "radius {r} at t = {t}");
+    }
+}

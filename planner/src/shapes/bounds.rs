@@ -77,6 +77,33 @@ impl ShapeModel {
         }
     }
 
+    /// The boundary's smallest radius of curvature at q (where robots turn tightest):
+    /// min(a, b)²/max(a, b) for ellipses (at the ends of the long axis); for the egg the
+    /// smallest |Φ_s|³/|Φ_s × Φ_ss| over 2048 points, which include the pole (s = 0, ½) where
+    /// the egg sharpens into a point as q0 → ±1, ±3 (radius → 0).
+    pub fn curvature_radius(&self, q: &Config) -> f64 {
+        let axes = |a: f64, b: f64| a.min(b).powi(2) / a.max(b);
+        match *self {
+            ShapeModel::Ellipse => axes(q[0], q[1]),
+            ShapeModel::ConstantAreaEllipse { area } | ShapeModel::RotatedEllipse { area } => {
+                axes(q[0], area / (PI * q[0]))
+            }
+            ShapeModel::CrookedEgg { .. } => (0..2048)
+                .map(|i| {
+                    let e = self.eval_unchecked(i as f64 / 2048.0, q);
+                    let cross = e.ds.perp(&e.dss).abs();
+                    if cross > 0.0 {
+                        e.ds.norm().powi(3) / cross
+                    } else if e.ds.norm() > 0.0 {
+                        f64::INFINITY
+                    } else {
+                        0.0
+                    }
+                })
+                .fold(f64::INFINITY, f64::min),
+        }
+    }
+
     /// Smallest and largest `inscribed_radius` over the box [lo, hi] (only the form parameters
     /// matter: a and b, or q0). Closed form for ellipses, a 401-point scan for the egg.
     pub fn inscribed_radius_range(&self, lo: &Config, hi: &Config) -> (f64, f64) {
