@@ -31,6 +31,9 @@ pub struct BenchArgs {
     /// Time limit per run in seconds; it alone ends an unsolved run (default: 30).
     #[arg(long, default_value_t = 30.0)]
     max_time: f64,
+    /// Search for --suite runs: connect (default) or rrt (the paper's Algorithm 1).
+    #[arg(long, value_parser = ["connect", "rrt"], default_value = "connect")]
+    algorithm: String,
 }
 
 struct Run {
@@ -240,15 +243,17 @@ pub fn run(args: BenchArgs) -> Result<()> {
             let sc = Scenario::load(path)?;
             let group = group_of(path);
             let before = runs.len();
+            let (config, algorithm) = if args.algorithm == "rrt" {
+                ("rrt", Algorithm::Paper)
+            } else {
+                ("connect", Algorithm::Connect)
+            };
+            let options = PlanOptions {
+                algorithm: Some(algorithm),
+                ..PlanOptions::default()
+            };
             for seed in 0..args.seeds {
-                runs.push(plan_once(
-                    &sc,
-                    &group,
-                    "default",
-                    &PlanOptions::default(),
-                    seed,
-                    limit,
-                ));
+                runs.push(plan_once(&sc, &group, config, &options, seed, limit));
             }
             let mine = &runs[before..];
             eprintln!(
@@ -262,8 +267,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
             );
         }
         println!(
-            "suite {} — {} scenarios × {} seeds, {limit} s limit per run (unsolved runs count as {limit} s)",
+            "suite {} — {} search, {} scenarios × {} seeds, {limit} s limit per run (unsolved runs count as {limit} s)",
             dir.display(),
+            args.algorithm,
             files.len(),
             args.seeds
         );

@@ -110,24 +110,6 @@ fn describe(checker: &Checker, c: Collision) -> String {
     }
 }
 
-/// Rate limits for shortcut steering. The paper's search keeps v_max and lets the checker
-/// refuse too fast bridges; the connect search's paths run at the boundary speed limit, and a
-/// bridge at full v_max would almost always outrun it, so its rates are scaled to keep the
-/// boundary within the limit over the whole configuration box (the speed bound is linear in
-/// the rates).
-fn shortcut_rates(scenario: &Scenario, algorithm: Algorithm) -> crate::Config {
-    let model = scenario.shape.model;
-    let bound = model.speed_bound(
-        &scenario.shape.lower,
-        &scenario.shape.upper,
-        &scenario.v_max,
-    );
-    if algorithm == Algorithm::Paper || bound <= scenario.speed_limit() {
-        return scenario.v_max;
-    }
-    scenario.v_max.map(|v| v * scenario.speed_limit() / bound)
-}
-
 /// Plans a scenario.
 pub fn plan(
     scenario: &Scenario,
@@ -220,7 +202,7 @@ pub fn plan(
             raw,
             &mut checker,
             &scenario.u_max,
-            &shortcut_rates(scenario, algorithm),
+            &scenario.v_max,
             model.dof(),
             p.shortcut_iterations,
             settings.seed,

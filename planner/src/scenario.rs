@@ -281,7 +281,7 @@ impl Default for PlannerSettings {
             k: 6,
             controls: 1,
             connect_radius: None,
-            shortcut_iterations: 150,
+            shortcut_iterations: 600,
             polygon_points: 128,
             grid_cell: None,
         }
