@@ -1,7 +1,7 @@
 //! Geodesic distance to the goal on a grid of the room (the heuristic of Algorithm 1), computed
 //! once per plan by fast marching (first-order upwind eikonal solver; Sethian 1996).
 //!
-//! Cells whose centre is closer than `clearance` to an obstacle or wall are blocked; with
+//! Cells none of whose points can be `clearance` from every obstacle and wall are blocked; with
 //! clearance = the smallest inscribed radius of any admissible shape + the margin, a corridor
 //! that no shape can pass gets infinite distance. An 8-connected Dijkstra is kept for comparison
 //! (it overestimates diagonal distances by up to 8 %).
@@ -64,8 +64,12 @@ impl DistanceField {
         let centre = |i: usize, j: usize| {
             origin + Vector2::new((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell)
         };
+        // A cell is free when some point of it may keep the clearance (its centre is within
+        // half a diagonal of every point of it): a passage narrower than a cell still shows,
+        // so "unreachable" is only said when no shape can pass.
+        let slack = cell * std::f64::consts::FRAC_1_SQRT_2;
         let free: Vec<bool> = (0..nx * ny)
-            .map(|k| map.point_distance(centre(k % nx, k / nx)) >= clearance)
+            .map(|k| map.point_distance(centre(k % nx, k / nx)) >= clearance - slack)
             .collect();
         let mut values = vec![f64::INFINITY; nx * ny];
         let mut known = vec![false; nx * ny];

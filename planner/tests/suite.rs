@@ -35,3 +35,19 @@ fn the_default_planner_solves_a_slice_of_the_generated_suite() {
     }
     assert!(failures.is_empty(), "{failures:#?}");
 }
+
+#[test]
+fn a_gap_narrower_than_a_field_cell_is_not_called_unreachable() {
+    // Suite seed 1's second long room at 20 m: its gaps leave a free band of a few centimetres
+    // for the thinnest shape's centroid, less than the distance field's 10 cm cells.
+    let g = suite::generate(Family::Long, "rotated-ellipse", 20.0, 1, 1).unwrap();
+    let options = PlanOptions {
+        seed: Some(0),
+        max_time: Some(60.0),
+        unlimited_iterations: true,
+        ..PlanOptions::default()
+    };
+    let out = planning::plan(&g.scenario, &options, &mut |_| {}).unwrap();
+    assert!(!out.plan.metadata.approximate);
+    assert!(out.verification.passed(), "{:?}", out.verification.failures);
+}
