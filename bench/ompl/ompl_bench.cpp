@@ -77,6 +77,8 @@ private:
     double cell_;
 };
 
+// The scenario's goal; it remembers when a planner first reached it, because SST (an anytime
+// planner) only hands its solution to the problem definition when its time is up.
 class Goal : public ob::GoalRegion {
 public:
     Goal(const ob::SpaceInformationPtr &si, Handle *h) : ob::GoalRegion(si), h_(h) {
@@ -84,9 +86,21 @@ public:
         setThreshold(1e-12);
     }
     double distanceGoal(const ob::State *st) const override { return pmt_goal_gap(h_, values(st)); }
+    bool isSatisfied(const ob::State *st, double *distance) const override {
+        const bool yes = ob::GoalRegion::isSatisfied(st, distance);
+        if (yes && !reached_) {
+            reached_ = true;
+            at_ = std::chrono::steady_clock::now();
+        }
+        return yes;
+    }
+    bool reached() const { return reached_; }
+    std::chrono::steady_clock::time_point at() const { return at_; }
 
 private:
     Handle *h_;
+    mutable bool reached_ = false;
+    mutable std::chrono::steady_clock::time_point at_;
 };
 
 }  // namespace
@@ -172,7 +186,8 @@ int main(int argc, char **argv) {
     }
     auto pdef = std::make_shared<ob::ProblemDefinition>(si);
     pdef->addStartState(s0);
-    pdef->setGoal(std::make_shared<Goal>(si, h));
+    auto goal = std::make_shared<Goal>(si, h);
+    pdef->setGoal(goal);
 
     ob::PlannerPtr planner;
     if (name == "rrt") {
@@ -185,18 +200,20 @@ int main(int argc, char **argv) {
     planner->setProblemDefinition(pdef);
     planner->setup();
     const auto t0 = std::chrono::steady_clock::now();
-    // Until the first exact solution: SST would otherwise keep improving it until the limit.
-    const ob::PlannerStatus status = planner->solve(ob::plannerOrTerminationCondition(
-        ob::timedPlannerTerminationCondition(limit), ob::exactSolnPlannerTerminationCondition(pdef)));
-    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const bool solved = status == ob::PlannerStatus::EXACT_SOLUTION;
+    // Until the goal is first reached (time to the first solution, as for our planner).
+    planner->solve(ob::plannerOrTerminationCondition(
+        ob::timedPlannerTerminationCondition(limit),
+        ob::PlannerTerminationCondition([&goal] { return goal->reached(); })));
+    const bool solved = goal->reached();
+    const double elapsed =
+        solved ? std::chrono::duration<double>(goal->at() - t0).count() : limit;
     ob::PlannerData data(si);
     planner->getPlannerData(data);
     double nearest = std::numeric_limits<double>::infinity();
     for (unsigned i = 0; i < data.numVertices(); ++i)
         nearest = std::min(nearest, pmt_goal_gap(h, values(data.getVertex(i).getState())));
     std::printf("%s,%s,%lu,%s,%.6f,%u,%llu,%g\n", argv[1], name.c_str(), seed, solved ? "true" : "false",
-                solved ? std::min(elapsed, limit) : limit, data.numVertices(), pmt_checks(h), nearest);
+                std::min(elapsed, limit), data.numVertices(), pmt_checks(h), nearest);
     pmt_free(h);
     return 0;
 }
