@@ -390,3 +390,185 @@ fn probe_reports_every_robot_and_fails_on_an_unreachable_one() {
     let _ = arena.kill();
     let _ = arena.wait();
 }
+
+/// How a fake robot of [`fake_robot`] behaves.
+#[derive(Clone, Copy, PartialEq)]
+enum Fake {
+    /// An e-puck2 on WiFi: reads 21-byte 0x80 packets, answers 0x02 + 104 sensor bytes.
+    Healthy,
+    /// Accepts the connection, reads everything, never answers (a hung firmware).
+    Silent,
+    /// Something else on the port: answers any bytes with an HTTP error and hangs up.
+    Http,
+}
+
+/// A fake robot on loopback TCP in this process: its address, the packets it received
+/// ((t_ns, left, right), healthy robots only) and how many connections it accepted.
+type Received = std::sync::Arc<std::sync::Mutex<Vec<(u64, i16, i16)>>>;
+
+fn fake_robot(
+    kind: Fake,
+) -> (
+    String,
+    Received,
+    std::sync::Arc<std::sync::atomic::AtomicUsize>,
+) {
+    use std::io::{Read, Write};
+    use std::sync::atomic::Ordering;
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let received: Received = Default::default();
+    let accepted = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let (rx, acc) = (received.clone(), accepted.clone());
+    std::thread::spawn(move || {
+        for mut s in listener.incoming().flatten() {
+            acc.fetch_add(1, Ordering::SeqCst);
+            let rx = rx.clone();
+            std::thread::spawn(move || {
+                let _ = s.set_nodelay(true);
+                let mut buf = [0u8; 256];
+                match kind {
+                    Fake::Healthy => {
+                        let mut p = [0u8; robot_driver::wifi::COMMAND_LEN];
+                        while s.read_exact(&mut p).is_ok() {
+                            let Some(c) = robot_driver::wifi::Command::decode(&p) else {
+                                return;
+                            };
+                            rx.lock().unwrap().push((now_ns(), c.left, c.right));
+                            let mut reply = vec![0x02];
+                            reply.extend_from_slice(&[0u8; robot_driver::wifi::SENSORS_LEN]);
+                            if s.write_all(&reply).is_err() {
+                                return;
+                            }
+                        }
+                    }
+                    Fake::Silent => while s.read(&mut buf).is_ok_and(|n| n > 0) {},
+                    Fake::Http => {
+                        if s.read(&mut buf).is_ok_and(|n| n > 0) {
+                            let _ = s.write_all(
+                                b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\nConnection: close\r\n\r\n",
+                            );
+                        }
+                    }
+                }
+            });
+        }
+    });
+    (addr, received, accepted)
+}
+
+#[test]
+fn a_hung_and_a_garbage_robot_neither_delay_the_others_stops_nor_the_exit() {
+    use std::sync::atomic::Ordering;
+    let dir = scratch("driver-isolation");
+    let ns = format!("e2e-{}-driver-isolation", std::process::id());
+    let kinds = [Fake::Healthy, Fake::Silent, Fake::Http, Fake::Healthy];
+    let robots: Vec<_> = kinds.iter().map(|&k| fake_robot(k)).collect();
+    let mut fleet = String::new();
+    for (id, (addr, _, _)) in robots.iter().enumerate() {
+        fleet.push_str(&format!(
+            "[[robot]]\nid = {id}\nprotocol = \"epuck2-wifi\"\naddress = \"{addr}\"\n"
+        ));
+    }
+    std::fs::write(dir.join("fleet.toml"), fleet).unwrap();
+    let mut driver = Command::new(bin("robot_driver"))
+        .args(["run", "--fleet", dir.join("fleet.toml").to_str().unwrap()])
+        .args(["--namespace", &ns])
+        .stderr(std::fs::File::create(dir.join("driver.log")).unwrap())
+        .spawn()
+        .unwrap();
+    let bus = Bus::new(&ns, "test-trackers").unwrap();
+    let publishers: Vec<_> = (0..4)
+        .map(|id| bus.publisher::<WheelCommand>(Topic::Command(id)).unwrap())
+        .collect();
+    // Three seconds of driving at 30 Hz: the faulty links fail over and over meanwhile.
+    let end = Instant::now() + Duration::from_secs(3);
+    let mut sequence = 0;
+    while Instant::now() < end {
+        sequence += 1;
+        let now = now_ns();
+        for (id, p) in publishers.iter().enumerate() {
+            p.send(WheelCommand {
+                sequence,
+                robot_id: id as u32,
+                left: 300,
+                right: 300,
+                capture_ns: now,
+                tracker_receive_ns: now,
+                tracker_publish_ns: now,
+                ..Default::default()
+            })
+            .unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(33));
+    }
+    for id in [0, 3] {
+        let got = robots[id].1.lock().unwrap().clone();
+        assert!(
+            got.iter().filter(|p| (p.1, p.2) == (300, 300)).count() > 30,
+            "healthy robot {id} was not driven: {} packets",
+            got.len()
+        );
+    }
+    // Backoff after every failure, not only failed connects: a handful of connections in 3 s
+    // (0.1, 0.2, 0.4, 0.8, 1.6 s apart), not hundreds.
+    let http = robots[2].2.load(Ordering::SeqCst);
+    assert!(
+        (2..=12).contains(&http),
+        "{http} connections to the HTTP port"
+    );
+
+    let signalled = now_ns();
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(driver.id() as i32, libc::SIGTERM) };
+    let status = loop {
+        if let Some(s) = driver.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            now_ns() - signalled < 5_000 * MS,
+            "the driver ignored SIGTERM for 5 s"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    let exited = now_ns() - signalled;
+    let log = std::fs::read_to_string(dir.join("driver.log")).unwrap();
+    assert!(status.success(), "{status:?}\n{log}");
+    // The safety deadlines.
+    for id in [0, 3] {
+        let got = robots[id].1.lock().unwrap().clone();
+        let last = *got.last().unwrap();
+        assert_eq!(
+            (last.1, last.2),
+            (0, 0),
+            "robot {id}'s last packet moves it"
+        );
+        assert!(
+            last.0 > signalled && last.0 - signalled <= 300 * MS,
+            "robot {id}'s stop came {} ms after SIGTERM",
+            (last.0.saturating_sub(signalled)) / MS
+        );
+    }
+    assert!(
+        exited <= 1_000 * MS,
+        "the driver exited {} ms after SIGTERM\n{log}",
+        exited / MS
+    );
+    // The faulty links are logged, collapsed: a few lines each, with the count of repeats.
+    for id in [1, 2] {
+        let lines = log
+            .lines()
+            .filter(|l| l.contains(&format!("robot {id}")))
+            .count();
+        assert!(
+            (1..=8).contains(&lines),
+            "{lines} lines for robot {id}\n{log}"
+        );
+    }
+    assert!(
+        log.contains("robot 2: link error: unknown reply header 0x48") && log.contains("repeated"),
+        "{log}"
+    );
+    drop((publishers, bus));
+    bus::ports::remove_namespace(&ns).unwrap();
+}

@@ -5,12 +5,17 @@ use bus::{Bus, EStop, LinkStatus, Topic, WheelCommand, link_state, now_ns};
 use clap::{Parser, Subcommand};
 use iceoryx2::prelude::*;
 use robot_driver::fleet::Fleet;
-use robot_driver::link::Link;
+use robot_driver::link::{self, Link, Stopped};
 use robot_driver::protocol;
 use robot_driver::watchdog::{Verdict, Watchdog};
 use std::path::PathBuf;
 use std::sync::mpsc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+/// From the end of the loop (a signal, an error) to the last confirmed stop: every link is asked
+/// at once and waited for until then; a link still stuck in a slow exchange is abandoned, so the
+/// process exits within a second whatever one robot does.
+const SHUTDOWN_DEADLINE: Duration = Duration::from_millis(700);
 
 #[derive(Parser)]
 #[command(
@@ -74,14 +79,17 @@ fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<
     let mut robots: Vec<Robot> = fleet
         .robots
         .iter()
-        .map(|r| Robot {
-            link: Link::spawn(r.clone(), tx.clone()),
-            watchdog: Watchdog::default(),
-            verdict: Verdict::NoCommand,
-            max_speed: r.max_speed,
-            stale_stops: 0,
+        .map(|r| {
+            Ok(Robot {
+                link: Link::spawn(r.clone(), tx.clone())?,
+                watchdog: Watchdog::default(),
+                verdict: Verdict::NoCommand,
+                max_speed: r.max_speed,
+                stale_stops: 0,
+            })
         })
-        .collect();
+        .collect::<std::io::Result<_>>()
+        .context("start the link threads")?;
     let cmd_timeout = fleet.driver.cmd_timeout_ms * 1_000_000;
     let max_age = fleet.driver.max_pose_age_ms * 1_000_000;
     let mut estop = false;
@@ -168,23 +176,37 @@ fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<
         CallbackProgression::Continue
     });
 
-    // Whatever ended the loop — a signal, an error — every robot gets a stop first.
-    let mut unconfirmed = Vec::new();
-    for r in robots {
-        let id = r.link.id;
-        if !r.link.shutdown() {
-            unconfirmed.push(id);
-        }
-    }
+    // Whatever ended the loop — a signal, an error — every robot gets a stop first, all links
+    // at once against one deadline.
+    let links: Vec<Link> = robots.into_iter().map(|r| r.link).collect();
+    let outcomes = link::shutdown_all(&links, Instant::now() + SHUTDOWN_DEADLINE);
     while let Ok(s) = rx.try_recv() {
         let _ = status_pub.send(s);
     }
+    let pick = |want: Stopped| -> Vec<u32> {
+        outcomes
+            .iter()
+            .filter(|(_, o)| *o == want)
+            .map(|(id, _)| *id)
+            .collect()
+    };
+    let (unconfirmed, abandoned) = (pick(Stopped::Unconfirmed), pick(Stopped::Abandoned));
     if !unconfirmed.is_empty() {
         bus::say!(
-            "robot_driver: could not confirm the stop to robots {unconfirmed:?} (not connected)"
+            "robot_driver: could not confirm the stop to robots {unconfirmed:?} (no reply before the deadline)"
         );
     }
-    bus::say!("robot_driver: stopped every robot, exiting");
+    if !abandoned.is_empty() {
+        bus::say!(
+            "robot_driver: robots {abandoned:?} did not answer within {SHUTDOWN_DEADLINE:?}; \
+             their links are abandoned"
+        );
+    }
+    bus::say!(
+        "robot_driver: stopped {} of {} robots, exiting",
+        pick(Stopped::Confirmed).len(),
+        outcomes.len()
+    );
     if let Some(f) = failure {
         anyhow::bail!("bus failure: {f}");
     }

@@ -32,8 +32,16 @@ impl Port for Box<dyn serialport::SerialPort> {
     }
 }
 
+/// Longest wait for a TCP connection in the link threads.
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(1);
+
 /// Opens the robot's transport.
 pub fn open(entry: &RobotEntry) -> io::Result<Box<dyn Port>> {
+    open_within(entry, CONNECT_TIMEOUT)
+}
+
+/// Opens the robot's transport, waiting at most `connect_timeout` for a TCP connection.
+pub fn open_within(entry: &RobotEntry, connect_timeout: Duration) -> io::Result<Box<dyn Port>> {
     if let Some(device) = &entry.device {
         let port = serialport::new(device, 115_200)
             .data_bits(serialport::DataBits::Eight)
@@ -49,7 +57,7 @@ pub fn open(entry: &RobotEntry) -> io::Result<Box<dyn Port>> {
     let addr = address.to_socket_addrs()?.next().ok_or_else(|| {
         io::Error::new(io::ErrorKind::NotFound, format!("cannot resolve {address}"))
     })?;
-    let stream = TcpStream::connect_timeout(&addr, Duration::from_secs(1))?;
+    let stream = TcpStream::connect_timeout(&addr, connect_timeout.max(Duration::from_millis(1)))?;
     stream.set_nodelay(true)?;
     stream.set_read_timeout(Some(IO_TIMEOUT))?;
     stream.set_write_timeout(Some(IO_TIMEOUT))?;
@@ -103,6 +111,16 @@ pub fn handshake(protocol: Protocol, port: &mut dyn Port) -> io::Result<Option<S
             )
         })?;
     Ok(Some(version.trim().to_string()))
+}
+
+/// An I/O error for the log: a timed-out read says so instead of the OS's "resource
+/// temporarily unavailable".
+pub fn describe(e: &io::Error) -> String {
+    match e.kind() {
+        io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock => "no reply in time".into(),
+        io::ErrorKind::UnexpectedEof => "the robot closed the connection mid-reply".into(),
+        _ => e.to_string(),
+    }
 }
 
 /// What one exchange did.
