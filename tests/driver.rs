@@ -324,7 +324,7 @@ fn an_estop_with_no_driver_running_says_it_stopped_nothing() {
     assert!(
         stderr.contains(&format!(
             "no robot_driver runs in namespace {ns}: the e-stop reached no robot"
-        )),
+        )) && stderr.contains("lab estop --fleet"),
         "{stderr}"
     );
     assert!(!String::from_utf8_lossy(&out.stdout).contains("LATCHED"));
@@ -571,4 +571,121 @@ fn a_hung_and_a_garbage_robot_neither_delay_the_others_stops_nor_the_exit() {
     );
     drop((publishers, bus));
     bus::ports::remove_namespace(&ns).unwrap();
+}
+
+/// SIGKILLs the rig's driver while it drives (300, −200) and checks the robots keep moving, as
+/// the firmware does: the situation the direct stops are for. Returns when it was killed.
+fn kill_driver_while_driving(rig: &mut Rig) -> u64 {
+    rig.drive(300, -200, 1.5);
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(rig.driver.id() as i32, libc::SIGKILL) };
+    rig.driver.wait().unwrap();
+    let killed = now_ns();
+    std::thread::sleep(Duration::from_millis(300));
+    let log = rig.wire();
+    for r in 0..3 {
+        let last = log.iter().rfind(|w| w.1 == r).unwrap();
+        assert_eq!(
+            (last.2, last.3),
+            (300, -200),
+            "robot {r} was not left moving"
+        );
+    }
+    killed
+}
+
+fn last_packets_are_stops_after(rig: &Rig, t: u64) {
+    let log = rig.wire();
+    for r in 0..3 {
+        let last = log.iter().rfind(|w| w.1 == r).unwrap();
+        assert!(
+            (last.2, last.3) == (0, 0) && last.0 > t,
+            "robot {r}'s last packet is {last:?}"
+        );
+    }
+}
+
+#[test]
+fn robot_driver_stop_stops_what_a_killed_driver_left_moving() {
+    let mut rig = Rig::start("driver-killed-stop", &[]);
+    kill_driver_while_driving(&mut rig);
+    let fleet = rig.dir.join("fleet.toml");
+    let stop = |fleet: &Path| {
+        let t = now_ns();
+        let start = Instant::now();
+        let out = Command::new(bin("robot_driver"))
+            .args(["stop", "--fleet", fleet.to_str().unwrap()])
+            .output()
+            .unwrap();
+        (t, start.elapsed(), out)
+    };
+    let (t, took, out) = stop(&fleet);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        stdout.matches(" stopped (reply read").count(),
+        3,
+        "{stdout}"
+    );
+    // Two serial handshakes (≥ 0.3 s each) and a TCP exchange, in parallel.
+    assert!(took < Duration::from_secs(2), "took {took:?}");
+    last_packets_are_stops_after(&rig, t);
+
+    // A robot nobody answers for: reported, exit 1, the others still stopped, still bounded.
+    let text = std::fs::read_to_string(&fleet).unwrap();
+    let bad = rig.dir.join("fleet-unreachable.toml");
+    std::fs::write(
+        &bad,
+        format!("{text}[[robot]]\nid = 9\nprotocol = \"epuck2-wifi\"\naddress = \"127.0.0.1:1\"\n"),
+    )
+    .unwrap();
+    let (t, took, out) = stop(&bad);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{stdout}");
+    assert!(
+        stdout
+            .lines()
+            .any(|l| l.starts_with("robot 9") && l.contains("NOT CONFIRMED")),
+        "{stdout}"
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("robots [9] could not be confirmed stopped")
+    );
+    assert_eq!(
+        stdout.matches(" stopped (reply read").count(),
+        3,
+        "{stdout}"
+    );
+    assert!(took < Duration::from_secs(2), "took {took:?}");
+    last_packets_are_stops_after(&rig, t);
+    rig.stop();
+}
+
+#[test]
+fn lab_estop_with_a_fleet_stops_the_robots_when_no_driver_runs() {
+    let mut rig = Rig::start("driver-killed-estop", &[]);
+    let killed = kill_driver_while_driving(&mut rig);
+    let out = Command::new(bin("lab"))
+        .args(["estop", "--namespace", &rig.namespace, "--fleet"])
+        .arg(rig.dir.join("fleet.toml"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        stdout.matches(" stopped (reply read").count(),
+        3,
+        "{stdout}"
+    );
+    assert!(stdout.contains("every robot stopped directly"), "{stdout}");
+    last_packets_are_stops_after(&rig, killed);
+    rig.stop();
 }

@@ -504,3 +504,40 @@ fn a_run_refuses_a_namespace_other_processes_use_and_clears_what_a_crashed_one_l
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_clean(&dir, &ns);
 }
+
+/// The driver's own shutdown cannot run after SIGKILL, and the firmware keeps the last speeds:
+/// the supervisor stops every robot directly (`robot_driver stop`) as soon as it sees the death.
+#[test]
+fn a_killed_driver_is_backed_up_by_the_lab_stopping_every_robot_directly() {
+    let (mut child, dir, ns, rx) = start_escorting("kill-driver", &[]);
+    let killed = kill_soon(&dir, "robot_driver");
+    let status = child.wait().unwrap();
+    let output: Vec<String> = rx.try_iter().collect();
+    assert!(!status.success());
+    assert!(
+        output
+            .iter()
+            .any(|l| l.contains("robot_driver exited unexpectedly")),
+        "{output:#?}"
+    );
+    assert_eq!(
+        output
+            .iter()
+            .filter(|l| l.contains(" stopped (reply read"))
+            .count(),
+        4,
+        "{output:#?}"
+    );
+    for r in 0..4 {
+        let stop = first_stop_after(&dir, r, killed)
+            .unwrap_or_else(|| panic!("robot {r} was never stopped"));
+        // Seen within the supervisor's 100 ms tick, stopped in well under a second.
+        assert!(
+            stop - killed <= 1_000_000_000,
+            "robot {r} stopped {} ms after the kill",
+            (stop - killed) / 1_000_000
+        );
+    }
+    last_commands_are_stops(&dir, 4);
+    assert_clean(&dir, &ns);
+}

@@ -129,10 +129,19 @@ enum Command {
         cpus: Vec<usize>,
     },
     /// Latch the emergency stop (every robot stops, commands are ignored) or clear it.
+    ///
+    /// The latch lives in the running robot_driver. When none runs in the namespace (it died),
+    /// give --fleet: every robot of the fleet file is then sent a stop directly, confirmed by its
+    /// reply (`robot_driver stop`); without --fleet that case fails (exit 1). `lab run` writes
+    /// the simulated arena's fleet file to DIR/fleet.toml.
     Estop {
         /// Clear the latched e-stop instead.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "fleet")]
         clear: bool,
+        /// Fleet file to stop directly when no robot_driver runs (nothing is latched then: a
+        /// driver started later drives the robots again).
+        #[arg(long)]
+        fleet: Option<PathBuf>,
         /// Bus namespace.
         #[arg(long, default_value = "perimeter")]
         namespace: String,
@@ -340,7 +349,45 @@ fn latency(a: LatencyArgs) -> Result<()> {
     Ok(())
 }
 
-fn estop(clear: bool, namespace: &str) -> Result<()> {
+/// Stops every robot of `fleet` directly (no driver): one line per robot, an error if any could
+/// not be confirmed stopped.
+fn stop_directly(fleet: &std::path::Path) -> Result<()> {
+    let f = robot_driver::fleet::Fleet::load(fleet)?;
+    let outcomes = robot_driver::stop::stop_fleet(&f, std::time::Duration::from_secs(1));
+    let mut failed = Vec::new();
+    for (o, r) in outcomes.iter().zip(&f.robots) {
+        println!("{}", o.line(r));
+        if !o.confirmed() {
+            failed.push(o.id);
+        }
+    }
+    if !failed.is_empty() {
+        anyhow::bail!("robots {failed:?} could not be confirmed stopped");
+    }
+    Ok(())
+}
+
+fn driver_runs(namespace: &str) -> Result<bool> {
+    Ok(bus::ports::live_nodes(namespace)?
+        .iter()
+        .any(|n| n == "robot_driver"))
+}
+
+fn estop(clear: bool, namespace: &str, fleet: Option<&std::path::Path>) -> Result<()> {
+    bus::ports::check_namespace(namespace)?;
+    if let Some(fleet) = fleet
+        && !driver_runs(namespace)?
+    {
+        // The driver is gone but its robots may still be moving (the firmware keeps its last
+        // speeds): nobody to latch for, so stop them ourselves, at once.
+        eprintln!(
+            "lab: no robot_driver runs in namespace {namespace}: stopping the robots of {} directly",
+            fleet.display()
+        );
+        stop_directly(fleet)?;
+        println!("e-stop: every robot stopped directly (nothing latched: no driver runs)");
+        return Ok(());
+    }
     let bus = bus::Bus::new(namespace, "lab-estop")?;
     let publisher = bus.publisher::<bus::EStop>(bus::Topic::EStop)?;
     publisher.send(bus::EStop {
@@ -352,13 +399,17 @@ fn estop(clear: bool, namespace: &str) -> Result<()> {
     // that starts after this process has gone does not see the e-stop, so say when none runs.
     std::thread::sleep(std::time::Duration::from_millis(300));
     publisher.update_connections()?;
-    if !bus::ports::live_nodes(namespace)?
-        .iter()
-        .any(|n| n == "robot_driver")
-    {
+    if !driver_runs(namespace)? {
+        if let Some(fleet) = fleet {
+            // It died while we waited.
+            drop(publisher);
+            drop(bus);
+            return stop_directly(fleet);
+        }
         anyhow::bail!(
             "no robot_driver runs in namespace {namespace}: the e-stop reached no robot (a \
-             driver started later will not see it)"
+             driver started later will not see it; `lab estop --fleet FLEET.toml` stops the \
+             fleet's robots directly)"
         );
     }
     println!(
@@ -414,7 +465,11 @@ fn main() {
                 })
                 .map(|_| ())
             }),
-        Command::Estop { clear, namespace } => estop(clear, &namespace),
+        Command::Estop {
+            clear,
+            namespace,
+            fleet,
+        } => estop(clear, &namespace, fleet.as_deref()),
         Command::Bench { settings, json } => bench(settings, json),
         Command::BenchNode(args) => lab::bench::node_main(&args),
         Command::KeepAwake { cpus } => lab::awake::run(&cpus),

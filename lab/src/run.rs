@@ -176,6 +176,25 @@ fn phase(rec: &Recording) -> (String, Option<(f64, f64)>) {
     }
 }
 
+/// The second line of defence when the driver is gone: every robot of `fleet` gets a stop
+/// directly (`robot_driver stop`, in process), each result on stderr.
+fn stop_directly(fleet: &std::path::Path) {
+    let f = match robot_driver::fleet::Fleet::load(fleet) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("lab: cannot stop the robots directly: {e:#}");
+            return;
+        }
+    };
+    eprintln!("lab: robot_driver is gone; stopping every robot directly");
+    for (o, r) in robot_driver::stop::stop_fleet(&f, Duration::from_secs(1))
+        .iter()
+        .zip(&f.robots)
+    {
+        eprintln!("lab: {}", o.line(r));
+    }
+}
+
 /// Runs the lab; returns the report directory.
 pub fn run(settings: RunSettings) -> Result<PathBuf> {
     let dir = settings.out.clone().unwrap_or_else(run_dir);
@@ -211,6 +230,9 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             v.extend(setup.to_args());
         }
     };
+    // The fleet the driver drives, for stopping its robots directly if it dies.
+    let mut driven_fleet: Option<PathBuf> = None;
+    let mut stopped_directly = false;
     let outcome = (|| -> Result<(String, bool)> {
         if settings.keep_awake {
             launcher.spawn("keep-awake", "lab", &["keep-awake".to_string()], false)?;
@@ -312,6 +334,11 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                     p
                 }
             };
+            eprintln!(
+                "lab: fleet file {} (for `lab estop --fleet` should the driver die)",
+                fleet_path.display()
+            );
+            driven_fleet = Some(fleet_path.clone());
             let mut args = vec![
                 "run".into(),
                 "--fleet".into(),
@@ -385,6 +412,13 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                     ok = true;
                 } else {
                     ending = format!("{name} exited unexpectedly ({status})");
+                }
+                if name == "robot_driver" {
+                    // Its robots keep their last speeds: stop them before anything else.
+                    if let Some(f) = &driven_fleet {
+                        stop_directly(f);
+                        stopped_directly = true;
+                    }
                 }
                 return CallbackProgression::Stop;
             }
@@ -468,6 +502,16 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
     // Whatever happened, no child outlives the lab and the namespace is left clean.
     launcher.stop(&["tracker", "planner"], Duration::from_secs(3));
     launcher.stop(&["robot_driver"], Duration::from_secs(3));
+    // A driver that did not end cleanly (killed after the grace period, or failed) may have left
+    // robots moving.
+    if let Some(f) = &driven_fleet
+        && !stopped_directly
+        && launcher
+            .status("robot_driver")
+            .is_some_and(|s| !s.success())
+    {
+        stop_directly(f);
+    }
     launcher.stop(&[], Duration::from_secs(3));
     for p in &launcher.processes {
         eprintln!(

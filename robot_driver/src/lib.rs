@@ -7,5 +7,6 @@ pub mod link;
 pub mod odometry;
 pub mod protocol;
 pub mod sercom;
+pub mod stop;
 pub mod watchdog;
 pub mod wifi;

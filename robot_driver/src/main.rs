@@ -46,6 +46,22 @@ enum Command {
         #[command(flatten)]
         realtime: bus::rt::Realtime,
     },
+    /// Stop every robot of the fleet directly, without a running driver: the second line of
+    /// defence after `robot_driver run` died (the e-puck firmware keeps its last speeds forever).
+    ///
+    /// Connects to all robots in parallel, sends each a stop (zero wheel speeds) and confirms it
+    /// by the robot's reply, retrying a failed attempt a few times within --timeout-ms. Prints one
+    /// line per robot; exits 1 if any robot could not be confirmed stopped. Do not run it next to
+    /// a live driver: a robot takes one client at a time (a WiFi e-puck) or shares its serial
+    /// line (Bluetooth), and the driver's next command would move it again anyway.
+    Stop {
+        /// Fleet file (TOML, see README "Fleet files").
+        #[arg(long)]
+        fleet: PathBuf,
+        /// Time allowed per robot (they are stopped in parallel, so this bounds the whole run).
+        #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=60_000))]
+        timeout_ms: u64,
+    },
     /// Connect to every robot of the fleet once: print protocol, firmware version, battery and
     /// round-trip time; exit 1 if any robot is unreachable. Sends only stops.
     Probe {
@@ -199,7 +215,7 @@ fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<
     if !abandoned.is_empty() {
         bus::say!(
             "robot_driver: robots {abandoned:?} did not answer within {SHUTDOWN_DEADLINE:?}; \
-             their links are abandoned"
+             their links are abandoned (try `robot_driver stop`)"
         );
     }
     bus::say!(
@@ -211,6 +227,22 @@ fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<
         anyhow::bail!("bus failure: {f}");
     }
     result.map_err(|e| anyhow::anyhow!("WaitSet: {e:?}"))?;
+    Ok(())
+}
+
+fn stop(fleet_path: PathBuf, timeout_ms: u64) -> Result<()> {
+    let fleet = Fleet::load(&fleet_path)?;
+    let outcomes = robot_driver::stop::stop_fleet(&fleet, Duration::from_millis(timeout_ms));
+    let mut failed = Vec::new();
+    for (o, r) in outcomes.iter().zip(&fleet.robots) {
+        println!("{}", o.line(r));
+        if !o.confirmed() {
+            failed.push(o.id);
+        }
+    }
+    if !failed.is_empty() {
+        anyhow::bail!("robots {failed:?} could not be confirmed stopped");
+    }
     Ok(())
 }
 
@@ -265,6 +297,7 @@ fn main() {
             namespace,
             realtime,
         } => run(fleet, namespace, realtime),
+        Command::Stop { fleet, timeout_ms } => stop(fleet, timeout_ms),
         Command::Probe { fleet } => probe(fleet),
     };
     if let Err(e) = result {
