@@ -689,3 +689,49 @@ fn lab_estop_with_a_fleet_stops_the_robots_when_no_driver_runs() {
     last_packets_are_stops_after(&rig, killed);
     rig.stop();
 }
+
+#[test]
+fn serial_links_ride_out_a_radio_hiccup_and_resynchronise_in_place() {
+    // Robot 0 (e-puck1, serial) answers command 30 400 ms late: a radio hiccup, longer than a
+    // TCP link's 300 ms timeout, within the serial default of 500 ms. Robot 1 (e-puck2, serial)
+    // answers command 30 one byte short: the reply is lost, the stream out of step.
+    let mut rig = Rig::start("driver-radio", &["0:stall=30:400", "1:corrupt=30"]);
+    let links = rig.bus.subscriber::<LinkStatus>(Topic::Link).unwrap();
+    let end = Instant::now() + Duration::from_secs(4);
+    let mut alternate = 0;
+    while Instant::now() < end {
+        alternate += 1;
+        let v = if alternate % 2 == 0 { 250 } else { 260 };
+        rig.drive(v, v, 0.1);
+    }
+    let log = rig.wire();
+    let gap = |r: u32| {
+        let times: Vec<u64> = log.iter().filter(|w| w.1 == r).map(|w| w.0).collect();
+        assert!(times.len() > 40, "robot {r}: only {} packets", times.len());
+        times.windows(2).map(|w| w[1] - w[0]).max().unwrap()
+    };
+    let (gap0, gap1) = (gap(0), gap(1));
+    // The hiccup costs its own length, the lost reply one timeout and a handshake.
+    assert!(gap0 <= 700 * MS, "robot 0: link down for {} ms", gap0 / MS);
+    assert!(
+        gap1 <= 1_500 * MS,
+        "robot 1: link down for {} ms",
+        gap1 / MS
+    );
+    let mut statuses = Vec::new();
+    links.all(&mut statuses).unwrap();
+    let last = |r: u32| *statuses.iter().rev().find(|s| s.robot_id == r).unwrap();
+    let (s0, s1) = (last(0), last(1));
+    assert_eq!((s0.errors, s0.reconnects), (0, 0), "robot 0: {s0:?}");
+    assert!(s1.errors >= 1 && s1.reconnects >= 1, "robot 1: {s1:?}");
+    let (dir, _) = rig.stop();
+    let text = std::fs::read_to_string(dir.join("driver.log")).unwrap();
+    assert!(
+        text.contains("robot 1: link error: no reply in time; re-synchronised in place"),
+        "{text}"
+    );
+    assert!(
+        !text.contains("reopening") && !text.contains("robot 0: link error"),
+        "{text}"
+    );
+}

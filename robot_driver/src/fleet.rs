@@ -12,10 +12,13 @@
 //! # device = "/dev/rfcomm0"       # serial tty, 115200 8N1
 //! marker = 17               # camera marker id (default: the robot id)
 //! max_speed = 1000          # steps/s (default 1000)
+//! io_timeout_ms = 500       # reply timeout (default 500 on a serial device, 300 on TCP)
+//! handshake_quiet_ms = 150  # silence that ends the banner and the version reply (default 150)
 //! ```
 
 use serde::Deserialize;
 use std::path::Path;
+use std::time::Duration;
 
 /// Driver-wide limits.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
@@ -79,6 +82,12 @@ pub struct RobotEntry {
     /// Largest |steps/s| sent (default 1000).
     #[serde(default = "default_max_speed")]
     pub max_speed: i16,
+    /// Read/write timeout of an exchange, and the longest wait for the version reply to start
+    /// (ms; default by transport, see [`RobotEntry::io_timeout`]).
+    pub io_timeout_ms: Option<u64>,
+    /// Silence that ends the handshake's reading of the banner and of the version reply (ms;
+    /// default 150).
+    pub handshake_quiet_ms: Option<u64>,
 }
 
 fn default_max_speed() -> i16 {
@@ -104,6 +113,23 @@ impl RobotEntry {
             .as_deref()
             .or(self.address.as_deref())
             .unwrap_or_default()
+    }
+
+    /// Read/write timeout: `io_timeout_ms`, else 500 ms on a serial device (a Bluetooth link's
+    /// hiccups last a few hundred ms without being a lost link) and 300 ms on TCP.
+    pub fn io_timeout(&self) -> Duration {
+        match (self.io_timeout_ms, &self.device) {
+            (Some(ms), _) => Duration::from_millis(ms),
+            (None, Some(_)) => crate::protocol::SERIAL_IO_TIMEOUT,
+            (None, None) => crate::protocol::IO_TIMEOUT,
+        }
+    }
+
+    /// The handshake's quiet window: `handshake_quiet_ms`, else 150 ms.
+    pub fn handshake_quiet(&self) -> Duration {
+        self.handshake_quiet_ms
+            .map(Duration::from_millis)
+            .unwrap_or(crate::protocol::HANDSHAKE_QUIET)
     }
 
     /// The camera marker of this robot.
@@ -146,6 +172,16 @@ impl Fleet {
             if r.max_speed <= 0 {
                 anyhow::bail!("robot {}: max_speed must be positive", r.id);
             }
+            // Bounded both ways: zero would mean "block forever" to the OS, and a link thread
+            // must notice a shutdown within seconds.
+            for (name, v) in [
+                ("io_timeout_ms", r.io_timeout_ms),
+                ("handshake_quiet_ms", r.handshake_quiet_ms),
+            ] {
+                if v.is_some_and(|ms| !(1..=5_000).contains(&ms)) {
+                    anyhow::bail!("robot {}: {name} must be 1 to 5000", r.id);
+                }
+            }
         }
         if fleet.driver.cmd_timeout_ms == 0 || fleet.driver.max_pose_age_ms == 0 {
             anyhow::bail!("[driver] timeouts must be positive");
@@ -176,5 +212,31 @@ mod tests {
             err.contains("line 3") && err.contains("unknown variant"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn timeouts_default_by_transport_and_are_checked() {
+        let f = Fleet::parse(
+            "[[robot]]\nid = 0\nprotocol = \"epuck1-bt\"\ndevice = \"/dev/rfcomm0\"\n\
+             [[robot]]\nid = 1\nprotocol = \"epuck2-wifi\"\naddress = \"a:1\"\n\
+             [[robot]]\nid = 2\nprotocol = \"epuck2-bt\"\ndevice = \"/dev/rfcomm1\"\n\
+             io_timeout_ms = 800\nhandshake_quiet_ms = 250\n",
+        )
+        .unwrap();
+        let ms = |d: Duration| d.as_millis();
+        let r = &f.robots;
+        assert_eq!(
+            (ms(r[0].io_timeout()), ms(r[0].handshake_quiet())),
+            (500, 150)
+        );
+        assert_eq!(ms(r[1].io_timeout()), 300);
+        assert_eq!(
+            (ms(r[2].io_timeout()), ms(r[2].handshake_quiet())),
+            (800, 250)
+        );
+        let zero =
+            "[[robot]]\nid = 0\nprotocol = \"epuck1-bt\"\ndevice = \"d\"\nio_timeout_ms = 0\n";
+        let err = Fleet::parse(zero).unwrap_err().to_string();
+        assert!(err.contains("io_timeout_ms must be 1 to 5000"), "{err}");
     }
 }

@@ -328,9 +328,8 @@ fn link(
         {
             return false;
         }
-        let opened = protocol::open(entry).and_then(|mut port| {
-            protocol::handshake(entry.protocol, port.as_mut()).map(|v| (port, v))
-        });
+        let opened = protocol::open(entry)
+            .and_then(|mut port| protocol::handshake(entry, port.as_mut()).map(|v| (port, v)));
         let mut port = match opened {
             Ok((port, version)) => {
                 // Once per firmware seen, not per reconnect: a link that keeps failing after a
@@ -423,15 +422,42 @@ fn link(
                     // A bad or missing reply: counted, logged (collapsed when it repeats), and
                     // the speeds wanted are unchanged — garbage from the robot never moves it.
                     status.errors += 1;
+                    let what = protocol::describe(&e);
+                    // A serial protocol finds its step again in place (drop the input,
+                    // handshake): reopening a /dev/rfcommN would drop the radio link. Tried at
+                    // once: its own timeouts (quiet window + reply timeout) space the attempts
+                    // of a link that keeps failing further apart than the backoff would.
+                    if entry.protocol != crate::fleet::Protocol::Epuck2Wifi {
+                        match protocol::resync(entry, port.as_mut()) {
+                            Ok(()) => {
+                                status.reconnects += 1;
+                                let _ = status_tx.send(status);
+                                say(
+                                    repeats,
+                                    format!("{tag}: link error: {what}; re-synchronised in place"),
+                                );
+                                written_version = u64::MAX;
+                                continue;
+                            }
+                            Err(r) => {
+                                status.state = link_state::DISCONNECTED;
+                                let _ = status_tx.send(status);
+                                say(
+                                    repeats,
+                                    format!(
+                                        "{tag}: link error: {what}; re-synchronising in place \
+                                         failed ({}); reopening {}",
+                                        protocol::describe(&r),
+                                        entry.endpoint()
+                                    ),
+                                );
+                                break;
+                            }
+                        }
+                    }
                     status.state = link_state::DISCONNECTED;
                     let _ = status_tx.send(status);
-                    say(
-                        repeats,
-                        format!(
-                            "{tag}: link error: {}; reconnecting",
-                            protocol::describe(&e)
-                        ),
-                    );
+                    say(repeats, format!("{tag}: link error: {what}; reconnecting"));
                     break;
                 }
             }

@@ -253,7 +253,7 @@ fn probe(fleet_path: PathBuf) -> Result<()> {
         let result =
             (|| -> std::io::Result<(Option<String>, robot_driver::protocol::Exchange, f64)> {
                 let mut port = protocol::open(r)?;
-                let version = protocol::handshake(r.protocol, port.as_mut())?;
+                let version = protocol::handshake(r, port.as_mut())?;
                 let start = std::time::Instant::now();
                 let x = protocol::exchange(r.protocol, port.as_mut(), 0, 0)?;
                 Ok((version, x, start.elapsed().as_secs_f64() * 1e3))

@@ -1,7 +1,8 @@
 //! One link's bytes: open the transport (TCP, or a serial tty such as a bound `/dev/rfcommN` at
 //! 115200 8N1), handshake, and exchange "set these speeds" for "here are the counters" in the
 //! robot's protocol. Any error — a timeout mid-reply, a wrong header — means the stream may be
-//! out of step: the link closes it and starts over (reopen, flush, re-handshake).
+//! out of step: a serial protocol re-synchronises in place ([`resync`]: drop the input,
+//! re-handshake), and the link reopens the transport only if that fails (or over WiFi).
 
 use crate::fleet::{Protocol, RobotEntry};
 use crate::sercom;
@@ -11,13 +12,30 @@ use std::io::{self, Read, Write};
 use std::net::{TcpStream, ToSocketAddrs};
 use std::time::{Duration, Instant};
 
-/// Read/write timeout of a link: a robot that does not answer within this is treated as gone.
+/// Default read/write timeout of a TCP link (the fleet's `io_timeout_ms` overrides it): a robot
+/// that does not answer within this is treated as gone.
 pub const IO_TIMEOUT: Duration = Duration::from_millis(300);
+
+/// Default read/write timeout of a serial link: a Bluetooth radio link has hiccups of a few
+/// hundred ms that are not a lost link.
+pub const SERIAL_IO_TIMEOUT: Duration = Duration::from_millis(500);
+
+/// Default silence that ends the handshake's reading of the banner and of the version reply.
+pub const HANDSHAKE_QUIET: Duration = Duration::from_millis(150);
+
+/// Longest a handshake reads one reply (a robot that never stops talking is not a robot).
+const HANDSHAKE_LIMIT: Duration = Duration::from_secs(1);
 
 /// A byte stream to a robot.
 pub trait Port: Read + Write + Send {
     /// Sets the read timeout.
     fn set_read_timeout(&mut self, timeout: Duration) -> io::Result<()>;
+
+    /// Drops whatever has arrived but not been read (a serial line's input buffer); TCP has
+    /// nothing to do here, the handshake's reading until quiet flushes it.
+    fn discard_input(&mut self) -> io::Result<()> {
+        Ok(())
+    }
 }
 
 impl Port for TcpStream {
@@ -29,6 +47,11 @@ impl Port for TcpStream {
 impl Port for Box<dyn serialport::SerialPort> {
     fn set_read_timeout(&mut self, timeout: Duration) -> io::Result<()> {
         self.set_timeout(timeout).map_err(io::Error::other)
+    }
+
+    fn discard_input(&mut self) -> io::Result<()> {
+        self.clear(serialport::ClearBuffer::Input)
+            .map_err(io::Error::other)
     }
 }
 
@@ -48,7 +71,7 @@ pub fn open_within(entry: &RobotEntry, connect_timeout: Duration) -> io::Result<
             .parity(serialport::Parity::None)
             .stop_bits(serialport::StopBits::One)
             .flow_control(serialport::FlowControl::None)
-            .timeout(IO_TIMEOUT)
+            .timeout(entry.io_timeout())
             .open()
             .map_err(|e| io::Error::other(format!("{device}: {e}")))?;
         return Ok(Box::new(port));
@@ -59,47 +82,68 @@ pub fn open_within(entry: &RobotEntry, connect_timeout: Duration) -> io::Result<
     })?;
     let stream = TcpStream::connect_timeout(&addr, connect_timeout.max(Duration::from_millis(1)))?;
     stream.set_nodelay(true)?;
-    stream.set_read_timeout(Some(IO_TIMEOUT))?;
-    stream.set_write_timeout(Some(IO_TIMEOUT))?;
+    stream.set_read_timeout(Some(entry.io_timeout()))?;
+    stream.set_write_timeout(Some(entry.io_timeout()))?;
     Ok(Box::new(stream))
 }
 
-/// Reads until `quiet` passes without a byte (or `limit` elapses); returns what was read.
-fn drain(port: &mut dyn Port, quiet: Duration, limit: Duration) -> io::Result<Vec<u8>> {
-    port.set_read_timeout(quiet)?;
+/// Reads a reply of unknown length: waits up to `first` for its first byte, then reads until
+/// `quiet` passes without one (or `HANDSHAKE_LIMIT` elapses); returns what was read and leaves
+/// the read timeout at `restore`.
+fn drain(
+    port: &mut dyn Port,
+    first: Duration,
+    quiet: Duration,
+    restore: Duration,
+) -> io::Result<Vec<u8>> {
     let start = Instant::now();
     let mut out = Vec::new();
     let mut buf = [0u8; 256];
-    while start.elapsed() < limit {
+    port.set_read_timeout(first)?;
+    let result = loop {
+        if start.elapsed() >= HANDSHAKE_LIMIT {
+            break Ok(());
+        }
         match port.read(&mut buf) {
-            Ok(0) => break,
-            Ok(n) => out.extend_from_slice(&buf[..n]),
+            Ok(0) => break Ok(()),
+            Ok(n) => {
+                // The reply has begun: from here on silence ends it.
+                if out.is_empty()
+                    && let Err(e) = port.set_read_timeout(quiet)
+                {
+                    break Err(e);
+                }
+                out.extend_from_slice(&buf[..n]);
+            }
             Err(e)
                 if matches!(
                     e.kind(),
                     io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock
                 ) =>
             {
-                break;
+                break Ok(());
             }
-            Err(e) => return Err(e),
+            Err(e) => break Err(e),
         }
-    }
-    port.set_read_timeout(IO_TIMEOUT)?;
-    Ok(out)
+    };
+    port.set_read_timeout(restore)?;
+    result.map(|()| out)
 }
 
-/// Brings a fresh stream into a known state; returns the firmware version line for the serial
-/// protocols (the e-puck2 WiFi protocol has no handshake).
-pub fn handshake(protocol: Protocol, port: &mut dyn Port) -> io::Result<Option<String>> {
-    if protocol == Protocol::Epuck2Wifi {
+/// Brings a stream into a known state; returns the firmware version line for the serial
+/// protocols (the e-puck2 WiFi protocol has no handshake). The version reply may take up to the
+/// robot's I/O timeout to start (a radio link is slow to turn round); the banner and the reply
+/// end after the robot's quiet window.
+pub fn handshake(entry: &RobotEntry, port: &mut dyn Port) -> io::Result<Option<String>> {
+    if entry.protocol == Protocol::Epuck2Wifi {
         return Ok(None);
     }
+    let (io, quiet) = (entry.io_timeout(), entry.handshake_quiet());
     // Flush the welcome banner and anything left from a desynchronised exchange.
     port.write_all(b"\r")?;
-    drain(port, Duration::from_millis(150), Duration::from_secs(1))?;
+    drain(port, quiet, quiet, io)?;
     port.write_all(b"V\r")?;
-    let text = drain(port, Duration::from_millis(150), Duration::from_secs(1))?;
+    let text = drain(port, io, quiet, io)?;
     let text = String::from_utf8_lossy(&text);
     let version = text
         .split(['\r', '\n'])
@@ -111,6 +155,18 @@ pub fn handshake(protocol: Protocol, port: &mut dyn Port) -> io::Result<Option<S
             )
         })?;
     Ok(Some(version.trim().to_string()))
+}
+
+/// Re-synchronises an open serial-protocol stream in place after a lost or short reply: drops
+/// the unread input and handshakes again, without closing the device (closing a
+/// `/dev/rfcommN` drops the radio link, which takes seconds to come back). The WiFi protocol has
+/// no handshake to find its step again; it is never re-synchronised in place.
+pub fn resync(entry: &RobotEntry, port: &mut dyn Port) -> io::Result<()> {
+    if entry.protocol == Protocol::Epuck2Wifi {
+        return Err(io::Error::other("no in-place resynchronisation over WiFi"));
+    }
+    port.discard_input()?;
+    handshake(entry, port).map(|_| ())
 }
 
 /// An I/O error for the log: a timed-out read says so instead of the OS's "resource

@@ -66,9 +66,9 @@ fn attempt(entry: &RobotEntry, deadline: Instant) -> io::Result<()> {
         }
     };
     let mut port = protocol::open_within(entry, left()?)?;
-    protocol::handshake(entry.protocol, port.as_mut())?;
+    protocol::handshake(entry, port.as_mut())?;
     // The reply must come within the budget, and within the link's usual timeout.
-    port.set_read_timeout(left()?.min(protocol::IO_TIMEOUT))?;
+    port.set_read_timeout(left()?.min(entry.io_timeout()))?;
     protocol::exchange(entry.protocol, port.as_mut(), 0, 0)?;
     Ok(())
 }
@@ -129,8 +129,14 @@ pub fn stop_fleet(fleet: &Fleet, budget: Duration) -> Vec<StopOutcome> {
         }
     }
     drop(tx);
-    // A serial handshake drains for up to a second whatever the budget; wait that long at most.
-    let hard = deadline + protocol::IO_TIMEOUT;
+    // A read under way at the deadline ends within its timeout; wait for that at most.
+    let hard = deadline
+        + fleet
+            .robots
+            .iter()
+            .map(RobotEntry::io_timeout)
+            .max()
+            .unwrap_or_default();
     while out.iter().any(Option::is_none) {
         let left = hard.saturating_duration_since(Instant::now());
         match rx.recv_timeout(left) {
