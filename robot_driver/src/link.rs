@@ -106,7 +106,8 @@ impl Repeats {
         let count = std::mem::take(&mut self.count);
         (count > 0).then(|| {
             format!(
-                "{last} (repeated {count} times in the last {:.0} s)",
+                "{last} (repeated {count} time{} in the last {:.0} s)",
+                if count == 1 { "" } else { "s" },
                 now.duration_since(self.since).as_secs_f64().max(1.0)
             )
         })
@@ -507,7 +508,7 @@ mod tests {
         assert_eq!(
             r.note("refused".into(), t0 + s(7)),
             [
-                "bad reply (repeated 1 times in the last 2 s)".to_string(),
+                "bad reply (repeated 1 time in the last 2 s)".to_string(),
                 "refused".into()
             ]
         );

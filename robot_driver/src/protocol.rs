@@ -267,3 +267,86 @@ pub fn exchange(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    /// A robot that answers with fixed bytes, then times out like a silent robot.
+    struct Scripted {
+        reply: Vec<u8>,
+        at: usize,
+        written: Vec<u8>,
+    }
+
+    impl Read for Scripted {
+        fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+            if self.at >= self.reply.len() {
+                return Err(io::ErrorKind::WouldBlock.into());
+            }
+            let n = buf.len().min(self.reply.len() - self.at).min(7);
+            buf[..n].copy_from_slice(&self.reply[self.at..self.at + n]);
+            self.at += n;
+            Ok(n)
+        }
+    }
+
+    impl Write for Scripted {
+        fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+            self.written.extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Port for Scripted {
+        fn set_read_timeout(&mut self, _: Duration) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn garbage_replies_are_errors_and_never_change_what_was_written() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(15);
+        let protocols = [Protocol::Epuck1Bt, Protocol::Epuck2Bt, Protocol::Epuck2Wifi];
+        for k in 0..5_000 {
+            let len = rng.random_range(0..300usize);
+            let mut reply: Vec<u8> = (0..len).map(|_| rng.random_range(0..=255u8)).collect();
+            if k % 3 == 0 {
+                // An HTTP server on the robot's port.
+                reply = b"HTTP/1.1 400 Bad Request\r\n\r\n".to_vec();
+            }
+            let protocol = protocols[k % 3];
+            let mut port = Scripted {
+                reply,
+                at: 0,
+                written: Vec::new(),
+            };
+            let result = exchange(protocol, &mut port, 0, 0);
+            // Whatever came back, only the stop went out.
+            let stop: Vec<u8> = match protocol {
+                Protocol::Epuck1Bt => sercom::epuck1_frame(0, 0).to_vec(),
+                Protocol::Epuck2Bt => sercom::epuck2_frame(&Command {
+                    request: REQUEST_SENSORS,
+                    ..Command::default()
+                })
+                .to_vec(),
+                Protocol::Epuck2Wifi => Command {
+                    request: REQUEST_SENSORS,
+                    ..Command::default()
+                }
+                .encode()
+                .to_vec(),
+            };
+            assert_eq!(port.written, stop);
+            if protocol == Protocol::Epuck2Wifi && k % 3 == 0 {
+                let e = result.unwrap_err();
+                assert_eq!(e.kind(), io::ErrorKind::InvalidData);
+                assert!(describe(&e).contains("0x48"), "{e}");
+            }
+        }
+    }
+}
