@@ -533,6 +533,14 @@ fn a_hung_and_a_garbage_robot_neither_delay_the_others_stops_nor_the_exit() {
     };
     let exited = now_ns() - signalled;
     let log = std::fs::read_to_string(dir.join("driver.log")).unwrap();
+    for id in [0, 3] {
+        let last = robots[id].1.lock().unwrap().last().map(|p| p.0);
+        eprintln!(
+            "robot {id}: last packet {:.1} ms after SIGTERM",
+            last.unwrap_or(signalled).saturating_sub(signalled) as f64 / 1e6
+        );
+    }
+    eprintln!("driver exited {:.1} ms after SIGTERM", exited as f64 / 1e6);
     assert!(status.success(), "{status:?}\n{log}");
     // The safety deadlines.
     for id in [0, 3] {

@@ -14,8 +14,10 @@ use std::time::{Duration, Instant};
 
 /// From the end of the loop (a signal, an error) to the last confirmed stop: every link is asked
 /// at once and waited for until then; a link still stuck in a slow exchange is abandoned, so the
-/// process exits within a second whatever one robot does.
-const SHUTDOWN_DEADLINE: Duration = Duration::from_millis(700);
+/// process exits within a second whatever one robot does. A healthy link needs one exchange
+/// (milliseconds); the rest is for a link that is reconnecting, and leaves half a second for
+/// the waits' grace, the bus teardown and a loaded machine.
+const SHUTDOWN_DEADLINE: Duration = Duration::from_millis(500);
 
 #[derive(Parser)]
 #[command(
