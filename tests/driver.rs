@@ -32,6 +32,16 @@ impl Rig {
 
     /// The same, with the driver's stderr made by `stderr` from the scratch directory.
     fn start_with(test: &str, faults: &[&str], stderr: impl FnOnce(&Path) -> Stdio) -> Rig {
+        Rig::start_full(test, faults, &[], stderr)
+    }
+
+    /// The same, with extra fleet-file lines for some robots (`(id, "key = value")`).
+    fn start_full(
+        test: &str,
+        faults: &[&str],
+        fleet_extra: &[(u64, &str)],
+        stderr: impl FnOnce(&Path) -> Stdio,
+    ) -> Rig {
         let dir = scratch(test);
         let ns = format!("e2e-{}-{test}", std::process::id());
         let mut args = vec![
@@ -59,6 +69,9 @@ impl Rig {
                 "[[robot]]\nid = {}\nprotocol = {}\n{key} = \"{value}\"\n",
                 r["id"], r["protocol"]
             ));
+            for (_, line) in fleet_extra.iter().filter(|(id, _)| r["id"] == *id) {
+                fleet.push_str(&format!("{line}\n"));
+            }
         }
         std::fs::write(dir.join("fleet.toml"), fleet).unwrap();
         let driver = Command::new(bin("robot_driver"))
@@ -740,6 +753,45 @@ fn serial_links_ride_out_a_radio_hiccup_and_resynchronise_in_place() {
     );
     assert!(
         !text.contains("reopening") && !text.contains("robot 0: link error"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_robots_io_timeout_in_the_fleet_file_decides_what_is_a_hiccup() {
+    // The same 400 ms stall as above, but robot 0's fleet entry allows only 250 ms: now it is a
+    // lost reply, re-synchronised in place on the open device.
+    let mut rig = Rig::start_full(
+        "driver-io-timeout",
+        &["0:stall=30:400"],
+        &[(0, "io_timeout_ms = 250"), (0, "handshake_quiet_ms = 100")],
+        |dir| {
+            std::fs::File::create(dir.join("driver.log"))
+                .unwrap()
+                .into()
+        },
+    );
+    let links = rig.bus.subscriber::<LinkStatus>(Topic::Link).unwrap();
+    let mut alternate = 0;
+    let end = Instant::now() + Duration::from_secs(3);
+    while Instant::now() < end {
+        alternate += 1;
+        let v = if alternate % 2 == 0 { 250 } else { 260 };
+        rig.drive(v, v, 0.1);
+    }
+    let mut statuses = Vec::new();
+    links.all(&mut statuses).unwrap();
+    let s0 = *statuses.iter().rev().find(|s| s.robot_id == 0).unwrap();
+    assert!(s0.errors >= 1 && s0.reconnects >= 1, "robot 0: {s0:?}");
+    let last = rig.wire().into_iter().rfind(|w| w.1 == 0).unwrap();
+    assert!(
+        last.0 > now_ns() - 500 * MS,
+        "robot 0 no longer receives commands"
+    );
+    let (dir, _) = rig.stop();
+    let text = std::fs::read_to_string(dir.join("driver.log")).unwrap();
+    assert!(
+        text.contains("robot 0: link error: no reply in time; re-synchronised in place"),
         "{text}"
     );
 }

@@ -145,16 +145,21 @@ pub fn handshake(entry: &RobotEntry, port: &mut dyn Port) -> io::Result<Option<S
     port.write_all(b"V\r")?;
     let text = drain(port, io, quiet, io)?;
     let text = String::from_utf8_lossy(&text);
-    let version = text
-        .split(['\r', '\n'])
-        .find_map(|l| l.trim().strip_prefix("v,"))
-        .ok_or_else(|| {
-            io::Error::new(
-                io::ErrorKind::InvalidData,
-                format!("no version reply to V (got {text:?})"),
-            )
-        })?;
+    let version = version_line(&text).ok_or_else(|| {
+        io::Error::new(
+            io::ErrorKind::InvalidData,
+            format!("no version reply to V (got {text:?})"),
+        )
+    })?;
     Ok(Some(version.trim().to_string()))
+}
+
+/// The version in a reply to `V`: the text after `v,` on its line. Not only at the start of a
+/// line: when re-synchronising, the late binary reply that was given up on can arrive just ahead
+/// of the version, on the same "line".
+fn version_line(text: &str) -> Option<&str> {
+    text.split(['\r', '\n'])
+        .find_map(|l| l.find("v,").map(|i| l[i + 2..].trim()))
 }
 
 /// Re-synchronises an open serial-protocol stream in place after a lost or short reply: drops
@@ -306,6 +311,14 @@ mod tests {
         fn set_read_timeout(&mut self, _: Duration) -> io::Result<()> {
             Ok(())
         }
+    }
+
+    #[test]
+    fn the_version_is_found_behind_a_late_binary_reply() {
+        let late = "\u{f4}\0\u{f4}\0\u{e4}\u{c}v,Version 1.2.2 (sim)\r\nHW version: 1.3\r\n";
+        assert_eq!(version_line(late), Some("Version 1.2.2 (sim)"));
+        assert_eq!(version_line("\r\nv,Version 2\r\n"), Some("Version 2"));
+        assert_eq!(version_line("z,Command not found\r\n"), None);
     }
 
     #[test]
