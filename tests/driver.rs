@@ -279,6 +279,9 @@ fn dropped_links_reconnect_within_two_seconds() {
         let s = statuses.iter().rev().find(|s| s.robot_id == r).unwrap();
         assert!(s.reconnects >= 1 && s.errors >= 1, "robot {r}: {s:?}");
     }
+    // Before the namespace goes: a port dropped after its files were removed makes iceoryx2
+    // warn about a corrupted system.
+    drop(links);
     rig.stop();
 }
 
@@ -745,6 +748,7 @@ fn serial_links_ride_out_a_radio_hiccup_and_resynchronise_in_place() {
     let (s0, s1) = (last(0), last(1));
     assert_eq!((s0.errors, s0.reconnects), (0, 0), "robot 0: {s0:?}");
     assert!(s1.errors >= 1 && s1.reconnects >= 1, "robot 1: {s1:?}");
+    drop(links);
     let (dir, _) = rig.stop();
     let text = std::fs::read_to_string(dir.join("driver.log")).unwrap();
     assert!(
@@ -788,6 +792,7 @@ fn a_robots_io_timeout_in_the_fleet_file_decides_what_is_a_hiccup() {
         last.0 > now_ns() - 500 * MS,
         "robot 0 no longer receives commands"
     );
+    drop(links);
     let (dir, _) = rig.stop();
     let text = std::fs::read_to_string(dir.join("driver.log")).unwrap();
     assert!(
