@@ -1,11 +1,11 @@
 //! One robot's link, in its own thread so a slow or dead robot never delays the others: connect,
 //! write the latest wanted speeds at once (older ones are never queued), read the reply, keep the
-//! step counters, reconnect after any error.
+//! step counters; after an error re-synchronise a serial protocol in place, or reconnect.
 //!
 //! Isolation is the point: every wait and every retry looks at the shutdown request, every
 //! socket and serial read or write has a bounded timeout, and after any failure (connect,
-//! handshake, or a bad or missing reply) the thread backs off exponentially before trying again,
-//! so a robot that accepts and stalls, or an endpoint that answers garbage, costs its own thread a
+//! handshake, or a bad or missing reply) the thread backs off exponentially before reconnecting
+//! (a serial protocol's one in-place resync comes first, spaced by its own timeouts), so a robot that accepts and stalls, or an endpoint that answers garbage, costs its own thread a
 //! few attempts per second and nothing else. Shutdown asks every link at once and waits for all
 //! of them against one deadline ([`shutdown_all`]); a link still stuck at the deadline is
 //! abandoned, not joined, so the process can exit while the healthy robots' stops are confirmed.
