@@ -525,6 +525,76 @@ mod tests {
         .remove(0)
     }
 
+    /// A WiFi robot on loopback: answers every packet when `answer`, else reads and stays
+    /// silent; returns its fleet entry and the (left, right) of every packet received.
+    fn robot(
+        id: u32,
+        answer: bool,
+    ) -> (RobotEntry, std::sync::mpsc::Receiver<(Instant, i16, i16)>) {
+        use std::io::{Read, Write};
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = listener.local_addr().unwrap();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for mut s in listener.incoming().flatten() {
+                let tx = tx.clone();
+                std::thread::spawn(move || {
+                    let mut p = [0u8; crate::wifi::COMMAND_LEN];
+                    while s.read_exact(&mut p).is_ok() {
+                        let c = crate::wifi::Command::decode(&p).unwrap_or_default();
+                        let _ = tx.send((Instant::now(), c.left, c.right));
+                        let mut reply = vec![0x02];
+                        reply.extend_from_slice(&[0u8; crate::wifi::SENSORS_LEN]);
+                        if answer && s.write_all(&reply).is_err() {
+                            return;
+                        }
+                    }
+                });
+            }
+        });
+        let entry = crate::fleet::Fleet::parse(&format!(
+            "[[robot]]\nid = {id}\nprotocol = \"epuck2-wifi\"\naddress = \"{addr}\"\n"
+        ))
+        .unwrap()
+        .robots
+        .remove(0);
+        (entry, rx)
+    }
+
+    #[test]
+    fn a_silent_robot_does_not_delay_a_healthy_ones_stop() {
+        let (status, _statuses) = std::sync::mpsc::channel();
+        let (good, good_rx) = robot(1, true);
+        let (silent, _silent_rx) = robot(2, false);
+        let links = [
+            Link::spawn(good, status.clone()).unwrap(),
+            Link::spawn(silent, status).unwrap(),
+        ];
+        for l in &links {
+            l.set(300, 300, WheelCommand::default(), 0);
+        }
+        std::thread::sleep(Duration::from_millis(400));
+        let start = Instant::now();
+        let out = shutdown_all(&links, start + Duration::from_millis(300));
+        let took = start.elapsed();
+        assert_eq!(out[0], (1, Stopped::Confirmed));
+        assert_ne!(out[1].1, Stopped::Confirmed);
+        assert!(took < Duration::from_millis(400), "{took:?}");
+        let got: Vec<_> = good_rx.try_iter().collect();
+        assert!(got.iter().any(|p| (p.1, p.2) == (300, 300)));
+        let last = got.last().unwrap();
+        assert_eq!(
+            (last.1, last.2),
+            (0, 0),
+            "the healthy robot's last packet moves it"
+        );
+        assert!(last.0.duration_since(start) < Duration::from_millis(50));
+        // Once stopping, new speeds are ignored: the stop stays the last word.
+        links[0].set(500, 500, WheelCommand::default(), 0);
+        std::thread::sleep(Duration::from_millis(150));
+        assert!(good_rx.try_iter().all(|p| (p.1, p.2) == (0, 0)));
+    }
+
     #[test]
     fn a_link_that_never_connects_ends_by_the_shutdown_deadline() {
         let (tx, rx) = std::sync::mpsc::channel();
