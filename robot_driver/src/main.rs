@@ -5,12 +5,19 @@ use bus::{Bus, EStop, LinkStatus, Topic, WheelCommand, link_state, now_ns};
 use clap::{Parser, Subcommand};
 use iceoryx2::prelude::*;
 use robot_driver::fleet::Fleet;
-use robot_driver::link::Link;
+use robot_driver::link::{self, Link, Stopped};
 use robot_driver::protocol;
 use robot_driver::watchdog::{Verdict, Watchdog};
 use std::path::PathBuf;
 use std::sync::mpsc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+/// From the end of the loop (a signal, an error) to the last confirmed stop: every link is asked
+/// at once and waited for until then; a link still stuck in a slow exchange is abandoned, so the
+/// process exits within a second whatever one robot does. A healthy link needs one exchange
+/// (milliseconds); the rest is for a link that is reconnecting, and leaves half a second for
+/// the waits' grace, the bus teardown and a loaded machine.
+const SHUTDOWN_DEADLINE: Duration = Duration::from_millis(500);
 
 #[derive(Parser)]
 #[command(
@@ -40,6 +47,22 @@ enum Command {
         /// Applies to the link threads too.
         #[command(flatten)]
         realtime: bus::rt::Realtime,
+    },
+    /// Stop every robot of the fleet directly, without a running driver: the second line of
+    /// defence after `robot_driver run` died (the e-puck firmware keeps its last speeds forever).
+    ///
+    /// Connects to all robots in parallel, sends each a stop (zero wheel speeds) and confirms it
+    /// by the robot's reply, retrying a failed attempt a few times within --timeout-ms. Prints one
+    /// line per robot; exits 1 if any robot could not be confirmed stopped. Do not run it next to
+    /// a live driver: a robot takes one client at a time (a WiFi e-puck) or shares its serial
+    /// line (Bluetooth), and the driver's next command would move it again anyway.
+    Stop {
+        /// Fleet file (TOML, see README "Fleet files").
+        #[arg(long)]
+        fleet: PathBuf,
+        /// Time allowed per robot (they are stopped in parallel, so this bounds the whole run).
+        #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=60_000))]
+        timeout_ms: u64,
     },
     /// Connect to every robot of the fleet once: print protocol, firmware version, battery and
     /// round-trip time; exit 1 if any robot is unreachable. Sends only stops.
@@ -74,14 +97,17 @@ fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<
     let mut robots: Vec<Robot> = fleet
         .robots
         .iter()
-        .map(|r| Robot {
-            link: Link::spawn(r.clone(), tx.clone()),
-            watchdog: Watchdog::default(),
-            verdict: Verdict::NoCommand,
-            max_speed: r.max_speed,
-            stale_stops: 0,
+        .map(|r| {
+            Ok(Robot {
+                link: Link::spawn(r.clone(), tx.clone())?,
+                watchdog: Watchdog::default(),
+                verdict: Verdict::NoCommand,
+                max_speed: r.max_speed,
+                stale_stops: 0,
+            })
         })
-        .collect();
+        .collect::<std::io::Result<_>>()
+        .context("start the link threads")?;
     let cmd_timeout = fleet.driver.cmd_timeout_ms * 1_000_000;
     let max_age = fleet.driver.max_pose_age_ms * 1_000_000;
     let mut estop = false;
@@ -168,27 +194,57 @@ fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<
         CallbackProgression::Continue
     });
 
-    // Whatever ended the loop — a signal, an error — every robot gets a stop first.
-    let mut unconfirmed = Vec::new();
-    for r in robots {
-        let id = r.link.id;
-        if !r.link.shutdown() {
-            unconfirmed.push(id);
-        }
-    }
+    // Whatever ended the loop — a signal, an error — every robot gets a stop first, all links
+    // at once against one deadline.
+    let links: Vec<Link> = robots.into_iter().map(|r| r.link).collect();
+    let outcomes = link::shutdown_all(&links, Instant::now() + SHUTDOWN_DEADLINE);
     while let Ok(s) = rx.try_recv() {
         let _ = status_pub.send(s);
     }
+    let pick = |want: Stopped| -> Vec<u32> {
+        outcomes
+            .iter()
+            .filter(|(_, o)| *o == want)
+            .map(|(id, _)| *id)
+            .collect()
+    };
+    let (unconfirmed, abandoned) = (pick(Stopped::Unconfirmed), pick(Stopped::Abandoned));
     if !unconfirmed.is_empty() {
         bus::say!(
-            "robot_driver: could not confirm the stop to robots {unconfirmed:?} (not connected)"
+            "robot_driver: could not confirm the stop to robots {unconfirmed:?} (no reply before the deadline)"
         );
     }
-    bus::say!("robot_driver: stopped every robot, exiting");
+    if !abandoned.is_empty() {
+        bus::say!(
+            "robot_driver: robots {abandoned:?} did not answer within {SHUTDOWN_DEADLINE:?}; \
+             their links are abandoned (try `robot_driver stop`)"
+        );
+    }
+    bus::say!(
+        "robot_driver: stopped {} of {} robots, exiting",
+        pick(Stopped::Confirmed).len(),
+        outcomes.len()
+    );
     if let Some(f) = failure {
         anyhow::bail!("bus failure: {f}");
     }
     result.map_err(|e| anyhow::anyhow!("WaitSet: {e:?}"))?;
+    Ok(())
+}
+
+fn stop(fleet_path: PathBuf, timeout_ms: u64) -> Result<()> {
+    let fleet = Fleet::load(&fleet_path)?;
+    let outcomes = robot_driver::stop::stop_fleet(&fleet, Duration::from_millis(timeout_ms));
+    let mut failed = Vec::new();
+    for (o, r) in outcomes.iter().zip(&fleet.robots) {
+        println!("{}", o.line(r));
+        if !o.confirmed() {
+            failed.push(o.id);
+        }
+    }
+    if !failed.is_empty() {
+        anyhow::bail!("robots {failed:?} could not be confirmed stopped");
+    }
     Ok(())
 }
 
@@ -199,7 +255,7 @@ fn probe(fleet_path: PathBuf) -> Result<()> {
         let result =
             (|| -> std::io::Result<(Option<String>, robot_driver::protocol::Exchange, f64)> {
                 let mut port = protocol::open(r)?;
-                let version = protocol::handshake(r.protocol, port.as_mut())?;
+                let version = protocol::handshake(r, port.as_mut())?;
                 let start = std::time::Instant::now();
                 let x = protocol::exchange(r.protocol, port.as_mut(), 0, 0)?;
                 Ok((version, x, start.elapsed().as_secs_f64() * 1e3))
@@ -243,6 +299,7 @@ fn main() {
             namespace,
             realtime,
         } => run(fleet, namespace, realtime),
+        Command::Stop { fleet, timeout_ms } => stop(fleet, timeout_ms),
         Command::Probe { fleet } => probe(fleet),
     };
     if let Err(e) = result {

@@ -1,7 +1,8 @@
 //! One link's bytes: open the transport (TCP, or a serial tty such as a bound `/dev/rfcommN` at
 //! 115200 8N1), handshake, and exchange "set these speeds" for "here are the counters" in the
 //! robot's protocol. Any error — a timeout mid-reply, a wrong header — means the stream may be
-//! out of step: the link closes it and starts over (reopen, flush, re-handshake).
+//! out of step: a serial protocol re-synchronises in place ([`resync`]: drop the input,
+//! re-handshake), and the link reopens the transport only if that fails (or over WiFi).
 
 use crate::fleet::{Protocol, RobotEntry};
 use crate::sercom;
@@ -11,13 +12,30 @@ use std::io::{self, Read, Write};
 use std::net::{TcpStream, ToSocketAddrs};
 use std::time::{Duration, Instant};
 
-/// Read/write timeout of a link: a robot that does not answer within this is treated as gone.
+/// Default read/write timeout of a TCP link (the fleet's `io_timeout_ms` overrides it): a robot
+/// that does not answer within this is treated as gone.
 pub const IO_TIMEOUT: Duration = Duration::from_millis(300);
+
+/// Default read/write timeout of a serial link: a Bluetooth radio link has hiccups of a few
+/// hundred ms that are not a lost link.
+pub const SERIAL_IO_TIMEOUT: Duration = Duration::from_millis(500);
+
+/// Default silence that ends the handshake's reading of the banner and of the version reply.
+pub const HANDSHAKE_QUIET: Duration = Duration::from_millis(150);
+
+/// Longest a handshake reads one reply (a robot that never stops talking is not a robot).
+const HANDSHAKE_LIMIT: Duration = Duration::from_secs(1);
 
 /// A byte stream to a robot.
 pub trait Port: Read + Write + Send {
     /// Sets the read timeout.
     fn set_read_timeout(&mut self, timeout: Duration) -> io::Result<()>;
+
+    /// Drops whatever has arrived but not been read (a serial line's input buffer); TCP has
+    /// nothing to do here, the handshake's reading until quiet flushes it.
+    fn discard_input(&mut self) -> io::Result<()> {
+        Ok(())
+    }
 }
 
 impl Port for TcpStream {
@@ -30,17 +48,30 @@ impl Port for Box<dyn serialport::SerialPort> {
     fn set_read_timeout(&mut self, timeout: Duration) -> io::Result<()> {
         self.set_timeout(timeout).map_err(io::Error::other)
     }
+
+    fn discard_input(&mut self) -> io::Result<()> {
+        self.clear(serialport::ClearBuffer::Input)
+            .map_err(io::Error::other)
+    }
 }
+
+/// Longest wait for a TCP connection in the link threads.
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(1);
 
 /// Opens the robot's transport.
 pub fn open(entry: &RobotEntry) -> io::Result<Box<dyn Port>> {
+    open_within(entry, CONNECT_TIMEOUT)
+}
+
+/// Opens the robot's transport, waiting at most `connect_timeout` for a TCP connection.
+pub fn open_within(entry: &RobotEntry, connect_timeout: Duration) -> io::Result<Box<dyn Port>> {
     if let Some(device) = &entry.device {
         let port = serialport::new(device, 115_200)
             .data_bits(serialport::DataBits::Eight)
             .parity(serialport::Parity::None)
             .stop_bits(serialport::StopBits::One)
             .flow_control(serialport::FlowControl::None)
-            .timeout(IO_TIMEOUT)
+            .timeout(entry.io_timeout())
             .open()
             .map_err(|e| io::Error::other(format!("{device}: {e}")))?;
         return Ok(Box::new(port));
@@ -49,60 +80,108 @@ pub fn open(entry: &RobotEntry) -> io::Result<Box<dyn Port>> {
     let addr = address.to_socket_addrs()?.next().ok_or_else(|| {
         io::Error::new(io::ErrorKind::NotFound, format!("cannot resolve {address}"))
     })?;
-    let stream = TcpStream::connect_timeout(&addr, Duration::from_secs(1))?;
+    let stream = TcpStream::connect_timeout(&addr, connect_timeout.max(Duration::from_millis(1)))?;
     stream.set_nodelay(true)?;
-    stream.set_read_timeout(Some(IO_TIMEOUT))?;
-    stream.set_write_timeout(Some(IO_TIMEOUT))?;
+    stream.set_read_timeout(Some(entry.io_timeout()))?;
+    stream.set_write_timeout(Some(entry.io_timeout()))?;
     Ok(Box::new(stream))
 }
 
-/// Reads until `quiet` passes without a byte (or `limit` elapses); returns what was read.
-fn drain(port: &mut dyn Port, quiet: Duration, limit: Duration) -> io::Result<Vec<u8>> {
-    port.set_read_timeout(quiet)?;
+/// Reads a reply of unknown length: waits up to `first` for its first byte, then reads until
+/// `quiet` passes without one (or `HANDSHAKE_LIMIT` elapses); returns what was read and leaves
+/// the read timeout at `restore`.
+fn drain(
+    port: &mut dyn Port,
+    first: Duration,
+    quiet: Duration,
+    restore: Duration,
+) -> io::Result<Vec<u8>> {
     let start = Instant::now();
     let mut out = Vec::new();
     let mut buf = [0u8; 256];
-    while start.elapsed() < limit {
+    port.set_read_timeout(first)?;
+    let result = loop {
+        if start.elapsed() >= HANDSHAKE_LIMIT {
+            break Ok(());
+        }
         match port.read(&mut buf) {
-            Ok(0) => break,
-            Ok(n) => out.extend_from_slice(&buf[..n]),
+            Ok(0) => break Ok(()),
+            Ok(n) => {
+                // The reply has begun: from here on silence ends it.
+                if out.is_empty()
+                    && let Err(e) = port.set_read_timeout(quiet)
+                {
+                    break Err(e);
+                }
+                out.extend_from_slice(&buf[..n]);
+            }
             Err(e)
                 if matches!(
                     e.kind(),
                     io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock
                 ) =>
             {
-                break;
+                break Ok(());
             }
-            Err(e) => return Err(e),
+            Err(e) => break Err(e),
         }
-    }
-    port.set_read_timeout(IO_TIMEOUT)?;
-    Ok(out)
+    };
+    port.set_read_timeout(restore)?;
+    result.map(|()| out)
 }
 
-/// Brings a fresh stream into a known state; returns the firmware version line for the serial
-/// protocols (the e-puck2 WiFi protocol has no handshake).
-pub fn handshake(protocol: Protocol, port: &mut dyn Port) -> io::Result<Option<String>> {
-    if protocol == Protocol::Epuck2Wifi {
+/// Brings a stream into a known state; returns the firmware version line for the serial
+/// protocols (the e-puck2 WiFi protocol has no handshake). The version reply may take up to the
+/// robot's I/O timeout to start (a radio link is slow to turn round); the banner and the reply
+/// end after the robot's quiet window.
+pub fn handshake(entry: &RobotEntry, port: &mut dyn Port) -> io::Result<Option<String>> {
+    if entry.protocol == Protocol::Epuck2Wifi {
         return Ok(None);
     }
+    let (io, quiet) = (entry.io_timeout(), entry.handshake_quiet());
     // Flush the welcome banner and anything left from a desynchronised exchange.
     port.write_all(b"\r")?;
-    drain(port, Duration::from_millis(150), Duration::from_secs(1))?;
+    drain(port, quiet, quiet, io)?;
     port.write_all(b"V\r")?;
-    let text = drain(port, Duration::from_millis(150), Duration::from_secs(1))?;
+    let text = drain(port, io, quiet, io)?;
     let text = String::from_utf8_lossy(&text);
-    let version = text
-        .split(['\r', '\n'])
-        .find_map(|l| l.trim().strip_prefix("v,"))
-        .ok_or_else(|| {
-            io::Error::new(
-                io::ErrorKind::InvalidData,
-                format!("no version reply to V (got {text:?})"),
-            )
-        })?;
+    let version = version_line(&text).ok_or_else(|| {
+        io::Error::new(
+            io::ErrorKind::InvalidData,
+            format!("no version reply to V (got {text:?})"),
+        )
+    })?;
     Ok(Some(version.trim().to_string()))
+}
+
+/// The version in a reply to `V`: the text after `v,` on its line. Not only at the start of a
+/// line: when re-synchronising, the late binary reply that was given up on can arrive just ahead
+/// of the version, on the same "line".
+fn version_line(text: &str) -> Option<&str> {
+    text.split(['\r', '\n'])
+        .find_map(|l| l.find("v,").map(|i| l[i + 2..].trim()))
+}
+
+/// Re-synchronises an open serial-protocol stream in place after a lost or short reply: drops
+/// the unread input and handshakes again, without closing the device (closing a
+/// `/dev/rfcommN` drops the radio link, which takes seconds to come back). The WiFi protocol has
+/// no handshake to find its step again; it is never re-synchronised in place.
+pub fn resync(entry: &RobotEntry, port: &mut dyn Port) -> io::Result<()> {
+    if entry.protocol == Protocol::Epuck2Wifi {
+        return Err(io::Error::other("no in-place resynchronisation over WiFi"));
+    }
+    port.discard_input()?;
+    handshake(entry, port).map(|_| ())
+}
+
+/// An I/O error for the log: a timed-out read says so instead of the OS's "resource
+/// temporarily unavailable".
+pub fn describe(e: &io::Error) -> String {
+    match e.kind() {
+        io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock => "no reply in time".into(),
+        io::ErrorKind::UnexpectedEof => "the robot closed the connection mid-reply".into(),
+        _ => e.to_string(),
+    }
 }
 
 /// What one exchange did.
@@ -190,6 +269,97 @@ pub fn exchange(
                 bytes: packet.len(),
                 sensors,
             })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    /// A robot that answers with fixed bytes, then times out like a silent robot.
+    struct Scripted {
+        reply: Vec<u8>,
+        at: usize,
+        written: Vec<u8>,
+    }
+
+    impl Read for Scripted {
+        fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+            if self.at >= self.reply.len() {
+                return Err(io::ErrorKind::WouldBlock.into());
+            }
+            let n = buf.len().min(self.reply.len() - self.at).min(7);
+            buf[..n].copy_from_slice(&self.reply[self.at..self.at + n]);
+            self.at += n;
+            Ok(n)
+        }
+    }
+
+    impl Write for Scripted {
+        fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+            self.written.extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Port for Scripted {
+        fn set_read_timeout(&mut self, _: Duration) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn the_version_is_found_behind_a_late_binary_reply() {
+        let late = "\u{f4}\0\u{f4}\0\u{e4}\u{c}v,Version 1.2.2 (sim)\r\nHW version: 1.3\r\n";
+        assert_eq!(version_line(late), Some("Version 1.2.2 (sim)"));
+        assert_eq!(version_line("\r\nv,Version 2\r\n"), Some("Version 2"));
+        assert_eq!(version_line("z,Command not found\r\n"), None);
+    }
+
+    #[test]
+    fn garbage_replies_are_errors_and_never_change_what_was_written() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(15);
+        let protocols = [Protocol::Epuck1Bt, Protocol::Epuck2Bt, Protocol::Epuck2Wifi];
+        for k in 0..5_000 {
+            let len = rng.random_range(0..300usize);
+            let mut reply: Vec<u8> = (0..len).map(|_| rng.random_range(0..=255u8)).collect();
+            if k % 3 == 0 {
+                // An HTTP server on the robot's port.
+                reply = b"HTTP/1.1 400 Bad Request\r\n\r\n".to_vec();
+            }
+            let protocol = protocols[k % 3];
+            let mut port = Scripted {
+                reply,
+                at: 0,
+                written: Vec::new(),
+            };
+            let result = exchange(protocol, &mut port, 0, 0);
+            // Whatever came back, only the stop went out.
+            let stop: Vec<u8> = match protocol {
+                Protocol::Epuck1Bt => sercom::epuck1_frame(0, 0).to_vec(),
+                Protocol::Epuck2Bt => sercom::epuck2_frame(&Command {
+                    request: REQUEST_SENSORS,
+                    ..Command::default()
+                })
+                .to_vec(),
+                Protocol::Epuck2Wifi => Command {
+                    request: REQUEST_SENSORS,
+                    ..Command::default()
+                }
+                .encode()
+                .to_vec(),
+            };
+            assert_eq!(port.written, stop);
+            if protocol == Protocol::Epuck2Wifi && k % 3 == 0 {
+                let e = result.unwrap_err();
+                assert_eq!(e.kind(), io::ErrorKind::InvalidData);
+                assert!(describe(&e).contains("0x48"), "{e}");
+            }
         }
     }
 }
