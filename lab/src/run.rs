@@ -195,6 +195,26 @@ fn stop_directly(fleet: &std::path::Path) {
     }
 }
 
+/// What must hold before any process starts: the bus's robot limit and room for the robots
+/// on the region's boundary (a warning when they will be crowded).
+fn check_limits(sc: &Scenario, path: &std::path::Path) -> Result<()> {
+    let n = sc.robots.count;
+    if n > bus::MAX_ROBOTS {
+        bail!(
+            "{}: [robots] count = {n}, but the bus carries at most {} robots (pose frames, plan assignments)",
+            path.display(),
+            bus::MAX_ROBOTS
+        );
+    }
+    if let Some(why) = planner::fit::check_scenario(sc) {
+        bail!("{}: the robots do not fit: {why}", path.display());
+    }
+    if let Some(warning) = planner::fit::crowding(sc) {
+        bus::say!("lab: warning: {warning}");
+    }
+    Ok(())
+}
+
 /// Runs the lab; returns the report directory.
 pub fn run(settings: RunSettings) -> Result<PathBuf> {
     let dir = settings.out.clone().unwrap_or_else(run_dir);
@@ -209,6 +229,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
     };
     let sc = Scenario::load(&scenario_path)?;
     let n = sc.robots.count;
+    check_limits(&sc, &scenario_path)?;
     let ns = settings.namespace.clone();
     bus::ports::check_namespace(&ns)?;
     // A run in progress is not to be joined; what a crashed one left behind goes.

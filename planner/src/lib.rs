@@ -11,6 +11,7 @@ pub mod bound_grid;
 pub mod boundary;
 pub mod connect;
 pub mod field;
+pub mod fit;
 pub mod heuristic;
 pub mod live;
 pub mod map;

@@ -182,6 +182,17 @@ fn plan_command(
         outcome.plan.boundary.segments().len()
     );
     print_verification(&outcome.verification);
+    let (shortest, at) =
+        planner::fit::shortest_on_plan(&sc.shape.model, outcome.plan.boundary.segments());
+    println!(
+        "robots     {} × {:.3} m side by side need {:.3} m of boundary; the shortest on the plan is {shortest:.3} m at t = {at:.2} s",
+        sc.robots.count,
+        2.0 * sc.robots.radius,
+        planner::fit::needed(&sc)
+    );
+    if let Some(warning) = planner::fit::crowding(&sc) {
+        println!("warning    {warning}");
+    }
     println!("wrote      {}", out.display());
     if outcome.plan.metadata.approximate {
         std::process::exit(2);

@@ -4,6 +4,7 @@
 use crate::boundary::Boundary;
 use crate::connect;
 use crate::field::FieldMethod;
+use crate::fit;
 use crate::heuristic::Heuristic;
 use crate::plan_file::{Plan, PlanMetadata, PlanStats};
 use crate::rrt::{self, SearchSettings, Termination, Vertex};
@@ -90,6 +91,9 @@ pub enum PlanError {
     /// The plan failed independent verification (a planner bug: it is not written).
     #[error("the plan failed verification: {}", .0.failures.join("; "))]
     Verification(Box<VerifyReport>),
+    /// The robots cannot stand side by side on the region's boundary.
+    #[error("the robots do not fit: {0}")]
+    RobotsDoNotFit(String),
     /// The chain of segments did not form a valid boundary (a planner bug).
     #[error("internal error: {0}")]
     Internal(String),
@@ -119,6 +123,9 @@ pub fn plan(
     let started = Instant::now();
     let model = scenario.shape.model;
     let margin = scenario.margin();
+    if let Some(why) = fit::check_scenario(scenario) {
+        return Err(PlanError::RobotsDoNotFit(why));
+    }
     let mut checker = Checker::new(scenario);
     checker
         .check_config(&scenario.start)
@@ -232,6 +239,15 @@ pub fn plan(
         .collect();
     if !real_failures.is_empty() {
         return Err(PlanError::Verification(Box::new(verification)));
+    }
+    let (shortest, at) = fit::shortest_on_plan(&model, &segments);
+    if fit::needed(scenario) > shortest {
+        return Err(PlanError::RobotsDoNotFit(format!(
+            "{} robots of radius {} m need {:.3} m of boundary side by side, but the plan's boundary is {shortest:.3} m long at t = {at:.2} s",
+            scenario.robots.count,
+            scenario.robots.radius,
+            fit::needed(scenario)
+        )));
     }
     let boundary =
         Boundary::new(model, segments).map_err(|e| PlanError::Internal(e.to_string()))?;

@@ -323,3 +323,16 @@ fn min_turn_radius_keeps_the_egg_away_from_its_sharp_forms() {
         assert!(r >= limit * (1.0 - 1e-6), "radius {r} at t = {t}");
     }
 }
+
+#[test]
+fn more_robots_than_the_boundary_holds_are_refused() {
+    let mut sc = common::load("epuck_lab.toml");
+    // 0.06 m² has at least 2√(0.06 π) = 0.868 m of boundary: 12 e-pucks (0.84 m) fit, 13 do not.
+    sc.robots.count = 12;
+    assert!(planning::plan(&sc, &PlanOptions::default(), &mut |_| {}).is_ok());
+    assert!(planner::fit::crowding(&sc).is_some());
+    sc.robots.count = 13;
+    let err = planning::plan(&sc, &PlanOptions::default(), &mut |_| {}).unwrap_err();
+    assert!(matches!(err, PlanError::RobotsDoNotFit(_)), "{err}");
+    assert!(err.to_string().contains("0.868"), "{err}");
+}

@@ -29,11 +29,27 @@ pub struct Robot {
     pub steps: (f64, f64),
 }
 
+/// The e-puck's body radius (m): two robots closer than twice this touch.
+pub const BODY_RADIUS: f64 = 0.035;
+
+/// Robots pushing into each other, as the arena resolves them.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Contacts {
+    /// Times two robots came into contact (a pair already touching is not counted again).
+    pub events: u64,
+    /// Deepest overlap of two bodies before it was resolved (m).
+    pub deepest: f64,
+}
+
 /// Every robot of the arena.
 #[derive(Debug)]
 pub struct World {
     /// Robots by id.
     pub robots: Vec<Robot>,
+    /// Robot–robot contacts so far.
+    pub contacts: Contacts,
+    /// Pairs (i < j) touching after the last step.
+    touching: Vec<(usize, usize)>,
 }
 
 impl World {
@@ -51,6 +67,8 @@ impl World {
                     steps: (0.0, 0.0),
                 })
                 .collect(),
+            contacts: Contacts::default(),
+            touching: Vec::new(),
         }
     }
 
@@ -73,6 +91,43 @@ impl World {
             r.steps.0 += r.left as f64 * dt;
             r.steps.1 += r.right as f64 * dt;
         }
+        self.collide();
+    }
+
+    /// Bodies are rigid: two robots that overlap are pushed apart equally along the line
+    /// between their centres (their wheels slip: the step counters do not see it), and each
+    /// new contact is counted.
+    fn collide(&mut self) {
+        let mut touching = Vec::new();
+        let n = self.robots.len();
+        for i in 0..n {
+            for j in i + 1..n {
+                let (a, b) = (self.robots[i], self.robots[j]);
+                let (dx, dy) = (b.x - a.x, b.y - a.y);
+                let d = dx.hypot(dy);
+                let overlap = 2.0 * BODY_RADIUS - d;
+                if overlap < 0.0 {
+                    continue;
+                }
+                touching.push((i, j));
+                if !self.touching.contains(&(i, j)) {
+                    self.contacts.events += 1;
+                }
+                self.contacts.deepest = self.contacts.deepest.max(overlap);
+                // Coincident centres separate along x.
+                let (ux, uy) = if d > 1e-12 {
+                    (dx / d, dy / d)
+                } else {
+                    (1.0, 0.0)
+                };
+                let push = overlap / 2.0;
+                self.robots[i].x -= ux * push;
+                self.robots[i].y -= uy * push;
+                self.robots[j].x += ux * push;
+                self.robots[j].y += uy * push;
+            }
+        }
+        self.touching = touching;
     }
 }
 
@@ -170,5 +225,29 @@ fn talk(
         } else {
             stream.write_all(&[0x03])?;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn robots_driving_into_each_other_touch_but_never_overlap() {
+        // Head on, 20 cm apart, both at 500 steps/s (~6.4 cm/s).
+        let mut w = World::new(&[[0.0, 0.0, 0.0], [0.2, 0.0, std::f64::consts::PI]]);
+        for r in &mut w.robots {
+            (r.left, r.right) = (500, 500);
+        }
+        for _ in 0..1000 {
+            w.step(0.005);
+            let d = (w.robots[1].x - w.robots[0].x).hypot(w.robots[1].y - w.robots[0].y);
+            assert!(d >= 2.0 * BODY_RADIUS - 1e-9, "{d}");
+        }
+        // They met once and stayed in contact; each push is one step's travel at most.
+        assert_eq!(w.contacts.events, 1);
+        assert!(w.contacts.deepest > 0.0 && w.contacts.deepest < 2.0 * 0.07 * 0.005);
+        // The wheels slipped: odometry still counts every commanded step.
+        assert!((w.robots[0].steps.0 - 500.0 * 5.0).abs() < 1e-6);
     }
 }

@@ -6,7 +6,9 @@
 //!
 //! Every command a robot receives is appended to `wire.csv` (`t_ns,robot,left,right`, monotonic
 //! ns) and the true poses at camera rate to `truth.csv` (`t_ns,robot,x,y,theta`), so tests and
-//! reports can check what really reached the robots.
+//! reports can check what really reached the robots. Bodies are rigid discs: robots that run
+//! into each other are pushed apart, and the contacts are counted in `contacts.json`
+//! (`{"events": N, "deepest_m": overlap}`).
 
 pub mod camera;
 pub mod epuck;
@@ -115,5 +117,19 @@ pub fn run(settings: ArenaSettings) -> Result<()> {
     camera::run(&settings, &world)?;
     drop(physics);
     let _ = wire.lock().unwrap_or_else(|e| e.into_inner()).flush();
+    // Robot–robot contacts: in the log and in contacts.json for the lab's report.
+    let contacts = world.lock().unwrap_or_else(|e| e.into_inner()).contacts;
+    if contacts.events > 0 {
+        bus::say!(
+            "arena: {} robot–robot contacts, deepest overlap {:.1} mm",
+            contacts.events,
+            contacts.deepest * 1e3
+        );
+    }
+    std::fs::write(
+        settings.log_dir.join("contacts.json"),
+        serde_json::json!({"events": contacts.events, "deepest_m": contacts.deepest}).to_string(),
+    )
+    .context("write contacts.json")?;
     Ok(())
 }

@@ -339,6 +339,14 @@ pub fn polygon_area(points: &[Vector2<f64>]) -> f64 {
         / 2.0
 }
 
+/// Perimeter of a closed polygon.
+pub fn polygon_perimeter(points: &[Vector2<f64>]) -> f64 {
+    let n = points.len();
+    (0..n)
+        .map(|i| (points[(i + 1) % n] - points[i]).norm())
+        .sum()
+}
+
 /// Centroid of a closed simple polygon.
 pub fn polygon_centroid(points: &[Vector2<f64>]) -> Vector2<f64> {
     let n = points.len();
