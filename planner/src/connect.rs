@@ -20,7 +20,7 @@
 
 use crate::boundary::Segment;
 use crate::heuristic::Heuristic;
-use crate::rrt::{Progress, SearchResult, SearchSettings, Termination, Vertex};
+use crate::rrt::{Budget, Progress, SearchResult, SearchSettings, Termination, Vertex};
 use crate::scenario::Scenario;
 use crate::shapes::{Config, MAX_DOF, ShapeModel};
 use crate::steer::{self, State};
@@ -29,7 +29,6 @@ use nalgebra::Vector2;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;
-use std::time::Instant;
 
 /// Directions tabulated for the egg's narrowest form.
 const DIRECTIONS: usize = 72;
@@ -402,9 +401,8 @@ pub fn search(
         parent: Vec::new(),
         towards_root: true,
     };
-    let started = Instant::now();
+    let mut budget = Budget::new(settings);
     let mut iterations = 0;
-    let mut next_report = 0.5;
     let mut best = (scenario.goal.distance(&model, &scenario.start), 0usize);
     // (start-tree vertex, goal-tree vertex) where the trees met.
     let mut met: Option<(usize, usize)> = None;
@@ -412,21 +410,9 @@ pub fn search(
         if met.is_some() {
             break Termination::Solved;
         }
-        if iterations >= settings.max_iterations {
-            break Termination::Iterations;
-        }
-        let elapsed = started.elapsed().as_secs_f64();
-        if elapsed > settings.max_time {
-            break Termination::Time;
-        }
-        if elapsed >= next_report {
-            next_report += 0.5;
-            progress(&Progress {
-                iterations,
-                tree_size: start.q.len() + goal.q.len(),
-                best_distance: best.0,
-                elapsed,
-            });
+        let size = start.q.len() + goal.q.len();
+        if let Some(t) = budget.exhausted(iterations, size, best.0, progress) {
+            break t;
         }
         iterations += 1;
         // Goal roots: until one is free, and now and then another (a different form may be

@@ -91,6 +91,51 @@ pub struct Progress {
     pub elapsed: f64,
 }
 
+/// The search budget (iterations, wall-clock time) and the progress reports twice a second,
+/// shared by both searches.
+pub(crate) struct Budget<'a> {
+    settings: &'a SearchSettings,
+    started: Instant,
+    next_report: f64,
+}
+
+impl<'a> Budget<'a> {
+    pub(crate) fn new(settings: &'a SearchSettings) -> Budget<'a> {
+        Budget {
+            settings,
+            started: Instant::now(),
+            next_report: 0.5,
+        }
+    }
+
+    /// Why the search must stop now, if it must; reports progress when due.
+    pub(crate) fn exhausted(
+        &mut self,
+        iterations: usize,
+        tree_size: usize,
+        best_distance: f64,
+        progress: &mut dyn FnMut(&Progress),
+    ) -> Option<Termination> {
+        if iterations >= self.settings.max_iterations {
+            return Some(Termination::Iterations);
+        }
+        let elapsed = self.started.elapsed().as_secs_f64();
+        if elapsed > self.settings.max_time {
+            return Some(Termination::Time);
+        }
+        if elapsed >= self.next_report {
+            self.next_report += 0.5;
+            progress(&Progress {
+                iterations,
+                tree_size,
+                best_distance,
+                elapsed,
+            });
+        }
+        None
+    }
+}
+
 /// The goal state a vertex would steer to: at rest, with every coordinate that has a goal set
 /// to it and, for a centroid goal, the centre moved so the centroid is on it.
 pub fn goal_state(scenario: &Scenario, q: &Config) -> State {
@@ -191,7 +236,7 @@ pub fn search(
         Vec::new()
     };
     let mut best = (scenario.goal.distance(&model, &start.q), 0usize);
-    let started = Instant::now();
+    let mut budget = Budget::new(settings);
     let mut iterations = 0;
     // The start itself may already be close enough to connect.
     let mut finish: Option<(usize, Vec<Segment>)> = if best.0 <= scenario.connect_radius() {
@@ -199,27 +244,13 @@ pub fn search(
     } else {
         None
     };
-    let mut next_report = 0.5;
     let mut candidates: Vec<(f64, Segment)> = Vec::with_capacity(settings.controls);
     let termination = loop {
         if finish.is_some() {
             break Termination::Solved;
         }
-        if iterations >= settings.max_iterations {
-            break Termination::Iterations;
-        }
-        let elapsed = started.elapsed().as_secs_f64();
-        if elapsed > settings.max_time {
-            break Termination::Time;
-        }
-        if elapsed >= next_report {
-            next_report += 0.5;
-            progress(&Progress {
-                iterations,
-                tree_size: tree.len(),
-                best_distance: best.0,
-                elapsed,
-            });
+        if let Some(t) = budget.exhausted(iterations, tree.len(), best.0, progress) {
+            break t;
         }
         iterations += 1;
 
