@@ -9,8 +9,9 @@
 //! configurations joined by straight rest-to-rest moves (the thinnest shape lined up with each
 //! gap, parked where the whole region can deform), and the witness is checked by the plan
 //! verifier (`verify::verify`) — swept clearance, speed bound, at rest at the goal — before the
-//! scenario is kept. A draw whose witness fails is redrawn, so an unsolvable scenario is a bug in
-//! the generator, never a planner failure.
+//! scenario is kept, and so must the robots' fit on the region's shortest boundary
+//! (`fit::check_scenario`). A draw that fails either is redrawn, so an unsolvable scenario is a
+//! bug in the generator, never a planner failure.
 
 mod clutter;
 mod gaps;
@@ -336,6 +337,11 @@ pub fn generate(
                 continue;
             }
         };
+        // Solvable means the robots fit on the region too.
+        if let Some(why) = crate::fit::check_scenario(&scenario) {
+            last = why;
+            continue;
+        }
         let witness = match witness_motion(&scenario, &room.waypoints) {
             Ok(w) => w,
             Err(e) => {

@@ -8,6 +8,11 @@ fn every_family_and_model_generates_a_verified_room_at_every_scale() {
                 let g = generate(family, model, scale, 7, 0).unwrap_or_else(|e| panic!("{e}"));
                 let report = verify::verify(&g.scenario, &g.witness);
                 assert!(report.passed(), "{}: {:?}", g.name, report.failures);
+                assert!(
+                    crate::fit::check_scenario(&g.scenario).is_none(),
+                    "{}",
+                    g.name
+                );
                 let a = g.scenario.arena;
                 let longer = (a.max[0] - a.min[0]).max(a.max[1] - a.min[1]);
                 assert!((longer - scale).abs() < 0.5 * scale, "{}: {longer}", g.name);
