@@ -244,11 +244,19 @@ fn to_toml(name: &str, description: &str, c: &Common, room: &Room) -> String {
         fmt_v(&u[..dof]),
         fmt_v(&v[..dof])
     );
+    // Four robots, or as many as leave a body's width or more between neighbours on the
+    // shortest boundary the region can have (a tiny region in a small room holds fewer).
+    let radius = 0.7 * c.margin;
+    let shortest = match kit.model {
+        crate::shapes::ShapeModel::Ellipse => 2.0 * std::f64::consts::PI * kit.lo[0].min(kit.lo[1]),
+        _ => 2.0 * std::f64::consts::PI * kit.r0,
+    };
+    let count = ((shortest / (4.0 * radius)).floor() as usize).clamp(1, 4);
     let _ = writeln!(
         t,
-        "[robots]\ncount = 4\nspeed = {}\nradius = {}\n",
+        "[robots]\ncount = {count}\nspeed = {}\nradius = {}\n",
         fmt_f(c.speed),
-        fmt_f(0.7 * c.margin)
+        fmt_f(radius)
     );
     let _ = writeln!(
         t,
