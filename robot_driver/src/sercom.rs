@@ -1,4 +1,4 @@
-//! The serial ("advanced sercom") protocols of `notes/epuck.md` §1 and §2a, from the firmware:
+//! The serial ("advanced sercom") protocols of `docs/epuck.md` §1 and §2a, from the firmware:
 //!
 //! - e-puck1 over Bluetooth serial: binary commands are the negated ASCII letter, chained back
 //!   to back and ended by one 0x00; the robot answers after the 0x00 with the concatenated
@@ -128,7 +128,7 @@ mod tests {
 
     #[test]
     fn frames_are_byte_exact() {
-        // notes/epuck.md §1.3: set L = +500, R = −500 is BC F4 01 0C FE, then our requests and 0.
+        // docs/epuck.md §1.3: set L = +500, R = −500 is BC F4 01 0C FE, then our requests and 0.
         assert_eq!(
             epuck1_frame(500, -500),
             [0xBC, 0xF4, 0x01, 0x0C, 0xFE, 0xAF, 0x9E, 0x00]

@@ -1,4 +1,4 @@
-//! The e-puck2 WiFi protocol (`notes/epuck.md` §2b, from the firmware): the robot is a TCP server
+//! The e-puck2 WiFi protocol (`docs/epuck.md` §2b, from the firmware): the robot is a TCP server
 //! on port 1000; the client sends 21-byte 0x80 packets and reads one reply per requested stream:
 //! 0x02 + 104 sensor bytes, 0x01 + 38400 image bytes, or 0x03 (nothing requested).
 

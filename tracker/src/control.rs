@@ -55,7 +55,7 @@ pub struct DiffDrive {
     pub max_steps_per_second: f64,
 }
 
-/// The e-puck: 41 mm wheels, 53 mm apart, 1000 steps per turn, ±1000 steps/s (`notes/epuck.md`).
+/// The e-puck: 41 mm wheels, 53 mm apart, 1000 steps per turn, ±1000 steps/s (`docs/epuck.md` §3).
 pub const EPUCK: DiffDrive = DiffDrive {
     wheel_diameter: 0.041,
     axle: 0.053,
