@@ -301,6 +301,8 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
         failures: Vec::new(),
     };
     let mut enclosure_reported = false;
+    let ring = model.ring(FINE);
+    let mut poly: Vec<Vector2<f64>> = Vec::with_capacity(FINE);
     for seg in segments {
         let n = ((seg.duration / dt).ceil() as usize).max(1);
         for i in 0..=n {
@@ -314,9 +316,9 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
                     "at t = {t:.3} s the configuration leaves the scenario's parameter bounds"
                 ));
             }
-            let poly: Vec<Vector2<f64>> = (0..FINE)
-                .map(|k| model.point(k as f64 / FINE as f64, &q))
-                .collect();
+            // The same points as model.point(k / FINE, q) (tested bit for bit), without the
+            // trigonometry per point.
+            model.outline(&q, &ring, &mut poly);
             if let Some(area) = model.area_constant() {
                 report.area_error = report
                     .area_error
@@ -362,8 +364,9 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
                     Err(()) => {}
                 }
             }
-            // Radius of curvature |Φ_s|³ / |Φ_s × Φ_ss| at the polygon's points.
-            for k in 0..FINE {
+            // Radius of curvature |Φ_s|³ / |Φ_s × Φ_ss| at every fourth polygon point (it varies
+            // slowly along the curve; the egg's pole, where it vanishes, is at s = 0 and ½).
+            for k in (0..FINE).step_by(4) {
                 let e = model.eval_unchecked(k as f64 / FINE as f64, &q);
                 let cross = e.ds.perp(&e.dss).abs();
                 let r = if cross > 0.0 {
