@@ -6,4 +6,5 @@ pub mod compact;
 pub mod detection;
 pub mod homography;
 pub mod markers;
+pub mod recording;
 pub mod replay;

@@ -181,7 +181,11 @@ fn replay(
     if !(rate > 0.0 && rate.is_finite()) {
         anyhow::bail!("--rate must be positive");
     }
-    let frames = camera_bridge::replay::load(&file, start_offset)?;
+    let (frames, outcome) = camera_bridge::replay::load(&file, start_offset)?;
+    if let Some(w) = outcome.warning(&file) {
+        // A recording cut short (a killed lab) still replays up to where it is intact.
+        bus::say!("camera_bridge: warning: {w}");
+    }
     let bus = Bus::new(&namespace, "camera_bridge")?;
     let publisher = bus.publisher::<PoseFrame>(Topic::Poses)?;
     rt.setup("camera_bridge")?;

@@ -223,10 +223,16 @@ fn record(
     let _tick = waitset
         .attach_interval(std::time::Duration::from_millis(50))
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    // Written as it arrives, so that a killed recorder leaves a readable file.
+    let mut live = lab::mcap_file::Live::create(out)?;
     let start = std::time::Instant::now();
-    let mut failure = None;
+    let mut failure: Option<anyhow::Error> = None;
     let _ = bus::ports::run_waitset(&waitset, |_| {
         if let Err(e) = recorder.drain(&mut rec) {
+            failure = Some(e.into());
+            return CallbackProgression::Stop;
+        }
+        if let Err(e) = live.append(&rec) {
             failure = Some(e);
             return CallbackProgression::Stop;
         }
@@ -235,10 +241,10 @@ fn record(
         }
         CallbackProgression::Continue
     });
+    let w = live.finish(&rec)?;
     if let Some(e) = failure {
-        return Err(e.into());
+        return Err(e);
     }
-    let w = lab::mcap_file::write(out, &rec)?;
     println!(
         "recorded {} messages, {} pose frames ({} sequence gaps), {} bytes in {}",
         w.messages,
@@ -326,7 +332,13 @@ fn latency(a: LatencyArgs) -> Result<()> {
         anyhow::bail!("--robots: expected 1 to {} robots", bus::MAX_ROBOTS);
     }
     let (analysis, trace) = match &a.recording {
-        Some(path) => latency::offline(path, a.trace.is_some())?,
+        Some(path) => {
+            let (analysis, trace, outcome) = latency::offline(path, a.trace.is_some())?;
+            if let Some(w) = outcome.warning(path) {
+                eprintln!("lab: warning: {w}");
+            }
+            (analysis, trace)
+        }
         None => (
             latency::live(&a.namespace, a.robots, a.duration, a.every)?,
             None,

@@ -372,6 +372,8 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         let bus = Bus::new(&ns, "lab")?;
         let recorder = Recorder::new(&bus, n as u32)?;
         let mut rec = Recording::default();
+        // Written as the run goes (a chunk at least every second), so a killed lab leaves it.
+        let mut live = crate::mcap_file::Live::create(&dir.join("run.mcap"))?;
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
@@ -404,6 +406,10 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         let result = bus::ports::run_waitset(&waitset, |_| {
             if let Err(e) = recorder.drain(&mut rec) {
                 failure = Some(e.into());
+                return CallbackProgression::Stop;
+            }
+            if let Err(e) = live.append(&rec) {
+                failure = Some(e);
                 return CallbackProgression::Stop;
             }
             if let Some((name, status)) = launcher.poll() {
@@ -469,6 +475,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         launcher.stop(&["robot_driver"], Duration::from_secs(3));
         std::thread::sleep(Duration::from_millis(100));
         let _ = recorder.drain(&mut rec);
+        let written = live.finish(&rec);
         launcher.stop(&[], Duration::from_secs(3));
         drop(tick);
         drop(guards);
@@ -480,7 +487,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         }
         let m = report::metrics(&sc, &rec, &ph, &ending);
         report::write(&dir, &sc, &rec, &m)?;
-        let w = crate::mcap_file::write(&dir.join("run.mcap"), &rec)?;
+        let w = written?;
         eprintln!(
             "lab: recorded {} messages ({} pose frames, {} sequence gaps) in {} ({:.1} MiB)",
             w.messages,

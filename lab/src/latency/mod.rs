@@ -17,11 +17,15 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 use trace::Trace;
 
-/// The analysis of a recording, and its trace when asked for.
-pub fn offline(path: &Path, with_trace: bool) -> Result<(Analysis, Option<Trace>)> {
+/// The analysis of a recording, its trace when asked for, and what reading found (a damaged
+/// recording is analysed up to its damage).
+pub fn offline(
+    path: &Path,
+    with_trace: bool,
+) -> Result<(Analysis, Option<Trace>, mcap_file::Outcome)> {
     let mut a = Analysis::default();
     let mut t = with_trace.then(Trace::default);
-    mcap_file::read_messages(path, |m| match m {
+    let outcome = mcap_file::read_messages(path, |m| match m {
         Message::Frame(f) => {
             a.frame(&f);
             if let Some(t) = &mut t {
@@ -43,7 +47,7 @@ pub fn offline(path: &Path, with_trace: bool) -> Result<(Analysis, Option<Trace>
             }
         }
     })?;
-    Ok((a, t))
+    Ok((a, t, outcome))
 }
 
 /// Analyses the running pipeline of `namespace` (robots `0..robots`) until SIGINT/SIGTERM or
