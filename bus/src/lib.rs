@@ -3,6 +3,7 @@
 //! and small wrappers that pair every publish-subscribe service with an event service so
 //! consumers can sleep in a WaitSet.
 
+pub mod args;
 pub mod clock;
 pub mod payload;
 pub mod ports;

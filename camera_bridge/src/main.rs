@@ -54,16 +54,16 @@ enum Command {
         /// The recording.
         file: PathBuf,
         /// Speed factor (2 = twice as fast).
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, value_parser = bus::args::positive, allow_negative_numbers = true)]
         rate: f64,
         /// Start over at the end (sequence numbers keep increasing).
         #[arg(long = "loop")]
         repeat: bool,
         /// Skip this many seconds at the start of the recording.
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         start_offset: f64,
         /// Seconds to wait before the first frame, so subscribers can connect.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         lead: f64,
         /// Bus namespace.
         #[arg(long, default_value = "perimeter")]

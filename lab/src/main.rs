@@ -36,10 +36,10 @@ enum Command {
         #[arg(long, default_value = "0.0.0.0:5600")]
         listen: String,
         /// Stop after this many seconds of wall time.
-        #[arg(long)]
+        #[arg(long, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         duration: Option<f64>,
         /// Seconds of patrolling the final boundary after the plan ends.
-        #[arg(long, default_value_t = 5.0)]
+        #[arg(long, default_value_t = 5.0, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         patrol: f64,
         /// Report directory (default: a new folder under runs/).
         #[arg(long)]
@@ -51,16 +51,16 @@ enum Command {
         #[arg(long)]
         robot_poses: Option<String>,
         /// Simulated camera: frames per second.
-        #[arg(long, default_value_t = 30.0)]
+        #[arg(long, default_value_t = 30.0, value_parser = bus::args::positive, allow_negative_numbers = true)]
         camera_rate: f64,
         /// Simulated camera: position noise standard deviation (m).
-        #[arg(long, default_value_t = 0.002)]
+        #[arg(long, default_value_t = 0.002, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
         camera_noise: f64,
         /// Simulated camera: capture-to-send latency (s).
-        #[arg(long, default_value_t = 0.01)]
+        #[arg(long, default_value_t = 0.01, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         camera_latency: f64,
         /// Simulated camera: probability of dropping a frame.
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, value_parser = bus::args::probability, allow_negative_numbers = true)]
         camera_drop: f64,
         /// Simulated robots' protocols "0=epuck1-bt,1=epuck2-bt" (others: epuck2-wifi).
         #[arg(long, default_value = "")]
@@ -92,7 +92,7 @@ enum Command {
         #[arg(long, default_value_t = 4)]
         robots: u32,
         /// Stop after this many seconds.
-        #[arg(long)]
+        #[arg(long, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         duration: Option<f64>,
     },
     /// Latency from camera capture to the bytes on the robot links, per hop and end to end:
@@ -157,19 +157,19 @@ enum Command {
         #[arg(long)]
         camera_to: String,
         /// Frames per second.
-        #[arg(long, default_value_t = 30.0)]
+        #[arg(long, default_value_t = 30.0, value_parser = bus::args::positive, allow_negative_numbers = true)]
         rate: f64,
         /// Position noise standard deviation (m).
-        #[arg(long, default_value_t = 0.002)]
+        #[arg(long, default_value_t = 0.002, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
         noise: f64,
         /// Heading noise standard deviation (rad).
-        #[arg(long, default_value_t = 0.01)]
+        #[arg(long, default_value_t = 0.01, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
         heading_noise: f64,
         /// Capture-to-send latency (s).
-        #[arg(long, default_value_t = 0.01)]
+        #[arg(long, default_value_t = 0.01, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         latency: f64,
         /// Probability of dropping a frame.
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, value_parser = bus::args::probability, allow_negative_numbers = true)]
         drop: f64,
         /// Noise seed.
         #[arg(long, default_value_t = 1)]
@@ -307,10 +307,10 @@ struct LatencyArgs {
     #[arg(long, default_value_t = 4)]
     robots: u32,
     /// Live: stop after this many seconds.
-    #[arg(long)]
+    #[arg(long, value_parser = bus::args::seconds, allow_negative_numbers = true)]
     duration: Option<f64>,
     /// Live: seconds between progress lines on stderr.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
     every: f64,
     /// Print JSON instead of the table.
     #[arg(long)]

@@ -84,10 +84,10 @@ enum Command {
         #[arg(long, default_value = "perimeter")]
         namespace: String,
         /// Seconds to wait until every robot is seen.
-        #[arg(long, default_value_t = 20.0)]
+        #[arg(long, default_value_t = 20.0, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
         see_timeout: f64,
         /// Seconds the robots may take to gather at their start points.
-        #[arg(long, default_value_t = 60.0)]
+        #[arg(long, default_value_t = 60.0, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
         gather_timeout: f64,
     },
 }

@@ -61,22 +61,22 @@ struct TrajectoriesArgs {
     #[arg(long)]
     robots: usize,
     /// Robot speed v in m/s (an e-puck tops out near 0.129 m/s).
-    #[arg(long)]
+    #[arg(long, value_parser = bus::args::positive, allow_negative_numbers = true)]
     speed: f64,
     /// How robots move along the boundary.
     #[arg(long, value_enum, default_value = "constant-speed")]
     mode: Mode,
     /// Even spacing: lowest admissible robot speed (m/s).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
     min_speed: f64,
     /// Even spacing: highest admissible robot speed (m/s); default: the e-puck's top speed.
-    #[arg(long)]
+    #[arg(long, value_parser = bus::args::positive, allow_negative_numbers = true)]
     max_speed: Option<f64>,
     /// Output time step in seconds.
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.1, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
     dt: f64,
     /// Keep sampling this many seconds after the plan ends (robots circulate the final shape).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = bus::args::seconds, allow_negative_numbers = true)]
     after: f64,
     /// Output CSV file (columns t,robot,x,y,s,vx,vy,speed).
     #[arg(long)]

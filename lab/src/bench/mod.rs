@@ -29,7 +29,7 @@ use std::time::Duration;
 #[derive(Debug, Clone, clap::Args)]
 pub struct Settings {
     /// Frame rates (Hz), comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "30,100,500")]
+    #[arg(long, value_delimiter = ',', default_value = "30,100,500", value_parser = bus::args::positive, allow_negative_numbers = true)]
     pub rates: Vec<f64>,
     /// Fleet sizes, comma-separated (at most 32).
     #[arg(long, value_delimiter = ',', default_value = "4,16,32")]
@@ -55,16 +55,16 @@ pub struct Settings {
     )]
     pub scheduling: Vec<Scheduling>,
     /// Seconds of frames per configuration.
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, default_value_t = 3.0, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
     pub duration: f64,
     /// Seconds discarded at the start of each configuration.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = bus::args::seconds, allow_negative_numbers = true)]
     pub warmup: f64,
     /// Plans per second in the plan-delivery benchmark (0 skips it).
-    #[arg(long, default_value_t = 50.0)]
+    #[arg(long, default_value_t = 50.0, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
     pub plan_rate: f64,
     /// Seconds of plans per configuration.
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, default_value_t = 3.0, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
     pub plan_duration: f64,
 }
 

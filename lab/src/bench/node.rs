@@ -72,7 +72,7 @@ pub struct NodeArgs {
     #[arg(long, value_enum)]
     pub mode: Mode,
     /// Frames per second.
-    #[arg(long)]
+    #[arg(long, value_parser = bus::args::positive, allow_negative_numbers = true)]
     pub rate: f64,
     /// Robots.
     #[arg(long)]
@@ -90,10 +90,10 @@ pub struct NodeArgs {
     #[arg(long)]
     pub start_ns: u64,
     /// Seconds of frames.
-    #[arg(long)]
+    #[arg(long, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
     pub duration: f64,
     /// Seconds at the start whose samples are discarded.
-    #[arg(long)]
+    #[arg(long, value_parser = bus::args::seconds, allow_negative_numbers = true)]
     pub warmup: f64,
     /// Priority, CPUs, memory locking (as the pipeline's processes take them).
     #[command(flatten)]
