@@ -87,17 +87,21 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
     if args.robots == 0 {
         bail!("--robots must be at least 1");
     }
-    if !(args.dt.is_finite() && args.dt > 0.0) {
-        bail!("--dt must be a positive number of seconds, got {}", args.dt);
-    }
-    if !(args.after.is_finite() && args.after >= 0.0) {
-        bail!(
-            "--after must be zero or a positive number of seconds, got {}",
-            args.after
-        );
-    }
     let plan = Plan::load(&args.plan)?;
     let boundary = Arc::new(plan.boundary);
+    let (t0, t1) = (boundary.t_start(), boundary.t_end() + args.after);
+    // Refused before the file is created: nothing half-written is left behind.
+    let rows = tracker::export::row_count(t0, t1, args.dt, args.robots);
+    if rows > tracker::export::MAX_ROWS as f64 {
+        bail!(
+            "--dt {} s over {:.3} s ({} s after the plan) for {} robots would write {rows:.3e} rows; the limit is {} rows (about 1 GB of CSV): use a larger --dt or a smaller --after",
+            args.dt,
+            t1 - t0,
+            args.after,
+            args.robots,
+            tracker::export::MAX_ROWS
+        );
+    }
     let bounds = vmin::speed_bounds(&boundary);
     if args.speed <= bounds.v_min {
         let (t, s) = bounds.v_min_at;
@@ -122,7 +126,6 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
     };
     let fleet = spacing::fleet(boundary.clone(), args.robots, args.speed, mode)
         .with_context(|| format!("cannot compute trajectories for {}", args.plan.display()))?;
-    let (t0, t1) = (boundary.t_start(), boundary.t_end() + args.after);
     let file = std::fs::File::create(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let mut out = BufWriter::new(file);
