@@ -155,6 +155,57 @@ impl Launcher {
             .collect()
     }
 
+    /// The last `lines` lines of child `name`'s log (its stderr), indented for quoting under a
+    /// message of the lab's; None when the log is empty or unreadable.
+    pub fn log_tail(&self, name: &str, lines: usize) -> Option<String> {
+        let text = std::fs::read(self.log_dir.join(format!("{name}.log"))).ok()?;
+        let text = String::from_utf8_lossy(&text);
+        let all: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+        let tail = &all[all.len().saturating_sub(lines)..];
+        (!tail.is_empty()).then(|| {
+            tail.iter()
+                .map(|l| format!("  {l}"))
+                .collect::<Vec<_>>()
+                .join("\n")
+        })
+    }
+
+    /// [`read_until`] on child `name`'s stdout, for its startup line. When none comes, the error
+    /// says whether the child exited (and how) and quotes the end of its log: the child's own
+    /// account of why it could not start (a port in use, a bad option), which would otherwise
+    /// only be in `DIR/<name>.log`.
+    pub fn read_startup<T>(
+        &mut self,
+        name: &str,
+        out: ChildStdout,
+        timeout: Duration,
+        pick: impl FnMut(&str) -> Option<T> + Send + 'static,
+    ) -> Result<T>
+    where
+        T: Send + 'static,
+    {
+        let err = match read_until(out, timeout, pick) {
+            Ok(v) => return Ok(v),
+            Err(e) => e,
+        };
+        // A child that closed its output is usually exiting: give it a moment to be reaped,
+        // so its status can be told.
+        let deadline = Instant::now() + Duration::from_millis(500);
+        while self.status(name).is_none() && Instant::now() < deadline {
+            self.poll();
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let how = match self.status(name) {
+            Some(s) => format!("{name} exited ({s}) without its startup line"),
+            None => format!("{name} did not start: {err}"),
+        };
+        let log = self.log_dir.join(format!("{name}.log"));
+        match self.log_tail(name, 8) {
+            Some(tail) => bail!("{how}; the end of {}:\n{tail}", log.display()),
+            None => bail!("{how} (nothing in {})", log.display()),
+        }
+    }
+
     /// Sends SIGTERM to the named children (all when `names` is empty) and waits up to `grace`
     /// for them, then SIGKILLs the rest. Every one is reaped.
     pub fn stop(&mut self, names: &[&str], grace: Duration) {
@@ -208,6 +259,13 @@ where
             }
         }
     });
-    rx.recv_timeout(timeout)
-        .map_err(|_| anyhow::anyhow!("no startup line within {timeout:?}"))
+    rx.recv_timeout(timeout).map_err(|e| match e {
+        std::sync::mpsc::RecvTimeoutError::Timeout => {
+            anyhow::anyhow!("no startup line within {timeout:?}")
+        }
+        // The reader ended: the stream closed before a line was accepted.
+        std::sync::mpsc::RecvTimeoutError::Disconnected => {
+            anyhow::anyhow!("its output closed without a startup line")
+        }
+    })
 }

@@ -275,9 +275,10 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             let out = launcher
                 .spawn("camera_bridge", "camera_bridge", &args, true)?
                 .context("bridge stdout")?;
-            let bridge_addr = launch::read_until(out, Duration::from_secs(10), |l| {
-                l.strip_prefix("listening ").map(str::to_string)
-            })?;
+            let bridge_addr =
+                launcher.read_startup("camera_bridge", out, Duration::from_secs(10), |l| {
+                    l.strip_prefix("listening ").map(str::to_string)
+                })?;
             let fleet_path = match &settings.fleet {
                 Some(f) => f.clone(),
                 None => {
@@ -315,9 +316,10 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                     let out = launcher
                         .spawn("arena", "lab", &args, true)?
                         .context("arena stdout")?;
-                    let json = launch::read_until(out, Duration::from_secs(10), |l| {
-                        serde_json::from_str::<serde_json::Value>(l).ok()
-                    })?;
+                    let json =
+                        launcher.read_startup("arena", out, Duration::from_secs(10), |l| {
+                            serde_json::from_str::<serde_json::Value>(l).ok()
+                        })?;
                     let mut fleet = String::from("# written by lab run for the simulated arena\n");
                     for r in json["robots"].as_array().context("arena robots")? {
                         let (key, value) = match r["device"].as_str() {
@@ -425,6 +427,10 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                         stop_directly(f);
                         stopped_directly = true;
                     }
+                }
+                // Its own account of why (after the robots are safe), not only in its log file.
+                if !ok && let Some(tail) = launcher.log_tail(&name, 8) {
+                    eprintln!("lab: the end of {name}'s log:\n{tail}");
                 }
                 return CallbackProgression::Stop;
             }
