@@ -264,8 +264,7 @@ impl Writer {
         self.w
             .finish()
             .with_context(|| format!("cannot finish {}", self.path.display()))?;
-        // The writer flushes its sink when finishing; the BufWriter is flushed (and the file
-        // closed) as it drops.
+        // Flushed here rather than by the BufWriter's drop, which would lose a failed write.
         let mut sink = self.w.into_inner().into_inner();
         sink.flush()
             .with_context(|| format!("cannot write to {}", self.path.display()))?;
