@@ -54,16 +54,16 @@ enum Command {
         /// The recording.
         file: PathBuf,
         /// Speed factor (2 = twice as fast).
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, value_parser = bus::args::positive, allow_negative_numbers = true)]
         rate: f64,
         /// Start over at the end (sequence numbers keep increasing).
         #[arg(long = "loop")]
         repeat: bool,
         /// Skip this many seconds at the start of the recording.
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         start_offset: f64,
         /// Seconds to wait before the first frame, so subscribers can connect.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         lead: f64,
         /// Bus namespace.
         #[arg(long, default_value = "perimeter")]
@@ -181,7 +181,11 @@ fn replay(
     if !(rate > 0.0 && rate.is_finite()) {
         anyhow::bail!("--rate must be positive");
     }
-    let frames = camera_bridge::replay::load(&file, start_offset)?;
+    let (frames, outcome) = camera_bridge::replay::load(&file, start_offset)?;
+    if let Some(w) = outcome.warning(&file) {
+        // A recording cut short (a killed lab) still replays up to where it is intact.
+        bus::say!("camera_bridge: warning: {w}");
+    }
     let bus = Bus::new(&namespace, "camera_bridge")?;
     let publisher = bus.publisher::<PoseFrame>(Topic::Poses)?;
     rt.setup("camera_bridge")?;

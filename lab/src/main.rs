@@ -36,10 +36,10 @@ enum Command {
         #[arg(long, default_value = "0.0.0.0:5600")]
         listen: String,
         /// Stop after this many seconds of wall time.
-        #[arg(long)]
+        #[arg(long, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         duration: Option<f64>,
         /// Seconds of patrolling the final boundary after the plan ends.
-        #[arg(long, default_value_t = 5.0)]
+        #[arg(long, default_value_t = 5.0, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         patrol: f64,
         /// Report directory (default: a new folder under runs/).
         #[arg(long)]
@@ -51,16 +51,16 @@ enum Command {
         #[arg(long)]
         robot_poses: Option<String>,
         /// Simulated camera: frames per second.
-        #[arg(long, default_value_t = 30.0)]
+        #[arg(long, default_value_t = 30.0, value_parser = bus::args::positive, allow_negative_numbers = true)]
         camera_rate: f64,
         /// Simulated camera: position noise standard deviation (m).
-        #[arg(long, default_value_t = 0.002)]
+        #[arg(long, default_value_t = 0.002, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
         camera_noise: f64,
         /// Simulated camera: capture-to-send latency (s).
-        #[arg(long, default_value_t = 0.01)]
+        #[arg(long, default_value_t = 0.01, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         camera_latency: f64,
         /// Simulated camera: probability of dropping a frame.
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, value_parser = bus::args::probability, allow_negative_numbers = true)]
         camera_drop: f64,
         /// Simulated robots' protocols "0=epuck1-bt,1=epuck2-bt" (others: epuck2-wifi).
         #[arg(long, default_value = "")]
@@ -92,7 +92,7 @@ enum Command {
         #[arg(long, default_value_t = 4)]
         robots: u32,
         /// Stop after this many seconds.
-        #[arg(long)]
+        #[arg(long, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         duration: Option<f64>,
     },
     /// Latency from camera capture to the bytes on the robot links, per hop and end to end:
@@ -157,19 +157,19 @@ enum Command {
         #[arg(long)]
         camera_to: String,
         /// Frames per second.
-        #[arg(long, default_value_t = 30.0)]
+        #[arg(long, default_value_t = 30.0, value_parser = bus::args::positive, allow_negative_numbers = true)]
         rate: f64,
         /// Position noise standard deviation (m).
-        #[arg(long, default_value_t = 0.002)]
+        #[arg(long, default_value_t = 0.002, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
         noise: f64,
         /// Heading noise standard deviation (rad).
-        #[arg(long, default_value_t = 0.01)]
+        #[arg(long, default_value_t = 0.01, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
         heading_noise: f64,
         /// Capture-to-send latency (s).
-        #[arg(long, default_value_t = 0.01)]
+        #[arg(long, default_value_t = 0.01, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         latency: f64,
         /// Probability of dropping a frame.
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, value_parser = bus::args::probability, allow_negative_numbers = true)]
         drop: f64,
         /// Noise seed.
         #[arg(long, default_value_t = 1)]
@@ -223,10 +223,16 @@ fn record(
     let _tick = waitset
         .attach_interval(std::time::Duration::from_millis(50))
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    // Written as it arrives, so that a killed recorder leaves a readable file.
+    let mut live = lab::mcap_file::Live::create(out)?;
     let start = std::time::Instant::now();
-    let mut failure = None;
+    let mut failure: Option<anyhow::Error> = None;
     let _ = bus::ports::run_waitset(&waitset, |_| {
         if let Err(e) = recorder.drain(&mut rec) {
+            failure = Some(e.into());
+            return CallbackProgression::Stop;
+        }
+        if let Err(e) = live.append(&rec) {
             failure = Some(e);
             return CallbackProgression::Stop;
         }
@@ -235,10 +241,10 @@ fn record(
         }
         CallbackProgression::Continue
     });
+    let w = live.finish(&rec)?;
     if let Some(e) = failure {
-        return Err(e.into());
+        return Err(e);
     }
-    let w = lab::mcap_file::write(out, &rec)?;
     println!(
         "recorded {} messages, {} pose frames ({} sequence gaps), {} bytes in {}",
         w.messages,
@@ -301,10 +307,10 @@ struct LatencyArgs {
     #[arg(long, default_value_t = 4)]
     robots: u32,
     /// Live: stop after this many seconds.
-    #[arg(long)]
+    #[arg(long, value_parser = bus::args::seconds, allow_negative_numbers = true)]
     duration: Option<f64>,
     /// Live: seconds between progress lines on stderr.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
     every: f64,
     /// Print JSON instead of the table.
     #[arg(long)]
@@ -326,7 +332,13 @@ fn latency(a: LatencyArgs) -> Result<()> {
         anyhow::bail!("--robots: expected 1 to {} robots", bus::MAX_ROBOTS);
     }
     let (analysis, trace) = match &a.recording {
-        Some(path) => latency::offline(path, a.trace.is_some())?,
+        Some(path) => {
+            let (analysis, trace, outcome) = latency::offline(path, a.trace.is_some())?;
+            if let Some(w) = outcome.warning(path) {
+                eprintln!("lab: warning: {w}");
+            }
+            (analysis, trace)
+        }
         None => (
             latency::live(&a.namespace, a.robots, a.duration, a.every)?,
             None,

@@ -296,9 +296,10 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             let out = launcher
                 .spawn("camera_bridge", "camera_bridge", &args, true)?
                 .context("bridge stdout")?;
-            let bridge_addr = launch::read_until(out, Duration::from_secs(10), |l| {
-                l.strip_prefix("listening ").map(str::to_string)
-            })?;
+            let bridge_addr =
+                launcher.read_startup("camera_bridge", out, Duration::from_secs(10), |l| {
+                    l.strip_prefix("listening ").map(str::to_string)
+                })?;
             let fleet_path = match &settings.fleet {
                 Some(f) => f.clone(),
                 None => {
@@ -336,9 +337,10 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                     let out = launcher
                         .spawn("arena", "lab", &args, true)?
                         .context("arena stdout")?;
-                    let json = launch::read_until(out, Duration::from_secs(10), |l| {
-                        serde_json::from_str::<serde_json::Value>(l).ok()
-                    })?;
+                    let json =
+                        launcher.read_startup("arena", out, Duration::from_secs(10), |l| {
+                            serde_json::from_str::<serde_json::Value>(l).ok()
+                        })?;
                     let mut fleet = String::from("# written by lab run for the simulated arena\n");
                     for r in json["robots"].as_array().context("arena robots")? {
                         let (key, value) = match r["device"].as_str() {
@@ -393,6 +395,8 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         let bus = Bus::new(&ns, "lab")?;
         let recorder = Recorder::new(&bus, n as u32)?;
         let mut rec = Recording::default();
+        // Written as the run goes (a chunk at least every second), so a killed lab leaves it.
+        let mut live = crate::mcap_file::Live::create(&dir.join("run.mcap"))?;
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
@@ -427,6 +431,10 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                 failure = Some(e.into());
                 return CallbackProgression::Stop;
             }
+            if let Err(e) = live.append(&rec) {
+                failure = Some(e);
+                return CallbackProgression::Stop;
+            }
             if let Some((name, status)) = launcher.poll() {
                 if settings.replay.is_some() && name == "camera_bridge" && status.success() {
                     ending = "the replay finished".into();
@@ -440,6 +448,10 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                         stop_directly(f);
                         stopped_directly = true;
                     }
+                }
+                // Its own account of why (after the robots are safe), not only in its log file.
+                if !ok && let Some(tail) = launcher.log_tail(&name, 8) {
+                    eprintln!("lab: the end of {name}'s log:\n{tail}");
                 }
                 return CallbackProgression::Stop;
             }
@@ -490,6 +502,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         launcher.stop(&["robot_driver"], Duration::from_secs(3));
         std::thread::sleep(Duration::from_millis(100));
         let _ = recorder.drain(&mut rec);
+        let written = live.finish(&rec);
         launcher.stop(&[], Duration::from_secs(3));
         drop(tick);
         drop(guards);
@@ -501,7 +514,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         }
         let m = report::metrics(&sc, &rec, &ph, &ending);
         report::write(&dir, &sc, &rec, &m)?;
-        let w = crate::mcap_file::write(&dir.join("run.mcap"), &rec)?;
+        let w = written?;
         eprintln!(
             "lab: recorded {} messages ({} pose frames, {} sequence gaps) in {} ({:.1} MiB)",
             w.messages,

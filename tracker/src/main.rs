@@ -61,22 +61,22 @@ struct TrajectoriesArgs {
     #[arg(long)]
     robots: usize,
     /// Robot speed v in m/s (an e-puck tops out near 0.129 m/s).
-    #[arg(long)]
+    #[arg(long, value_parser = bus::args::positive, allow_negative_numbers = true)]
     speed: f64,
     /// How robots move along the boundary.
     #[arg(long, value_enum, default_value = "constant-speed")]
     mode: Mode,
     /// Even spacing: lowest admissible robot speed (m/s).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
     min_speed: f64,
     /// Even spacing: highest admissible robot speed (m/s); default: the e-puck's top speed.
-    #[arg(long)]
+    #[arg(long, value_parser = bus::args::positive, allow_negative_numbers = true)]
     max_speed: Option<f64>,
     /// Output time step in seconds.
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.1, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
     dt: f64,
     /// Keep sampling this many seconds after the plan ends (robots circulate the final shape).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = bus::args::seconds, allow_negative_numbers = true)]
     after: f64,
     /// Output CSV file (columns t,robot,x,y,s,vx,vy,speed).
     #[arg(long)]
@@ -87,17 +87,21 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
     if args.robots == 0 {
         bail!("--robots must be at least 1");
     }
-    if !(args.dt.is_finite() && args.dt > 0.0) {
-        bail!("--dt must be a positive number of seconds, got {}", args.dt);
-    }
-    if !(args.after.is_finite() && args.after >= 0.0) {
-        bail!(
-            "--after must be zero or a positive number of seconds, got {}",
-            args.after
-        );
-    }
     let plan = Plan::load(&args.plan)?;
     let boundary = Arc::new(plan.boundary);
+    let (t0, t1) = (boundary.t_start(), boundary.t_end() + args.after);
+    // Refused before the file is created: nothing half-written is left behind.
+    let rows = tracker::export::row_count(t0, t1, args.dt, args.robots);
+    if rows > tracker::export::MAX_ROWS as f64 {
+        bail!(
+            "--dt {} s over {:.3} s ({} s after the plan) for {} robots would write {rows:.3e} rows; the limit is {} rows (about 1 GB of CSV): use a larger --dt or a smaller --after",
+            args.dt,
+            t1 - t0,
+            args.after,
+            args.robots,
+            tracker::export::MAX_ROWS
+        );
+    }
     let bounds = vmin::speed_bounds(&boundary);
     if args.speed <= bounds.v_min {
         let (t, s) = bounds.v_min_at;
@@ -122,7 +126,6 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
     };
     let fleet = spacing::fleet(boundary.clone(), args.robots, args.speed, mode)
         .with_context(|| format!("cannot compute trajectories for {}", args.plan.display()))?;
-    let (t0, t1) = (boundary.t_start(), boundary.t_end() + args.after);
     let file = std::fs::File::create(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let mut out = BufWriter::new(file);
