@@ -26,7 +26,71 @@ pub struct Counters {
     pub uncalibrated: u64,
     /// Frames stamped with the detector's clock / with the receive time.
     pub stamps: (u64, u64),
+    /// Frames dropped because the detector's capture stamp was older than the limit.
+    pub too_old: u64,
+    /// Frames dropped because the detector's capture stamp was in the future.
+    pub future: u64,
 }
+
+impl Counters {
+    /// The counters as `key=value` pairs, the form of the bridge's `status` log line (which
+    /// `lab run` reads back with [`Counters::parse_status`]).
+    pub fn status(&self) -> String {
+        format!(
+            "frames={} too_old={} future={} malformed={} stale_frames={} unknown_markers={} \
+             bad_markers={} outside={} uncalibrated={} detector_stamps={} receive_stamps={}",
+            self.frames,
+            self.too_old,
+            self.future,
+            self.malformed,
+            self.stale_frames,
+            self.unknown_markers,
+            self.bad_markers,
+            self.outside,
+            self.uncalibrated,
+            self.stamps.0,
+            self.stamps.1
+        )
+    }
+
+    /// Reads back a [`Counters::status`] text (the part after `status `); None unless every
+    /// field is there and numeric.
+    pub fn parse_status(text: &str) -> Option<Counters> {
+        let mut c = Counters::default();
+        let mut found = 0;
+        for pair in text.split_whitespace() {
+            let (key, value) = pair.split_once('=')?;
+            let value: u64 = value.parse().ok()?;
+            let slot = match key {
+                "frames" => &mut c.frames,
+                "too_old" => &mut c.too_old,
+                "future" => &mut c.future,
+                "malformed" => &mut c.malformed,
+                "stale_frames" => &mut c.stale_frames,
+                "unknown_markers" => &mut c.unknown_markers,
+                "bad_markers" => &mut c.bad_markers,
+                "outside" => &mut c.outside,
+                "uncalibrated" => &mut c.uncalibrated,
+                "detector_stamps" => &mut c.stamps.0,
+                "receive_stamps" => &mut c.stamps.1,
+                _ => continue,
+            };
+            *slot = value;
+            found += 1;
+        }
+        (found == 11).then_some(c)
+    }
+}
+
+/// Default limit on the age of a detector's capture stamp (s). It must exceed the pose-age
+/// checks downstream (the trackers' and the driver's 0.3 s): those decide to hold a robot on a
+/// pose that is merely late; the bridge drops only what no consumer could use.
+pub const DEFAULT_MAX_STAMP_AGE: f64 = 1.0;
+
+/// How far in the future a detector's capture stamp may be (ns). The detector stamps on this
+/// host's monotonic clock before it sends, so a later stamp is another clock; the tolerance only
+/// absorbs rounding by a detector that converts its stamps.
+pub const FUTURE_TOLERANCE_NS: u64 = 5_000_000;
 
 /// The bridge's state.
 pub struct Bridge {
@@ -34,12 +98,10 @@ pub struct Bridge {
     calibration: Option<Homography>,
     arena: Option<[f64; 4]>,
     last_frame: Option<u64>,
+    max_stamp_age_ns: u64,
     /// Counters.
     pub counters: Counters,
 }
-
-/// A detector stamp counts as our clock if it is in the past by less than this (ns).
-const MAX_DETECTOR_AGE: u64 = 1_000_000_000;
 
 impl Bridge {
     /// `map`: marker → robot (empty: identity); `arena`: [x0, y0, x1, y1] bounds, if known.
@@ -53,8 +115,16 @@ impl Bridge {
             calibration,
             arena,
             last_frame: None,
+            max_stamp_age_ns: (DEFAULT_MAX_STAMP_AGE * 1e9) as u64,
             counters: Counters::default(),
         }
+    }
+
+    /// Frames whose detector capture stamp is older than `seconds` are dropped (and counted in
+    /// `too_old`) instead of published.
+    pub fn with_max_stamp_age(mut self, seconds: f64) -> Bridge {
+        self.max_stamp_age_ns = (seconds * 1e9) as u64;
+        self
     }
 
     fn robot(&self, marker: u32) -> Option<u32> {
@@ -109,11 +179,26 @@ impl Bridge {
             return Err("pixel detections but no --calibration".into());
         }
         self.last_frame = Some(d.frame);
+        // A detector stamp is kept or the frame dropped, never restamped: a receive time on a
+        // late frame would make a pose seconds old look fresh to every pose-age check downstream.
         let (capture_ns, source) = match d.capture_ns {
-            Some(c) if c <= received_ns && received_ns - c < MAX_DETECTOR_AGE => {
-                (c, stamp_source::DETECTOR)
+            None => (received_ns, stamp_source::RECEIVE),
+            Some(c) if c > received_ns.saturating_add(FUTURE_TOLERANCE_NS) => {
+                self.counters.future += 1;
+                return Err(format!(
+                    "capture stamp {:.3} s in the future (not this host's monotonic clock?)",
+                    (c - received_ns) as f64 * 1e-9
+                ));
             }
-            _ => (received_ns, stamp_source::RECEIVE),
+            Some(c) if received_ns.saturating_sub(c) > self.max_stamp_age_ns => {
+                self.counters.too_old += 1;
+                return Err(format!(
+                    "capture stamp {:.3} s old (limit {:.3} s)",
+                    (received_ns - c) as f64 * 1e-9,
+                    self.max_stamp_age_ns as f64 * 1e-9
+                ));
+            }
+            Some(c) => (c, stamp_source::DETECTOR),
         };
         if source == stamp_source::DETECTOR {
             self.counters.stamps.0 += 1;
@@ -288,16 +373,49 @@ mod tests {
         );
         assert!(b.handle(b"not json", 50, 50).is_err());
         assert_eq!((b.counters.uncalibrated, b.counters.malformed), (1, 1));
-        // A stamp from another clock (in the future) is replaced by the receive time.
+        // No stamp at all: the receive time, marked as such.
         let f = b
-            .handle(
-                br#"{"frame": 9, "capture_ns": 999999, "markers": []}"#,
-                60,
-                60,
-            )
+            .handle(br#"{"frame": 8, "markers": []}"#, 55, 55)
             .unwrap()
             .unwrap();
-        assert_eq!((f.capture_ns, f.stamp_source), (60, stamp_source::RECEIVE));
+        assert_eq!((f.capture_ns, f.stamp_source), (55, stamp_source::RECEIVE));
+    }
+
+    #[test]
+    fn stale_and_future_stamps_are_dropped_and_counted_never_restamped() {
+        const S: u64 = 1_000_000_000;
+        let mut b = Bridge::new(vec![(1, 1)], None, None).with_max_stamp_age(1.0);
+        let frame = |n: u64, capture: u64| {
+            format!(r#"{{"frame": {n}, "capture_ns": {capture}, "markers": []}}"#).into_bytes()
+        };
+        let now = 100 * S;
+        // 1.5 s old: dropped, however plausible the rest.
+        let e = b.handle(&frame(1, now - 3 * S / 2), now, now).unwrap_err();
+        assert!(e.contains("1.500 s old (limit 1.000 s)"), "{e}");
+        // Within the limit: kept with the detector's stamp.
+        let f = b.handle(&frame(2, now - S / 2), now, now).unwrap().unwrap();
+        assert_eq!(
+            (f.capture_ns, f.stamp_source),
+            (now - S / 2, stamp_source::DETECTOR)
+        );
+        // In the future beyond the tolerance: dropped; within it: kept as sent.
+        assert!(b.handle(&frame(3, now + S), now, now).is_err());
+        let f = b
+            .handle(&frame(4, now + FUTURE_TOLERANCE_NS / 2), now, now)
+            .unwrap()
+            .unwrap();
+        assert_eq!(f.capture_ns, now + FUTURE_TOLERANCE_NS / 2);
+        assert_eq!(
+            (b.counters.too_old, b.counters.future, b.counters.frames),
+            (1, 1, 2)
+        );
+        assert_eq!(b.counters.stamps, (2, 0));
+        // The status line reads back.
+        assert_eq!(
+            Counters::parse_status(&b.counters.status()),
+            Some(b.counters)
+        );
+        assert_eq!(Counters::parse_status("frames=1 too_old=x"), None);
     }
 
     /// No datagram makes the bridge panic: random bytes, and random edits of valid datagrams.

@@ -42,6 +42,11 @@ enum Command {
         /// Arena bounds x0,y0,x1,y1 (m): poses outside are dropped and counted.
         #[arg(long)]
         arena: Option<String>,
+        /// Frames whose detector capture stamp is older than this (s) are dropped and counted,
+        /// never restamped. Keep it above the trackers' and driver's 0.3 s pose-age checks: they
+        /// hold robots on late poses, the bridge drops what nobody could use.
+        #[arg(long, default_value_t = camera_bridge::bridge::DEFAULT_MAX_STAMP_AGE)]
+        max_stamp_age: f64,
         /// Bus namespace.
         #[arg(long, default_value = "perimeter")]
         namespace: String,
@@ -102,13 +107,18 @@ fn run(
     marker_map: String,
     calibration: Option<PathBuf>,
     arena: Option<String>,
+    max_stamp_age: f64,
     namespace: String,
     rt: Realtime,
 ) -> Result<()> {
+    if !(max_stamp_age.is_finite() && max_stamp_age > 0.0) {
+        anyhow::bail!("--max-stamp-age must be a positive number of seconds");
+    }
     let map = markers::parse_map(&marker_map).map_err(|e| anyhow::anyhow!("--markers: {e}"))?;
     let calibration = calibration.map(|p| Calibration::load(&p)).transpose()?;
     let arena = arena.map(|a| parse_arena(&a)).transpose()?;
-    let mut bridge = Bridge::new(map, calibration.map(|c| c.homography), arena);
+    let mut bridge = Bridge::new(map, calibration.map(|c| c.homography), arena)
+        .with_max_stamp_age(max_stamp_age);
     let bus = Bus::new(&namespace, "camera_bridge")?;
     let publisher = bus.publisher::<PoseFrame>(Topic::Poses)?;
     rt.setup("camera_bridge")?;
@@ -120,10 +130,17 @@ fn run(
     let mut last_log = Instant::now();
     let mut errors = 0u64;
     let mut announced = None;
+    // The counters once a second while they change: drops (stale stamps above all) must be
+    // visible while they happen, and `lab run` reads the last line back for its report.
+    let (mut last_status, mut reported) = (Instant::now(), bridge.counters);
     loop {
         // Also installs iceoryx2's SIGINT/SIGTERM handling on the first call.
         if bus.node().wait(Duration::ZERO).is_err() {
             break;
+        }
+        if last_status.elapsed() >= Duration::from_secs(1) && bridge.counters != reported {
+            bus::say!("camera_bridge: status {}", bridge.counters.status());
+            (last_status, reported) = (Instant::now(), bridge.counters);
         }
         let (n, from) = match socket.recv_from(&mut buf) {
             Ok(x) => x,
@@ -165,7 +182,7 @@ fn run(
             }
         }
     }
-    bus::say!("camera_bridge: {:?}", bridge.counters);
+    bus::say!("camera_bridge: status {}", bridge.counters.status());
     Ok(())
 }
 
@@ -282,9 +299,18 @@ fn main() {
             markers,
             calibration,
             arena,
+            max_stamp_age,
             namespace,
             realtime,
-        } => run(listen, markers, calibration, arena, namespace, realtime),
+        } => run(
+            listen,
+            markers,
+            calibration,
+            arena,
+            max_stamp_age,
+            namespace,
+            realtime,
+        ),
         Command::Calibrate { points, out } => calibrate(points, out),
         Command::Replay {
             file,
