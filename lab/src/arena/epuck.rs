@@ -27,6 +27,8 @@ pub struct Robot {
     pub right: i16,
     /// Step counters (fractional, wrapped to i16 on the wire).
     pub steps: (f64, f64),
+    /// The wheels do not turn before this monotonic time (ns): the `block` fault.
+    pub blocked_until_ns: u64,
 }
 
 /// Every robot of the arena.
@@ -49,15 +51,21 @@ impl World {
                     left: 0,
                     right: 0,
                     steps: (0.0, 0.0),
+                    blocked_until_ns: 0,
                 })
                 .collect(),
         }
     }
 
-    /// Advances every robot by `dt` seconds of differential-drive motion (exact arcs).
-    pub fn step(&mut self, dt: f64) {
+    /// Advances every robot by `dt` seconds of differential-drive motion (exact arcs), ending
+    /// at monotonic time `now_ns`; blocked robots stay where they are.
+    pub fn step(&mut self, dt: f64, now_ns: u64) {
         let mps = EPUCK.metres_per_step();
-        for r in &mut self.robots {
+        for r in self
+            .robots
+            .iter_mut()
+            .filter(|r| now_ns >= r.blocked_until_ns)
+        {
             let (vl, vr) = (r.left as f64 * mps, r.right as f64 * mps);
             let (v, w) = ((vl + vr) / 2.0, (vr - vl) / EPUCK.axle);
             if w.abs() < 1e-12 {
@@ -80,6 +88,13 @@ fn lock(world: &Mutex<World>) -> std::sync::MutexGuard<'_, World> {
     world.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// Blocks robot `id`'s wheels for `ms` from now (the `block` fault).
+pub fn block(world: &Mutex<World>, id: usize, ms: u64) {
+    if let Some(r) = lock(world).robots.get_mut(id) {
+        r.blocked_until_ns = now_ns() + ms * 1_000_000;
+    }
+}
+
 /// Physics at 200 Hz in its own thread.
 pub fn spawn_physics(world: Arc<Mutex<World>>) -> std::thread::JoinHandle<()> {
     std::thread::spawn(move || {
@@ -87,7 +102,7 @@ pub fn spawn_physics(world: Arc<Mutex<World>>) -> std::thread::JoinHandle<()> {
         while !crate::signals::requested() {
             std::thread::sleep(Duration::from_millis(5));
             let now = now_ns();
-            lock(&world).step((now - last) as f64 * 1e-9);
+            lock(&world).step((now - last) as f64 * 1e-9, now);
             last = now;
         }
     })
@@ -151,6 +166,7 @@ fn talk(
             // The robot goes away: connection closed, the driver must reconnect.
             Action::Drop => return Ok(()),
             Action::Stall(ms) => std::thread::sleep(Duration::from_millis(ms)),
+            Action::Block(ms) => block(world, id, ms),
             // A header no reply has: the driver must notice it is out of step.
             Action::Corrupt => {
                 stream.write_all(&[0x7F])?;

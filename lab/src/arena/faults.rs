@@ -1,6 +1,6 @@
 //! Faults the simulated robots inject on request (`lab arena --fault ROBOT:KIND=N[:MS]`):
 //! drop the connection after N commands, stall M ms after N commands, corrupt the reply to
-//! command N. Each happens once.
+//! command N, block the wheels for M ms after N commands. Each happens once.
 
 /// One robot's faults.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -11,6 +11,8 @@ pub struct Fault {
     pub stall: Option<(u64, u64)>,
     /// Corrupt the reply to this command.
     pub corrupt_at: Option<u64>,
+    /// Block the wheels (ms) after this many commands.
+    pub block: Option<(u64, u64)>,
     commands: u64,
 }
 
@@ -25,6 +27,9 @@ pub enum Action {
     Stall(u64),
     /// Answer with a broken reply.
     Corrupt,
+    /// Answer normally, but the wheels do not turn for this many ms (the robot is stuck
+    /// against something): the link is fine, the robot falls behind its trajectory.
+    Block(u64),
 }
 
 impl Fault {
@@ -43,17 +48,24 @@ impl Fault {
         if self.corrupt_at == Some(n) {
             return Action::Corrupt;
         }
+        if let Some((at, ms)) = self.block
+            && at == n
+        {
+            return Action::Block(ms);
+        }
         Action::None
     }
 }
 
-/// Parses `--fault` values: `1:drop-after=40`, `2:stall=30:500`, `0:corrupt=25`.
+/// Parses `--fault` values: `1:drop-after=40`, `2:stall=30:500`, `0:corrupt=25`,
+/// `3:block=200:2000`.
 pub fn parse(specs: &[String], robots: usize) -> Result<Vec<Fault>, String> {
     let mut out = vec![Fault::default(); robots];
     for spec in specs {
         let bad = || {
             format!(
-                "--fault {spec}: expected ROBOT:drop-after=N, ROBOT:stall=N:MS or ROBOT:corrupt=N"
+                "--fault {spec}: expected ROBOT:drop-after=N, ROBOT:stall=N:MS, ROBOT:corrupt=N \
+                 or ROBOT:block=N:MS"
             )
         };
         let (robot, rest) = spec.split_once(':').ok_or_else(bad)?;
@@ -70,6 +82,7 @@ pub fn parse(specs: &[String], robots: usize) -> Result<Vec<Fault>, String> {
             ("drop-after", [n]) => f.drop_after = Some(*n),
             ("stall", [n, ms]) => f.stall = Some((*n, *ms)),
             ("corrupt", [n]) => f.corrupt_at = Some(*n),
+            ("block", [n, ms]) => f.block = Some((*n, *ms)),
             _ => return Err(bad()),
         }
     }

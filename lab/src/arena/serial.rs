@@ -194,6 +194,10 @@ fn talk(
                         std::thread::sleep(Duration::from_millis(ms));
                         port.write_all(&reply)?;
                     }
+                    super::faults::Action::Block(ms) => {
+                        super::epuck::block(world, id, ms);
+                        port.write_all(&reply)?;
+                    }
                     // One byte short: the driver times out mid-reply and must resynchronise.
                     super::faults::Action::Corrupt => {
                         port.write_all(&reply[..reply.len().saturating_sub(1)])?
