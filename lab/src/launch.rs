@@ -25,6 +25,8 @@ pub struct Launcher {
     log_dir: PathBuf,
     /// Children, in start order.
     pub processes: Vec<Process>,
+    /// Children `stop` had to SIGKILL, for the verdict.
+    pub killed: Vec<String>,
 }
 
 /// Directory of the workspace's binaries (next to this executable). When run through cargo and
@@ -68,6 +70,7 @@ impl Launcher {
             bin_dir,
             log_dir,
             processes: Vec::new(),
+            killed: Vec::new(),
         }
     }
 
@@ -184,6 +187,7 @@ impl Launcher {
             .filter(|p| p.status.is_none() && selected(p))
         {
             eprintln!("lab: {} did not stop within {grace:?}; killing it", p.name);
+            self.killed.push(p.name.clone());
             let _ = p.child.kill();
             p.status = p.child.wait().ok();
         }

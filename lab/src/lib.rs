@@ -14,3 +14,5 @@ pub mod record;
 pub mod report;
 pub mod run;
 pub mod signals;
+pub mod timing;
+pub mod verdict;

@@ -78,6 +78,24 @@ enum Command {
         /// normally scheduled processes would wait behind the spinners (measured: p99 in ms).
         #[arg(long, requires = "realtime")]
         keep_awake: bool,
+        /// Simulated robots' faults, as `lab arena --fault` (ROBOT:drop-after=N,
+        /// ROBOT:stall=N:MS, ROBOT:corrupt=N, ROBOT:block=N:MS); repeatable.
+        #[arg(long, conflicts_with_all = ["fleet", "replay"])]
+        fault: Vec<String>,
+        /// Verdict: largest tracking error allowed (m; default the scenario's tracking allowance
+        /// + 0.03, the planner's gather tolerance).
+        #[arg(long)]
+        max_tracking_error: Option<f64>,
+        /// Verdict: closest a robot's centre may come to an obstacle or wall (m; default the
+        /// robot radius).
+        #[arg(long)]
+        min_obstacle_distance: Option<f64>,
+        /// Verdict: closest two robots' centres may come (m; default two radii).
+        #[arg(long)]
+        min_robot_distance: Option<f64>,
+        /// Verdict: longest a robot may go without a fresh pose (s; default 1).
+        #[arg(long)]
+        max_unseen: Option<f64>,
     },
     /// Record every channel of a running pipeline into an MCAP file (JSON, opens in Foxglove)
     /// until SIGINT/SIGTERM or --duration.
@@ -172,7 +190,8 @@ enum Command {
         /// PTY whose path is printed as their "device".
         #[arg(long, default_value = "")]
         protocols: String,
-        /// Inject a fault: ROBOT:drop-after=N, ROBOT:stall=N:MS or ROBOT:corrupt=N (repeatable).
+        /// Inject a fault: ROBOT:drop-after=N, ROBOT:stall=N:MS, ROBOT:corrupt=N or
+        /// ROBOT:block=N:MS (the wheels do not turn for MS ms; repeatable).
         #[arg(long)]
         fault: Vec<String>,
     },
@@ -393,6 +412,11 @@ fn main() {
             replay,
             realtime,
             keep_awake,
+            fault,
+            max_tracking_error,
+            min_obstacle_distance,
+            min_robot_distance,
+            max_unseen,
         } => robot_poses
             .map(|p| parse_poses(&p))
             .transpose()
@@ -411,6 +435,13 @@ fn main() {
                     replay,
                     realtime,
                     keep_awake,
+                    faults: fault,
+                    limits: lab::verdict::LimitFlags {
+                        max_tracking_error,
+                        min_obstacle_distance,
+                        min_robot_distance,
+                        max_unseen,
+                    },
                 })
                 .map(|_| ())
             }),

@@ -42,6 +42,9 @@ pub struct RobotMetrics {
     pub stale_stops: u64,
     /// Last wheel speeds written (steps/s).
     pub last_wheels: [i32; 2],
+    /// (capture stamp, tracking error in m) of every sample, for the verdict.
+    #[serde(skip)]
+    pub tracking_errors: Vec<(u64, f64)>,
 }
 
 /// The whole run.
@@ -84,6 +87,10 @@ pub struct Metrics {
     /// Published commands whose bytes never reached a link (superseded by a newer one before
     /// the driver wrote it, or lost).
     pub commands_not_written: usize,
+    /// The camera bridge's counters at its exit (from its log), when it ran live.
+    pub camera_bridge: Option<crate::verdict::BridgeFigures>,
+    /// The safety limits checked over the run and what broke them (`lab run` fills it in).
+    pub verdict: Option<crate::verdict::Verdict>,
 }
 
 fn offset_point(p: &RobotPose, d: f64) -> Vector2<f64> {
@@ -145,6 +152,7 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
     let (mut all_sum, mut all_n, mut all_max) = (0.0, 0usize, 0.0f64);
     for id in 0..n {
         let mut errs = Vec::new();
+        let mut stamped = Vec::new();
         let mut track: Vec<(u64, Vector2<f64>)> = Vec::new();
         let mut min_obstacle = f64::INFINITY;
         for f in &rec.frames {
@@ -155,7 +163,9 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
             if let (Some((h, b)), Some(traj)) = (running, &trajectories[id as usize]) {
                 let t = plan_time(h, b, f.capture_ns);
                 if f.capture_ns >= h.start_ns && t >= b.t_start() {
-                    errs.push((traj.sample(t).position - offset_point(p, d)).norm());
+                    let e = (traj.sample(t).position - offset_point(p, d)).norm();
+                    errs.push(e);
+                    stamped.push((f.capture_ns, e));
                 }
             }
         }
@@ -199,6 +209,7 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
             link_errors: last.map(|l| l.errors).unwrap_or(0),
             stale_stops: last.map(|l| l.stale_stops).unwrap_or(0),
             last_wheels: last.map(|l| [l.left, l.right]).unwrap_or([0, 0]),
+            tracking_errors: stamped,
         });
     }
 
@@ -294,6 +305,8 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
             .iter()
             .filter(|c| !written.contains(&(c.robot_id, c.sequence)))
             .count(),
+        camera_bridge: None,
+        verdict: None,
     }
 }
 
@@ -501,6 +514,7 @@ pub fn write(dir: &Path, scenario: &Scenario, rec: &Recording, m: &Metrics) -> R
         r#"<!doctype html><html><head><meta charset="utf-8"><title>Perimeter run: {name}</title>
 <style>body{{font-family:sans-serif;margin:2em;color:#222}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:4px 8px;text-align:right}}</style></head><body>
 <h1>Perimeter run: {name}</h1>
+{verdict}
 <p>Ended: {ending}. Phase reached: {phase}. Plan {dur:.1} s long, gathering took {gather:.1} s, {covered:.1} s of plan time covered.</p>
 <h2>Arena, plan and tracks</h2>{arena}
 <h2>Tracking error (controlled point vs S<sub>i</sub>(t))</h2>{errors}
@@ -514,6 +528,7 @@ Closest approach to an obstacle or wall: {obs:.1} cm (body radius {radius:.1} cm
 </body></html>
 "#,
         name = m.scenario,
+        verdict = crate::verdict::html(m),
         ending = m.ending,
         phase = m.phase,
         dur = m.plan_duration_s,

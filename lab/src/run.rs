@@ -49,6 +49,10 @@ pub struct RunSettings {
     pub realtime: bool,
     /// Keep the CPUs out of their idle state for the run (`lab keep-awake`).
     pub keep_awake: bool,
+    /// Faults for the simulated robots, `lab arena --fault` syntax.
+    pub faults: Vec<String>,
+    /// Overrides of the verdict's safety limits.
+    pub limits: crate::verdict::LimitFlags,
 }
 
 /// The real-time setup of each hot-path process under `lab run --realtime`.
@@ -190,6 +194,11 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
     };
     let sc = Scenario::load(&scenario_path)?;
     let n = sc.robots.count;
+    let limits = crate::verdict::Limits::new(&sc, &settings.limits)?;
+    if settings.fleet.is_none() && settings.replay.is_none() {
+        let (rate, noise, latency, drop) = settings.camera;
+        crate::timing::check_camera(rate, noise, latency, drop)?;
+    }
     let ns = settings.namespace.clone();
     bus::ports::check_namespace(&ns)?;
     // A run in progress is not to be joined; what a crashed one left behind goes.
@@ -271,7 +280,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                         .map(|p| format!("{},{},{}", p[0], p[1], p[2]))
                         .collect();
                     let (rate, noise, latency, drop) = settings.camera;
-                    let args = vec![
+                    let mut args = vec![
                         "arena".into(),
                         "--robots".into(),
                         spec.join(";"),
@@ -290,13 +299,17 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                         "--protocols".into(),
                         settings.protocols.clone(),
                     ];
+                    for f in &settings.faults {
+                        args.extend(["--fault".to_string(), f.clone()]);
+                    }
                     let out = launcher
                         .spawn("arena", "lab", &args, true)?
                         .context("arena stdout")?;
                     let json = launch::read_until(out, Duration::from_secs(10), |l| {
                         serde_json::from_str::<serde_json::Value>(l).ok()
                     })?;
-                    let mut fleet = String::from("# written by lab run for the simulated arena\n");
+                    let mut fleet = String::from("# written by lab run for the simulated arena\n")
+                        + &crate::timing::driver_table(rate);
                     for r in json["robots"].as_array().context("arena robots")? {
                         let (key, value) = match r["device"].as_str() {
                             Some(d) => ("device", d),
@@ -370,6 +383,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             .attach_interval(Duration::from_millis(100))
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
         let started = Instant::now();
+        let mut watch = crate::verdict::Watch::new(n, &dir, limits, settings.replay.is_some());
         let mut last_print = Instant::now();
         let mut ending = String::from("interrupted");
         let mut ok = false;
@@ -379,7 +393,9 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                 failure = Some(e.into());
                 return CallbackProgression::Stop;
             }
+            watch.observe(&rec);
             if let Some((name, status)) = launcher.poll() {
+                watch.died(&name, status);
                 if settings.replay.is_some() && name == "camera_bridge" && status.success() {
                     ending = "the replay finished".into();
                     ok = true;
@@ -393,13 +409,15 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                 last_print = Instant::now();
                 match progress {
                     Some((t, total)) => eprintln!(
-                        "lab: [{ph}] plan time {t:.1} / {total:.1} s, {} frames",
-                        rec.frames.len()
+                        "lab: [{ph}] plan time {t:.1} / {total:.1} s, {} frames{}",
+                        rec.frames.len(),
+                        watch.note(&rec)
                     ),
                     None => eprintln!(
-                        "lab: [{ph}] {:.0} s, {} frames",
+                        "lab: [{ph}] {:.0} s, {} frames{}",
                         started.elapsed().as_secs_f64(),
-                        rec.frames.len()
+                        rec.frames.len(),
+                        watch.note(&rec)
                     ),
                 }
             }
@@ -429,6 +447,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             ending = "stopped by the operator (signal)".into();
         }
         let (ph, _) = phase(&rec);
+        watch.stopping();
         eprintln!("lab: {ending}; stopping the robots and shutting down");
         // Stop order: producers of commands, then the driver (stops every robot), then the rest.
         launcher.stop(&["tracker", "planner"], Duration::from_secs(3));
@@ -444,7 +463,8 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         if let Some(e) = failure {
             return Err(e);
         }
-        let m = report::metrics(&sc, &rec, &ph, &ending);
+        let mut m = report::metrics(&sc, &rec, &ph, &ending);
+        watch.judge(&mut m, &sc, &rec, &launcher);
         report::write(&dir, &sc, &rec, &m)?;
         let w = crate::mcap_file::write(&dir.join("run.mcap"), &rec)?;
         eprintln!(
@@ -463,7 +483,8 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             m.latency.hops[crate::latency::END_TO_END].p50_us * 1e-3,
             m.latency.hops[crate::latency::END_TO_END].p99_us * 1e-3
         );
-        Ok((ending, ok))
+        crate::verdict::print(&m);
+        Ok(crate::verdict::conclude(&m, ending, ok))
     })();
     // Whatever happened, no child outlives the lab and the namespace is left clean.
     launcher.stop(&["tracker", "planner"], Duration::from_secs(3));
