@@ -189,6 +189,14 @@ fn four_robots_gather_escort_and_stop() {
     let m: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
     assert!(m["gather_time_s"].as_f64().unwrap() > 0.0, "{m}");
+    // Every safety limit held (what breaks them: tests/verdict.rs).
+    assert_eq!(
+        m["verdict"]["passed"].as_bool(),
+        Some(true),
+        "{}",
+        m["verdict"]
+    );
+    assert_eq!(m["verdict"]["poses"].as_str(), Some("truth"));
     assert!(
         m["plan_time_covered_s"].as_f64().unwrap() >= m["plan_duration_s"].as_f64().unwrap(),
         "{m}"
@@ -316,6 +324,17 @@ fn a_killed_tracker_stops_its_robot_and_is_reported() {
             .iter()
             .any(|l| l.contains("tracker-1 exited unexpectedly") && l.contains("9")),
         "{output:#?}"
+    );
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
+    assert!(
+        m["verdict"]["violations"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|v| v["kind"] == "process" && v["process"] == "tracker-1"),
+        "{}",
+        m["verdict"]
     );
     let stop = first_stop_after(&dir, 1, killed).expect("robot 1 was never stopped");
     assert!(

@@ -1,0 +1,239 @@
+//! `lab run`'s verdict and the bridge's honest stamps end to end: faults injected into the real
+//! processes — a camera whose frames arrive 1.5 s late, a robot whose wheels block, a 5 Hz
+//! camera — and what the exit code, `metrics.json`, the true poses and the wire say.
+
+use e2e::{bin, scratch, workspace};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn namespace(test: &str) -> String {
+    format!("e2e-{}-{test}", std::process::id())
+}
+
+/// `lab run` of the short scenario with `extra` options: its output and report directory.
+fn lab_run(test: &str, extra: &[&str]) -> (Output, PathBuf) {
+    let dir = scratch(test);
+    let out = Command::new(bin("lab"))
+        .current_dir(workspace())
+        .args(["run", "tests/data/short_lab.toml", "--namespace"])
+        .arg(namespace(test))
+        .arg("--out")
+        .arg(&dir)
+        .args(extra)
+        .output()
+        .expect("start lab run");
+    (out, dir)
+}
+
+fn metrics(dir: &Path, out: &Output) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("metrics.json")).unwrap_or_else(|_| {
+        panic!(
+            "no metrics.json; stderr:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    });
+    serde_json::from_str(&text).unwrap()
+}
+
+/// (t_ns, robot, x, y) rows of the arena's true poses.
+fn truth(dir: &Path) -> Vec<(u64, u64, f64, f64)> {
+    std::fs::read_to_string(dir.join("truth.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[0].parse().unwrap(),
+                f[1].parse().unwrap(),
+                f[2].parse().unwrap(),
+                f[3].parse().unwrap(),
+            )
+        })
+        .collect()
+}
+
+fn kinds(m: &serde_json::Value) -> Vec<(String, Vec<u64>)> {
+    m["verdict"]["violations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| {
+            (
+                v["kind"].as_str().unwrap().to_string(),
+                v["robots"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|r| r.as_u64().unwrap())
+                    .collect(),
+            )
+        })
+        .collect()
+}
+
+/// The camera's frames arrive 1.5 s after capture: the bridge drops every one (it used to
+/// restamp them with the receive time, and the trackers steered on 1.5 s old poses out of the
+/// arena), the trackers and the driver hold the robots, and the verdict says why.
+#[test]
+fn a_stale_camera_is_dropped_and_counted_and_the_robots_are_held() {
+    let (out, dir) = lab_run(
+        "stale-camera",
+        &["--camera-latency", "1.5", "--duration", "6"],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let m = metrics(&dir, &out);
+    let bridge = &m["camera_bridge"];
+    assert!(bridge["too_old"].as_u64().unwrap() >= 60, "{bridge}");
+    assert_eq!(bridge["frames"].as_u64(), Some(0), "{bridge}");
+    assert_eq!(m["frames_received"].as_u64(), Some(0));
+    // The bridge's own log says so while it happens.
+    let log = std::fs::read_to_string(dir.join("camera_bridge.log")).unwrap();
+    assert!(log.contains("s old (limit 1.000 s)"), "{log}");
+    assert!(
+        log.contains("camera_bridge: status frames=0 too_old="),
+        "{log}"
+    );
+    // The progress line explains the stall.
+    assert!(
+        stderr.contains("no pose frame in") && stderr.contains("with capture stamps too old"),
+        "{stderr}"
+    );
+    let v = &m["verdict"];
+    assert_eq!(v["passed"].as_bool(), Some(false));
+    let k = kinds(&m);
+    for r in 0..4 {
+        assert!(k.contains(&("no_fresh_pose".into(), vec![r])), "{k:?}");
+    }
+    for x in v["violations"].as_array().unwrap() {
+        assert!(x["value"].as_f64().unwrap() > 3.0, "{x}");
+        assert_eq!(x["limit"].as_f64(), Some(1.0));
+    }
+    assert!(stderr.contains("[no_fresh_pose] robot 0"), "{stderr}");
+    // Held: every command on the wire is a stop, and no robot moved a millimetre.
+    let wire = e2e::wire_log(&dir);
+    assert!(!wire.is_empty());
+    assert!(
+        wire.iter().all(|w| w.2 == 0 && w.3 == 0),
+        "a robot was driven"
+    );
+    let t = truth(&dir);
+    assert!(t.len() >= 4 * 100, "{} true poses", t.len());
+    for r in 0..4 {
+        let mine: Vec<_> = t.iter().filter(|p| p.1 == r).collect();
+        let (first, last) = (mine[0], mine[mine.len() - 1]);
+        let moved = ((last.2 - first.2).powi(2) + (last.3 - first.3).powi(2)).sqrt();
+        assert!(moved < 1e-3, "robot {r} moved {moved} m");
+        assert!(
+            mine.iter()
+                .all(|p| (0.0..=1.2).contains(&p.2) && (0.0..=1.0).contains(&p.3)),
+            "robot {r} left the arena"
+        );
+    }
+    assert!(
+        std::fs::read_to_string(dir.join("report.html"))
+            .unwrap()
+            .contains("Verdict: FAILED")
+    );
+}
+
+/// Robot 1's wheels block for 3 s in the middle of the plan: the link is fine, the robot falls
+/// far behind S_1(t); the run fails on its tracking error, with the number and the time.
+#[test]
+fn a_blocked_robot_fails_the_verdict_on_its_tracking_error() {
+    // 600 packets at the 30 Hz camera's pace is ~20 s after the driver connects: well inside
+    // the 32 s plan, however long planning and gathering take here.
+    let (out, dir) = lab_run(
+        "blocked-robot",
+        &["--fault", "1:block=600:3000", "--patrol", "1"],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let m = metrics(&dir, &out);
+    assert!(
+        m["ending"]
+            .as_str()
+            .unwrap()
+            .starts_with("completed the plan"),
+        "{}",
+        m["ending"]
+    );
+    let violations = m["verdict"]["violations"].as_array().unwrap();
+    let tracking: Vec<_> = violations
+        .iter()
+        .filter(|v| v["kind"] == "tracking_error")
+        .collect();
+    assert_eq!(tracking.len(), 1, "{violations:#?}");
+    let x = tracking[0];
+    assert_eq!(x["robots"], serde_json::json!([1]));
+    let limit = x["limit"].as_f64().unwrap();
+    // The scenario's tracking allowance (1.5 cm) + the gather tolerance (3 cm).
+    assert!((limit - 0.045).abs() < 1e-9, "{x}");
+    // 3 s at 0.1 m/s behind, less what the controller catches up on the way.
+    assert!(x["value"].as_f64().unwrap() > 0.1, "{x}");
+    assert!(x["t_s"].as_f64().unwrap() > 5.0, "{x}");
+    assert!(x["duration_s"].as_f64().unwrap() > 1.0, "{x}");
+    assert!(
+        (m["robots"][1]["max_tracking_error_m"].as_f64().unwrap() - x["value"].as_f64().unwrap())
+            .abs()
+            < 1e-9
+    );
+    // The link kept answering: no link violation.
+    assert!(
+        violations.iter().all(|v| v["kind"] != "link"),
+        "{violations:#?}"
+    );
+    assert!(
+        stderr.contains("[tracking_error] robot 1: tracking error"),
+        "{stderr}"
+    );
+    // The arena really held robot 1 still for the 3 s.
+    let mine: Vec<_> = truth(&dir).into_iter().filter(|p| p.1 == 1).collect();
+    let mut still = 0u64;
+    let mut longest = 0u64;
+    for w in mine.windows(2) {
+        if w[0].2 == w[1].2 && w[0].3 == w[1].3 {
+            still += w[1].0 - w[0].0;
+            longest = longest.max(still);
+        } else {
+            still = 0;
+        }
+    }
+    assert!(
+        longest >= 2_500_000_000,
+        "robot 1 stood still {longest} ns at most"
+    );
+}
+
+/// A 5 Hz camera answers every 200 ms, the driver's default command timeout: the simulated
+/// fleet gets three frame periods instead, so no robot stops and goes. A camera so slow that a
+/// pose outlives the trackers' 0.3 s before the next frame is refused before anything starts.
+#[test]
+fn a_5_hz_camera_runs_without_stop_and_go_and_a_slower_one_is_refused() {
+    let (out, dir) = lab_run("camera-5hz", &["--camera-rate", "5", "--patrol", "1"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let fleet = std::fs::read_to_string(dir.join("fleet.toml")).unwrap();
+    assert!(fleet.contains("\ncmd_timeout_ms = 600\n"), "{fleet}");
+    let m = metrics(&dir, &out);
+    let v = &m["verdict"];
+    assert_eq!(v["passed"].as_bool(), Some(true), "{v}");
+    assert_eq!(v["measured"]["stale_stops"].as_u64(), Some(0), "{v}");
+    for r in m["robots"].as_array().unwrap() {
+        assert_eq!(r["stale_stops"].as_u64(), Some(0), "{r}");
+        // 5 Hz over a 32 s plan.
+        assert!(r["samples"].as_u64().unwrap() > 100, "{r}");
+    }
+    assert!(stderr.contains("lab: verdict: passed"), "{stderr}");
+
+    let (out, dir) = lab_run("camera-3hz", &["--camera-rate", "3"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("every robot would stop and go between frames")
+            && stderr.contains("use --camera-rate 4 Hz or more"),
+        "{stderr}"
+    );
+    assert!(!dir.join("pids.json").exists(), "nothing was started");
+}
