@@ -237,3 +237,55 @@ fn a_5_hz_camera_runs_without_stop_and_go_and_a_slower_one_is_refused() {
     );
     assert!(!dir.join("pids.json").exists(), "nothing was started");
 }
+
+/// Poses 0.5 s late get through the bridge (under its 1 s limit) but not the trackers' 0.3 s
+/// check: the robots never move, the lab sits in gathering, and now it says why.
+#[test]
+fn late_poses_hold_the_robots_and_the_lab_says_why() {
+    let (out, dir) = lab_run(
+        "late-poses",
+        &["--camera-latency", "0.5", "--duration", "7"],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.lines().any(|l| l.contains("[gathering]")
+            && l.contains("robot 2: poses 5")
+            && l.contains("ms old, driver holding")),
+        "{stderr}"
+    );
+    let m = metrics(&dir, &out);
+    assert_eq!(m["camera_bridge"]["too_old"].as_u64(), Some(0));
+    let violations = m["verdict"]["violations"].as_array().unwrap();
+    for r in 0..4u64 {
+        let v = violations
+            .iter()
+            .find(|v| v["kind"] == "no_fresh_pose" && v["robots"] == serde_json::json!([r]))
+            .unwrap_or_else(|| panic!("robot {r}: {violations:#?}"));
+        assert!(
+            v["message"]
+                .as_str()
+                .unwrap()
+                .contains("beyond the trackers' 300 ms"),
+            "{v}"
+        );
+    }
+    assert!(e2e::wire_log(&dir).iter().all(|w| w.2 == 0 && w.3 == 0));
+}
+
+/// A detector without capture stamps: frames carry the receive time (stamp source RECEIVE) and
+/// `lab run` warns that pose ages then leave out the detector's own latency.
+#[test]
+fn a_detector_without_stamps_is_marked_and_warned_about() {
+    let (out, dir) = lab_run("no-stamps", &["--camera-no-stamps", "--duration", "4"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("lab: warning: the detector sends no capture stamps")
+            && stderr.contains("excludes the detector's own latency"),
+        "{stderr}"
+    );
+    let bridge = &metrics(&dir, &out)["camera_bridge"];
+    assert_eq!(bridge["detector_stamps"].as_u64(), Some(0), "{bridge}");
+    assert!(bridge["receive_stamps"].as_u64().unwrap() > 60, "{bridge}");
+}

@@ -62,6 +62,9 @@ enum Command {
         /// Simulated camera: probability of dropping a frame.
         #[arg(long, default_value_t = 0.0)]
         camera_drop: f64,
+        /// Simulated camera: send no capture stamps (`lab arena --no-capture-stamps`).
+        #[arg(long, conflicts_with_all = ["fleet", "replay"])]
+        camera_no_stamps: bool,
         /// Simulated robots' protocols "0=epuck1-bt,1=epuck2-bt" (others: epuck2-wifi).
         #[arg(long, default_value = "")]
         protocols: String,
@@ -180,6 +183,10 @@ enum Command {
         /// Probability of dropping a frame.
         #[arg(long, default_value_t = 0.0)]
         drop: f64,
+        /// Send no capture stamps, like a detector that has none (the bridge then stamps each
+        /// frame with its receive time, which hides the detector's latency).
+        #[arg(long)]
+        no_capture_stamps: bool,
         /// Noise seed.
         #[arg(long, default_value_t = 1)]
         seed: u64,
@@ -408,6 +415,7 @@ fn main() {
             camera_noise,
             camera_latency,
             camera_drop,
+            camera_no_stamps,
             protocols,
             replay,
             realtime,
@@ -436,6 +444,7 @@ fn main() {
                     realtime,
                     keep_awake,
                     faults: fault,
+                    camera_no_stamps,
                     limits: lab::verdict::LimitFlags {
                         max_tracking_error,
                         min_obstacle_distance,
@@ -464,6 +473,7 @@ fn main() {
             heading_noise,
             latency,
             drop,
+            no_capture_stamps,
             seed,
             log_dir,
             protocols,
@@ -484,6 +494,7 @@ fn main() {
                 heading_noise,
                 latency,
                 drop,
+                capture_stamps: !no_capture_stamps,
                 seed,
                 log_dir,
             })

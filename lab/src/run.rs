@@ -51,6 +51,8 @@ pub struct RunSettings {
     pub keep_awake: bool,
     /// Faults for the simulated robots, `lab arena --fault` syntax.
     pub faults: Vec<String>,
+    /// The simulated camera sends no capture stamps.
+    pub camera_no_stamps: bool,
     /// Overrides of the verdict's safety limits.
     pub limits: crate::verdict::LimitFlags,
 }
@@ -301,6 +303,9 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                     ];
                     for f in &settings.faults {
                         args.extend(["--fault".to_string(), f.clone()]);
+                    }
+                    if settings.camera_no_stamps {
+                        args.push("--no-capture-stamps".into());
                     }
                     let out = launcher
                         .spawn("arena", "lab", &args, true)?

@@ -62,7 +62,7 @@ pub fn run(settings: &ArenaSettings, world: &Mutex<World>) -> Result<()> {
                     now + latency,
                     Detection {
                         frame,
-                        capture_ns: Some(now),
+                        capture_ns: settings.capture_stamps.then_some(now),
                         markers,
                         pixels: Vec::new(),
                     }

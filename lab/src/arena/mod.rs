@@ -36,6 +36,8 @@ pub struct ArenaSettings {
     pub latency: f64,
     /// Probability of dropping a frame.
     pub drop: f64,
+    /// Send the capture stamp with every frame (a detector without one: false).
+    pub capture_stamps: bool,
     /// Noise seed.
     pub seed: u64,
     /// Directory for wire.csv and truth.csv.
