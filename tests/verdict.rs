@@ -289,3 +289,78 @@ fn a_detector_without_stamps_is_marked_and_warned_about() {
     assert_eq!(bridge["detector_stamps"].as_u64(), Some(0), "{bridge}");
     assert!(bridge["receive_stamps"].as_u64().unwrap() > 60, "{bridge}");
 }
+
+/// With a fleet file (here `lab arena` started by the test stands in for the real robots and
+/// camera), the camera's rate is known only once frames come: a 5 Hz camera against the fleet's
+/// 200 ms command timeout is warned about, and the distances are judged on the camera's poses.
+#[test]
+fn a_fleet_too_quick_to_time_out_for_its_camera_is_warned_about() {
+    let dir = scratch("fleet-5hz");
+    let arena_dir = dir.join("arena");
+    std::fs::create_dir_all(&arena_dir).unwrap();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let listen = format!("127.0.0.1:{port}");
+    // Around the short scenario's start region, as `lab run` would place them.
+    let poses = "0.536,0.636,2.356;0.264,0.636,3.927;0.264,0.364,5.498;0.536,0.364,7.069";
+    let (arena, robots) = e2e::arena(&[
+        "--robots".into(),
+        poses.into(),
+        "--camera-to".into(),
+        listen.clone(),
+        "--rate".into(),
+        "5".into(),
+        "--log-dir".into(),
+        arena_dir.to_string_lossy().into_owned(),
+    ]);
+    let mut fleet = String::from("[driver]\ncmd_timeout_ms = 200\n");
+    for r in robots["robots"].as_array().unwrap() {
+        fleet.push_str(&format!(
+            "\n[[robot]]\nid = {}\nprotocol = \"epuck2-wifi\"\naddress = \"{}\"\n",
+            r["id"],
+            r["address"].as_str().unwrap()
+        ));
+    }
+    let fleet_path = dir.join("fleet.toml");
+    std::fs::write(&fleet_path, fleet).unwrap();
+    let out_dir = dir.join("run");
+    let out = Command::new(bin("lab"))
+        .current_dir(workspace())
+        .args(["run", "tests/data/short_lab.toml", "--namespace"])
+        .arg(namespace("fleet-5hz"))
+        .arg("--fleet")
+        .arg(&fleet_path)
+        .args(["--listen", &listen, "--duration", "9", "--out"])
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    e2e::terminate(arena);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains(
+            "lab: warning: the camera sends a frame every 200 ms but the driver's cmd_timeout_ms \
+             is 200"
+        ) && stderr.contains("set [driver] cmd_timeout_ms = 600"),
+        "{stderr}"
+    );
+    // And what the warning predicts happens: the driver stops the robots between frames,
+    // which the verdict reports (at 200 ms per frame, a stale stop every second or two).
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let m = metrics(&out_dir, &out);
+    assert!(
+        kinds(&m).iter().any(|k| k.0 == "stop_and_go"),
+        "{}",
+        m["verdict"]
+    );
+    assert!(m["verdict"]["measured"]["stale_stops"].as_u64().unwrap() > 0);
+    assert_eq!(
+        m["verdict"]["poses"].as_str(),
+        Some("camera"),
+        "{}",
+        m["verdict"]
+    );
+    assert!(m["camera_bridge"]["frames"].as_u64().unwrap() >= 30);
+}

@@ -200,6 +200,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
     if settings.fleet.is_none() && settings.replay.is_none() {
         let (rate, noise, latency, drop) = settings.camera;
         crate::timing::check_camera(rate, noise, latency, drop)?;
+        crate::arena::faults::parse(&settings.faults, n).map_err(anyhow::Error::msg)?;
     }
     let ns = settings.namespace.clone();
     bus::ports::check_namespace(&ns)?;
@@ -388,7 +389,15 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             .attach_interval(Duration::from_millis(100))
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
         let started = Instant::now();
-        let mut watch = crate::verdict::Watch::new(n, &dir, limits, settings.replay.is_some());
+        let fleet = (settings.replay.is_none())
+            .then(|| (settings.fleet.clone()).unwrap_or_else(|| dir.join("fleet.toml")));
+        let mut watch = crate::verdict::Watch::new(
+            n,
+            &dir,
+            limits,
+            settings.replay.is_some(),
+            fleet.as_deref(),
+        );
         let mut last_print = Instant::now();
         let mut ending = String::from("interrupted");
         let mut ok = false;

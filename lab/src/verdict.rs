@@ -195,12 +195,12 @@ fn drops(c: Option<Counters>) -> String {
     let parts: Vec<String> = [(c.too_old, "too old"), (c.future, "in the future")]
         .iter()
         .filter(|(n, _)| *n > 0)
-        .map(|(n, what)| format!("{n} with capture stamps {what}"))
+        .map(|(n, what)| format!("{n} frames with capture stamps {what}"))
         .collect();
     if parts.is_empty() {
         String::new()
     } else {
-        format!(" (camera_bridge dropped {} frames)", parts.join(" and "))
+        format!(" (camera_bridge dropped {})", parts.join(" and "))
     }
 }
 
@@ -236,11 +236,24 @@ pub struct Watch {
     stop_ns: Option<u64>,
     died: Vec<(String, ExitStatus)>,
     stamps_checked: bool,
+    /// The driver's command timeout (ms), once the camera's rate is to be checked against it.
+    cmd_timeout_ms: Option<u64>,
+    rate_checked: bool,
 }
 
 impl Watch {
-    /// Starts watching now: times in the verdict count from here.
-    pub fn new(robots: usize, dir: &Path, limits: Limits, replay: bool) -> Watch {
+    /// Starts watching now: times in the verdict count from here. `fleet`: the fleet file the
+    /// driver runs with, whose command timeout the camera's measured rate is checked against.
+    pub fn new(
+        robots: usize,
+        dir: &Path,
+        limits: Limits,
+        replay: bool,
+        fleet: Option<&Path>,
+    ) -> Watch {
+        let cmd_timeout_ms = fleet
+            .and_then(|f| robot_driver::fleet::Fleet::load(f).ok())
+            .map(|f| f.driver.cmd_timeout_ms);
         Watch {
             robots: robots as u32,
             dir: dir.to_path_buf(),
@@ -250,6 +263,8 @@ impl Watch {
             stop_ns: None,
             died: Vec::new(),
             stamps_checked: false,
+            cmd_timeout_ms,
+            rate_checked: false,
         }
     }
 
@@ -257,8 +272,28 @@ impl Watch {
         (ns as f64 - self.start_ns as f64) * 1e-9
     }
 
-    /// Warns once, at the first frame, when the detector sends no capture stamps.
+    /// Warns once, at the first frame, when the detector sends no capture stamps, and once 30
+    /// frames have come, when the camera is too slow for the driver's command timeout (a real
+    /// camera's rate is known only once it runs).
     pub fn observe(&mut self, rec: &Recording) {
+        if !self.rate_checked
+            && rec.frames.len() >= 30
+            && let Some(timeout) = self.cmd_timeout_ms
+        {
+            self.rate_checked = true;
+            let period_ms = frame_period(rec) * 1e3;
+            // Below two periods a single late frame stops every robot; lab run's own fleets
+            // get three.
+            if (timeout as f64) < 2.0 * period_ms {
+                eprintln!(
+                    "lab: warning: the camera sends a frame every {period_ms:.0} ms but the driver's \
+                     cmd_timeout_ms is {timeout}: robots stop whenever a frame is late (stop and go); \
+                     set [driver] cmd_timeout_ms = {} in the fleet file",
+                    // Up to the next 10 ms, not counting the measurement's last millisecond.
+                    ((crate::timing::CMD_TIMEOUT_FRAMES * period_ms - 1.0) / 10.0).ceil() * 10.0
+                );
+            }
+        }
         if self.stamps_checked {
             return;
         }
@@ -805,4 +840,106 @@ pub fn html(m: &Metrics) -> String {
         );
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bus::{PoseFrame, RobotPose};
+
+    fn scenario() -> Scenario {
+        Scenario::parse(crate::run::DEFAULT_SCENARIO, Path::new("epuck_lab.toml")).unwrap()
+    }
+
+    #[test]
+    fn limits_come_from_the_scenario_and_the_flags_override_them() {
+        let sc = scenario();
+        let l = Limits::new(&sc, &LimitFlags::default()).unwrap();
+        let r = sc.robots.radius;
+        assert!((l.max_tracking_error_m - (sc.safety.tracking_allowance + 0.03)).abs() < 1e-12);
+        assert_eq!(
+            (
+                l.min_obstacle_distance_m,
+                l.min_robot_distance_m,
+                l.max_unseen_s
+            ),
+            (r, 2.0 * r, DEFAULT_MAX_UNSEEN)
+        );
+        let flags = LimitFlags {
+            max_tracking_error: Some(0.1),
+            max_unseen: Some(0.0),
+            ..Default::default()
+        };
+        let l = Limits::new(&sc, &flags).unwrap();
+        assert_eq!((l.max_tracking_error_m, l.max_unseen_s), (0.1, 0.0));
+        for bad in [-1.0, f64::NAN, f64::INFINITY] {
+            let flags = LimitFlags {
+                min_robot_distance: Some(bad),
+                ..Default::default()
+            };
+            let e = Limits::new(&sc, &flags).unwrap_err().to_string();
+            assert!(e.starts_with("--min-robot-distance"), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_late_robot_and_a_silent_camera_are_explained() {
+        let dir = std::env::temp_dir().join(format!("lab-verdict-note-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let sc = scenario();
+        let limits = Limits::new(&sc, &LimitFlags::default()).unwrap();
+        let mut w = Watch::new(2, &dir, limits, false, None);
+        let mut rec = Recording::default();
+        assert_eq!(w.note(&rec), "", "nothing to explain in the first second");
+        w.start_ns = w.start_ns.saturating_sub(2_000_000_000);
+        std::fs::write(
+            dir.join("camera_bridge.log"),
+            format!("camera_bridge: status {}\n", {
+                Counters {
+                    too_old: 45,
+                    ..Default::default()
+                }
+                .status()
+            }),
+        )
+        .unwrap();
+        let note = w.note(&rec);
+        assert!(
+            note.starts_with(" — no pose frame in 2.")
+                && note.ends_with("(camera_bridge dropped 45 frames with capture stamps too old)"),
+            "{note}"
+        );
+        // A frame just published, robot 0 in it 0.4 s after capture, robot 1 not seen.
+        let now = now_ns();
+        let mut f = PoseFrame {
+            sequence: 1,
+            capture_ns: now - 400_000_000,
+            publish_ns: now,
+            count: 2,
+            ..Default::default()
+        };
+        f.robots[0] = RobotPose {
+            id: 0,
+            visible: 1,
+            ..Default::default()
+        };
+        f.robots[1] = RobotPose {
+            id: 1,
+            visible: 0,
+            ..Default::default()
+        };
+        rec.frames.push(f);
+        rec.links.push(bus::LinkStatus {
+            robot_id: 0,
+            state: link_state::STALE_STOP,
+            ..Default::default()
+        });
+        let note = w.note(&rec);
+        assert!(
+            note.contains("robot 0: poses 400 ms old, driver holding")
+                && note.contains("robot 1 never seen"),
+            "{note}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
