@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 pub const DEFAULT_SCENARIO: &str = include_str!("../../scenarios/epuck_lab.toml");
 
 /// Settings of `lab run`.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct RunSettings {
     /// Scenario file; None: the built-in e-puck lab.
     pub scenario: Option<PathBuf>,
@@ -389,15 +389,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             .attach_interval(Duration::from_millis(100))
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
         let started = Instant::now();
-        let fleet = (settings.replay.is_none())
-            .then(|| (settings.fleet.clone()).unwrap_or_else(|| dir.join("fleet.toml")));
-        let mut watch = crate::verdict::Watch::new(
-            n,
-            &dir,
-            limits,
-            settings.replay.is_some(),
-            fleet.as_deref(),
-        );
+        let mut watch = crate::verdict::Watch::new(n, &dir, limits, &settings);
         let mut last_print = Instant::now();
         let mut ending = String::from("interrupted");
         let mut ok = false;

@@ -9,6 +9,7 @@
 use crate::launch::Launcher;
 use crate::record::Recording;
 use crate::report::Metrics;
+use crate::run::RunSettings;
 use anyhow::{Result, bail};
 use bus::{link_state, now_ns, stamp_source};
 use camera_bridge::bridge::Counters;
@@ -242,17 +243,20 @@ pub struct Watch {
 }
 
 impl Watch {
-    /// Starts watching now: times in the verdict count from here. `fleet`: the fleet file the
-    /// driver runs with, whose command timeout the camera's measured rate is checked against.
-    pub fn new(
-        robots: usize,
-        dir: &Path,
-        limits: Limits,
-        replay: bool,
-        fleet: Option<&Path>,
-    ) -> Watch {
+    /// Starts watching the run of `settings`, writing to `dir`, now: times in the verdict count
+    /// from here.
+    pub fn new(robots: usize, dir: &Path, limits: Limits, settings: &RunSettings) -> Watch {
+        let replay = settings.replay.is_some();
+        // The fleet file the driver runs with (lab run writes one for the simulation): the
+        // camera's measured rate is checked against its command timeout.
+        let fleet = (!replay).then(|| {
+            settings
+                .fleet
+                .clone()
+                .unwrap_or_else(|| dir.join("fleet.toml"))
+        });
         let cmd_timeout_ms = fleet
-            .and_then(|f| robot_driver::fleet::Fleet::load(f).ok())
+            .and_then(|f| robot_driver::fleet::Fleet::load(&f).ok())
             .map(|f| f.driver.cmd_timeout_ms);
         Watch {
             robots: robots as u32,
@@ -888,7 +892,8 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let sc = scenario();
         let limits = Limits::new(&sc, &LimitFlags::default()).unwrap();
-        let mut w = Watch::new(2, &dir, limits, false, None);
+        let settings = RunSettings::default();
+        let mut w = Watch::new(2, &dir, limits, &settings);
         let mut rec = Recording::default();
         assert_eq!(w.note(&rec), "", "nothing to explain in the first second");
         w.start_ns = w.start_ns.saturating_sub(2_000_000_000);
