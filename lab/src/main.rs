@@ -62,6 +62,9 @@ enum Command {
         /// Simulated camera: probability of dropping a frame.
         #[arg(long, default_value_t = 0.0, value_parser = bus::args::probability, allow_negative_numbers = true)]
         camera_drop: f64,
+        /// Simulated camera: send no capture stamps (`lab arena --no-capture-stamps`).
+        #[arg(long, conflicts_with_all = ["fleet", "replay"])]
+        camera_no_stamps: bool,
         /// Simulated robots' protocols "0=epuck1-bt,1=epuck2-bt" (others: epuck2-wifi).
         #[arg(long, default_value = "")]
         protocols: String,
@@ -78,6 +81,24 @@ enum Command {
         /// normally scheduled processes would wait behind the spinners (measured: p99 in ms).
         #[arg(long, requires = "realtime")]
         keep_awake: bool,
+        /// Simulated robots' faults, as `lab arena --fault` (ROBOT:drop-after=N,
+        /// ROBOT:stall=N:MS, ROBOT:corrupt=N, ROBOT:block=N:MS); repeatable.
+        #[arg(long, conflicts_with_all = ["fleet", "replay"])]
+        fault: Vec<String>,
+        /// Verdict: largest tracking error allowed (m; default the scenario's tracking allowance
+        /// + 0.03, the planner's gather tolerance).
+        #[arg(long)]
+        max_tracking_error: Option<f64>,
+        /// Verdict: closest a robot's centre may come to an obstacle or wall (m; default the
+        /// robot radius).
+        #[arg(long)]
+        min_obstacle_distance: Option<f64>,
+        /// Verdict: closest two robots' centres may come (m; default two radii).
+        #[arg(long)]
+        min_robot_distance: Option<f64>,
+        /// Verdict: longest a robot may go without a fresh pose (s; default 1).
+        #[arg(long)]
+        max_unseen: Option<f64>,
     },
     /// Record every channel of a running pipeline into an MCAP file (JSON, opens in Foxglove)
     /// until SIGINT/SIGTERM or --duration.
@@ -171,6 +192,10 @@ enum Command {
         /// Probability of dropping a frame.
         #[arg(long, default_value_t = 0.0, value_parser = bus::args::probability, allow_negative_numbers = true)]
         drop: f64,
+        /// Send no capture stamps, like a detector that has none (the bridge then stamps each
+        /// frame with its receive time, which hides the detector's latency).
+        #[arg(long)]
+        no_capture_stamps: bool,
         /// Noise seed.
         #[arg(long, default_value_t = 1)]
         seed: u64,
@@ -181,7 +206,8 @@ enum Command {
         /// PTY whose path is printed as their "device".
         #[arg(long, default_value = "")]
         protocols: String,
-        /// Inject a fault: ROBOT:drop-after=N, ROBOT:stall=N:MS or ROBOT:corrupt=N (repeatable).
+        /// Inject a fault: ROBOT:drop-after=N, ROBOT:stall=N:MS, ROBOT:corrupt=N or
+        /// ROBOT:block=N:MS (the wheels do not turn for MS ms; repeatable).
         #[arg(long)]
         fault: Vec<String>,
     },
@@ -452,10 +478,16 @@ fn main() {
             camera_noise,
             camera_latency,
             camera_drop,
+            camera_no_stamps,
             protocols,
             replay,
             realtime,
             keep_awake,
+            fault,
+            max_tracking_error,
+            min_obstacle_distance,
+            min_robot_distance,
+            max_unseen,
         } => robot_poses
             .map(|p| parse_poses(&p))
             .transpose()
@@ -474,6 +506,14 @@ fn main() {
                     replay,
                     realtime,
                     keep_awake,
+                    faults: fault,
+                    camera_no_stamps,
+                    limits: lab::verdict::LimitFlags {
+                        max_tracking_error,
+                        min_obstacle_distance,
+                        min_robot_distance,
+                        max_unseen,
+                    },
                 })
                 .map(|_| ())
             }),
@@ -500,6 +540,7 @@ fn main() {
             heading_noise,
             latency,
             drop,
+            no_capture_stamps,
             seed,
             log_dir,
             protocols,
@@ -520,6 +561,7 @@ fn main() {
                 heading_noise,
                 latency,
                 drop,
+                capture_stamps: !no_capture_stamps,
                 seed,
                 log_dir,
             })

@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 pub const DEFAULT_SCENARIO: &str = include_str!("../../scenarios/epuck_lab.toml");
 
 /// Settings of `lab run`.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct RunSettings {
     /// Scenario file; None: the built-in e-puck lab.
     pub scenario: Option<PathBuf>,
@@ -49,6 +49,12 @@ pub struct RunSettings {
     pub realtime: bool,
     /// Keep the CPUs out of their idle state for the run (`lab keep-awake`).
     pub keep_awake: bool,
+    /// Faults for the simulated robots, `lab arena --fault` syntax.
+    pub faults: Vec<String>,
+    /// The simulated camera sends no capture stamps.
+    pub camera_no_stamps: bool,
+    /// Overrides of the verdict's safety limits.
+    pub limits: crate::verdict::LimitFlags,
 }
 
 /// The real-time setup of each hot-path process under `lab run --realtime`.
@@ -230,6 +236,12 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
     let sc = Scenario::load(&scenario_path)?;
     let n = sc.robots.count;
     check_limits(&sc, &scenario_path)?;
+    let limits = crate::verdict::Limits::new(&sc, &settings.limits)?;
+    if settings.fleet.is_none() && settings.replay.is_none() {
+        let (rate, noise, latency, drop) = settings.camera;
+        crate::timing::check_camera(rate, noise, latency, drop)?;
+        crate::arena::faults::parse(&settings.faults, n).map_err(anyhow::Error::msg)?;
+    }
     let ns = settings.namespace.clone();
     bus::ports::check_namespace(&ns)?;
     // A run in progress is not to be joined; what a crashed one left behind goes.
@@ -315,7 +327,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                         .map(|p| format!("{},{},{}", p[0], p[1], p[2]))
                         .collect();
                     let (rate, noise, latency, drop) = settings.camera;
-                    let args = vec![
+                    let mut args = vec![
                         "arena".into(),
                         "--robots".into(),
                         spec.join(";"),
@@ -334,6 +346,12 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                         "--protocols".into(),
                         settings.protocols.clone(),
                     ];
+                    for f in &settings.faults {
+                        args.extend(["--fault".to_string(), f.clone()]);
+                    }
+                    if settings.camera_no_stamps {
+                        args.push("--no-capture-stamps".into());
+                    }
                     let out = launcher
                         .spawn("arena", "lab", &args, true)?
                         .context("arena stdout")?;
@@ -341,7 +359,8 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                         launcher.read_startup("arena", out, Duration::from_secs(10), |l| {
                             serde_json::from_str::<serde_json::Value>(l).ok()
                         })?;
-                    let mut fleet = String::from("# written by lab run for the simulated arena\n");
+                    let mut fleet = String::from("# written by lab run for the simulated arena\n")
+                        + &crate::timing::driver_table(rate);
                     for r in json["robots"].as_array().context("arena robots")? {
                         let (key, value) = match r["device"].as_str() {
                             Some(d) => ("device", d),
@@ -422,6 +441,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             .attach_interval(Duration::from_millis(100))
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
         let started = Instant::now();
+        let mut watch = crate::verdict::Watch::new(n, &dir, limits, &settings);
         let mut last_print = Instant::now();
         let mut ending = String::from("interrupted");
         let mut ok = false;
@@ -435,7 +455,9 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                 failure = Some(e);
                 return CallbackProgression::Stop;
             }
+            watch.observe(&rec);
             if let Some((name, status)) = launcher.poll() {
+                watch.died(&name, status);
                 if settings.replay.is_some() && name == "camera_bridge" && status.success() {
                     ending = "the replay finished".into();
                     ok = true;
@@ -460,13 +482,15 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                 last_print = Instant::now();
                 match progress {
                     Some((t, total)) => eprintln!(
-                        "lab: [{ph}] plan time {t:.1} / {total:.1} s, {} frames",
-                        rec.frames.len()
+                        "lab: [{ph}] plan time {t:.1} / {total:.1} s, {} frames{}",
+                        rec.frames.len(),
+                        watch.note(&rec)
                     ),
                     None => eprintln!(
-                        "lab: [{ph}] {:.0} s, {} frames",
+                        "lab: [{ph}] {:.0} s, {} frames{}",
                         started.elapsed().as_secs_f64(),
-                        rec.frames.len()
+                        rec.frames.len(),
+                        watch.note(&rec)
                     ),
                 }
             }
@@ -496,6 +520,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             ending = "stopped by the operator (signal)".into();
         }
         let (ph, _) = phase(&rec);
+        watch.stopping();
         eprintln!("lab: {ending}; stopping the robots and shutting down");
         // Stop order: producers of commands, then the driver (stops every robot), then the rest.
         launcher.stop(&["tracker", "planner"], Duration::from_secs(3));
@@ -512,7 +537,8 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         if let Some(e) = failure {
             return Err(e);
         }
-        let m = report::metrics(&sc, &rec, &ph, &ending);
+        let mut m = report::metrics(&sc, &rec, &ph, &ending);
+        watch.judge(&mut m, &sc, &rec, &launcher);
         report::write(&dir, &sc, &rec, &m)?;
         let w = written?;
         eprintln!(
@@ -531,7 +557,8 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             m.latency.hops[crate::latency::END_TO_END].p50_us * 1e-3,
             m.latency.hops[crate::latency::END_TO_END].p99_us * 1e-3
         );
-        Ok((ending, ok))
+        crate::verdict::print(&m);
+        Ok(crate::verdict::conclude(&m, ending, ok))
     })();
     // Whatever happened, no child outlives the lab and the namespace is left clean.
     launcher.stop(&["tracker", "planner"], Duration::from_secs(3));
