@@ -30,6 +30,8 @@ pub struct Counters {
     pub too_old: u64,
     /// Frames dropped because the detector's capture stamp was in the future.
     pub future: u64,
+    /// Markers of robots beyond the 32 a pose frame carries, cut from their frame.
+    pub cut_markers: u64,
 }
 
 impl Counters {
@@ -38,7 +40,8 @@ impl Counters {
     pub fn status(&self) -> String {
         format!(
             "frames={} too_old={} future={} malformed={} stale_frames={} unknown_markers={} \
-             bad_markers={} outside={} uncalibrated={} detector_stamps={} receive_stamps={}",
+             bad_markers={} outside={} uncalibrated={} detector_stamps={} receive_stamps={} \
+             cut_markers={}",
             self.frames,
             self.too_old,
             self.future,
@@ -49,7 +52,8 @@ impl Counters {
             self.outside,
             self.uncalibrated,
             self.stamps.0,
-            self.stamps.1
+            self.stamps.1,
+            self.cut_markers
         )
     }
 
@@ -73,12 +77,13 @@ impl Counters {
                 "uncalibrated" => &mut c.uncalibrated,
                 "detector_stamps" => &mut c.stamps.0,
                 "receive_stamps" => &mut c.stamps.1,
+                "cut_markers" => &mut c.cut_markers,
                 _ => continue,
             };
             *slot = value;
             found += 1;
         }
-        (found == 11).then_some(c)
+        (found == 12).then_some(c)
     }
 }
 
@@ -241,19 +246,20 @@ impl Bridge {
                 self.counters.outside += 1;
                 continue;
             }
-            if !seen.iter().any(|s| s.0 == robot) && seen.len() < MAX_ROBOTS {
-                seen.push((
-                    robot,
-                    x,
-                    y,
-                    theta,
-                    if quality.is_finite() {
-                        quality.clamp(0.0, 1.0)
-                    } else {
-                        0.0
-                    },
-                ));
+            if seen.iter().any(|s| s.0 == robot) {
+                continue;
             }
+            // A frame carries 32 robots; the rest are cut, and counted.
+            if seen.len() >= MAX_ROBOTS {
+                self.counters.cut_markers += 1;
+                continue;
+            }
+            let quality = if quality.is_finite() {
+                quality.clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            seen.push((robot, x, y, theta, quality));
         }
         let mut f = PoseFrame {
             sequence: d.frame,
@@ -327,6 +333,20 @@ mod tests {
         assert!((p1.theta - (front - c).y.atan2((front - c).x)).abs() < 1e-12);
         assert!(f.visible(2).is_none() && f.poses().iter().any(|p| p.id == 2 && p.visible == 0));
         assert_eq!(b.counters.unknown_markers, 1);
+    }
+
+    #[test]
+    fn markers_beyond_a_frames_32_robots_are_cut_and_counted() {
+        let mut b = Bridge::new(Vec::new(), None, None);
+        let markers: Vec<String> = (0..40)
+            .map(|i| format!(r#"{{"id": {i}, "x": 0.5, "y": 0.5, "theta": 0}}"#))
+            .collect();
+        let datagram = format!(r#"{{"frame": 1, "markers": [{}]}}"#, markers.join(", "));
+        let f = b.handle(datagram.as_bytes(), 10, 10).unwrap().unwrap();
+        assert_eq!(f.count as usize, MAX_ROBOTS);
+        assert_eq!(b.counters.cut_markers, 8);
+        let status = Counters::parse_status(&b.counters.status()).unwrap();
+        assert_eq!(status.cut_markers, 8);
     }
 
     #[test]

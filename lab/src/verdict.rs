@@ -162,6 +162,8 @@ pub struct BridgeFigures {
     pub detector_stamps: u64,
     /// Frames stamped with the receive time (the detector sent no stamp).
     pub receive_stamps: u64,
+    /// Markers of robots beyond the 32 a pose frame carries, cut from their frames.
+    pub cut_markers: u64,
 }
 
 impl From<Counters> for BridgeFigures {
@@ -178,6 +180,7 @@ impl From<Counters> for BridgeFigures {
             uncalibrated: c.uncalibrated,
             detector_stamps: c.stamps.0,
             receive_stamps: c.stamps.1,
+            cut_markers: c.cut_markers,
         }
     }
 }
