@@ -48,6 +48,41 @@ impl Ord for Item {
     }
 }
 
+/// The distance from every grid cell's centre to the nearest obstacle or wall: computed once and
+/// shared by the fields of every dilation radius (the heuristic builds five).
+pub struct CellClearances {
+    origin: Vector2<f64>,
+    cell: f64,
+    nx: usize,
+    ny: usize,
+    values: Vec<f64>,
+}
+
+impl CellClearances {
+    /// Cells of size `cell` over the map's arena.
+    pub fn new(map: &Map, cell: f64) -> CellClearances {
+        let arena = map.arena();
+        let origin = Vector2::new(arena.min[0], arena.min[1]);
+        let nx = (((arena.max[0] - arena.min[0]) / cell).ceil() as usize).max(2);
+        let ny = (((arena.max[1] - arena.min[1]) / cell).ceil() as usize).max(2);
+        let values = (0..nx * ny)
+            .map(|k| {
+                let (i, j) = (k % nx, k / nx);
+                map.point_distance(
+                    origin + Vector2::new((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell),
+                )
+            })
+            .collect();
+        CellClearances {
+            origin,
+            cell,
+            nx,
+            ny,
+            values,
+        }
+    }
+}
+
 impl DistanceField {
     /// Computes the field from `goal` over the map's arena.
     pub fn new(
@@ -57,10 +92,17 @@ impl DistanceField {
         cell: f64,
         method: FieldMethod,
     ) -> DistanceField {
-        let arena = map.arena();
-        let origin = Vector2::new(arena.min[0], arena.min[1]);
-        let nx = (((arena.max[0] - arena.min[0]) / cell).ceil() as usize).max(2);
-        let ny = (((arena.max[1] - arena.min[1]) / cell).ceil() as usize).max(2);
+        DistanceField::from_clearances(&CellClearances::new(map, cell), goal, clearance, method)
+    }
+
+    /// Computes the field from `goal` on precomputed cell clearances.
+    pub fn from_clearances(
+        c: &CellClearances,
+        goal: Vector2<f64>,
+        clearance: f64,
+        method: FieldMethod,
+    ) -> DistanceField {
+        let (origin, cell, nx, ny) = (c.origin, c.cell, c.nx, c.ny);
         let centre = |i: usize, j: usize| {
             origin + Vector2::new((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell)
         };
@@ -68,9 +110,7 @@ impl DistanceField {
         // half a diagonal of every point of it): a passage narrower than a cell still shows,
         // so "unreachable" is only said when no shape can pass.
         let slack = cell * std::f64::consts::FRAC_1_SQRT_2;
-        let free: Vec<bool> = (0..nx * ny)
-            .map(|k| map.point_distance(centre(k % nx, k / nx)) >= clearance - slack)
-            .collect();
+        let free: Vec<bool> = c.values.iter().map(|&d| d >= clearance - slack).collect();
         let mut values = vec![f64::INFINITY; nx * ny];
         let mut known = vec![false; nx * ny];
         let mut heap = BinaryHeap::new();

@@ -10,7 +10,7 @@
 //! thickness reaches the goal at all, it ranks after every fitting vertex, ordered by the
 //! thinnest field's distance.
 
-use crate::field::{DistanceField, FieldMethod};
+use crate::field::{CellClearances, DistanceField, FieldMethod};
 use crate::map::Map;
 use crate::shapes::{Config, ShapeModel};
 use nalgebra::Vector2;
@@ -44,6 +44,7 @@ impl Heuristic {
     ) -> Self {
         let (r_min, r_max) = model.inscribed_radius_range(lo, hi);
         let count = if r_max - r_min > 1e-3 { LEVELS } else { 1 };
+        let clearances = CellClearances::new(map, cell);
         let levels = (0..count)
             .map(|k| {
                 let r = if count == 1 {
@@ -51,7 +52,10 @@ impl Heuristic {
                 } else {
                     r_min + (r_max - r_min) * k as f64 / (count - 1) as f64
                 };
-                (r, DistanceField::new(map, goal, r + margin, cell, method))
+                (
+                    r,
+                    DistanceField::from_clearances(&clearances, goal, r + margin, method),
+                )
             })
             .collect();
         let egg_radius = matches!(model, ShapeModel::CrookedEgg { .. }).then(|| {
