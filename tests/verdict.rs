@@ -139,7 +139,8 @@ fn a_stale_camera_is_dropped_and_counted_and_the_robots_are_held() {
 }
 
 /// Robot 1's wheels block for 3 s in the middle of the plan: the link is fine, the robot falls
-/// far behind S_1(t); the run fails on its tracking error, with the number and the time.
+/// far behind S_1(t); the run fails on its tracking error, with the number and the time (and a
+/// neighbour held up behind it may fail on its own tracking error and on touching it).
 #[test]
 fn a_blocked_robot_fails_the_verdict_on_its_tracking_error() {
     // 600 packets at the 30 Hz camera's pace is ~20 s after the driver connects: well inside
@@ -160,13 +161,24 @@ fn a_blocked_robot_fails_the_verdict_on_its_tracking_error() {
         m["ending"]
     );
     let violations = m["verdict"]["violations"].as_array().unwrap();
+    // Robot 1 fails on its tracking error. Bodies are rigid in the arena: a neighbour that
+    // runs into the blocked robot is held up by it and may fail too, touching it.
     let tracking: Vec<_> = violations
         .iter()
         .filter(|v| v["kind"] == "tracking_error")
         .collect();
-    assert_eq!(tracking.len(), 1, "{violations:#?}");
-    let x = tracking[0];
-    assert_eq!(x["robots"], serde_json::json!([1]));
+    let mine: Vec<_> = tracking
+        .iter()
+        .filter(|v| v["robots"] == serde_json::json!([1]))
+        .collect();
+    assert_eq!(mine.len(), 1, "{violations:#?}");
+    assert!(
+        violations
+            .iter()
+            .all(|v| ["tracking_error", "robot_distance"].contains(&v["kind"].as_str().unwrap())),
+        "{violations:#?}"
+    );
+    let x = mine[0];
     let limit = x["limit"].as_f64().unwrap();
     // The scenario's tracking allowance (1.5 cm) + the gather tolerance (3 cm).
     assert!((limit - 0.045).abs() < 1e-9, "{x}");

@@ -99,13 +99,14 @@ impl World {
             r.steps.0 += r.left as f64 * dt;
             r.steps.1 += r.right as f64 * dt;
         }
-        self.collide();
+        self.collide(now_ns);
     }
 
     /// Bodies are rigid: two robots that overlap are pushed apart equally along the line
     /// between their centres (their wheels slip: the step counters do not see it), and each
-    /// new contact is counted.
-    fn collide(&mut self) {
+    /// new contact is counted. A blocked robot is stuck against something: it does not give
+    /// way, the other takes the whole push.
+    fn collide(&mut self, now_ns: u64) {
         let mut touching = Vec::new();
         let n = self.robots.len();
         for i in 0..n {
@@ -128,11 +129,17 @@ impl World {
                 } else {
                     (1.0, 0.0)
                 };
-                let push = overlap / 2.0;
-                self.robots[i].x -= ux * push;
-                self.robots[i].y -= uy * push;
-                self.robots[j].x += ux * push;
-                self.robots[j].y += uy * push;
+                let stuck = |r: &Robot| now_ns < r.blocked_until_ns;
+                let (si, sj) = (stuck(&a), stuck(&b));
+                let (pi, pj) = match (si, sj) {
+                    (true, false) => (0.0, overlap),
+                    (false, true) => (overlap, 0.0),
+                    _ => (overlap / 2.0, overlap / 2.0),
+                };
+                self.robots[i].x -= ux * pi;
+                self.robots[i].y -= uy * pi;
+                self.robots[j].x += ux * pj;
+                self.robots[j].y += uy * pj;
             }
         }
         self.touching = touching;
@@ -265,5 +272,17 @@ mod tests {
         assert!(w.contacts.deepest > 0.0 && w.contacts.deepest < 2.0 * 0.07 * 0.005);
         // The wheels slipped: odometry still counts every commanded step.
         assert!((w.robots[0].steps.0 - 500.0 * 5.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_blocked_robot_does_not_give_way() {
+        let mut w = World::new(&[[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]]);
+        w.robots[1].blocked_until_ns = u64::MAX;
+        (w.robots[0].left, w.robots[0].right) = (500, 500);
+        for k in 0..1000 {
+            w.step(0.005, k);
+        }
+        assert_eq!((w.robots[1].x, w.robots[1].y), (0.1, 0.0));
+        assert!((w.robots[1].x - w.robots[0].x - 2.0 * BODY_RADIUS).abs() < 1e-9);
     }
 }
