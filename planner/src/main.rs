@@ -26,7 +26,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Plan a scenario with the kinodynamic RRT and write the plan (refuses plans that fail verification).
+    /// Plan a scenario (guided RRT-Connect, or the paper's RRT) and write the plan (refuses plans that fail verification).
     Plan {
         /// Scenario file (TOML, see README "Scenario files").
         #[arg(long)]
@@ -69,7 +69,7 @@ enum Command {
         #[arg(long)]
         tree: Option<PathBuf>,
     },
-    /// Plan over many seeds and report OMPL-style metrics, with ablations.
+    /// Plan one scenario or a suite directory over many seeds and report OMPL-style metrics.
     Bench(bench::BenchArgs),
     /// Write the generated benchmark suite (walls with gaps, mazes, clutter, long rooms at
     /// 1–20 m, every shape model), each scenario with a verified witness motion.
