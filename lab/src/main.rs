@@ -391,18 +391,7 @@ fn latency(a: LatencyArgs) -> Result<()> {
 /// not be confirmed stopped.
 fn stop_directly(fleet: &std::path::Path) -> Result<()> {
     let f = robot_driver::fleet::Fleet::load(fleet)?;
-    let outcomes = robot_driver::stop::stop_fleet(&f, std::time::Duration::from_secs(1));
-    let mut failed = Vec::new();
-    for (o, r) in outcomes.iter().zip(&f.robots) {
-        println!("{}", o.line(r));
-        if !o.confirmed() {
-            failed.push(o.id);
-        }
-    }
-    if !failed.is_empty() {
-        anyhow::bail!("robots {failed:?} could not be confirmed stopped");
-    }
-    Ok(())
+    robot_driver::stop::stop_and_report(&f, std::time::Duration::from_secs(1))
 }
 
 fn driver_runs(namespace: &str) -> Result<bool> {

@@ -234,18 +234,7 @@ fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<
 
 fn stop(fleet_path: PathBuf, timeout_ms: u64) -> Result<()> {
     let fleet = Fleet::load(&fleet_path)?;
-    let outcomes = robot_driver::stop::stop_fleet(&fleet, Duration::from_millis(timeout_ms));
-    let mut failed = Vec::new();
-    for (o, r) in outcomes.iter().zip(&fleet.robots) {
-        println!("{}", o.line(r));
-        if !o.confirmed() {
-            failed.push(o.id);
-        }
-    }
-    if !failed.is_empty() {
-        anyhow::bail!("robots {failed:?} could not be confirmed stopped");
-    }
-    Ok(())
+    robot_driver::stop::stop_and_report(&fleet, Duration::from_millis(timeout_ms))
 }
 
 fn probe(fleet_path: PathBuf) -> Result<()> {

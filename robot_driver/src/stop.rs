@@ -103,6 +103,23 @@ fn stop_one(entry: &RobotEntry, start: Instant, deadline: Instant) -> StopOutcom
     }
 }
 
+/// [`stop_fleet`], printing one line per robot on stdout; an error naming the robots that could
+/// not be confirmed stopped (what `robot_driver stop` and `lab estop --fleet` report).
+pub fn stop_and_report(fleet: &Fleet, budget: Duration) -> anyhow::Result<()> {
+    let outcomes = stop_fleet(fleet, budget);
+    let mut failed = Vec::new();
+    for (o, r) in outcomes.iter().zip(&fleet.robots) {
+        println!("{}", o.line(r));
+        if !o.confirmed() {
+            failed.push(o.id);
+        }
+    }
+    if !failed.is_empty() {
+        anyhow::bail!("robots {failed:?} could not be confirmed stopped");
+    }
+    Ok(())
+}
+
 /// Sends every robot of `fleet` a stop, all in parallel, and confirms each by its reply; gives
 /// up on a robot after [`MAX_ATTEMPTS`] or when `budget` has passed. Returns one outcome per
 /// robot, in the fleet's order, within about `budget` (plus one bounded read: a thread still
