@@ -99,22 +99,30 @@ fn pose_frame_to_wire_allocates_nothing() {
     )
     .unwrap();
     let boundary = Arc::new(plan.boundary);
-    let trajectory =
-        tracker::trajectory::Trajectory::constant_speed(boundary.clone(), 0.1, 0.25).unwrap();
     let mut follower = tracker::follow::Follower::new(0, tracker::control::EPUCK);
     let start = now_ns();
-    follower.set_plan(
-        PlanHeader {
-            plan_id: 1,
-            start_ns: start,
-            state: PlanState::Running.code(),
-            speed: 0.1,
-            k: 2.0,
-            d: 0.02,
-            ..Default::default()
-        },
-        trajectory,
-    );
+    // The default way of sharing the boundary: even spacing, the robot a quarter lap on.
+    let mut header = PlanHeader {
+        plan_id: 1,
+        start_ns: start,
+        state: PlanState::Running.code(),
+        speed: 0.1,
+        top_speed: 0.2,
+        spacing: bus::SpacingKind::Even.code(),
+        k: 2.0,
+        d: 0.02,
+        robot_count: 1,
+        ..Default::default()
+    };
+    header.assignments[0] = bus::Assignment {
+        robot_id: 0,
+        offset_from: 0.25,
+        offset_to: 0.25,
+        ..Default::default()
+    };
+    let trajectory =
+        tracker::Desired::new(&boundary, &header, &header.assignments[0], None).unwrap();
+    follower.set_plan(header, trajectory);
 
     let ns = format!("e2e-{}-alloc", std::process::id());
     let bus = Bus::new(&ns, "alloc-test").unwrap();

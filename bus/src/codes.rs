@@ -109,6 +109,17 @@ wire_enum! {
 }
 
 wire_enum! {
+    /// How the robots share the boundary (`PlanHeader::spacing`): what the plan was made for.
+    SpacingKind, "spacing" {
+        /// Every robot at constant speed v (the paper's eq. 5).
+        ConstantSpeed = 0,
+        /// Equal arc length at all times, circulating at v relative to the boundary's
+        /// arc-length-preserving motion.
+        Even = 1,
+    }
+}
+
+wire_enum! {
     /// Origin of a frame's capture stamp (`PoseFrame::stamp_source`).
     StampSource, "stamp_source" {
         /// The detector's own stamp (same monotonic clock).

@@ -5,7 +5,7 @@
 //! its version in its name (`/2`): a process built before the change is refused by the service
 //! instead of misreading the new layout.
 
-use crate::codes::{Invalid, LinkState, Mode, PlanState, ShapeKind, StampSource};
+use crate::codes::{Invalid, LinkState, Mode, PlanState, ShapeKind, SpacingKind, StampSource};
 use iceoryx2::prelude::*;
 
 /// Most robots a frame or plan can carry.
@@ -66,22 +66,29 @@ impl PoseFrame {
     }
 }
 
-/// Which robot starts where on the initial boundary.
+/// Which robot starts where on the initial boundary, and, in even spacing, which share of the
+/// boundary it keeps.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("perimeter::Assignment")]
+#[type_name("perimeter::Assignment/2")]
 #[repr(C)]
 pub struct Assignment {
     /// Robot id.
     pub robot_id: u32,
-    /// Padding.
-    pub _pad: u32,
+    /// 1: the robot was lost (stopped, out of the escort) at the header's `respace_t0`; the
+    /// others re-space over the window. 0: it escorts.
+    pub retired: u32,
     /// Start parameter s0 on γ(t0, ·).
     pub s0: f64,
+    /// Even spacing: the robot's place as a fraction of the perimeter ahead of the fleet's
+    /// common phase, before the header's re-spacing window (i/N at the start).
+    pub offset_from: f64,
+    /// Even spacing: its place after the re-spacing window (= `offset_from` when there is none).
+    pub offset_to: f64,
 }
 
 /// The plan's header (user header of the plan service; the payload is `[PlanSegment]`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("perimeter::PlanHeader")]
+#[type_name("perimeter::PlanHeader/2")]
 #[repr(C)]
 pub struct PlanHeader {
     /// Increases with every new plan.
@@ -100,6 +107,17 @@ pub struct PlanHeader {
     pub k: f64,
     /// Offset d of eq. 12 (m).
     pub d: f64,
+    /// The robots' top speed (m/s): the plan keeps every robot below (1 − ε) of it.
+    pub top_speed: f64,
+    /// A [`SpacingKind`] code: how the robots share the boundary.
+    pub spacing: u32,
+    /// Padding.
+    pub _pad: u32,
+    /// Even spacing: plan time at which the robots start moving from `offset_from` to
+    /// `offset_to` (after a robot was lost).
+    pub respace_t0: f64,
+    /// Even spacing: how long that takes (s); 0 when nothing is re-spaced.
+    pub respace_duration: f64,
     /// Valid entries in `assignments`.
     pub robot_count: u32,
     /// Segments in the payload.
@@ -134,6 +152,23 @@ impl PlanHeader {
     /// The shape model, validated.
     pub fn model(&self) -> Result<ShapeKind, Invalid> {
         ShapeKind::try_from(self.model)
+    }
+
+    /// How the robots share the boundary, validated.
+    pub fn spacing(&self) -> Result<SpacingKind, Invalid> {
+        SpacingKind::try_from(self.spacing)
+    }
+
+    /// The valid assignments (retired robots included).
+    pub fn assigned(&self) -> &[Assignment] {
+        &self.assignments[..(self.robot_count as usize).min(MAX_ROBOTS)]
+    }
+
+    /// Robot `id`'s assignment if it still escorts (assigned and not retired).
+    pub fn escorting(&self, id: u32) -> Option<&Assignment> {
+        self.assigned()
+            .iter()
+            .find(|a| a.robot_id == id && a.retired == 0)
     }
 }
 

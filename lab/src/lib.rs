@@ -8,6 +8,7 @@ pub mod arena;
 pub mod awake;
 pub mod camera_bench;
 pub mod chart;
+pub mod guard;
 pub mod latency;
 pub mod launch;
 pub mod mcap_file;

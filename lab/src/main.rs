@@ -74,11 +74,12 @@ enum Command {
         /// Simulated robots' protocols "0=epuck1-bt,1=epuck2-bt" (others: epuck2-wifi).
         #[arg(long, default_value = "")]
         protocols: String,
-        /// How the robots share the boundary: `constant-speed` (the paper: every robot at v;
-        /// neighbours bunch where the boundary deforms) or `even-spacing` (equal arc length
-        /// between neighbours at all times; robot speeds vary, within the e-puck's).
-        #[arg(long, default_value = "constant-speed", value_parser = ["constant-speed", "even-spacing"])]
-        spacing: String,
+        /// How the robots share the boundary, instead of the scenario's `[robots] spacing`
+        /// (default `even`): `even` (equal arc length between neighbours at all times, robot
+        /// speeds varying within their top speed) or `constant-speed` (the paper: every robot at
+        /// v; neighbours bunch where the boundary deforms). The planner plans for it.
+        #[arg(long)]
+        spacing: Option<planner::scenario::Spacing>,
         /// Run the pipeline on a recording's pose frames (MCAP), robots off: no arena, no driver.
         #[arg(long, conflicts_with_all = ["fleet", "sim"])]
         replay: Option<PathBuf>,
@@ -116,6 +117,13 @@ enum Command {
         /// Verdict: longest a robot may go without a fresh pose (s; default 1).
         #[arg(long)]
         max_unseen: Option<f64>,
+        /// Verdict, even spacing: smallest neighbour gap along the boundary allowed once the
+        /// plan has settled (fraction of L(t)/N; default 0.85).
+        #[arg(long)]
+        min_gap: Option<f64>,
+        /// Verdict, even spacing: largest neighbour gap allowed (fraction of L(t)/N; default 1.15).
+        #[arg(long)]
+        max_gap: Option<f64>,
     },
     /// Record every channel of a running pipeline into an MCAP file (JSON, opens in Foxglove)
     /// until SIGINT/SIGTERM or --duration, with the view channels in Foxglove's schemas (scene,
@@ -528,6 +536,8 @@ fn main() {
             min_obstacle_distance,
             min_robot_distance,
             max_unseen,
+            min_gap,
+            max_gap,
             live,
         } => robot_poses
             .map(|p| parse_poses(&p))
@@ -550,7 +560,7 @@ fn main() {
                     robot_poses,
                     camera: (camera_rate, camera_noise, camera_latency, camera_drop),
                     protocols,
-                    even_spacing: spacing == "even-spacing",
+                    spacing,
                     replay,
                     realtime,
                     keep_awake,
@@ -562,6 +572,8 @@ fn main() {
                         min_obstacle_distance,
                         min_robot_distance,
                         max_unseen,
+                        min_gap,
+                        max_gap,
                     },
                 })
                 .map(|_| ())

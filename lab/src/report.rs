@@ -13,7 +13,7 @@ use serde::Serialize;
 use std::fmt::Write;
 use std::path::Path;
 use std::sync::Arc;
-use tracker::trajectory::Trajectory;
+use tracker::Desired;
 
 /// One robot's figures.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -79,6 +79,8 @@ pub struct Metrics {
     pub largest_gap: f64,
     /// Smallest gap (fraction of L(t)/N).
     pub smallest_gap: f64,
+    /// Gaps and revisit times over the escort.
+    pub guard: crate::guard::Guard,
     /// Closest approach of any robot's centre to an obstacle or wall (m).
     pub min_obstacle_distance_m: f64,
     /// Robot body radius (m).
@@ -87,7 +89,7 @@ pub struct Metrics {
     pub latency: crate::latency::Summary,
     /// The camera the run used (metric detections, rendered frames, a replay, a real one).
     pub camera: String,
-    /// How the robots shared the boundary: `constant-speed` or `even-spacing`.
+    /// How the robots shared the boundary: `even` or `constant-speed`.
     pub spacing: String,
     /// Pose frames received by the lab.
     pub frames_received: usize,
@@ -152,15 +154,12 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
     let running = plan
         .as_ref()
         .filter(|(h, _)| h.start_ns > 0 && h.state() != Ok(PlanState::Armed));
-    let trajectories: Vec<Option<Trajectory>> = (0..n)
-        .map(|id| {
-            let (h, b) = running?;
-            let s0 = h.assignments[..h.robot_count as usize]
-                .iter()
-                .find(|a| a.robot_id == id)?
-                .s0;
-            Trajectory::constant_speed(b.clone(), h.speed, s0).ok()
-        })
+    // What the trackers followed: the plan header's spacing, the same computation.
+    let fleet = running
+        .map(|(h, b)| tracker::desired::fleet(b, h))
+        .unwrap_or_default();
+    let trajectories: Vec<Option<&Desired>> = (0..n)
+        .map(|id| fleet.iter().find(|(r, _)| *r == id).map(|(_, d)| d))
         .collect();
     let (mut all_sum, mut all_n, mut all_max) = (0.0, 0usize, 0.0f64);
     for id in 0..n {
@@ -173,7 +172,7 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
             let c = Vector2::new(p.x, p.y);
             min_obstacle = min_obstacle.min(map.point_distance(c));
             track.push((f.capture_ns, c));
-            if let (Some((h, b)), Some(traj)) = (running, &trajectories[id as usize]) {
+            if let (Some((h, b)), Some(traj)) = (running, trajectories[id as usize]) {
                 let t = plan_time(h, b, f.capture_ns);
                 if f.capture_ns >= h.start_ns && t >= b.t_start() {
                     let e = (traj.sample(t).position - offset_point(p, d)).norm();
@@ -228,41 +227,21 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
         });
     }
 
-    // Gaps along the boundary while the plan ran, every 5th frame.
-    let (mut largest, mut smallest) = (0.0f64, f64::INFINITY);
-    if let Some((h, b)) = running {
-        for f in rec
-            .frames
-            .iter()
-            .filter(|f| f.capture_ns >= h.start_ns)
-            .step_by(5)
-        {
-            let t = plan_time(h, b, f.capture_ns);
-            let pts: Option<Vec<_>> = (0..n)
-                .map(|id| f.visible(id).map(|p| offset_point(p, d)))
-                .collect();
-            let Some(pts) = pts else { continue };
-            let arc = ArcLength::new(b, t);
-            let len = arc.length();
-            let mut pos: Vec<(f64, usize)> = pts
-                .iter()
-                .enumerate()
-                .map(|(id, &p)| (arc_position(b, &arc, t, p), id))
-                .collect();
-            pos.sort_by(|a, b| a.0.total_cmp(&b.0));
-            for i in 0..pos.len() {
-                let gap = if i + 1 < pos.len() {
-                    pos[i + 1].0 - pos[i].0
-                } else {
-                    pos[0].0 + len - pos[i].0
-                };
-                let ratio = gap / (len / n as f64);
-                largest = largest.max(ratio);
-                smallest = smallest.min(ratio);
-                robots[pos[i].1].gaps.push((f.capture_ns, ratio));
-            }
+    // How evenly they guarded the boundary.
+    let guard = running
+        .map(|(h, b)| crate::guard::measure(&rec.frames, h, b, d))
+        .unwrap_or_default();
+    for &(id, ns, ratio) in &guard.gaps {
+        if let Some(r) = robots.iter_mut().find(|r| r.robot == id) {
+            r.gaps.push((ns, ratio));
         }
     }
+    let largest = guard.gap_range.iter().map(|g| g.2).fold(0.0, f64::max);
+    let smallest = guard
+        .gap_range
+        .iter()
+        .map(|g| g.1)
+        .fold(f64::INFINITY, f64::min);
 
     let written: std::collections::HashSet<(u32, u64)> =
         rec.links.iter().map(|l| (l.robot_id, l.sequence)).collect();
@@ -305,6 +284,7 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
         robots,
         largest_gap: largest,
         smallest_gap: if smallest.is_finite() { smallest } else { 0.0 },
+        guard,
         min_obstacle_distance_m: rec
             .frames
             .iter()

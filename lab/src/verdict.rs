@@ -34,7 +34,20 @@ pub struct LimitFlags {
     pub min_robot_distance: Option<f64>,
     /// `--max-unseen` (s).
     pub max_unseen: Option<f64>,
+    /// `--min-gap` (fraction of L(t)/N).
+    pub min_gap: Option<f64>,
+    /// `--max-gap` (fraction of L(t)/N).
+    pub max_gap: Option<f64>,
 }
+
+/// Default spacing limits: every neighbour gap within [0.85, 1.15] × L(t)/N in even spacing.
+/// The robots gather to within the planner's 3 cm of their start points and the feedback
+/// (k = 2/s) pulls them onto S_i(t) within a few tenths of a second; what is left is tracking
+/// error, a few millimetres on a share of ~20 cm.
+pub const DEFAULT_GAPS: (f64, f64) = (0.85, 1.15);
+/// Seconds after the plan clock starts (and after a re-spacing window ends) before the spacing
+/// limit applies: four time constants of the k = 2/s feedback.
+pub const SPACING_SETTLE_S: f64 = 2.0;
 
 /// Default for `--max-unseen` (s): the trackers hold a robot after 0.3 s without a fresh pose;
 /// a robot held for most of a second is a stall worth failing the run for, while a camera that
@@ -55,6 +68,10 @@ pub struct Limits {
     pub min_robot_distance_m: f64,
     /// Longest time a robot may go without a fresh pose (visible, at most 0.3 s old) (s).
     pub max_unseen_s: f64,
+    /// Smallest and largest neighbour gap along the boundary, as fractions of L(t)/N, once the
+    /// plan runs; None when the robots share the boundary at constant speed (the paper's mode,
+    /// whose gaps breathe by design).
+    pub gaps: Option<(f64, f64)>,
 }
 
 impl Limits {
@@ -77,6 +94,16 @@ impl Limits {
             min_obstacle_distance_m: pick("min-obstacle-distance", flags.min_obstacle_distance, r)?,
             min_robot_distance_m: pick("min-robot-distance", flags.min_robot_distance, 2.0 * r)?,
             max_unseen_s: pick("max-unseen", flags.max_unseen, DEFAULT_MAX_UNSEEN)?,
+            gaps: (sc.robots.spacing == planner::scenario::Spacing::Even)
+                .then(|| -> Result<(f64, f64)> {
+                    let lo = pick("min-gap", flags.min_gap, DEFAULT_GAPS.0)?;
+                    let hi = pick("max-gap", flags.max_gap, DEFAULT_GAPS.1)?;
+                    if lo > 1.0 || hi < 1.0 {
+                        bail!("--min-gap {lo} / --max-gap {hi}: expected min-gap ≤ 1 ≤ max-gap");
+                    }
+                    Ok((lo, hi))
+                })
+                .transpose()?,
         })
     }
 }
@@ -120,6 +147,10 @@ pub struct Measured {
     pub link_errors: u64,
     /// Reconnects, all robots.
     pub reconnects: u64,
+    /// Smallest and largest neighbour gap once the spacing limit applied (fractions of L/N).
+    pub gaps: Option<(f64, f64)>,
+    /// The longest wait of a boundary point between two robots over its ideal L̄/(N v).
+    pub revisit_ratio: f64,
 }
 
 /// The verdict of a run.
@@ -394,6 +425,53 @@ impl Watch {
             x.t_s = Some(self.secs(worst.0));
             x.duration_s = Some(above.len() as f64 * period);
             v.push(x);
+        }
+
+        // Spacing: every neighbour gap within its limits once the plan has settled.
+        let mut judged_gaps = None;
+        if let (Some((lo, hi)), Some(start)) = (lim.gaps, rec.plan.as_ref().map(|(h, _)| *h)) {
+            let settle = (SPACING_SETTLE_S * 1e9) as u64;
+            let window = (start.respace_duration > 0.0).then(|| {
+                let t0 = start.start_ns as f64 + start.respace_t0 * 1e9;
+                (
+                    t0 as u64,
+                    (t0 + start.respace_duration * 1e9) as u64 + settle,
+                )
+            });
+            let judged: Vec<&(u64, f64, f64)> = m
+                .guard
+                .gap_range
+                .iter()
+                .filter(|g| g.0 >= start.start_ns + settle)
+                .filter(|g| window.is_none_or(|(a, b)| g.0 < a || g.0 > b))
+                .collect();
+            let small = judged.iter().min_by(|a, b| a.1.total_cmp(&b.1));
+            let large = judged.iter().max_by(|a, b| a.2.total_cmp(&b.2));
+            if let (Some(small), Some(large)) = (small, large) {
+                judged_gaps = Some((small.1, large.2));
+                for (bad, value, limit, t, what) in [
+                    (small.1 < lo, small.1, lo, small.0, "smallest"),
+                    (large.2 > hi, large.2, hi, large.0, "largest"),
+                ] {
+                    if !bad {
+                        continue;
+                    }
+                    let above = judged.iter().filter(|g| g.1 < lo || g.2 > hi).count();
+                    let mut x = violation(
+                        "spacing",
+                        Vec::new(),
+                        format!(
+                            "{what} neighbour gap {value:.2} × L/N at {:.1} s, outside [{lo:.2}, {hi:.2}] ({above} of {} samples outside)",
+                            self.secs(t),
+                            judged.len()
+                        ),
+                    );
+                    x.value = Some(value);
+                    x.limit = Some(limit);
+                    x.t_s = Some(self.secs(t));
+                    v.push(x);
+                }
+            }
         }
 
         // Distances: the arena's true poses, else the camera's.
@@ -695,6 +773,8 @@ impl Watch {
                 stale_stops: stale_total,
                 link_errors: errors_total,
                 reconnects: reconnects_total,
+                gaps: judged_gaps,
+                revisit_ratio: m.guard.revisit_ratio,
             },
             violations: v,
         });
@@ -754,17 +834,28 @@ pub fn print(m: &Metrics) {
         eprintln!(
             "lab: verdict: passed (tracking error ≤ {:.1} cm, {:.1} cm from obstacles and walls, \
              robots {:.1} cm apart, inside the arena, a fresh pose at least every {:.1} s, links \
-             alive, no stop-and-go, every process ended cleanly)",
+             alive, no stop-and-go, every process ended cleanly{})",
             l.max_tracking_error_m * 100.0,
             l.min_obstacle_distance_m * 100.0,
             l.min_robot_distance_m * 100.0,
-            l.max_unseen_s
+            l.max_unseen_s,
+            spacing_words(&l)
         );
     } else {
         eprintln!("lab: verdict: FAILED, {} violation(s):", v.violations.len());
         for x in &v.violations {
             eprintln!("lab:   [{}] {}", x.kind, x.message);
         }
+    }
+}
+
+/// The spacing limit in words (none at constant speed).
+fn spacing_words(l: &Limits) -> String {
+    match l.gaps {
+        Some((lo, hi)) => format!(
+            ", neighbour gaps in [{lo:.2}, {hi:.2}] × L/N from {SPACING_SETTLE_S} s into the plan"
+        ),
+        None => String::new(),
     }
 }
 
@@ -789,6 +880,12 @@ pub fn html(m: &Metrics) -> String {
         v.poses,
         l.max_unseen_s
     );
+    if l.gaps.is_some() {
+        s = s.replace(
+            "every process ended cleanly.",
+            &format!("every process ended cleanly{}.", esc(&spacing_words(&l))),
+        );
+    }
     if !v.violations.is_empty() {
         s.push_str("<table><tr><th>kind</th><th>time (s)</th><th>violation</th></tr>");
         for x in &v.violations {

@@ -237,7 +237,7 @@ impl<'a> Space<'a> {
     fn motion(&self, checker: &mut Checker, a: &Config, b: &Config) -> Option<Vec<Segment>> {
         let sc = self.scenario;
         let segs =
-            steer::straight_limited(&self.model, a, b, &sc.u_max, &sc.v_max, sc.speed_limit())?;
+            steer::straight_limited(&self.model, a, b, &sc.u_max, &sc.v_max, checker.motion())?;
         checker.check_path(&segs).then_some(segs)
     }
 

@@ -14,6 +14,7 @@ pub mod heuristic;
 pub mod inscribed;
 pub mod live;
 pub mod map;
+pub mod motion;
 pub mod outline;
 pub mod planning;
 pub mod plot;

@@ -128,14 +128,20 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
         speed: scenario.robots.speed,
         k: scenario.robots.k,
         d,
+        top_speed: scenario.robots.top_speed,
+        spacing: scenario.robots.spacing.kind().code(),
         robot_count: n as u32,
         ..Default::default()
     };
     for (i, &k) in assignment.iter().enumerate() {
+        // Start point k is at arc length k L/N: its share of the perimeter starts at k/N.
+        let offset = k as f64 / n as f64;
         header.assignments[i] = Assignment {
             robot_id: ids[i],
-            _pad: 0,
+            retired: 0,
             s0: s0[k],
+            offset_from: offset,
+            offset_to: offset,
         };
     }
     let segments = wire::to_wire(boundary);

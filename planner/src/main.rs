@@ -4,7 +4,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use planner::map::Map;
 use planner::planning::{self, PlanOptions};
-use planner::scenario::Scenario;
+use planner::scenario::{Scenario, Spacing};
 use planner::verify::{self, VerifyReport};
 use region::plan_file::Plan;
 use std::path::PathBuf;
@@ -42,6 +42,10 @@ enum Command {
         /// Skip shortcut smoothing.
         #[arg(long)]
         no_smooth: bool,
+        /// Plan for this way of sharing the boundary instead of the scenario's
+        /// `[robots] spacing`: `even` or `constant-speed`.
+        #[arg(long)]
+        spacing: Option<Spacing>,
     },
     /// Re-check a plan against its scenario with independent code; exit 1 on any failure.
     Verify {
@@ -50,6 +54,10 @@ enum Command {
         scenario: PathBuf,
         /// Plan file.
         plan: PathBuf,
+        /// Check the robots' speeds for this way of sharing the boundary (default: the one
+        /// the plan was made for, written in its metadata, else the scenario's).
+        #[arg(long)]
+        spacing: Option<Spacing>,
     },
     /// Draw a plan as SVG: arena, obstacles, the region over time, the centre path.
     Plot {
@@ -92,7 +100,20 @@ enum Command {
         /// draws it).
         #[arg(long)]
         tree: Option<PathBuf>,
+        /// Plan for this way of sharing the boundary instead of the scenario's
+        /// `[robots] spacing`: `even` or `constant-speed`.
+        #[arg(long)]
+        spacing: Option<Spacing>,
     },
+}
+
+/// The scenario at `path`, with the command line's spacing if it names one.
+fn load_scenario(path: &std::path::Path, spacing: Option<Spacing>) -> Result<Scenario> {
+    let sc = Scenario::load(path)?;
+    Ok(match spacing {
+        Some(s) => sc.with_spacing(s)?,
+        None => sc,
+    })
 }
 
 fn print_verification(v: &VerifyReport) {
@@ -105,6 +126,12 @@ fn print_verification(v: &VerifyReport) {
         "speed      max |γ_t| = {:.4} m/s at t = {:.2} s",
         v.max_boundary_speed, v.max_boundary_speed_at
     );
+    if v.max_robot_speed > 0.0 {
+        println!(
+            "robots     even spacing: max robot speed {:.4} m/s at t = {:.2} s (finite differences)",
+            v.max_robot_speed, v.max_robot_speed_at
+        );
+    }
     println!(
         "curvature  min radius {:.4} m at t = {:.2} s (the tightest turn a robot on the boundary makes)",
         v.min_turn_radius, v.min_turn_radius_at
@@ -124,8 +151,9 @@ fn plan_command(
     out: PathBuf,
     tree: Option<PathBuf>,
     no_smooth: bool,
+    spacing: Option<Spacing>,
 ) -> Result<()> {
-    let sc = Scenario::load(&scenario)?;
+    let sc = load_scenario(&scenario, spacing)?;
     let options = PlanOptions {
         seed,
         smooth: !no_smooth,
@@ -154,7 +182,14 @@ fn plan_command(
     } else {
         "solved".to_string()
     };
-    println!("scenario   {} ({})", sc.name, scenario.display());
+    println!(
+        "scenario   {} ({}), {} robots at {} m/s, {} spacing",
+        sc.name,
+        scenario.display(),
+        sc.robots.count,
+        sc.robots.speed,
+        sc.robots.spacing.name()
+    );
     println!(
         "result     {status}; {} iterations, {} vertices, {} validity checks in {:.3} s ({:.0} checks/s)",
         stats.iterations,
@@ -192,9 +227,16 @@ fn plan_command(
     Ok(())
 }
 
-fn verify_command(scenario: PathBuf, plan: PathBuf) -> Result<()> {
-    let sc = Scenario::load(&scenario)?;
+fn verify_command(scenario: PathBuf, plan: PathBuf, spacing: Option<Spacing>) -> Result<()> {
     let p = Plan::load(&plan)?;
+    let written = match &p.metadata.spacing {
+        Some(name) => Some(
+            name.parse::<Spacing>()
+                .map_err(|e| anyhow::anyhow!("{}: metadata.spacing: {e}", plan.display()))?,
+        ),
+        None => None,
+    };
+    let sc = load_scenario(&scenario, spacing.or(written))?;
     if p.boundary.model() != &sc.shape.model {
         bail!(
             "{} uses shape {:?} but {} plans {:?}",
@@ -262,8 +304,13 @@ fn main() {
             out,
             tree,
             no_smooth,
-        } => plan_command(scenario, seed, out, tree, no_smooth),
-        Command::Verify { scenario, plan } => verify_command(scenario, plan),
+            spacing,
+        } => plan_command(scenario, seed, out, tree, no_smooth, spacing),
+        Command::Verify {
+            scenario,
+            plan,
+            spacing,
+        } => verify_command(scenario, plan, spacing),
         Command::Plot {
             scenario,
             plan,
@@ -279,19 +326,18 @@ fn main() {
             see_timeout,
             gather_timeout,
             tree,
-        } => Scenario::load(&scenario)
-            .map_err(anyhow::Error::from)
-            .and_then(|sc| {
-                planner::live::run(
-                    &sc,
-                    &namespace,
-                    planner::live::LiveSettings {
-                        see_timeout,
-                        gather_timeout,
-                        tree,
-                    },
-                )
-            }),
+            spacing,
+        } => load_scenario(&scenario, spacing).and_then(|sc| {
+            planner::live::run(
+                &sc,
+                &namespace,
+                planner::live::LiveSettings {
+                    see_timeout,
+                    gather_timeout,
+                    tree,
+                },
+            )
+        }),
     };
     if let Err(e) = result {
         bus::say!("planner: error: {e:#}");

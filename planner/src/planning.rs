@@ -257,6 +257,7 @@ pub fn plan(
         duration: boundary.t_end() - boundary.t_start(),
         min_clearance: verification.min_clearance,
         max_boundary_speed: verification.max_boundary_speed,
+        max_robot_speed: verification.max_robot_speed,
     };
     let metadata = PlanMetadata {
         generator: format!("planner {}", env!("CARGO_PKG_VERSION")),
@@ -269,6 +270,7 @@ pub fn plan(
         approximate: !solved,
         goal_distance: (!solved).then_some(result.goal_distance),
         scenario_hash: Some(scenario.hash.clone()),
+        spacing: Some(scenario.robots.spacing.name().into()),
         stats: Some(stats),
     };
     Ok(PlanOutcome {

@@ -204,6 +204,63 @@ pub struct Robots {
     /// Offset d of eq. (12) (m).
     #[serde(default = "default_offset")]
     pub d: f64,
+    /// How the robots share the boundary; the planner bounds what that asks of them.
+    #[serde(default)]
+    pub spacing: Spacing,
+    /// The robots' top speed (m/s); default the e-puck's, 1000 steps/s on 41 mm wheels.
+    #[serde(default = "default_top_speed")]
+    pub top_speed: f64,
+}
+
+/// How the robots share the boundary (`[robots] spacing`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Spacing {
+    /// Equal arc length at all times, circulating at `speed` relative to the boundary's own
+    /// arc-length-preserving motion: every robot's speed varies (docs/math.md, "Even spacing").
+    #[default]
+    Even,
+    /// Every robot at constant speed `speed` (the paper's eq. 5): the gaps breathe.
+    ConstantSpeed,
+}
+
+impl Spacing {
+    /// The name in scenario files and on command lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            Spacing::Even => "even",
+            Spacing::ConstantSpeed => "constant-speed",
+        }
+    }
+
+    /// The plan header's code.
+    pub fn kind(self) -> bus::SpacingKind {
+        match self {
+            Spacing::Even => bus::SpacingKind::Even,
+            Spacing::ConstantSpeed => bus::SpacingKind::ConstantSpeed,
+        }
+    }
+}
+
+impl std::str::FromStr for Spacing {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Spacing, String> {
+        match s {
+            "even" | "even-spacing" => Ok(Spacing::Even),
+            "constant-speed" => Ok(Spacing::ConstantSpeed),
+            _ => Err(format!(
+                "unknown spacing `{s}`: expected `even` or `constant-speed`"
+            )),
+        }
+    }
+}
+
+/// The e-puck's top speed: 1000 steps/s, 1000 steps a turn of a 41 mm wheel (docs/epuck.md).
+pub const EPUCK_TOP_SPEED: f64 = std::f64::consts::PI * 0.041;
+
+fn default_top_speed() -> f64 {
+    EPUCK_TOP_SPEED
 }
 
 fn default_radius() -> f64 {
@@ -223,7 +280,8 @@ pub struct Safety {
     /// Tracking allowance added to the robot radius to give the clearance margin (m).
     #[serde(default = "default_allowance")]
     pub tracking_allowance: f64,
-    /// ε: the boundary may move at most (1 − ε)·v anywhere.
+    /// ε: constant speed keeps the boundary below (1 − ε)·v anywhere; even spacing keeps every
+    /// robot below (1 − ε) × the top speed.
     #[serde(default = "default_speed_margin")]
     pub speed_margin: f64,
     /// Smallest radius of curvature the boundary may have anywhere (m): robots following it
@@ -336,9 +394,27 @@ impl Scenario {
         self.robots.radius + self.safety.tracking_allowance
     }
 
-    /// Highest boundary speed allowed anywhere: (1 − ε)·v.
+    /// The limit on the plan's motion bound ([`crate::motion::MotionLimit`]): constant speed,
+    /// (1 − ε)·v on the boundary's speed; even spacing, (1 − ε)·V − v on the speed of the
+    /// boundary plus the redistribution of its arc length, so that a robot circulating at v on
+    /// top of both stays below (1 − ε) × the top speed V.
     pub fn speed_limit(&self) -> f64 {
-        (1.0 - self.safety.speed_margin) * self.robots.speed
+        let eps = self.safety.speed_margin;
+        match self.robots.spacing {
+            Spacing::ConstantSpeed => (1.0 - eps) * self.robots.speed,
+            Spacing::Even => (1.0 - eps) * self.robots.top_speed - self.robots.speed,
+        }
+    }
+
+    /// The scenario with the robots sharing the boundary by `spacing` instead of its own
+    /// `[robots] spacing` (a command line's choice), checked the same way.
+    pub fn with_spacing(mut self, spacing: Spacing) -> Result<Scenario, ScenarioError> {
+        self.robots.spacing = spacing;
+        check_speeds(&self.robots, &self.safety).map_err(|message| ScenarioError::Invalid {
+            path: self.path.clone(),
+            message: format!("with --spacing {}: {message}", spacing.name()),
+        })?;
+        Ok(self)
     }
 
     /// Radius within which exact goal steering is tried.
@@ -572,6 +648,16 @@ impl Scenario {
                 "[robots]: need count ≥ 1, speed > 0, radius ≥ 0, k > 0, d > 0".into(),
             ));
         }
+        if r.count > bus::MAX_ROBOTS {
+            return Err(invalid(format!(
+                "[robots]: count = {} is more than the {} a plan can carry",
+                r.count,
+                bus::MAX_ROBOTS
+            )));
+        }
+        if !positive(r.top_speed) {
+            return Err(invalid("[robots]: top_speed must be > 0 (m/s)".into()));
+        }
         let s = record.safety;
         if !non_negative(s.tracking_allowance)
             || !(0.0..1.0).contains(&s.speed_margin)
@@ -581,6 +667,7 @@ impl Scenario {
                 "[safety]: tracking_allowance and min_turn_radius must be ≥ 0 and speed_margin in [0, 1)".into(),
             ));
         }
+        check_speeds(&r, &s).map_err(invalid)?;
         let p = record.planner;
         if !positive(p.step)
             || !(0.0..=1.0).contains(&p.alpha)
@@ -638,6 +725,22 @@ impl Scenario {
             safety: s,
             planner: p,
         })
+    }
+}
+
+/// Refused before anything moves: robots asked to go faster than they can.
+fn check_speeds(r: &Robots, s: &Safety) -> Result<(), String> {
+    let room = (1.0 - s.speed_margin) * r.top_speed;
+    match r.spacing {
+        Spacing::ConstantSpeed if r.speed > r.top_speed => Err(format!(
+            "[robots]: speed = {} m/s is above the robots' top speed {:.4} m/s (set `top_speed` for robots faster than an e-puck)",
+            r.speed, r.top_speed
+        )),
+        Spacing::Even if r.speed >= room => Err(format!(
+            "[robots]: even spacing circulates at speed = {} m/s on top of the boundary's motion, but (1 − speed_margin) × top_speed = {room:.4} m/s leaves no room for it: lower `speed`, or set `top_speed` for robots faster than an e-puck",
+            r.speed
+        )),
+        _ => Ok(()),
     }
 }
 

@@ -9,6 +9,7 @@
 //! defined where the two ramps fit, |vc − v0| + |v1 − vc| ≤ aT, and there dD/dvc = T − τ1 − τ3 ≥ 0,
 //! so the cruise speed that gives the required displacement is found by bisection.
 
+use crate::motion::MotionLimit;
 use region::boundary::Segment;
 use region::shapes::{Config, MAX_DOF, ShapeModel};
 
@@ -244,16 +245,16 @@ pub fn straight(
     Some(out)
 }
 
-/// [`straight`] with the rates slowed down, if needed, so that no boundary point moves faster
-/// than `speed_limit` (the model's speed bound over the box the move sweeps is linear in the
-/// rates, so one scale factor is exact for the bound).
+/// [`straight`] with the rates slowed down, if needed, so that the move stays within what the
+/// robots can follow (`motion`'s bound over the box the move sweeps is linear in the rates, so
+/// one scale factor is exact for the bound).
 pub fn straight_limited(
     model: &ShapeModel,
     from: &Config,
     to: &Config,
     u_max: &Config,
     v_max: &Config,
-    speed_limit: f64,
+    motion: &MotionLimit,
 ) -> Option<Vec<Segment>> {
     let dof = model.dof();
     let segs = straight(from, to, u_max, v_max, dof)?;
@@ -270,11 +271,11 @@ pub fn straight_limited(
     for j in 0..dof {
         (lo[j], hi[j]) = (from[j].min(to[j]), from[j].max(to[j]));
     }
-    let speed = model.speed_bound(&lo, &hi, &cruise);
-    if speed <= speed_limit {
+    let speed = motion.bound(&lo, &hi, &cruise);
+    if speed <= motion.limit() {
         return Some(segs);
     }
-    let scale = speed_limit / speed * (1.0 - 1e-9);
+    let scale = motion.limit() / speed * (1.0 - 1e-9);
     let mut v = *v_max;
     for j in 0..dof {
         v[j] = cruise[j] * scale;

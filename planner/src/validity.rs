@@ -7,8 +7,9 @@
 //! polygon's minus δ.
 //!
 //! An edge (one segment of constant acceleration) is valid when its configurations stay inside
-//! the parameter bounds, its rates inside v_max, the boundary speed below (1 − ε) v and every
-//! intermediate configuration is free. The last part is conservative advancement: with V an
+//! the parameter bounds, its rates inside v_max, the motion within what the robots can follow
+//! (`MotionLimit`: the boundary speed below (1 − ε) v for constant speed; in even spacing, every
+//! robot below (1 − ε) × its top speed) and every intermediate configuration is free. The last part is conservative advancement: with V an
 //! upper bound on the speed of every boundary point over the edge, if the clearance at t_k is
 //! c_k ≥ margin + η then no boundary point can come closer than margin to any obstacle before
 //! t_k + (c_k − margin)/V, so the next check is taken there. Because the boundary never touches
@@ -17,6 +18,7 @@
 //! only rejects motions that graze the margin.
 
 use crate::map::{Blocker, Map};
+use crate::motion::MotionLimit;
 use crate::outline;
 use crate::scenario::Scenario;
 use nalgebra::Vector2;
@@ -116,7 +118,7 @@ pub struct Checker {
     u_max: Config,
     v_max: Config,
     margin: f64,
-    speed_limit: f64,
+    motion: MotionLimit,
     n: usize,
     /// The model's `ring(n)`: boundary points without trigonometry per point.
     ring: Vec<(f64, f64)>,
@@ -156,7 +158,7 @@ impl Checker {
             u_max: scenario.u_max,
             v_max: scenario.v_max,
             margin: scenario.margin(),
-            speed_limit: scenario.speed_limit(),
+            motion: MotionLimit::new(scenario),
             n: scenario.planner.polygon_points,
             ring: outline::ring(&scenario.shape.model, scenario.planner.polygon_points),
             polygon: Vec::with_capacity(scenario.planner.polygon_points),
@@ -169,6 +171,11 @@ impl Checker {
     /// The room.
     pub fn map(&self) -> &Map {
         &self.map
+    }
+
+    /// The bound on motions the robots can follow.
+    pub fn motion(&self) -> &MotionLimit {
+        &self.motion
     }
 
     /// Clearance of configuration q (chord error `chord` taken off) and whether it encloses an
@@ -231,10 +238,11 @@ impl Checker {
                 return false;
             }
         }
-        let speed = self.model.speed_bound(&lo, &hi, &rate);
-        if speed > self.speed_limit {
+        if !self.motion.allows(&lo, &hi, &rate) {
             return false;
         }
+        // Conservative advancement needs how fast the boundary itself moves.
+        let speed = self.model.speed_bound(&lo, &hi, &rate);
         if let Some(turn) = &self.turn
             && turn.smallest(&self.model, &lo, &hi) < turn.radius
         {

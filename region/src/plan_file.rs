@@ -40,6 +40,10 @@ pub struct PlanMetadata {
     /// FNV-1a 64 hash of the scenario file's bytes.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub scenario_hash: Option<String>,
+    /// How the robots share the boundary on this plan, which bounds its speeds: `even` or
+    /// `constant-speed`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spacing: Option<String>,
     /// How the planner got there.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stats: Option<PlanStats>,
@@ -70,6 +74,9 @@ pub struct PlanStats {
     pub min_clearance: f64,
     /// Largest boundary speed max |γ_t| found by verification (m/s).
     pub max_boundary_speed: f64,
+    /// Even spacing: the largest speed verification found a robot needs (m/s).
+    #[serde(default)]
+    pub max_robot_speed: f64,
 }
 
 #[derive(Debug, Serialize, Deserialize)]

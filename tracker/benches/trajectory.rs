@@ -1,5 +1,7 @@
 //! Benchmark: precomputing 4 robots' trajectories over a 600 s, 1000-segment plan, and the cost
-//! of one S_i(t), Ṡ_i(t) evaluation. Run with `cargo bench -p tracker --bench trajectory`.
+//! of one S_i(t), Ṡ_i(t) evaluation, for constant speed and for even spacing (whose speed check
+//! over the plan is part of its precomputation). Run with
+//! `cargo bench -p tracker --bench trajectory`.
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -7,6 +9,7 @@ use region::{Boundary, Segment, ShapeModel};
 use std::hint::black_box;
 use std::sync::Arc;
 use std::time::Instant;
+use tracker::Desired;
 use tracker::spacing::{self, SpacingMode};
 
 /// A random but C¹ rotated-ellipse plan: each 0.6 s segment gets a random acceleration, damped
@@ -52,23 +55,41 @@ fn main() {
         bounds.v_min
     );
 
+    for (name, mode) in [
+        ("constant-speed", SpacingMode::ConstantSpeed),
+        (
+            "even",
+            SpacingMode::EvenSpacing {
+                min_speed: 0.0,
+                max_speed: 1.0,
+            },
+        ),
+    ] {
+        measure(&boundary, name, mode, v);
+    }
+}
+
+fn measure(boundary: &Arc<Boundary>, name: &str, mode: SpacingMode, v: f64) {
     let mut precompute = Vec::new();
     let mut fleet = Vec::new();
     for _ in 0..7 {
         let start = Instant::now();
-        fleet =
-            spacing::fleet(boundary.clone(), 4, v, SpacingMode::ConstantSpeed).expect("feasible");
+        fleet = spacing::fleet(boundary.clone(), 4, v, mode).expect("feasible");
         precompute.push(start.elapsed().as_secs_f64() * 1e3);
     }
     precompute.sort_by(f64::total_cmp);
-    let knots: usize = fleet.iter().map(|t| t.knots().len()).sum();
+    let knots: usize = fleet
+        .iter()
+        .map(|t| match t {
+            Desired::ConstantSpeed(c) => c.knots().len(),
+            Desired::Even(_) => 0,
+        })
+        .sum();
     println!(
-        "precompute 4 robots, 600 s plan, 1000 segments: median {:.1} ms, min {:.1} ms, max {:.1} ms ({} table knots in all, v_min {:.4} m/s)",
+        "{name}: precompute 4 robots, 600 s plan, 1000 segments: median {:.1} ms, min {:.1} ms, max {:.1} ms ({knots} table knots in all)",
         percentile(&precompute, 0.5),
         precompute[0],
         precompute[precompute.len() - 1],
-        knots,
-        bounds.v_min
     );
 
     // Per-call cost, timed in batches of 32 calls at random times to amortise the clock read.
@@ -88,7 +109,7 @@ fn main() {
     }
     per_call.sort_by(f64::total_cmp);
     println!(
-        "evaluate S_i(t), Ṡ_i(t) at random t: median {:.0} ns, p99 {:.0} ns per call ({} batches of {batch})",
+        "{name}: evaluate S_i(t), Ṡ_i(t) at random t: median {:.0} ns, p99 {:.0} ns per call ({} batches of {batch})",
         percentile(&per_call, 0.5),
         percentile(&per_call, 0.99),
         per_call.len()
@@ -107,7 +128,7 @@ fn main() {
     }
     sequential.sort_by(f64::total_cmp);
     println!(
-        "evaluate S_i(t), Ṡ_i(t) at 30 Hz frame times: median {:.0} ns, p99 {:.0} ns per call",
+        "{name}: evaluate S_i(t), Ṡ_i(t) at 30 Hz frame times: median {:.0} ns, p99 {:.0} ns per call",
         percentile(&sequential, 0.5),
         percentile(&sequential, 0.99)
     );

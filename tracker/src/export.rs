@@ -3,7 +3,7 @@
 //! Columns: `t,robot,x,y,s,vx,vy,speed` — time (s, plan clock), robot index, desired position
 //! (m), curve parameter s unwrapped (increases by 1 per lap), desired velocity (m/s) and its norm.
 
-use crate::trajectory::Trajectory;
+use crate::desired::Desired;
 use std::io::Write;
 
 /// The CSV header line.
@@ -23,7 +23,7 @@ pub fn row_count(t_from: f64, t_to: f64, dt: f64, robots: usize) -> f64 {
 /// Writes samples every `dt` seconds over [t_from, t_to] (t_to included); returns the row count.
 pub fn write_csv(
     out: &mut impl Write,
-    fleet: &[Trajectory],
+    fleet: &[Desired],
     t_from: f64,
     t_to: f64,
     dt: f64,

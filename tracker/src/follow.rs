@@ -3,7 +3,7 @@
 //! on the trajectory; hold when the pose is missing or stale; stop when told.
 
 use crate::control::{self, DiffDrive, Pose};
-use crate::trajectory::Trajectory;
+use crate::desired::Desired;
 use bus::{Mode, PlanHeader, PlanState, PoseFrame, RobotPose, Stamps, WheelCommand};
 use nalgebra::Vector2;
 
@@ -46,7 +46,7 @@ pub struct Follower {
     /// Robot id.
     pub robot: u32,
     drive: DiffDrive,
-    plan: Option<(PlanHeader, Trajectory)>,
+    plan: Option<(PlanHeader, Desired)>,
 }
 
 impl Follower {
@@ -60,14 +60,24 @@ impl Follower {
     }
 
     /// Installs a plan (its trajectory precomputed by the caller).
-    pub fn set_plan(&mut self, header: PlanHeader, trajectory: Trajectory) {
+    pub fn set_plan(&mut self, header: PlanHeader, trajectory: Desired) {
         self.plan = Some((header, trajectory));
     }
 
-    /// Updates only the header (state and start stamp) of the current plan.
+    /// Drops the plan: the robot holds until the next one is installed.
+    pub fn clear_plan(&mut self) {
+        self.plan = None;
+    }
+
+    /// Takes a newer header of the current plan (state, start stamp, a re-spacing window);
+    /// false when it is another plan, whose trajectory the caller must compute.
     pub fn update_header(&mut self, header: PlanHeader) -> bool {
+        let robot = self.robot;
         match &mut self.plan {
-            Some((h, _)) if h.plan_id == header.plan_id => {
+            Some((h, desired)) if h.plan_id == header.plan_id => {
+                if let Some(a) = header.assigned().iter().find(|a| a.robot_id == robot) {
+                    desired.update(&header, a);
+                }
                 *h = header;
                 true
             }
@@ -92,8 +102,11 @@ impl Follower {
         let Some((header, traj)) = &self.plan else {
             return Output::still(Mode::Hold);
         };
-        // A state this build does not know is no plan to follow: stop.
-        if matches!(header.state(), Ok(PlanState::Stop) | Err(_)) {
+        // A state this build does not know is no plan to follow: stop. A robot the plan no
+        // longer assigns (retired, lost) stays stopped while the others go on.
+        if matches!(header.state(), Ok(PlanState::Stop) | Err(_))
+            || header.escorting(self.robot).is_none()
+        {
             return Output::still(Mode::Stop);
         }
         let Some(p) = pose.filter(|_| pose_age <= MAX_POSE_AGE) else {
@@ -253,19 +266,26 @@ mod tests {
     fn an_unknown_plan_state_stops_the_robot() {
         let mut f = Follower::new(0, EPUCK);
         let boundary = crate::fixtures::translating_circle(0.2, 0.01, 5.0);
-        let trajectory = Trajectory::constant_speed(boundary, 0.05, 0.0).unwrap();
-        f.set_plan(
-            PlanHeader {
-                plan_id: 1,
-                state: 9,
-                ..PlanHeader::default()
-            },
-            trajectory,
-        );
+        let trajectory =
+            crate::trajectory::Trajectory::constant_speed(boundary, 0.05, 0.0).unwrap();
+        let mut header = PlanHeader {
+            plan_id: 1,
+            state: 9,
+            robot_count: 1,
+            ..PlanHeader::default()
+        };
+        f.set_plan(header, Desired::ConstantSpeed(trajectory.clone()));
         let pose = RobotPose {
             visible: 1,
             ..RobotPose::default()
         };
+        assert_eq!(f.command(Some(&pose), 0.0, 0).mode, Mode::Stop);
+        // A running plan that no longer assigns this robot stops it too.
+        header.state = PlanState::Armed.code();
+        assert!(f.update_header(header));
+        assert_eq!(f.command(Some(&pose), 0.0, 0).mode, Mode::Gather);
+        header.robot_count = 0;
+        assert!(f.update_header(header));
         assert_eq!(f.command(Some(&pose), 0.0, 0).mode, Mode::Stop);
     }
 }

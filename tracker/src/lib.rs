@@ -2,6 +2,8 @@
 //! placement and spacing, and the e-puck control law (eq. 7, eq. 12).
 
 pub mod control;
+pub mod desired;
+pub mod even;
 pub mod export;
 pub mod follow;
 pub mod ode;
@@ -13,4 +15,5 @@ pub mod vmin;
 #[cfg(test)]
 mod fixtures;
 
-pub use trajectory::{Sample, SpeedLaw, Trajectory, TrajectoryError};
+pub use desired::Desired;
+pub use trajectory::{Sample, Trajectory, TrajectoryError};

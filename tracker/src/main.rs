@@ -30,6 +30,8 @@ enum Command {
     /// Follow the plan on the bus with one robot: gather to its start point, then track S_i(t)
     /// with eq. 7 and eq. 12, and keep circulating the final boundary after the plan ends.
     ///
+    /// The robots share the boundary as the plan was made for (its header says: even spacing or
+    /// constant speed), and a robot the plan no longer assigns (lost, retired) is stopped.
     /// Publishes a wheel command for every pose frame; holds when the robot is not visible or the
     /// pose is older than 0.3 s; sends a stop when the plan stops or on SIGINT/SIGTERM.
     Run {
@@ -40,8 +42,6 @@ enum Command {
         #[arg(long, default_value = "perimeter")]
         namespace: String,
         #[command(flatten)]
-        spacing: SpacingArgs,
-        #[command(flatten)]
         realtime: bus::rt::Realtime,
     },
 }
@@ -50,7 +50,7 @@ enum Command {
 #[derive(clap::Args)]
 struct SpacingArgs {
     /// How robots move along the boundary.
-    #[arg(long, value_enum, default_value = "constant-speed")]
+    #[arg(long, value_enum, default_value = "even")]
     mode: Mode,
     /// Even spacing: lowest admissible robot speed (m/s).
     #[arg(long, default_value_t = 0.0, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
@@ -64,7 +64,7 @@ impl SpacingArgs {
     fn mode(&self) -> SpacingMode {
         match self.mode {
             Mode::ConstantSpeed => SpacingMode::ConstantSpeed,
-            Mode::EvenSpacing => SpacingMode::EvenSpacing {
+            Mode::Even => SpacingMode::EvenSpacing {
                 min_speed: self.min_speed,
                 max_speed: self
                     .max_speed
@@ -78,8 +78,10 @@ impl SpacingArgs {
 enum Mode {
     /// Every robot at constant speed v (the paper, eq. 5).
     ConstantSpeed,
-    /// Equal arc-length spacing at all times; robot 0 at v, the others' speeds vary.
-    EvenSpacing,
+    /// Equal arc-length spacing at all times, circulating at v relative to the boundary's
+    /// arc-length-preserving motion; the robots' speeds vary.
+    #[value(alias = "even-spacing")]
+    Even,
 }
 
 #[derive(clap::Args)]
@@ -90,7 +92,8 @@ struct TrajectoriesArgs {
     /// Number of robots.
     #[arg(long)]
     robots: usize,
-    /// Robot speed v in m/s (an e-puck tops out near 0.129 m/s).
+    /// Robot speed v in m/s (an e-puck tops out near 0.129 m/s); in even spacing the
+    /// circulation speed relative to the boundary's arc-length-preserving motion.
     #[arg(long, value_parser = bus::args::positive, allow_negative_numbers = true)]
     speed: f64,
     #[command(flatten)]
@@ -126,7 +129,9 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
         );
     }
     let bounds = vmin::speed_bounds(&boundary);
-    if args.speed <= bounds.v_min {
+    // Eq. (5) needs v > v_min; even spacing circulates relative to the curve's own motion and
+    // has no such floor (its speeds are checked against the limits instead).
+    if matches!(args.spacing.mode, Mode::ConstantSpeed) && args.speed <= bounds.v_min {
         let (t, s) = bounds.v_min_at;
         bail!(
             "speed {} m/s is infeasible for {}: robots need v > v_min = {:.4} m/s (reached at t = {t:.3} s, s = {s:.4})",
@@ -163,7 +168,9 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
         args.speed,
         bounds.v_min,
         bounds.max_boundary_speed,
-        if args.speed > bounds.max_boundary_speed {
+        if matches!(args.spacing.mode, Mode::Even) {
+            "(constant speed's floor; even spacing has none)"
+        } else if args.speed > bounds.max_boundary_speed {
             "ok"
         } else {
             "ok (above v_min, below the simple bound)"
@@ -172,7 +179,7 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
     let starts: Vec<String> = fleet.iter().map(|f| format!("{:.4}", f.s0())).collect();
     let mode_name = match args.spacing.mode {
         Mode::ConstantSpeed => "constant-speed",
-        Mode::EvenSpacing => "even-spacing",
+        Mode::Even => "even",
     };
     println!(
         "robots     {} ({mode_name}), start s = [{}]",
@@ -204,9 +211,8 @@ fn main() {
         Command::Run {
             robot,
             namespace,
-            spacing,
             realtime,
-        } => tracker::run::run(robot, &namespace, spacing.mode(), &realtime),
+        } => tracker::run::run(robot, &namespace, &realtime),
     };
     if let Err(e) = result {
         bus::say!("tracker: error: {e:#}");

@@ -1,20 +1,20 @@
 //! `tracker run`: the per-robot process on the bus.
 
 use crate::control::EPUCK;
+use crate::desired::{self, Desired};
 use crate::follow::{Follower, MAX_POSE_AGE};
-use crate::spacing::{self, SpacingMode};
-use crate::trajectory::Trajectory;
-use anyhow::{Result, anyhow};
+use crate::spacing;
+use anyhow::{Result, anyhow, bail};
 use bus::rt::Realtime;
-use bus::{Bus, PlanHeader, PoseFrame, Topic, WheelCommand, now_ns};
+use bus::{Assignment, Bus, PlanHeader, PlanSegment, PoseFrame, Topic, WheelCommand, now_ns};
 use iceoryx2::prelude::*;
 use region::Boundary;
-use std::sync::Arc;
+use std::sync::{Arc, mpsc};
 use std::time::Duration;
 
-/// Runs robot `robot`'s tracker until SIGINT/SIGTERM, sharing the boundary by `spacing`, with
-/// the real-time setup `rt`.
-pub fn run(robot: u32, namespace: &str, spacing: SpacingMode, rt: &Realtime) -> Result<()> {
+/// Runs robot `robot`'s tracker until SIGINT/SIGTERM, sharing the boundary as each plan says,
+/// with the real-time setup `rt`.
+pub fn run(robot: u32, namespace: &str, rt: &Realtime) -> Result<()> {
     let bus = Bus::new(namespace, &format!("tracker-{robot}"))?;
     let poses = bus.subscriber::<PoseFrame>(Topic::Poses)?;
     let plans = bus.plan_subscriber()?;
@@ -30,6 +30,7 @@ pub fn run(robot: u32, namespace: &str, spacing: SpacingMode, rt: &Realtime) -> 
         waiter.on_event_or_after(poses.listener(), Duration::from_secs_f64(MAX_POSE_AGE))?;
     let plan_guard = waiter.on_event(plans.listener())?;
     let mut failure: Option<anyhow::Error> = None;
+    let mut pending: Option<Pending> = None;
     let mut send = |follower: &Follower, frame: Option<&PoseFrame>, received: u64| -> Result<()> {
         sequence += 1;
         commands.send(follower.answer(sequence, frame, received, now_ns))?;
@@ -53,31 +54,39 @@ pub fn run(robot: u32, namespace: &str, spacing: SpacingMode, rt: &Realtime) -> 
                     header.plan_id
                 );
             }
-            if let Some((header, segments)) = plan
-                && !follower.update_header(header)
+            if let Some((header, segments)) = plan {
+                match &mut pending {
+                    // The plan being computed, newer header (state, start stamp): kept for it.
+                    Some(p) if p.header.plan_id == header.plan_id => p.header = header,
+                    _ if follower.update_header(header) => {}
+                    _ => {
+                        // A new plan: its trajectory is computed on a thread of its own (~0.1 s
+                        // in even spacing, four trackers sharing the CPUs), while this loop keeps
+                        // answering every frame — with a hold until it is ready — so the driver
+                        // never sees the tracker fall silent.
+                        follower.clear_plan();
+                        pending = Some(Pending::start(robot, header, segments)?);
+                    }
+                }
+            }
+            if let Some(p) = &pending
+                && let Some(done) = p.poll()?
             {
-                let boundary = region::wire::from_wire(header.model, header.area, &segments)
-                    .map_err(|e| anyhow!("plan {}: {e}", header.plan_id))?;
-                let s0 = header.assignments[..header.robot_count as usize]
-                    .iter()
-                    .find(|a| a.robot_id == robot)
-                    .map(|a| a.s0)
-                    .ok_or_else(|| {
-                        anyhow!(
-                            "plan {} has no start point for robot {robot}",
-                            header.plan_id
-                        )
-                    })?;
-                // ~0.1 s of computation: not at a real-time priority others wait behind.
-                let trajectory = bus::rt::at_normal_priority(|| {
-                    trajectory_for(Arc::new(boundary), &header, s0, spacing)
-                })?;
+                let header = p.header;
+                pending = None;
                 bus::say!(
-                    "tracker {robot}: plan {} ({} segments), start s0 = {s0:.4}",
+                    "tracker {robot}: plan {} ({} segments, {} spacing), start s0 = {:.4}",
                     header.plan_id,
-                    segments.len()
+                    done.boundary().segments().len(),
+                    match header.spacing() {
+                        Ok(bus::SpacingKind::Even) => "even",
+                        _ => "constant-speed",
+                    },
+                    done.s0()
                 );
-                follower.set_plan(header, trajectory);
+                follower.set_plan(header, done);
+                // A header that came meanwhile may carry a re-spacing window.
+                follower.update_header(header);
             }
             if id.has_event_from(&pose_guard) {
                 if let Some(frame) = poses.latest()? {
@@ -108,46 +117,99 @@ pub fn run(robot: u32, namespace: &str, spacing: SpacingMode, rt: &Realtime) -> 
     Ok(())
 }
 
-/// This robot's trajectory from start point `s0`. In even spacing every robot keeps its share of
-/// the boundary relative to the one that starts at s = 0, so the tracker computes the whole
-/// fleet's (each tracker alone, the same way) and takes the one that starts at `s0`.
+/// A plan whose trajectory is being computed, with the newest header received for it.
+struct Pending {
+    header: PlanHeader,
+    result: mpsc::Receiver<Result<Desired>>,
+}
+
+impl Pending {
+    fn start(robot: u32, header: PlanHeader, segments: Vec<PlanSegment>) -> Result<Pending> {
+        let boundary = region::wire::from_wire(header.model, header.area, &segments)
+            .map_err(|e| anyhow!("plan {}: {e}", header.plan_id))?;
+        let assignment = *header
+            .assigned()
+            .iter()
+            .find(|a| a.robot_id == robot)
+            .ok_or_else(|| {
+                anyhow!(
+                    "plan {} has no start point for robot {robot}",
+                    header.plan_id
+                )
+            })?;
+        let (tx, result) = mpsc::channel();
+        std::thread::Builder::new()
+            .name(format!("trajectory-{robot}"))
+            .spawn(move || {
+                // Not at a real-time priority others would wait behind (the thread inherits
+                // the tracker's).
+                let r = bus::rt::at_normal_priority(|| {
+                    trajectory_for(Arc::new(boundary), &header, &assignment)
+                });
+                let _ = tx.send(r);
+            })?;
+        Ok(Pending { header, result })
+    }
+
+    /// The trajectory once computed; an error if it could not be.
+    fn poll(&self) -> Result<Option<Desired>> {
+        match self.result.try_recv() {
+            Ok(r) => r.map(Some),
+            Err(mpsc::TryRecvError::Empty) => Ok(None),
+            Err(mpsc::TryRecvError::Disconnected) => Err(anyhow!(
+                "plan {}: the trajectory thread died",
+                self.header.plan_id
+            )),
+        }
+    }
+}
+
+/// This robot's trajectory under the plan's way of sharing the boundary. In even spacing it is
+/// checked against the robots' top speed (the planner bounds it; a plan made for constant speed
+/// or for faster robots is refused here, with the robot, the time and the speed).
 fn trajectory_for(
     boundary: Arc<Boundary>,
     header: &PlanHeader,
-    s0: f64,
-    spacing: SpacingMode,
-) -> Result<Trajectory> {
-    match spacing {
-        SpacingMode::ConstantSpeed => Ok(Trajectory::constant_speed(boundary, header.speed, s0)?),
-        SpacingMode::EvenSpacing { .. } => {
-            let n = header.robot_count as usize;
-            // The planner's start points, in the same order as the fleet's trajectories.
-            let starts = spacing::equal_arc_starts(&boundary, n, 0.0);
-            let slot = (0..n)
-                .min_by(|&a, &b| (starts[a] - s0).abs().total_cmp(&(starts[b] - s0).abs()))
-                .ok_or_else(|| anyhow!("plan {} has no robots", header.plan_id))?;
-            let mut fleet = spacing::fleet(boundary, n, header.speed, spacing)
-                .map_err(|e| anyhow!("plan {}: even spacing: {e}", header.plan_id))?;
-            Ok(fleet.swap_remove(slot))
+    assignment: &Assignment,
+) -> Result<Desired> {
+    let phase = desired::fleet_phase(&boundary, header);
+    let desired = Desired::new(&boundary, header, assignment, phase.as_ref())
+        .map_err(|e| anyhow!("plan {}: {e}", header.plan_id))?;
+    if let Desired::Even(e) = &desired {
+        let (speed, t) = e.fastest(spacing::SPEED_CHECK_DT);
+        // The planner keeps (1 − ε) × top speed; the sampling here may land a little off its
+        // peak, never above the top speed itself.
+        if speed > header.top_speed {
+            bail!(
+                "plan {}: even spacing needs robot {} to move at {speed:.4} m/s at t = {t:.3} s, above the robots' top speed {:.4} m/s",
+                header.plan_id,
+                assignment.robot_id,
+                header.top_speed
+            );
         }
     }
+    Ok(desired)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::fixtures::drifting_ellipse;
-    use bus::Assignment;
+    use crate::spacing::SpacingMode;
+    use crate::trajectory::Trajectory;
+    use bus::SpacingKind;
 
-    /// Each tracker, alone, picks the even-spacing trajectory that starts at its own start point:
+    /// Each tracker, alone, builds the even-spacing trajectory of its own share of the perimeter:
     /// together they are the fleet's, at equal arc length at every time.
     #[test]
-    fn each_tracker_takes_the_fleet_trajectory_of_its_start_point() {
+    fn each_tracker_takes_the_fleet_trajectory_of_its_share() {
         let b = drifting_ellipse();
         let n = 4;
         let starts = spacing::equal_arc_starts(&b, n, 0.0);
         let mut header = PlanHeader {
             speed: 0.1,
+            top_speed: 0.2,
+            spacing: SpacingKind::Even.code(),
             robot_count: n as u32,
             ..Default::default()
         };
@@ -156,6 +218,8 @@ mod tests {
             header.assignments[k] = Assignment {
                 robot_id: robot,
                 s0: starts[k],
+                offset_from: k as f64 / n as f64,
+                offset_to: k as f64 / n as f64,
                 ..Default::default()
             };
         }
@@ -164,16 +228,21 @@ mod tests {
             max_speed: 0.2,
         };
         let fleet = spacing::fleet(b.clone(), n, 0.1, mode).unwrap();
-        for (k, &s0) in starts.iter().enumerate() {
-            let own = trajectory_for(b.clone(), &header, s0, mode).unwrap();
+        for k in 0..n {
+            let own = trajectory_for(b.clone(), &header, &header.assignments[k]).unwrap();
+            assert!((own.s0() - starts[k]).abs() < 1e-9);
             for t in [b.t_start(), 3.0, 7.5, b.t_end() + 5.0] {
-                assert_eq!(own.s_at(t), fleet[k].s_at(t), "slot {k} at t = {t}");
+                assert_eq!(own.sample(t), fleet[k].sample(t), "slot {k} at t = {t}");
             }
         }
+        // Robots slower than the plan asks: refused, naming the robot.
+        header.top_speed = 0.1;
+        let e = trajectory_for(b.clone(), &header, &header.assignments[1]).unwrap_err();
+        assert!(e.to_string().contains("robot 0"), "{e}");
         // Constant speed: the trajectory from s0 at the plan's speed.
-        let own =
-            trajectory_for(b.clone(), &header, starts[1], SpacingMode::ConstantSpeed).unwrap();
+        header.spacing = SpacingKind::ConstantSpeed.code();
+        let own = trajectory_for(b.clone(), &header, &header.assignments[1]).unwrap();
         let expected = Trajectory::constant_speed(b, 0.1, starts[1]).unwrap();
-        assert_eq!(own.s_at(5.0), expected.s_at(5.0));
+        assert_eq!(own.sample(5.0), expected.sample(5.0));
     }
 }

@@ -3,14 +3,14 @@
 //! - Constant speed (the paper): every robot runs eq. (5) at speed v from a start at equal
 //!   arc-length spacing on γ(t0, ·). Spacing then breathes: robots bunch where the tangent is
 //!   parallel to the boundary's motion (paper §V-A).
-//! - Even spacing (beyond the paper): robot 0 runs eq. (5) at speed v; robot i stays at arc length
-//!   σ_0(t) + i·L(t)/N, which every robot computes from γ alone. Differentiating
-//!   σ(t, s_i) = σ(t, s_0) + i L(t)/N gives
-//!   ṡ_i = (σ_t(s_0) − σ_t(s_i) + |γ_s(s_0)| ṡ_0 + (i/N) L_t) / |γ_s(s_i)|,
-//!   so robot i's speed |γ_t + γ_s ṡ_i| varies and must stay inside the robots' limits.
+//! - Even spacing (beyond the paper, the default): robot i keeps the perimeter fraction
+//!   i/N + Λ(t), the fleet circulating at v relative to the boundary's arc-length-preserving
+//!   motion ([`crate::even`]). Speeds vary and must stay inside the robots' limits, which the
+//!   planner bounds when it plans for even spacing.
 
-use crate::trajectory::{Knot, SpeedLaw, Trajectory, TrajectoryError};
-use nalgebra::Vector2;
+use crate::desired::Desired;
+use crate::even::{EvenTrajectory, Offset, Phase};
+use crate::trajectory::{Trajectory, TrajectoryError};
 use region::Boundary;
 use region::arclength::ArcLength;
 use std::sync::Arc;
@@ -61,6 +61,9 @@ pub enum SpacingError {
     },
 }
 
+/// Seconds between the samples at which even spacing's speeds are checked (every knot too).
+pub const SPEED_CHECK_DT: f64 = 0.05;
+
 /// Start parameters of `n` robots at equal arc-length spacing on γ(t0, ·), robot 0 at `s_first`.
 /// Returned unwrapped and increasing, in [s_first, s_first + 1).
 pub fn equal_arc_starts(boundary: &Boundary, n: usize, s_first: f64) -> Vec<f64> {
@@ -77,97 +80,80 @@ pub fn equal_arc_starts(boundary: &Boundary, n: usize, s_first: f64) -> Vec<f64>
         .collect()
 }
 
-/// Trajectories for `n` robots at speed `v` (the leader's speed in even spacing).
+/// Trajectories for `n` robots circulating at `v`, robot i starting at perimeter fraction i/N.
 pub fn fleet(
     boundary: Arc<Boundary>,
     n: usize,
     v: f64,
     mode: SpacingMode,
-) -> Result<Vec<Trajectory>, SpacingError> {
+) -> Result<Vec<Desired>, SpacingError> {
     if n == 0 {
         return Err(SpacingError::NoRobots);
     }
-    let starts = equal_arc_starts(&boundary, n, 0.0);
     match mode {
-        SpacingMode::ConstantSpeed => starts
+        SpacingMode::ConstantSpeed => equal_arc_starts(&boundary, n, 0.0)
             .iter()
             .enumerate()
             .map(|(robot, &s0)| {
                 Trajectory::constant_speed(boundary.clone(), v, s0)
+                    .map(Desired::ConstantSpeed)
                     .map_err(|reason| SpacingError::Trajectory { robot, reason })
             })
             .collect(),
         SpacingMode::EvenSpacing {
             min_speed,
             max_speed,
-        } => even(boundary, n, v, min_speed, max_speed),
-    }
-}
-
-/// Speed of a point moving with velocity `vel` along the curve, relative to the curve's own
-/// motion: the rate of arc length, |γ_s| ṡ.
-fn arc_rate(ds: Vector2<f64>, dt: Vector2<f64>, vel: Vector2<f64>) -> f64 {
-    let n = ds.norm();
-    if n > 0.0 {
-        (vel - dt).dot(&ds) / n
-    } else {
-        (vel - dt).norm()
-    }
-}
-
-fn even(
-    boundary: Arc<Boundary>,
-    n: usize,
-    v: f64,
-    min_speed: f64,
-    max_speed: f64,
-) -> Result<Vec<Trajectory>, SpacingError> {
-    let leader = Trajectory::constant_speed(boundary.clone(), v, 0.0)
-        .map_err(|reason| SpacingError::Trajectory { robot: 0, reason })?;
-    if !(min_speed..=max_speed).contains(&v) {
-        let t = boundary.t_start();
-        return Err(SpacingError::SpeedOutOfRange {
-            robot: 0,
-            t,
-            speed: v,
-            min_speed,
-            max_speed,
-        });
-    }
-    let mut tables = vec![Vec::with_capacity(leader.knots().len()); n - 1];
-    for knot in leader.knots() {
-        let t = knot.t;
-        let arc = ArcLength::new(&boundary, t);
-        let lead = boundary.eval(t, knot.s);
-        let lead_rate = arc_rate(lead.ds, lead.dt, leader.sample(t).velocity);
-        let lead_sigma = arc.sigma(knot.s);
-        let lead_sigma_t = arc.sigma_rate(knot.s);
-        for (k, table) in tables.iter_mut().enumerate() {
-            let i = k + 1;
-            let frac = i as f64 / n as f64;
-            let s = arc.inverse(lead_sigma + frac * arc.length());
-            let e = boundary.eval(t, s);
-            let num = lead_sigma_t - arc.sigma_rate(s) + lead_rate + frac * arc.length_rate();
-            let rate = num / e.ds.norm().max(1e-12);
-            let speed = (e.dt + e.ds * rate).norm();
-            if !(min_speed..=max_speed).contains(&speed) {
-                return Err(SpacingError::SpeedOutOfRange {
-                    robot: i,
-                    t,
-                    speed,
-                    min_speed,
-                    max_speed,
+        } => {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(SpacingError::Trajectory {
+                    robot: 0,
+                    reason: TrajectoryError::BadSpeed(v),
                 });
             }
-            table.push(Knot { t, s, rate });
+            let phase = Arc::new(Phase::new(boundary.clone(), v));
+            (0..n)
+                .map(|robot| {
+                    let traj =
+                        EvenTrajectory::new(phase.clone(), Offset::fixed(robot as f64 / n as f64));
+                    let (slowest, fastest) = speed_extremes(&traj);
+                    for (speed, t) in [slowest, fastest] {
+                        if !(min_speed..=max_speed).contains(&speed) {
+                            return Err(SpacingError::SpeedOutOfRange {
+                                robot,
+                                t,
+                                speed,
+                                min_speed,
+                                max_speed,
+                            });
+                        }
+                    }
+                    Ok(Desired::Even(traj))
+                })
+                .collect()
         }
     }
-    let plan_end = leader.plan_end_index();
-    let mut out = vec![leader];
-    out.extend(tables.into_iter().map(|knots| {
-        Trajectory::from_table(boundary.clone(), SpeedLaw::Tabulated, knots, plan_end)
-    }));
-    Ok(out)
+}
+
+/// (slowest, fastest) speed of an even-spacing robot with their times, over the plan (every
+/// [`SPEED_CHECK_DT`] and every knot) and one step after it, where it circulates at v.
+fn speed_extremes(traj: &EvenTrajectory) -> ((f64, f64), (f64, f64)) {
+    let b = traj.boundary();
+    let (t0, t1) = (b.t_start(), b.t_end() + SPEED_CHECK_DT);
+    let steps = ((t1 - t0) / SPEED_CHECK_DT).ceil() as usize;
+    let mut out = ((f64::INFINITY, t0), (0.0, t0));
+    for t in (0..=steps)
+        .map(|k| (t0 + k as f64 * SPEED_CHECK_DT).min(t1))
+        .chain(b.knots())
+    {
+        let v = traj.sample(t).velocity.norm();
+        if v < out.0.0 {
+            out.0 = (v, t);
+        }
+        if v > out.1.0 {
+            out.1 = (v, t);
+        }
+    }
+    out
 }
 
 /// Spacing and speed statistics of a fleet over a time window.
@@ -188,7 +174,7 @@ pub struct SpacingReport {
 }
 
 /// Samples the fleet every `dt` seconds over [t_from, t_to].
-pub fn spacing_report(fleet: &[Trajectory], t_from: f64, t_to: f64, dt: f64) -> SpacingReport {
+pub fn spacing_report(fleet: &[Desired], t_from: f64, t_to: f64, dt: f64) -> SpacingReport {
     let n = fleet.len();
     let boundary = fleet[0].boundary();
     let steps = ((t_to - t_from) / dt).ceil().max(0.0) as usize;
@@ -262,7 +248,7 @@ mod tests {
     }
 
     /// Constant speed bunches on a translating ellipse; even spacing keeps gaps at L/N with
-    /// speeds that vary, and the leader still runs at exactly v.
+    /// speeds that vary, every robot alike.
     #[test]
     fn even_spacing_keeps_equal_gaps_while_constant_speed_bunches() {
         let b = drifting_ellipse();
@@ -284,18 +270,14 @@ mod tests {
         for (lo, hi) in &rc.speed_range {
             assert!((lo - v).abs() < 1e-9 && (hi - v).abs() < 1e-9);
         }
-        assert!((re.speed_range[0].0 - v).abs() < 1e-9);
         assert!(
-            re.speed_range[1..].iter().any(|(lo, hi)| hi - lo > 1e-3),
+            re.speed_range.iter().all(|(lo, hi)| hi - lo > 1e-3),
             "{re:?}"
         );
-        // Follower velocities are consistent with their positions (finite differences).
-        for traj in &even[1..] {
-            for i in 1..200 {
-                let t = i as f64 * 0.2 + 0.01;
-                let fd = (traj.sample(t + 1e-5).position - traj.sample(t - 1e-5).position) / 2e-5;
-                assert!((traj.sample(t).velocity - fd).norm() < 1e-5, "t={t}");
-            }
+        // Same starts as constant speed, and after the plan every robot circulates at v.
+        for (c, e) in constant.iter().zip(&even) {
+            assert!((c.s0() - e.s0()).abs() < 1e-9);
+            assert!((e.sample(b.t_end() + 3.0).velocity.norm() - v).abs() < 1e-6);
         }
     }
 
@@ -303,14 +285,27 @@ mod tests {
     fn even_spacing_reports_impossible_speed_limits() {
         let b = translating_circle(0.3, 0.05, 10.0);
         let mode = SpacingMode::EvenSpacing {
-            min_speed: 0.05,
+            min_speed: 0.0,
             max_speed: 0.101,
         };
-        match fleet(b, 3, 0.1, mode) {
+        match fleet(b.clone(), 3, 0.1, mode) {
             Err(SpacingError::SpeedOutOfRange { robot, speed, .. }) => {
-                assert!(robot > 0 && !(0.05..=0.101).contains(&speed))
+                assert_eq!(robot, 0);
+                assert!(speed > 0.101 && speed <= 0.15 + 1e-9, "{speed}");
             }
             other => panic!("expected a speed error, got {other:?}"),
         }
+        // A translating circle is not deformed: every robot moves at c + v T̂, and the one
+        // whose tangent comes to point along the motion (robot 2, within 1.6 s) reaches c + v.
+        let wide = SpacingMode::EvenSpacing {
+            min_speed: 0.0,
+            max_speed: 0.2,
+        };
+        let fleet = fleet(b, 3, 0.1, wide).unwrap();
+        let report = spacing_report(&fleet, 0.0, 10.0, 0.01);
+        let fastest = report.speed_range.iter().map(|r| r.1).fold(0.0, f64::max);
+        assert!((fastest - 0.15).abs() < 1e-4, "{fastest}");
+        let slowest = report.speed_range.iter().map(|r| r.0).fold(1.0, f64::min);
+        assert!((slowest - 0.05).abs() < 1e-4, "{slowest}");
     }
 }

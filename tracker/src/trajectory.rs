@@ -55,15 +55,6 @@ pub struct Sample {
     pub velocity: Vector2<f64>,
 }
 
-/// How Ṡ is obtained from the table.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum SpeedLaw {
-    /// Constant speed v (eq. 5): ṡ from eq. (5) at the interpolated s.
-    Constant(f64),
-    /// ṡ from the table itself (even spacing: speed varies).
-    Tabulated,
-}
-
 /// Why a trajectory cannot be computed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TrajectoryError {
@@ -96,7 +87,8 @@ pub enum TrajectoryError {
 #[derive(Debug, Clone)]
 pub struct Trajectory {
     boundary: Arc<Boundary>,
-    law: SpeedLaw,
+    /// The robot's speed: Ṡ comes from eq. (5) at the interpolated s.
+    v: f64,
     knots: Vec<Knot>,
     /// Index of the knot at the plan's end; knots from here on are one lap on the final shape.
     plan_end: usize,
@@ -123,26 +115,10 @@ impl Trajectory {
         let knots = int.knots;
         Ok(Trajectory {
             boundary,
-            law: SpeedLaw::Constant(v),
+            v,
             knots,
             plan_end,
         })
-    }
-
-    /// A trajectory from an explicit table (used by even spacing). `plan_end` indexes the knot at
-    /// the plan's end; the knots after it must cover exactly one lap on the final shape.
-    pub fn from_table(
-        boundary: Arc<Boundary>,
-        law: SpeedLaw,
-        knots: Vec<Knot>,
-        plan_end: usize,
-    ) -> Self {
-        Trajectory {
-            boundary,
-            law,
-            knots,
-            plan_end,
-        }
     }
 
     /// The boundary this trajectory runs on.
@@ -158,11 +134,6 @@ impl Trajectory {
     /// Index of the knot at the plan's end.
     pub fn plan_end_index(&self) -> usize {
         self.plan_end
-    }
-
-    /// The speed law.
-    pub fn law(&self) -> SpeedLaw {
-        self.law
     }
 
     /// Start parameter s_i(t0).
@@ -202,23 +173,20 @@ impl Trajectory {
                 velocity: Vector2::zeros(),
             };
         }
-        let rate = match self.law {
-            SpeedLaw::Constant(v) => match ode::s_rate(&e, v) {
-                Ok(r) if r.is_finite() => r,
-                // Exactly on a zero-speed point of the parameterisation: take the velocity a
-                // hair further along, where eq. (5) is regular (the limit exists).
-                Ok(_) => {
-                    let e2 = self.boundary.eval(t, s + 1e-9);
-                    let r = ode::s_rate(&e2, v).unwrap_or(table_rate);
-                    return Sample {
-                        s,
-                        position: e.p,
-                        velocity: e2.dt + e2.ds * r,
-                    };
-                }
-                Err(_) => table_rate,
-            },
-            SpeedLaw::Tabulated => table_rate,
+        let rate = match ode::s_rate(&e, self.v) {
+            Ok(r) if r.is_finite() => r,
+            // Exactly on a zero-speed point of the parameterisation: take the velocity a hair
+            // further along, where eq. (5) is regular (the limit exists).
+            Ok(_) => {
+                let e2 = self.boundary.eval(t, s + 1e-9);
+                let r = ode::s_rate(&e2, self.v).unwrap_or(table_rate);
+                return Sample {
+                    s,
+                    position: e.p,
+                    velocity: e2.dt + e2.ds * r,
+                };
+            }
+            Err(_) => table_rate,
         };
         Sample {
             s,

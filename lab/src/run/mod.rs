@@ -46,9 +46,8 @@ pub struct RunSettings {
     pub render: Option<crate::arena::rendered_camera::RenderArgs>,
     /// Simulated robots' protocols, `lab arena --protocols` syntax.
     pub protocols: String,
-    /// The trackers keep equal arc length between neighbours (`tracker run --mode
-    /// even-spacing`) instead of every robot at the plan's speed.
-    pub even_spacing: bool,
+    /// How the robots share the boundary, instead of the scenario's (`planner run --spacing`).
+    pub spacing: Option<planner::scenario::Spacing>,
     /// Run on a recording's pose frames instead of a camera, robots off.
     pub replay: Option<PathBuf>,
     /// Launch the hot path with the real-time setup (`realtime`).
@@ -174,7 +173,10 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             p
         }
     };
-    let sc = Scenario::load(&scenario_path)?;
+    let sc = match settings.spacing {
+        Some(spacing) => Scenario::load(&scenario_path)?.with_spacing(spacing)?,
+        None => Scenario::load(&scenario_path)?,
+    };
     let n = sc.robots.count;
     check_limits(&sc, &scenario_path)?;
     let limits = crate::verdict::Limits::new(&sc, &settings.limits)?;
@@ -237,12 +239,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             ),
             _ => "metric detections (true poses + noise)".into(),
         };
-        m.spacing = if settings.even_spacing {
-            "even-spacing"
-        } else {
-            "constant-speed"
-        }
-        .into();
+        m.spacing = sc.robots.spacing.name().into();
         watch.judge(&mut m, &sc, &rec, &launcher);
         report::write(&dir, &sc, &rec, &m)?;
         let w = written?;
@@ -262,6 +259,15 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             m.min_obstacle_distance_m * 100.0,
             m.latency.hops[crate::latency::END_TO_END].p50_us * 1e-3,
             m.latency.hops[crate::latency::END_TO_END].p99_us * 1e-3
+        );
+        eprintln!(
+            "lab: guarding ({} spacing): neighbour gaps {:.2} .. {:.2} × L/N; longest wait of a boundary point {:.2} s, {:.2} × its ideal L̄/(N v) (L̄/(N v) = {:.2} s over the escort)",
+            m.spacing,
+            m.smallest_gap,
+            m.largest_gap,
+            m.guard.revisit_time_s,
+            m.guard.revisit_ratio,
+            m.guard.ideal_revisit_s
         );
         crate::verdict::print(&m);
         Ok(crate::verdict::conclude(&m, ending, ok))

@@ -122,9 +122,6 @@ pub(super) fn launch(
     }
     for id in 0..n {
         let mut args = vec!["run".into(), "--robot".into(), id.to_string()];
-        if settings.even_spacing {
-            args.extend(["--mode".into(), "even-spacing".into()]);
-        }
         nsarg(&mut args);
         rt(&mut args, realtime::tracker(id, &cpus));
         launcher.spawn(&format!("tracker-{id}"), "tracker", &args, false)?;
@@ -136,6 +133,9 @@ pub(super) fn launch(
         // The search tree, for the report's picture of the plan.
         "--tree".into(),
         dir.join("tree.json").to_string_lossy().into_owned(),
+        // What the run shares the boundary by (the scenario's, or lab run's --spacing).
+        "--spacing".into(),
+        sc.robots.spacing.name().into(),
     ];
     nsarg(&mut args);
     launcher.spawn("planner", "planner", &args, false)?;

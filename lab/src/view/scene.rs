@@ -17,7 +17,7 @@ use region::arclength::ArcLength;
 use serde_json::{Value, json};
 use std::collections::VecDeque;
 use std::sync::Arc;
-use tracker::trajectory::Trajectory;
+use tracker::Desired;
 
 /// The scene and the figures are published at most this often (capture time): the 3D panel
 /// and the page redraw at that rate, and a recording stays small.
@@ -74,7 +74,7 @@ struct Plan {
     header: PlanHeader,
     boundary: Arc<Boundary>,
     /// (robot id, its trajectory) while the plan clock runs.
-    trajectories: Vec<(u32, Trajectory)>,
+    trajectories: Vec<(u32, Desired)>,
 }
 
 /// The producer: feed it every message in order, it emits (channel, log time, JSON bytes).
@@ -217,15 +217,12 @@ impl View {
         };
         let boundary = Arc::new(b);
         let running = h.start_ns > 0 && h.state() != Ok(PlanState::Armed);
-        let trajectories = h.assignments[..(h.robot_count as usize).min(bus::MAX_ROBOTS)]
-            .iter()
-            .filter(|_| running)
-            .filter_map(|a| {
-                Trajectory::constant_speed(boundary.clone(), h.speed, a.s0)
-                    .ok()
-                    .map(|t| (a.robot_id, t))
-            })
-            .collect();
+        // What the trackers follow: the header's spacing, the same computation.
+        let trajectories = if running {
+            tracker::desired::fleet(&boundary, h)
+        } else {
+            Vec::new()
+        };
         self.plan = Some(Plan {
             header: *h,
             boundary,
@@ -468,8 +465,8 @@ mod tests {
         for k in 0..4 {
             h.assignments[k] = Assignment {
                 robot_id: k as u32,
-                _pad: 0,
                 s0: k as f64 / 4.0,
+                ..Default::default()
             };
         }
         (h, region::wire::to_wire(&b))
@@ -477,7 +474,7 @@ mod tests {
 
     /// Frame `k` (33 ms apart) with the robots where their trajectories want them: the
     /// controlled point (2 cm ahead, heading +x) on S_i(t).
-    fn frame(k: u64, trajectories: &[Trajectory]) -> PoseFrame {
+    fn frame(k: u64, trajectories: &[(u32, Desired)]) -> PoseFrame {
         let capture_ns = 1_000_000_000 + k * 33_000_000;
         let t = k as f64 * 0.033;
         let mut f = PoseFrame {
@@ -487,7 +484,7 @@ mod tests {
             ..Default::default()
         };
         for i in 0..4 {
-            let p = trajectories[i].sample(t).position - Vector2::new(0.02, 0.0);
+            let p = trajectories[i].1.sample(t).position - Vector2::new(0.02, 0.0);
             f.robots[i] = RobotPose {
                 id: i as u32,
                 visible: 1,
@@ -508,9 +505,7 @@ mod tests {
         let (h, segs) = plan();
         view.plan(&h, &segs);
         let b = Arc::new(region::wire::from_wire(h.model, h.area, &segs).unwrap());
-        let trajectories: Vec<Trajectory> = (0..4)
-            .map(|k| Trajectory::constant_speed(b.clone(), 0.08, k as f64 / 4.0).unwrap())
-            .collect();
+        let trajectories = tracker::desired::fleet(&b, &h);
         let mut out: Vec<(usize, u64, Value)> = Vec::new();
         for k in 0..40 {
             view.frame(&frame(k, &trajectories), &mut |c, ns, d| {

@@ -271,6 +271,7 @@ fn to_toml(name: &str, description: &str, c: &Common, room: &Room) -> String {
 /// The witness as segments: straight rest-to-rest moves between the waypoints.
 fn witness_motion(scenario: &Scenario, waypoints: &[Config]) -> Result<Vec<Segment>, String> {
     let model = scenario.shape.model;
+    let motion = crate::motion::MotionLimit::new(scenario);
     let mut out: Vec<Segment> = Vec::new();
     for w in waypoints.windows(2) {
         let moves = steer::straight_limited(
@@ -279,7 +280,7 @@ fn witness_motion(scenario: &Scenario, waypoints: &[Config]) -> Result<Vec<Segme
             &w[1],
             &scenario.u_max,
             &scenario.v_max,
-            scenario.speed_limit(),
+            &motion,
         )
         .ok_or("a witness move has no rate to move with")?;
         let t0 = out.last().map_or(0.0, |s| s.t1());

@@ -12,6 +12,7 @@
 mod bounds;
 pub mod crooked_egg;
 mod ellipse;
+pub mod redistribution;
 
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};

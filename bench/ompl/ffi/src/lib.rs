@@ -120,8 +120,8 @@ pub unsafe extern "C" fn pmt_arena(h: *const Handle, out: *mut f64) {
     write(out, &[a.min[0], a.min[1], a.max[0], a.max[1]]);
 }
 
-/// Whether the state (q, q̇) is valid: parameters and rates in bounds, the boundary speed
-/// bound at q within (1 − ε) v, and q free (margin kept, nothing enclosed, turning radius).
+/// Whether the state (q, q̇) is valid: parameters and rates in bounds, the motion bound at q
+/// within what the robots can follow (the planner's `MotionLimit`), and q free (margin kept, nothing enclosed, turning radius).
 ///
 /// # Safety
 /// `h` is a live handle; `q` and `qd` hold dof doubles each.
@@ -136,7 +136,7 @@ pub unsafe extern "C" fn pmt_state_valid(h: *mut Handle, q: *const f64, qd: *con
     let rate = qd.map(f64::abs);
     if !h.checker.in_bounds(&q)
         || (0..dof).any(|j| rate[j] > sc.v_max[j])
-        || model.speed_bound(&q, &q, &rate) > sc.speed_limit()
+        || !h.checker.motion().allows(&q, &q, &rate)
     {
         return false;
     }

@@ -5,11 +5,16 @@
 //! The time step is derived from the plan itself: with V the largest boundary speed found on a
 //! first pass (plus 25 %), samples are Δt = margin / (4V) apart, so no boundary point moves more
 //! than a quarter of the margin between two samples.
+//!
+//! In even spacing the robots' own speeds are checked too ([`robot_speed`]): at every sample,
+//! by finite differences of robots' positions taken on dense polygons.
+
+mod robot_speed;
 
 use crate::map::Outline;
 use crate::outline;
 use crate::polygon::{self, winding_number};
-use crate::scenario::{ObstacleShape, Scenario};
+use crate::scenario::{ObstacleShape, Scenario, Spacing};
 use nalgebra::Vector2;
 use region::boundary::Segment;
 use region::shapes::{Config, MAX_DOF};
@@ -30,6 +35,11 @@ pub struct VerifyReport {
     pub max_boundary_speed: f64,
     /// When it happens (s).
     pub max_boundary_speed_at: f64,
+    /// Even spacing: the largest speed a robot anywhere on the boundary needs (m/s); 0 for
+    /// constant speed.
+    pub max_robot_speed: f64,
+    /// When it happens (s).
+    pub max_robot_speed_at: f64,
     /// Smallest radius of curvature of the boundary over all samples (m): the tightest turn
     /// a robot following it makes.
     pub min_turn_radius: f64,
@@ -295,6 +305,8 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
         min_clearance_against: String::new(),
         max_boundary_speed: 0.0,
         max_boundary_speed_at: 0.0,
+        max_robot_speed: 0.0,
+        max_robot_speed_at: 0.0,
         min_turn_radius: f64::INFINITY,
         min_turn_radius_at: 0.0,
         area_error: 0.0,
@@ -302,6 +314,7 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
         dt,
         failures: Vec::new(),
     };
+    let even = scenario.robots.spacing == Spacing::Even;
     let mut enclosure_reported = false;
     let ring = outline::ring(&model, FINE);
     let mut poly: Vec<Vector2<f64>> = Vec::with_capacity(FINE);
@@ -388,6 +401,12 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
                     (report.max_boundary_speed, report.max_boundary_speed_at) = (v, t);
                 }
             }
+            if even {
+                let v = robot_speed::largest(&model, seg, t, scenario.robots.speed);
+                if v > report.max_robot_speed {
+                    (report.max_robot_speed, report.max_robot_speed_at) = (v, t);
+                }
+            }
         }
     }
     if report.min_clearance < margin - chord - 1e-9 {
@@ -397,12 +416,21 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
             report.min_clearance, report.min_clearance_against, p.x, p.y
         ));
     }
-    if report.max_boundary_speed > scenario.speed_limit() * (1.0 + 1e-6) {
+    let robots = &scenario.robots;
+    let top = (1.0 - scenario.safety.speed_margin) * robots.top_speed;
+    if !even && report.max_boundary_speed > scenario.speed_limit() * (1.0 + 1e-6) {
         failures.push(format!(
             "boundary speed {:.4} m/s at t = {:.3} s exceeds (1 − ε)·v = {:.4} m/s",
             report.max_boundary_speed,
             report.max_boundary_speed_at,
             scenario.speed_limit()
+        ));
+    }
+    // Finite differences over a millisecond: 1e-4 relative covers their error.
+    if even && report.max_robot_speed > top * (1.0 + 1e-4) {
+        failures.push(format!(
+            "even spacing at {} m/s needs a robot to move at {:.4} m/s at t = {:.3} s, above (1 − ε) × top speed = {top:.4} m/s",
+            robots.speed, report.max_robot_speed, report.max_robot_speed_at
         ));
     }
     let turn = scenario.safety.min_turn_radius;

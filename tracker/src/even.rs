@@ -1,0 +1,320 @@
+//! Even spacing: every robot keeps its share of the perimeter at all times.
+//!
+//! Robot i sits at the perimeter fraction λ_i(t) = o_i(t) + Λ(t): σ(t, s_i) = λ_i L(t). The
+//! fleet's common phase Λ circulates at v relative to the boundary's arc-length-preserving
+//! motion, Λ̇ = v / L(t), Λ(t0) = 0; the offsets o_i are i/N, and change only when the fleet
+//! re-spaces (a robot lost: o_i moves from `offset_from` to `offset_to` over the header's
+//! window, on a quintic smoothstep). Differentiating σ(t, s_i) = λ_i L,
+//!
+//!   σ_t(s_i) + |γ_s| ṡ_i = λ̇_i L + λ_i L_t,  Ṡ_i = γ_t + T̂ (λ̇_i L + λ_i L_t − σ_t(s_i)),
+//!
+//! the boundary's velocity plus a tangential speed: the circulation v, the redistribution of arc
+//! length as the shape deforms, and the re-spacing. The planner bounds that speed for every λ
+//! (docs/math.md, "Even spacing"), so wherever the robots are.
+//!
+//! Only Λ is tabulated (one number per time, shared by the fleet); a robot's point is computed
+//! when asked, from the arc-length table of γ(t, ·) — on the stack, no allocation.
+
+use crate::trajectory::{H_MAX, Sample};
+use nalgebra::Vector2;
+use region::Boundary;
+use region::arclength::ArcLength;
+use std::sync::Arc;
+
+/// Largest error of Λ's cubic Hermite table against Simpson's rule at mid-step (fraction of a
+/// lap); steps halve until met.
+const PHASE_TOL: f64 = 1e-12;
+
+/// The fleet's common phase Λ(t), tabulated over the plan; after it Λ grows at v / L_final.
+#[derive(Debug, Clone)]
+pub struct Phase {
+    boundary: Arc<Boundary>,
+    v: f64,
+    /// (t, Λ, Λ̇) over [t_start, t_end].
+    table: Vec<(f64, f64, f64)>,
+}
+
+impl Phase {
+    /// Integrates Λ̇ = v / L(t) over the plan: steps of at most `H_MAX` that end on every knot
+    /// (L̇ jumps there with τ̈), Simpson's rule per step, halved until the Hermite table agrees
+    /// with Simpson at mid-step.
+    pub fn new(boundary: Arc<Boundary>, v: f64) -> Phase {
+        let rate = |t: f64| v / ArcLength::new(&boundary, t).length();
+        let t0 = boundary.t_start();
+        let mut table = vec![(t0, 0.0, rate(t0))];
+        let knots: Vec<f64> = boundary.knots().skip(1).collect();
+        for t_knot in knots {
+            loop {
+                let &(t, lam, r0) = table.last().expect("the table starts with t0");
+                if t >= t_knot {
+                    break;
+                }
+                let mut h = H_MAX.min(t_knot - t);
+                loop {
+                    let (rm, r1) = (rate(t + 0.5 * h), rate(t + h));
+                    let next = lam + h / 6.0 * (r0 + 4.0 * rm + r1);
+                    // Simpson over the first half, against the table's cubic at mid-step.
+                    let rq = rate(t + 0.25 * h);
+                    let half = lam + h / 12.0 * (r0 + 4.0 * rq + rm);
+                    let cubic = 0.5 * (lam + next) + h / 8.0 * (r0 - r1);
+                    if (cubic - half).abs() <= PHASE_TOL || h < 1e-6 {
+                        let t1 = if h == t_knot - t { t_knot } else { t + h };
+                        table.push((t1, next, r1));
+                        break;
+                    }
+                    h *= 0.5;
+                }
+            }
+        }
+        Phase { boundary, v, table }
+    }
+
+    /// The boundary.
+    pub fn boundary(&self) -> &Arc<Boundary> {
+        &self.boundary
+    }
+
+    /// The circulation speed v.
+    pub fn speed(&self) -> f64 {
+        self.v
+    }
+
+    /// Λ(t) and Λ̇(t); before the plan Λ = 0 (robots wait at their start points).
+    pub fn at(&self, t: f64) -> (f64, f64) {
+        let first = self.table[0];
+        if t <= first.0 {
+            return (0.0, first.2);
+        }
+        let last = self.table[self.table.len() - 1];
+        if t >= last.0 {
+            return (last.1 + (t - last.0) * last.2, last.2);
+        }
+        let i = self
+            .table
+            .partition_point(|k| k.0 <= t)
+            .clamp(1, self.table.len() - 1)
+            - 1;
+        let ((ta, la, ra), (tb, lb, rb)) = (self.table[i], self.table[i + 1]);
+        let h = tb - ta;
+        let x = (t - ta) / h;
+        let (x2, x3) = (x * x, x * x * x);
+        let lam = (2.0 * x3 - 3.0 * x2 + 1.0) * la
+            + (x3 - 2.0 * x2 + x) * h * ra
+            + (-2.0 * x3 + 3.0 * x2) * lb
+            + (x3 - x2) * h * rb;
+        let rate = (6.0 * x2 - 6.0 * x) * (la - lb) / h
+            + (3.0 * x2 - 4.0 * x + 1.0) * ra
+            + (3.0 * x2 - 2.0 * x) * rb;
+        (lam, rate)
+    }
+}
+
+/// One robot's share of the perimeter over time: `from` until `t0`, then a quintic smoothstep
+/// to `to` over `duration` (zero velocity and acceleration at both ends).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Offset {
+    /// Perimeter fraction before the window.
+    pub from: f64,
+    /// Perimeter fraction after it.
+    pub to: f64,
+    /// Plan time the window opens (s).
+    pub t0: f64,
+    /// Its length (s); 0: no window.
+    pub duration: f64,
+}
+
+impl Offset {
+    /// A fixed share.
+    pub fn fixed(at: f64) -> Offset {
+        Offset {
+            from: at,
+            to: at,
+            t0: 0.0,
+            duration: 0.0,
+        }
+    }
+
+    /// o(t) and ȯ(t).
+    pub fn at(&self, t: f64) -> (f64, f64) {
+        if self.duration <= 0.0 || t <= self.t0 {
+            return (self.from, 0.0);
+        }
+        let x = (t - self.t0) / self.duration;
+        if x >= 1.0 {
+            return (self.to, 0.0);
+        }
+        let d = self.to - self.from;
+        let p = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
+        let dp = 30.0 * x * x * (1.0 - x) * (1.0 - x);
+        (self.from + d * p, d * dp / self.duration)
+    }
+}
+
+/// A robot's even-spacing trajectory.
+#[derive(Debug, Clone)]
+pub struct EvenTrajectory {
+    phase: Arc<Phase>,
+    /// Its share of the perimeter.
+    pub offset: Offset,
+}
+
+impl EvenTrajectory {
+    /// The robot at `offset` on the fleet's `phase`.
+    pub fn new(phase: Arc<Phase>, offset: Offset) -> EvenTrajectory {
+        EvenTrajectory { phase, offset }
+    }
+
+    /// The boundary.
+    pub fn boundary(&self) -> &Arc<Boundary> {
+        &self.phase.boundary
+    }
+
+    /// S_i(t) and Ṡ_i(t); before the plan the robot waits at its start point.
+    pub fn sample(&self, t: f64) -> Sample {
+        let b = &self.phase.boundary;
+        let t0 = b.t_start();
+        let tq = t.max(t0);
+        let arc = ArcLength::new(b, tq);
+        let (lam_c, lam_c_rate) = self.phase.at(tq);
+        let (o, o_rate) = self.offset.at(tq);
+        let lam = o + lam_c;
+        let length = arc.length();
+        let s = arc.inverse(lam * length);
+        let e = b.eval(tq, s);
+        if t < t0 {
+            return Sample {
+                s,
+                position: e.p,
+                velocity: Vector2::zeros(),
+            };
+        }
+        let along = (lam_c_rate + o_rate) * length + lam * arc.length_rate() - arc.sigma_rate(s);
+        // Where |γ_s| vanishes (the egg's singular forms) the tangent is the limit a hair
+        // further along.
+        let tangent = if e.ds.norm() > 1e-12 {
+            e.ds.normalize()
+        } else {
+            let ds = b.eval(tq, s + 1e-9).ds;
+            ds / ds.norm().max(f64::MIN_POSITIVE)
+        };
+        Sample {
+            s,
+            position: e.p,
+            velocity: e.dt + tangent * along,
+        }
+    }
+
+    /// Start parameter s_i(t0).
+    pub fn s0(&self) -> f64 {
+        self.sample(self.phase.boundary.t_start()).s
+    }
+
+    /// Time of one lap on the final shape, after the plan.
+    pub fn lap_period(&self) -> f64 {
+        let b = &self.phase.boundary;
+        ArcLength::new(b, b.t_end()).length() / self.phase.v
+    }
+
+    /// The robot's largest speed and when, sampled every `dt` over the plan and its
+    /// re-spacing window, and at every knot.
+    pub fn fastest(&self, dt: f64) -> (f64, f64) {
+        let b = &self.phase.boundary;
+        let end = b
+            .t_end()
+            .max(self.offset.t0 + self.offset.duration)
+            .max(b.t_start());
+        let steps = ((end - b.t_start()) / dt).ceil() as usize;
+        (0..=steps)
+            .map(|k| (b.t_start() + k as f64 * dt).min(end))
+            .chain(b.knots())
+            .map(|t| (self.sample(t).velocity.norm(), t))
+            .fold((0.0, b.t_start()), |a, x| if x.0 > a.0 { x } else { a })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fixtures::drifting_ellipse;
+
+    #[test]
+    fn phase_integrates_v_over_length() {
+        let b = drifting_ellipse();
+        let phase = Phase::new(b.clone(), 0.1);
+        // Λ(t) against the trapezoid rule on a fine grid (an independent quadrature).
+        let (t0, t1) = (b.t_start(), b.t_end());
+        let n = 20_000;
+        let h = (t1 - t0) / n as f64;
+        let rate = |t: f64| 0.1 / ArcLength::new(&b, t).length();
+        let mut acc = 0.0;
+        for k in 0..n {
+            let t = t0 + k as f64 * h;
+            acc += 0.5 * h * (rate(t) + rate(t + h));
+        }
+        assert!(
+            (phase.at(t1).0 - acc).abs() < 1e-7,
+            "{} vs {acc}",
+            phase.at(t1).0
+        );
+        // Λ̇ = v / L at any time.
+        for t in [0.3, 2.7, 5.55] {
+            assert!((phase.at(t).1 - rate(t)).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn robots_keep_their_share_and_velocities_match_positions() {
+        let b = drifting_ellipse();
+        let phase = Arc::new(Phase::new(b.clone(), 0.08));
+        let n = 5;
+        let robots: Vec<EvenTrajectory> = (0..n)
+            .map(|i| EvenTrajectory::new(phase.clone(), Offset::fixed(i as f64 / n as f64)))
+            .collect();
+        for k in 0..60 {
+            let t = b.t_start() + 0.137 * k as f64;
+            let arc = ArcLength::new(&b, t);
+            let first = arc.sigma(robots[0].sample(t).s);
+            for (i, r) in robots.iter().enumerate() {
+                let smp = r.sample(t);
+                let gap = arc.sigma(smp.s) - first - i as f64 * arc.length() / n as f64;
+                assert!(gap.abs() < 1e-9, "robot {i} at t = {t}: off by {gap}");
+                // Central differences of the positions.
+                let h = 1e-5;
+                let fd = (r.sample(t + h).position - r.sample(t - h).position) / (2.0 * h);
+                if t - h > b.t_start() {
+                    assert!((fd - smp.velocity).norm() < 1e-6, "robot {i} t = {t}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn re_spacing_moves_smoothly_to_the_new_share() {
+        let b = drifting_ellipse();
+        let phase = Arc::new(Phase::new(b.clone(), 0.08));
+        let offset = Offset {
+            from: 0.25,
+            to: 1.0 / 3.0,
+            t0: 2.0,
+            duration: 3.0,
+        };
+        assert_eq!(offset.at(1.0), (0.25, 0.0));
+        assert_eq!(offset.at(5.5), (1.0 / 3.0, 0.0));
+        // ȯ against central differences, and its peak 15/8 × the mean.
+        let peak = (0..300)
+            .map(|k| {
+                let t = 2.0 + 0.01 * k as f64;
+                let fd = (offset.at(t + 1e-6).0 - offset.at(t - 1e-6).0) / 2e-6;
+                assert!((fd - offset.at(t).1).abs() < 1e-6);
+                offset.at(t).1
+            })
+            .fold(0.0, f64::max);
+        assert!((peak - 15.0 / 8.0 * (1.0 / 12.0) / 3.0).abs() < 1e-6);
+        let r = EvenTrajectory::new(phase, offset);
+        let h = 1e-5;
+        for t in [2.5, 3.5, 4.9] {
+            let fd = (r.sample(t + h).position - r.sample(t - h).position) / (2.0 * h);
+            assert!((fd - r.sample(t).velocity).norm() < 1e-6);
+        }
+    }
+}
