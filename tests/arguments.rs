@@ -88,6 +88,10 @@ fn trajectories_that_would_fill_the_disk_are_refused_before_writing() {
             "4".into(),
             "--speed".into(),
             "0.1".into(),
+            // The hand-written plan is made for constant speed (even spacing would ask the
+            // followers for more than an e-puck's top speed).
+            "--mode".into(),
+            "constant-speed".into(),
             "--dt".into(),
             dt.into(),
             "--out".into(),

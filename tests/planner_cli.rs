@@ -102,7 +102,8 @@ fn plan_verify_plot_and_track_the_lab_scenario() {
             && text.trim_end().ends_with("</svg>")
     );
 
-    // The plan is something the robots can follow at the scenario's speed (0.1 m/s).
+    // The plan is something the robots can follow evenly spaced at the scenario's speed
+    // (0.06 m/s), below 90 % of an e-puck's top speed.
     let csv = dir.join("traj.csv");
     let out = ok(&run(
         "tracker",
@@ -113,12 +114,61 @@ fn plan_verify_plot_and_track_the_lab_scenario() {
             "--robots",
             "4",
             "--speed",
-            "0.1",
+            "0.06",
+            "--max-speed",
+            "0.1159",
             "--out",
             csv.to_str().unwrap(),
         ],
     ));
-    assert!(out.contains(": ok"), "{out}");
+    assert!(
+        out.contains("largest 1.0000") && out.contains("smallest 1.0000"),
+        "{out}"
+    );
+    assert_eq!(json["metadata"]["spacing"], "even");
+    let fastest = json["metadata"]["stats"]["max_robot_speed"]
+        .as_f64()
+        .unwrap();
+    assert!(fastest > 0.06 && fastest <= 0.9 * 0.1288, "{fastest}");
+}
+
+/// A plan made for constant speed at 0.1 m/s passes its own check, but `verify` refuses it for
+/// even spacing: the robots' circulation on top of the boundary's motion would exceed 90 % of
+/// an e-puck's top speed.
+#[test]
+fn verify_refuses_a_plan_whose_even_spacing_is_too_fast() {
+    let dir = scratch("planner-even-too-fast");
+    let text = std::fs::read_to_string(e2e::workspace().join("scenarios/epuck_lab.toml"))
+        .unwrap()
+        .replace("speed = 0.06\n", "speed = 0.1\n");
+    assert!(text.contains("speed = 0.1\n"));
+    let scenario = dir.join("fast.toml");
+    std::fs::write(&scenario, text).unwrap();
+    let (s, plan) = (scenario.to_str().unwrap(), dir.join("fast.plan.json"));
+    let p = plan.to_str().unwrap();
+    ok(&run(
+        "planner",
+        &[
+            "plan",
+            "--scenario",
+            s,
+            "--spacing",
+            "constant-speed",
+            "--out",
+            p,
+        ],
+    ));
+    ok(&run("planner", &["verify", "--scenario", s, p]));
+    let o = run(
+        "planner",
+        &["verify", "--scenario", s, p, "--spacing", "even"],
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{out}");
+    assert!(
+        out.contains("FAIL       even spacing at 0.1 m/s needs a robot to move at"),
+        "{out}"
+    );
 }
 
 #[test]

@@ -56,6 +56,8 @@ fn constant_speed_rows_are_on_the_boundary_at_speed_v() {
             "4",
             "--speed",
             "0.1",
+            "--mode",
+            "constant-speed",
             "--dt",
             "0.05",
             "--after",
@@ -125,7 +127,7 @@ fn even_spacing_keeps_equal_arc_gaps() {
             "--speed",
             "0.1",
             "--mode",
-            "even-spacing",
+            "even",
             "--max-speed",
             "0.25",
             "--out",
@@ -149,8 +151,10 @@ fn even_spacing_keeps_equal_arc_gaps() {
                 "t={t} robot {i}: {sig} vs {want}"
             );
         }
-        assert!((lead.speed - 0.1).abs() < 1e-7);
-        speeds_vary |= (robots[&1][k].speed - 0.1).abs() > 0.01;
+        for i in 0..3 {
+            assert!(robots[&i][k].speed <= 0.25 + 1e-9, "t={t} robot {i}");
+            speeds_vary |= (robots[&i][k].speed - 0.1).abs() > 0.01;
+        }
     }
     assert!(speeds_vary);
 }
@@ -172,6 +176,8 @@ fn bad_input_gives_a_clear_error_and_nonzero_exit() {
             "4",
             "--speed",
             "0.05",
+            "--mode",
+            "constant-speed",
             "--out",
             out,
         ],
@@ -284,6 +290,8 @@ fn output_cut_short_ends_quietly_like_a_unix_tool() {
             "4",
             "--speed",
             "0.1",
+            "--mode",
+            "constant-speed",
             "--out",
             out.to_str().unwrap(),
         ])

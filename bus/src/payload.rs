@@ -109,6 +109,8 @@ pub struct PlanHeader {
     pub d: f64,
     /// The robots' top speed (m/s): the plan keeps every robot below (1 − ε) of it.
     pub top_speed: f64,
+    /// Distance between the robots' wheels (m).
+    pub wheel_base: f64,
     /// A [`SpacingKind`] code: how the robots share the boundary.
     pub spacing: u32,
     /// Padding.

@@ -272,6 +272,13 @@ enum Command {
         /// ROBOT:block=N:MS (the wheels do not turn for MS ms; repeatable).
         #[arg(long)]
         fault: Vec<String>,
+        /// The robots' top speed at ±1000 steps/s (m/s): the e-puck's by default; another
+        /// differential-drive robot is simulated with its own (and --wheel-base).
+        #[arg(long, default_value_t = planner::scenario::EPUCK_TOP_SPEED, value_parser = bus::args::positive, allow_negative_numbers = true)]
+        top_speed: f64,
+        /// Distance between the robots' wheels (m).
+        #[arg(long, default_value_t = planner::scenario::EPUCK_WHEEL_BASE, value_parser = bus::args::positive, allow_negative_numbers = true)]
+        wheel_base: f64,
     },
 }
 
@@ -626,6 +633,8 @@ fn main() {
             log_dir,
             protocols,
             fault,
+            top_speed,
+            wheel_base,
         } => parse_poses(&robots).and_then(|robots| {
             if !(rate > 0.0 && rate.is_finite()) {
                 anyhow::bail!("--rate must be positive");
@@ -649,6 +658,7 @@ fn main() {
             arena::run(ArenaSettings {
                 protocols,
                 faults,
+                drive: tracker::control::DiffDrive::with_top_speed(top_speed, wheel_base),
                 robots,
                 camera,
                 rate,

@@ -129,6 +129,7 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
         k: scenario.robots.k,
         d,
         top_speed: scenario.robots.top_speed,
+        wheel_base: scenario.robots.wheel_base,
         spacing: scenario.robots.spacing.kind().code(),
         robot_count: n as u32,
         ..Default::default()

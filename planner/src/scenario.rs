@@ -207,9 +207,35 @@ pub struct Robots {
     /// How the robots share the boundary; the planner bounds what that asks of them.
     #[serde(default)]
     pub spacing: Spacing,
+    /// What the robots are: `e-puck` (default) or `differential-drive` (any other, with its
+    /// own `top_speed` and `wheel_base`; simulated by the lab, while the driver speaks only the
+    /// e-puck's protocols).
+    #[serde(default)]
+    pub kind: RobotKind,
     /// The robots' top speed (m/s); default the e-puck's, 1000 steps/s on 41 mm wheels.
     #[serde(default = "default_top_speed")]
     pub top_speed: f64,
+    /// Distance between the wheels (m); default the e-puck's 53 mm.
+    #[serde(default = "default_wheel_base")]
+    pub wheel_base: f64,
+}
+
+/// What the robots are (`[robots] kind`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RobotKind {
+    /// The e-puck (its top speed and wheel base, or a lower top speed).
+    #[default]
+    EPuck,
+    /// Another differential-drive robot: `top_speed` and `wheel_base` are its own.
+    DifferentialDrive,
+}
+
+/// The e-puck's wheel base (m).
+pub const EPUCK_WHEEL_BASE: f64 = 0.053;
+
+fn default_wheel_base() -> f64 {
+    EPUCK_WHEEL_BASE
 }
 
 /// How the robots share the boundary (`[robots] spacing`).
@@ -650,13 +676,22 @@ impl Scenario {
         }
         if r.count > bus::MAX_ROBOTS {
             return Err(invalid(format!(
-                "[robots]: count = {} is more than the {} a plan can carry",
+                "[robots]: count = {}: a plan carries at most {} robots",
                 r.count,
                 bus::MAX_ROBOTS
             )));
         }
-        if !positive(r.top_speed) {
-            return Err(invalid("[robots]: top_speed must be > 0 (m/s)".into()));
+        if !positive(r.top_speed) || !positive(r.wheel_base) {
+            return Err(invalid(
+                "[robots]: top_speed and wheel_base must be > 0 (m/s, m)".into(),
+            ));
+        }
+        if r.kind == RobotKind::EPuck
+            && (r.top_speed > EPUCK_TOP_SPEED * (1.0 + 1e-9) || r.wheel_base != EPUCK_WHEEL_BASE)
+        {
+            return Err(invalid(format!(
+                "[robots]: e-pucks have a {EPUCK_WHEEL_BASE} m wheel base and reach {EPUCK_TOP_SPEED:.4} m/s (a lower top_speed may be set); for other robots set kind = \"differential-drive\" with their top_speed and wheel_base"
+            )));
         }
         let s = record.safety;
         if !non_negative(s.tracking_allowance)

@@ -75,6 +75,17 @@ pub struct WheelSpeeds {
 }
 
 impl DiffDrive {
+    /// A differential-drive robot whose wheels reach `top_speed` (m/s) at full command, its
+    /// wheels `wheel_base` (m) apart, spoken to in the e-puck's units: ±1000 steps/s is full
+    /// speed. The e-puck itself is `with_top_speed(π · 0.041, 0.053)`.
+    pub fn with_top_speed(top_speed: f64, wheel_base: f64) -> DiffDrive {
+        DiffDrive {
+            wheel_diameter: top_speed / std::f64::consts::PI,
+            axle: wheel_base,
+            ..EPUCK
+        }
+    }
+
     /// Metres travelled per motor step.
     pub fn metres_per_step(&self) -> f64 {
         std::f64::consts::PI * self.wheel_diameter / self.steps_per_revolution

@@ -59,8 +59,13 @@ impl Follower {
         }
     }
 
-    /// Installs a plan (its trajectory precomputed by the caller).
+    /// Installs a plan (its trajectory precomputed by the caller). The robots are driven as the
+    /// header describes them (top speed, wheel base); a header without them (zero) means the
+    /// drive given at construction.
     pub fn set_plan(&mut self, header: PlanHeader, trajectory: Desired) {
+        if header.top_speed > 0.0 && header.wheel_base > 0.0 {
+            self.drive = DiffDrive::with_top_speed(header.top_speed, header.wheel_base);
+        }
         self.plan = Some((header, trajectory));
     }
 

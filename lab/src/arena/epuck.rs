@@ -7,7 +7,7 @@ use std::io::{BufWriter, Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tracker::control::EPUCK;
+use tracker::control::DiffDrive;
 
 /// The e-puck's speed limit (steps/s); faster commands are clamped, as the firmware does.
 pub const SPEED_LIMIT: i16 = 1000;
@@ -48,6 +48,8 @@ pub struct Contacts {
 pub struct World {
     /// Robots by id.
     pub robots: Vec<Robot>,
+    /// Their wheels: the e-puck's, or another differential drive's in the e-puck's units.
+    pub drive: DiffDrive,
     /// Robot–robot contacts so far.
     pub contacts: Contacts,
     /// Pairs (i < j) touching after the last step.
@@ -55,9 +57,10 @@ pub struct World {
 }
 
 impl World {
-    /// Robots at rest at the given poses.
-    pub fn new(poses: &[[f64; 3]]) -> World {
+    /// Robots at rest at the given poses, on wheels `drive`.
+    pub fn new(poses: &[[f64; 3]], drive: DiffDrive) -> World {
         World {
+            drive,
             robots: poses
                 .iter()
                 .map(|&[x, y, theta]| Robot {
@@ -78,14 +81,14 @@ impl World {
     /// Advances every robot by `dt` seconds of differential-drive motion (exact arcs), ending
     /// at monotonic time `now_ns`; blocked robots stay where they are.
     pub fn step(&mut self, dt: f64, now_ns: u64) {
-        let mps = EPUCK.metres_per_step();
+        let (mps, axle) = (self.drive.metres_per_step(), self.drive.axle);
         for r in self
             .robots
             .iter_mut()
             .filter(|r| now_ns >= r.blocked_until_ns)
         {
             let (vl, vr) = (r.left as f64 * mps, r.right as f64 * mps);
-            let (v, w) = ((vl + vr) / 2.0, (vr - vl) / EPUCK.axle);
+            let (v, w) = ((vl + vr) / 2.0, (vr - vl) / axle);
             if w.abs() < 1e-12 {
                 r.x += v * dt * r.theta.cos();
                 r.y += v * dt * r.theta.sin();
@@ -254,11 +257,12 @@ fn talk(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tracker::control::EPUCK;
 
     #[test]
     fn robots_driving_into_each_other_touch_but_never_overlap() {
         // Head on, 20 cm apart, both at 500 steps/s (~6.4 cm/s).
-        let mut w = World::new(&[[0.0, 0.0, 0.0], [0.2, 0.0, std::f64::consts::PI]]);
+        let mut w = World::new(&[[0.0, 0.0, 0.0], [0.2, 0.0, std::f64::consts::PI]], EPUCK);
         for r in &mut w.robots {
             (r.left, r.right) = (500, 500);
         }
@@ -276,7 +280,7 @@ mod tests {
 
     #[test]
     fn a_blocked_robot_does_not_give_way() {
-        let mut w = World::new(&[[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]]);
+        let mut w = World::new(&[[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]], EPUCK);
         w.robots[1].blocked_until_ns = u64::MAX;
         (w.robots[0].left, w.robots[0].right) = (500, 500);
         for k in 0..1000 {

@@ -53,6 +53,8 @@ pub struct ArenaSettings {
     pub protocols: Vec<Protocol>,
     /// Faults to inject, per robot.
     pub faults: Vec<faults::Fault>,
+    /// The robots' wheels.
+    pub drive: tracker::control::DiffDrive,
 }
 
 /// The arena's overhead camera.
@@ -110,7 +112,10 @@ pub fn run(settings: ArenaSettings) -> Result<()> {
         wire.lock().unwrap_or_else(|e| e.into_inner()),
         "t_ns,robot,left,right"
     )?;
-    let world = Arc::new(Mutex::new(epuck::World::new(&settings.robots)));
+    let world = Arc::new(Mutex::new(epuck::World::new(
+        &settings.robots,
+        settings.drive,
+    )));
     let mut robots = Vec::new();
     for id in 0..settings.robots.len() {
         let protocol = settings

@@ -11,7 +11,6 @@ use bus::image::{ImageHeader, image_format};
 use bus::now_ns;
 use std::io::Write;
 use std::sync::Mutex;
-use tracker::control::EPUCK;
 
 /// Renders and publishes frames until SIGINT/SIGTERM.
 pub fn run(
@@ -42,22 +41,21 @@ pub fn run(
             next += period;
         }
         frame += 1;
-        let robots: Vec<_> = world
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .robots
-            .clone();
+        let (robots, drive) = {
+            let w = world.lock().unwrap_or_else(|e| e.into_inner());
+            (w.robots.clone(), w.drive)
+        };
         let bodies: Vec<Body> = robots
             .iter()
             .enumerate()
             .map(|(id, r)| {
-                let step = std::f64::consts::PI * EPUCK.wheel_diameter / EPUCK.steps_per_revolution;
+                let step = drive.metres_per_step();
                 let (vl, vr) = (r.left as f64 * step, r.right as f64 * step);
                 Body {
                     tag: id as u32,
                     pose: [r.x, r.y, r.theta],
                     v: (vl + vr) / 2.0,
-                    omega: (vr - vl) / EPUCK.axle,
+                    omega: (vr - vl) / drive.axle,
                 }
             })
             .collect();

@@ -178,6 +178,12 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         None => Scenario::load(&scenario_path)?,
     };
     let n = sc.robots.count;
+    if settings.fleet.is_some() && sc.robots.kind != planner::scenario::RobotKind::EPuck {
+        bail!(
+            "{}: its robots are not e-pucks ([robots] kind), and the driver speaks only the e-puck's protocols: such a scenario runs in the simulated lab only",
+            scenario_path.display()
+        );
+    }
     check_limits(&sc, &scenario_path)?;
     let limits = crate::verdict::Limits::new(&sc, &settings.limits)?;
     if settings.fleet.is_none() && settings.replay.is_none() {

@@ -189,6 +189,11 @@ fn start_arena(
         dir.to_string_lossy().into_owned(),
         "--protocols".into(),
         settings.protocols.clone(),
+        // The scenario's robots, simulated as they are.
+        "--top-speed".into(),
+        sc.robots.top_speed.to_string(),
+        "--wheel-base".into(),
+        sc.robots.wheel_base.to_string(),
     ];
     for f in &settings.faults {
         args.extend(["--fault".to_string(), f.clone()]);

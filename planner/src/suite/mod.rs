@@ -254,11 +254,15 @@ fn to_toml(name: &str, description: &str, c: &Common, room: &Room) -> String {
         _ => 2.0 * std::f64::consts::PI * kit.r0,
     };
     let count = ((shortest / (4.0 * radius)).floor() as usize).clamp(1, 4);
+    // Robots scaled with the room, an e-puck's top speed and wheel base per metre of scale: at
+    // 1 m they are e-pucks, elsewhere differential-drive robots as fast for their room.
     let _ = writeln!(
         t,
-        "[robots]\ncount = {count}\nspeed = {}\nradius = {}\n",
+        "[robots]\ncount = {count}\nspeed = {}\nradius = {}\nkind = \"differential-drive\"\ntop_speed = {}\nwheel_base = {}\n",
         fmt_f(c.speed),
-        fmt_f(radius)
+        fmt_f(radius),
+        fmt_f(c.scale * crate::scenario::EPUCK_TOP_SPEED),
+        fmt_f(c.scale * crate::scenario::EPUCK_WHEEL_BASE)
     );
     let _ = writeln!(
         t,
