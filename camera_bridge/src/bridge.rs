@@ -1,11 +1,15 @@
 //! From one detection (a datagram, or the tags the capture path found in an image) to one
 //! `PoseFrame`: marker ids to robot ids, pixels to floor metres,
 //! robots missing from the frame published as not visible, and everything suspicious dropped
-//! and counted — non-finite values, poses outside the arena, duplicate or out-of-order frames.
+//! and counted — unauthenticated datagrams (`auth`), non-finite values, poses outside the arena,
+//! repeated or out-of-order frames (`source`), poses that jump (`jump`).
 
+use crate::auth::{self, Key};
 use crate::datagram;
 use crate::detection::{Detection, PixelMarker};
 use crate::homography::Homography;
+use crate::jump::{Jumps, MotionArgs};
+use crate::source::{Event, Origin, Sources};
 use bus::{MAX_ROBOTS, PoseFrame, RobotPose, StampSource};
 use nalgebra::Vector2;
 
@@ -20,8 +24,19 @@ pub struct Counters {
     pub future: u64,
     /// Datagrams that are not valid detections.
     pub malformed: u64,
-    /// Frames with a number not above the last one.
+    /// Frames with a number not above their source's last one in the same session (repeated or
+    /// reordered datagrams).
     pub stale_frames: u64,
+    /// Detector restarts recognised: a new session from a known source, or its frame numbers
+    /// going back with a newer capture stamp.
+    pub restarts: u64,
+    /// Datagrams from a source `--allow-from` (or its default) does not hear.
+    pub foreign: u64,
+    /// Datagrams without the HMAC tag `--key-file` asks for, or with a wrong one.
+    pub unauthenticated: u64,
+    /// Poses held because the robot could not have moved there since its last pose (published
+    /// as not visible until the next frames confirm the place).
+    pub jumps: u64,
     /// Markers whose id maps to no robot.
     pub unknown_markers: u64,
     /// Markers with a non-finite or unmappable value.
@@ -43,14 +58,18 @@ impl Counters {
     /// `lab run` reads back with [`Counters::parse_status`]).
     pub fn status(&self) -> String {
         format!(
-            "frames={} too_old={} future={} malformed={} stale_frames={} unknown_markers={} \
-             bad_markers={} outside={} uncalibrated={} detector_stamps={} receive_stamps={} \
-             cut_markers={}",
+            "frames={} too_old={} future={} malformed={} stale_frames={} restarts={} foreign={} \
+             unauthenticated={} jumps={} unknown_markers={} bad_markers={} outside={} \
+             uncalibrated={} detector_stamps={} receive_stamps={} cut_markers={}",
             self.frames,
             self.too_old,
             self.future,
             self.malformed,
             self.stale_frames,
+            self.restarts,
+            self.foreign,
+            self.unauthenticated,
+            self.jumps,
             self.unknown_markers,
             self.bad_markers,
             self.outside,
@@ -75,6 +94,10 @@ impl Counters {
                 "future" => &mut c.future,
                 "malformed" => &mut c.malformed,
                 "stale_frames" => &mut c.stale_frames,
+                "restarts" => &mut c.restarts,
+                "foreign" => &mut c.foreign,
+                "unauthenticated" => &mut c.unauthenticated,
+                "jumps" => &mut c.jumps,
                 "unknown_markers" => &mut c.unknown_markers,
                 "bad_markers" => &mut c.bad_markers,
                 "outside" => &mut c.outside,
@@ -87,7 +110,7 @@ impl Counters {
             *slot = value;
             found += 1;
         }
-        (found == 12).then_some(c)
+        (found == 16).then_some(c)
     }
 }
 
@@ -119,7 +142,10 @@ pub struct Bridge {
     map: Vec<(u32, u32)>,
     calibration: Option<Homography>,
     arena: Option<[f64; 4]>,
-    last_frame: Option<u64>,
+    sources: Sources,
+    key: Option<Key>,
+    jumps: Option<Jumps>,
+    notes: Vec<String>,
     max_stamp_age_ns: u64,
     /// Counters.
     pub counters: Counters,
@@ -136,7 +162,10 @@ impl Bridge {
             map,
             calibration,
             arena,
-            last_frame: None,
+            sources: Sources::default(),
+            key: None,
+            jumps: None,
+            notes: Vec::new(),
             max_stamp_age_ns: (DEFAULT_MAX_STAMP_AGE * 1e9) as u64,
             counters: Counters::default(),
         }
@@ -147,6 +176,23 @@ impl Bridge {
     pub fn with_max_stamp_age(mut self, seconds: f64) -> Bridge {
         self.max_stamp_age_ns = (seconds * 1e9) as u64;
         self
+    }
+
+    /// Only datagrams signed with `key` are taken (the rest counted as `unauthenticated`).
+    pub fn with_key(mut self, key: Key) -> Bridge {
+        self.key = Some(key);
+        self
+    }
+
+    /// Poses that jump farther than `motion` allows are held until confirmed (`jumps`).
+    pub fn with_motion(mut self, motion: MotionArgs) -> Bridge {
+        self.jumps = Some(Jumps::new(motion));
+        self
+    }
+
+    /// What happened to the sources since the last call (a new source, a restart), for the log.
+    pub fn take_notes(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.notes)
     }
 
     /// Replaces the image → floor calibration (the capture path refits it from floor tags).
@@ -168,8 +214,7 @@ impl Bridge {
     /// (receive time): what the bridge publishes when its camera is gone, so that every
     /// tracker holds its robot at once instead of waiting for its pose to age.
     pub fn nobody_visible(&mut self, now_ns: u64) -> PoseFrame {
-        let sequence = self.last_frame.map_or(0, |s| s + 1);
-        self.last_frame = Some(sequence);
+        let sequence = self.sources.next_own();
         let mut f = PoseFrame {
             sequence,
             capture_ns: now_ns,
@@ -231,42 +276,54 @@ impl Bridge {
         }
     }
 
-    /// Handles one datagram received at `received_ns`; `Ok(None)` when the frame is dropped.
+    /// Handles one datagram from `from` received at `received_ns`; `Ok(None)` when the frame is
+    /// dropped.
     pub fn handle(
         &mut self,
         bytes: &[u8],
+        from: Origin,
         received_ns: u64,
         publish_ns: u64,
     ) -> Result<Option<PoseFrame>, String> {
-        let d = match datagram::parse(bytes) {
+        let parsed = match &self.key {
+            Some(key) => match key.verify(bytes) {
+                Ok(body) => datagram::parse(body),
+                Err(why) => {
+                    self.counters.unauthenticated += 1;
+                    return Err(why.to_string());
+                }
+            },
+            // Without a key a tag cannot be checked: the body is taken as if unsigned.
+            None => datagram::parse(bytes).or_else(|e| match auth::split(bytes) {
+                Some((body, _)) => datagram::parse(body),
+                None => Err(e),
+            }),
+        };
+        let d = match parsed {
             Ok(d) => d,
             Err(e) => {
                 self.counters.malformed += 1;
                 return Err(e);
             }
         };
-        self.handle_detection(d, received_ns, publish_ns, StampSource::Detector)
+        self.handle_detection(d, from, received_ns, publish_ns, StampSource::Detector)
     }
 
-    /// Handles one parsed detection received at `received_ns`; its capture stamp, if it has
-    /// one, is published as `stamped_by` (`StampSource::Detector` for a datagram's,
+    /// Handles one parsed detection from `from` received at `received_ns`; its capture stamp,
+    /// if it has one, is published as `stamped_by` (`StampSource::Detector` for a datagram's,
     /// `stamp_source::CAMERA` for a frame's own). `Ok(None)` when the frame is dropped.
     pub fn handle_detection(
         &mut self,
         d: Detection,
+        from: Origin,
         received_ns: u64,
         publish_ns: u64,
         stamped_by: StampSource,
     ) -> Result<Option<PoseFrame>, String> {
-        if self.last_frame.is_some_and(|last| d.frame <= last) {
-            self.counters.stale_frames += 1;
-            return Ok(None);
-        }
         if !d.pixels.is_empty() && self.calibration.is_none() {
             self.counters.uncalibrated += 1;
             return Err("pixel detections but no --calibration".into());
         }
-        self.last_frame = Some(d.frame);
         // A detector stamp is kept or the frame dropped, never restamped: a receive time on a
         // late frame would make a pose seconds old look fresh to every pose-age check downstream.
         let (capture_ns, source) = match d.capture_ns {
@@ -288,6 +345,19 @@ impl Bridge {
             }
             Some(c) => (c, stamped_by),
         };
+        // Order is judged after the stamp checks: a frame dropped for its stamp must not move
+        // its source's order (a far-ahead number with a future stamp would hold back the
+        // genuine frames that follow).
+        let Some(admitted) = self.sources.admit(from, d.session, d.frame, d.capture_ns) else {
+            self.counters.stale_frames += 1;
+            return Ok(None);
+        };
+        if let Some(event) = admitted.event {
+            if event.is_restart() {
+                self.counters.restarts += 1;
+            }
+            self.notes.push(describe(event, from, &d));
+        }
         if source != StampSource::Receive {
             self.counters.detector_stamps += 1;
         } else {
@@ -342,10 +412,17 @@ impl Bridge {
             } else {
                 0.0
             };
+            // Held until the next frames confirm it: the robot is not visible in this frame.
+            if let Some(jumps) = self.jumps.as_mut()
+                && !jumps.check(robot, x, y, capture_ns)
+            {
+                self.counters.jumps += 1;
+                continue;
+            }
             seen.push((robot, x, y, theta, quality));
         }
         let mut f = PoseFrame {
-            sequence: d.frame,
+            sequence: admitted.sequence,
             capture_ns,
             publish_ns,
             stamp_source: source.code(),
@@ -378,10 +455,46 @@ impl Bridge {
     }
 }
 
+/// The log line of a source event.
+fn describe(event: Event, from: Origin, d: &Detection) -> String {
+    let who = from.map_or_else(|| "the camera".to_string(), |a| a.to_string());
+    let session = |s: Option<u64>| s.map_or_else(|| "none".to_string(), |s| s.to_string());
+    match event {
+        Event::NewSource => format!(
+            "new source {who} (session {}, frame {})",
+            session(d.session),
+            d.frame
+        ),
+        Event::NewSession { from } => format!(
+            "{who} restarted: session {} → {}, numbering from frame {}",
+            session(from),
+            session(d.session),
+            d.frame
+        ),
+        Event::Renumbered { last } => format!(
+            "{who} restarted: frame numbers went back from {last} to {}",
+            d.frame
+        ),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::{RngExt, SeedableRng};
+
+    impl Bridge {
+        /// A datagram from the one test detector.
+        fn handle_at(
+            &mut self,
+            bytes: &[u8],
+            received_ns: u64,
+            publish_ns: u64,
+        ) -> Result<Option<PoseFrame>, String> {
+            let from = Some(std::net::SocketAddr::from(([127, 0, 0, 1], 4000)));
+            self.handle(bytes, from, received_ns, publish_ns)
+        }
+    }
 
     fn h() -> Homography {
         Homography {
@@ -400,7 +513,7 @@ mod tests {
             {"id": 17, "u": 300, "v": 200, "angle": 0.0},
             {"id": 18, "corners": [[400, 300], [420, 300], [420, 320], [400, 320]]},
             {"id": 99, "u": 1, "v": 1, "angle": 0}]}"#;
-        let f = b.handle(text, 1_000, 1_001).unwrap().unwrap();
+        let f = b.handle_at(text, 1_000, 1_001).unwrap().unwrap();
         assert_eq!(f.stamp_source(), Ok(StampSource::Detector));
         assert_eq!(f.capture_ns, 900);
         let p0 = f.visible(0).unwrap();
@@ -431,7 +544,7 @@ mod tests {
             .map(|i| format!(r#"{{"id": {i}, "x": 0.5, "y": 0.5, "theta": 0}}"#))
             .collect();
         let datagram = format!(r#"{{"frame": 1, "markers": [{}]}}"#, markers.join(", "));
-        let f = b.handle(datagram.as_bytes(), 10, 10).unwrap().unwrap();
+        let f = b.handle_at(datagram.as_bytes(), 10, 10).unwrap().unwrap();
         assert_eq!(f.count as usize, MAX_ROBOTS);
         assert_eq!(b.counters.cut_markers, 8);
         let status = Counters::parse_status(&b.counters.status()).unwrap();
@@ -442,7 +555,7 @@ mod tests {
     fn suspicious_input_is_dropped_and_counted() {
         let mut b = Bridge::new(vec![(1, 1)], None, Some([0.0, 0.0, 1.0, 1.0]));
         assert!(
-            b.handle(
+            b.handle_at(
                 br#"{"frame": 2, "markers": [{"id": 1, "x": 0.5, "y": 0.5, "theta": 0}]}"#,
                 10,
                 10
@@ -451,20 +564,20 @@ mod tests {
             .is_some()
         );
         assert!(
-            b.handle(br#"{"frame": 2, "markers": []}"#, 20, 20)
+            b.handle_at(br#"{"frame": 2, "markers": []}"#, 20, 20)
                 .unwrap()
                 .is_none(),
             "duplicate frame"
         );
         assert!(
-            b.handle(br#"{"frame": 1, "markers": []}"#, 20, 20)
+            b.handle_at(br#"{"frame": 1, "markers": []}"#, 20, 20)
                 .unwrap()
                 .is_none(),
             "out of order"
         );
         assert_eq!(b.counters.stale_frames, 2);
         let f = b
-            .handle(
+            .handle_at(
                 br#"{"frame": 3, "markers": [{"id": 1, "x": 2.5, "y": 0.5, "theta": 0}]}"#,
                 30,
                 30,
@@ -473,18 +586,18 @@ mod tests {
             .unwrap();
         assert_eq!((b.counters.outside, f.visible(1).is_none()), (1, true));
         assert!(
-            b.handle(
+            b.handle_at(
                 br#"{"frame": 4, "pixels": [{"id": 1, "u": 1, "v": 1, "angle": 0}]}"#,
                 40,
                 40
             )
             .is_err()
         );
-        assert!(b.handle(b"not json", 50, 50).is_err());
+        assert!(b.handle_at(b"not json", 50, 50).is_err());
         assert_eq!((b.counters.uncalibrated, b.counters.malformed), (1, 1));
         // No stamp at all: the receive time, marked as such.
         let f = b
-            .handle(br#"{"frame": 8, "markers": []}"#, 55, 55)
+            .handle_at(br#"{"frame": 8, "markers": []}"#, 55, 55)
             .unwrap()
             .unwrap();
         assert_eq!(
@@ -502,18 +615,23 @@ mod tests {
         };
         let now = 100 * S;
         // 1.5 s old: dropped, however plausible the rest.
-        let e = b.handle(&frame(1, now - 3 * S / 2), now, now).unwrap_err();
+        let e = b
+            .handle_at(&frame(1, now - 3 * S / 2), now, now)
+            .unwrap_err();
         assert!(e.contains("1.500 s old (limit 1.000 s)"), "{e}");
         // Within the limit: kept with the detector's stamp.
-        let f = b.handle(&frame(2, now - S / 2), now, now).unwrap().unwrap();
+        let f = b
+            .handle_at(&frame(2, now - S / 2), now, now)
+            .unwrap()
+            .unwrap();
         assert_eq!(
             (f.capture_ns, f.stamp_source()),
             (now - S / 2, Ok(StampSource::Detector))
         );
         // In the future beyond the tolerance: dropped; within it: kept as sent.
-        assert!(b.handle(&frame(3, now + S), now, now).is_err());
+        assert!(b.handle_at(&frame(3, now + S), now, now).is_err());
         let f = b
-            .handle(&frame(4, now + FUTURE_TOLERANCE_NS / 2), now, now)
+            .handle_at(&frame(4, now + FUTURE_TOLERANCE_NS / 2), now, now)
             .unwrap()
             .unwrap();
         assert_eq!(f.capture_ns, now + FUTURE_TOLERANCE_NS / 2);
@@ -531,6 +649,103 @@ mod tests {
             Some(b.counters)
         );
         assert_eq!(Counters::parse_status("frames=1 too_old=x"), None);
+    }
+
+    /// The issue's run: frames 1–30, one far-ahead datagram from another socket with the robot
+    /// elsewhere, frames 31–60, then the detector restarted (frames from 1 again).
+    #[test]
+    fn a_stray_far_ahead_datagram_and_a_restart_lose_no_genuine_frame() {
+        const MS: u64 = 1_000_000;
+        let motion = MotionArgs {
+            top_speed: crate::jump::EPUCK_TOP_SPEED,
+            jump_allowance: crate::jump::DEFAULT_ALLOWANCE,
+        };
+        let mut b = Bridge::new(vec![(0, 0)], None, None).with_motion(motion);
+        let genuine = Some(std::net::SocketAddr::from(([127, 0, 0, 1], 4000)));
+        let stray = Some(std::net::SocketAddr::from(([127, 0, 0, 1], 4999)));
+        let at = |frame: u64, t: u64, x: f64| {
+            format!(
+                r#"{{"frame": {frame}, "capture_ns": {t}, "markers": [{{"id": 0, "x": {x}, "y": 0.5, "theta": 0}}]}}"#
+            )
+            .into_bytes()
+        };
+        let mut t = 1000 * MS;
+        let mut sequences = Vec::new();
+        let mut send = |b: &mut Bridge, from, frame, x| {
+            t += 33 * MS;
+            let f = b.handle(&at(frame, t, x), from, t, t).unwrap().unwrap();
+            sequences.push(f.sequence);
+            f
+        };
+        for k in 1..=30 {
+            assert!(send(&mut b, genuine, k, 0.5).visible(0).is_some());
+        }
+        let f = send(&mut b, stray, 1_000_000_000_000, 1.2);
+        assert!(f.visible(0).is_none(), "the stray pose is held");
+        for k in 31..=60 {
+            assert_eq!(send(&mut b, genuine, k, 0.5).visible(0).unwrap().x, 0.5);
+        }
+        for k in 1..=30 {
+            assert!(
+                send(&mut b, genuine, k, 0.5).visible(0).is_some(),
+                "restarted {k}"
+            );
+        }
+        assert!(sequences.windows(2).all(|w| w[1] > w[0]), "{sequences:?}");
+        let c = b.counters;
+        assert_eq!(
+            (c.frames, c.stale_frames, c.jumps, c.restarts),
+            (91, 0, 1, 1)
+        );
+        let notes = b.take_notes();
+        assert_eq!(notes.len(), 3, "{notes:?}");
+        assert!(
+            notes[1].starts_with("new source 127.0.0.1:4999"),
+            "{notes:?}"
+        );
+        assert!(
+            notes[2].contains("127.0.0.1:4000 restarted: frame numbers went back from 60 to 1"),
+            "{notes:?}"
+        );
+    }
+
+    #[test]
+    fn with_a_key_only_signed_datagrams_are_taken() {
+        let key = Key::new(b"0123456789abcdef0123456789abcdef").unwrap();
+        let body = br#"{"frame": 1, "markers": [{"id": 1, "x": 0.5, "y": 0.5, "theta": 0}]}"#;
+        let mut b = Bridge::new(vec![(1, 1)], None, None).with_key(key.clone());
+        let e = b.handle_at(body, 10, 10).unwrap_err();
+        assert!(e.contains("no HMAC tag"), "{e}");
+        let mut bad = key.sign(body);
+        let last = bad.len() - 1;
+        bad[last] ^= 0x80;
+        let e = b.handle_at(&bad, 10, 10).unwrap_err();
+        assert!(e.contains("does not match"), "{e}");
+        let other = Key::new(b"another key of 16 bytes at least").unwrap();
+        assert!(b.handle_at(&other.sign(body), 10, 10).is_err());
+        assert_eq!((b.counters.unauthenticated, b.counters.frames), (3, 0));
+        let f = b.handle_at(&key.sign(body), 10, 10).unwrap().unwrap();
+        assert!(f.visible(1).is_some());
+        // A signed compact datagram too.
+        let d = Detection::from_json(br#"{"frame": 2, "session": 5, "markers": []}"#).unwrap();
+        let compact = crate::compact::encode(&d).unwrap();
+        assert!(b.handle_at(&key.sign(&compact), 20, 20).unwrap().is_some());
+        assert_eq!(b.counters.frames, 2);
+        // Without a key, signed and unsigned datagrams are both taken (nothing to check with).
+        let mut open = Bridge::new(vec![(1, 1)], None, None);
+        assert!(open.handle_at(&key.sign(body), 10, 10).unwrap().is_some());
+        assert!(
+            open.handle_at(&key.sign(&compact), 20, 20)
+                .unwrap()
+                .is_some()
+        );
+        let unsigned = Detection::from_json(br#"{"frame": 3, "markers": []}"#).unwrap();
+        assert!(
+            open.handle_at(&crate::compact::encode(&unsigned).unwrap(), 30, 30)
+                .unwrap()
+                .is_some()
+        );
+        assert_eq!(open.counters.malformed, 0);
     }
 
     /// No datagram makes the bridge panic: random bytes, and random edits of valid datagrams.
@@ -553,7 +768,7 @@ mod tests {
                     bytes[k] = rng.random_range(0..=255u8);
                 }
             }
-            let _ = b.handle(&bytes, i, i);
+            let _ = b.handle_at(&bytes, i, i);
         }
     }
 }

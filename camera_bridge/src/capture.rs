@@ -176,6 +176,8 @@ impl Capture {
         }
         let detection = Detection {
             frame: frame.sequence,
+            // One camera, one session: its frame numbers only go up.
+            session: None,
             capture_ns: (stamped_by == StampSource::Camera).then_some(frame.capture_ns),
             markers: Vec::new(),
             // Uncalibrated: a frame with every robot not visible, so trackers hold.
@@ -183,13 +185,14 @@ impl Capture {
         };
         match self
             .bridge
-            .handle_detection(detection, received_ns, publish_ns, stamped_by)
+            .handle_detection(detection, None, received_ns, publish_ns, stamped_by)
         {
             Ok(poses) => step.poses = poses,
             Err(e) => step
                 .notes
                 .push(format!("frame {} dropped: {e}", frame.sequence)),
         }
+        step.notes.extend(self.bridge.take_notes());
         step
     }
 }

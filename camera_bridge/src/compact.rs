@@ -5,23 +5,28 @@
 //! offset size  field
 //!  0      4    magic "PMD1"
 //!  4      1    kind: 0 markers in arena metres, 1 pixels with a heading angle, 2 pixels with corners
-//!  5      1    flags: bit 0 set = capture_ns is valid (other bits must be 0)
+//!  5      1    flags: bit 0 set = capture_ns is valid, bit 1 set = a session follows the
+//!              header (other bits must be 0)
 //!  6      2    count of records (u16)
 //!  8      8    frame number (u64)
 //! 16      8    capture_ns (u64, CLOCK_MONOTONIC of this host; ignored unless flag bit 0)
-//! 24      …    count records, f32 values:
+//! 24      8    session (u64), only with flag bit 1 (older detectors send none)
+//! 24/32   …    count records, f32 values:
 //!              kind 0: id u32, x, y, theta, quality                         20 bytes
 //!              kind 1: id u32, u, v, angle, quality                         20 bytes
 //!              kind 2: id u32, u0, v0, u1, v1, u2, v2, u3, v3, quality      40 bytes
 //! ```
 //!
-//! The length must be exactly 24 + count × record size.
+//! The length must be exactly 24 (32 with a session) + count × record size.
 
 use crate::detection::{Detection, Marker, PixelMarker};
 
 /// First bytes of a compact datagram (JSON cannot start with them).
 pub const MAGIC: &[u8; 4] = b"PMD1";
 const HEADER: usize = 24;
+const SESSION: usize = 8;
+const HAS_STAMP: u8 = 1;
+const HAS_SESSION: u8 = 2;
 
 const METRIC: u8 = 0;
 const PIXEL_ANGLE: u8 = 1;
@@ -47,10 +52,15 @@ pub fn parse(b: &[u8]) -> Result<Detection, String> {
     let count = u16::from_le_bytes([b[6], b[7]]) as usize;
     let u64_at = |i: usize| u64::from_le_bytes(b[i..i + 8].try_into().expect("8 bytes"));
     let size = record_size(kind).ok_or_else(|| format!("compact datagram: unknown kind {kind}"))?;
-    if flags & !1 != 0 {
+    if flags & !(HAS_STAMP | HAS_SESSION) != 0 {
         return Err(format!("compact datagram: unknown flags {flags:#04x}"));
     }
-    let expected = HEADER + count * size;
+    let records = if flags & HAS_SESSION != 0 {
+        HEADER + SESSION
+    } else {
+        HEADER
+    };
+    let expected = records + count * size;
     if b.len() != expected {
         return Err(format!(
             "compact datagram: {} bytes, expected {expected} for {count} records of kind {kind}",
@@ -59,11 +69,13 @@ pub fn parse(b: &[u8]) -> Result<Detection, String> {
     }
     let mut d = Detection {
         frame: u64_at(8),
-        capture_ns: (flags & 1 != 0).then(|| u64_at(16)),
+        // The length was checked: a flagged session is there.
+        session: (flags & HAS_SESSION != 0).then(|| u64_at(HEADER)),
+        capture_ns: (flags & HAS_STAMP != 0).then(|| u64_at(16)),
         markers: Vec::new(),
         pixels: Vec::new(),
     };
-    for r in b[HEADER..].chunks_exact(size) {
+    for r in b[records..].chunks_exact(size) {
         let id = u32::from_le_bytes(r[..4].try_into().expect("4 bytes"));
         let f: Vec<f64> = r[4..]
             .chunks_exact(4)
@@ -116,13 +128,18 @@ pub fn encode(d: &Detection) -> Result<Vec<u8>, String> {
     };
     let count = d.markers.len() + d.pixels.len();
     let count16 = u16::try_from(count).map_err(|_| format!("{count} records are too many"))?;
-    let mut b = Vec::with_capacity(HEADER + count * record_size(kind).unwrap_or(40));
+    let mut b = Vec::with_capacity(HEADER + SESSION + count * record_size(kind).unwrap_or(40));
     b.extend_from_slice(MAGIC);
     b.push(kind);
-    b.push(u8::from(d.capture_ns.is_some()));
+    let stamp = if d.capture_ns.is_some() { HAS_STAMP } else { 0 };
+    let session = if d.session.is_some() { HAS_SESSION } else { 0 };
+    b.push(stamp | session);
     b.extend_from_slice(&count16.to_le_bytes());
     b.extend_from_slice(&d.frame.to_le_bytes());
     b.extend_from_slice(&d.capture_ns.unwrap_or(0).to_le_bytes());
+    if let Some(s) = d.session {
+        b.extend_from_slice(&s.to_le_bytes());
+    }
     let mut put = |id: u32, values: &[f64]| {
         b.extend_from_slice(&id.to_le_bytes());
         for v in values {
@@ -180,6 +197,7 @@ mod tests {
     fn every_kind_round_trips_through_the_documented_layout() {
         let metric = Detection {
             frame: 1234,
+            session: None,
             capture_ns: Some(5_678_901_234),
             markers: vec![Marker {
                 id: 17,
@@ -208,6 +226,7 @@ mod tests {
         for corners in [false, true] {
             let d = Detection {
                 frame: 9,
+                session: None,
                 capture_ns: None,
                 markers: vec![],
                 pixels: vec![pixel(4, corners), pixel(5, corners)],
@@ -218,8 +237,25 @@ mod tests {
             // And through the general entry point.
             assert_eq!(crate::datagram::parse(&b).unwrap(), d);
         }
+        // With a session: 8 more bytes after the header, flag bit 1.
+        let with_session = Detection {
+            session: Some(0x0123_4567_89ab_cdef),
+            ..metric.clone()
+        };
+        let b = encode(&with_session).unwrap();
+        assert_eq!((b.len(), b[5]), (32 + 20, 0b11));
+        assert_eq!(
+            u64::from_le_bytes(b[24..32].try_into().unwrap()),
+            0x0123_4567_89ab_cdef
+        );
+        assert_eq!(parse(&b).unwrap(), with_session);
+        // Flagged but missing: the length says so.
+        let mut short = encode(&metric).unwrap();
+        short[5] |= 2;
+        assert!(parse(&short).unwrap_err().contains("expected 52"));
         let mixed = Detection {
             frame: 1,
+            session: None,
             capture_ns: None,
             markers: vec![],
             pixels: vec![pixel(1, true), pixel(2, false)],
@@ -231,6 +267,7 @@ mod tests {
     fn malformed_datagrams_are_errors_that_say_why() {
         let d = Detection {
             frame: 3,
+            session: None,
             capture_ns: None,
             markers: vec![],
             pixels: vec![pixel(1, true)],
@@ -251,6 +288,7 @@ mod tests {
         // A non-finite metric value is refused by the general parser, as for JSON.
         let mut m = encode(&Detection {
             frame: 1,
+            session: None,
             capture_ns: None,
             markers: vec![Marker {
                 id: 1,

@@ -1,7 +1,7 @@
 //! Detection datagrams (UDP, one per camera frame; documented in docs/camera.md), in two forms:
 //!
 //! ```json
-//! {"frame": 1234, "capture_ns": 5678901234,
+//! {"frame": 1234, "session": 81985529216486895, "capture_ns": 5678901234,
 //!  "markers": [{"id": 17, "x": 0.42, "y": 0.81, "theta": 1.57, "quality": 0.9}]}
 //! {"frame": 1235,
 //!  "pixels": [{"id": 17, "u": 412.5, "v": 230.0, "angle": -0.3},
@@ -12,7 +12,8 @@
 //! coordinates, mapped to the floor with the calibration homography; the heading is either
 //! `angle` (radians in image axes, mapped through the homography's Jacobian) or the marker's four
 //! `corners` (ArUco order: the first two span its forward edge), and the centre `u`, `v` may be
-//! left out when corners are given. `capture_ns` is the `CLOCK_MONOTONIC` stamp of the exposure
+//! left out when corners are given. `session` (optional) is a number the detector draws at start,
+//! so that a restart is recognised (`crate::source`). `capture_ns` is the `CLOCK_MONOTONIC` stamp of the exposure
 //! on this host (else the bridge uses its receive time); `quality` defaults to 1. The same content
 //! also comes as a compact binary datagram (`crate::compact`); `crate::datagram` tells them apart.
 
@@ -68,6 +69,10 @@ pub struct PixelMarker {
 pub struct Detection {
     /// Frame number.
     pub frame: u64,
+    /// The detector's session: drawn at its start, so that a restart (frames numbered from 1
+    /// again) is told from stale frames. None from detectors that send none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub session: Option<u64>,
     /// Capture stamp (monotonic ns), if the sender knows it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub capture_ns: Option<u64>,
@@ -118,6 +123,7 @@ mod tests {
         };
         let d = Detection {
             frame: 3,
+            session: Some(u64::MAX),
             capture_ns: Some(99),
             markers: vec![marker],
             pixels: vec![],

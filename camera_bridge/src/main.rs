@@ -3,14 +3,17 @@
 use anyhow::Result;
 use bus::rt::Realtime;
 use bus::{Bus, PoseFrame, Topic};
+use camera_bridge::auth::Key;
 use camera_bridge::bridge::{self, Bridge};
 use camera_bridge::calibration::{self, Calibration};
 use camera_bridge::capture::Capture;
 use camera_bridge::capture_loop::{self, Ending};
 use camera_bridge::floor_tags::{self, FloorTags};
 use camera_bridge::frame_source::FrameSource;
+use camera_bridge::jump::MotionArgs;
 use camera_bridge::pixel_format::PixelFormat;
 use camera_bridge::tags::{Detector, Family};
+use camera_bridge::udp::TrustArgs;
 use camera_bridge::{markers, shm_images, v4l2, video_file};
 use clap::{Args, Parser, Subcommand};
 use std::io::Write as _;
@@ -29,8 +32,14 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Receive detection datagrams (JSON, see docs/camera.md "Detection datagrams") and publish one
-    /// PoseFrame per datagram. Malformed datagrams are counted and logged, never fatal.
+    /// Receive detection datagrams (JSON or compact, see docs/camera.md "Detection datagrams") and
+    /// publish one PoseFrame per datagram.
+    ///
+    /// Only allowed sources are heard (--allow-from), and with --key-file only signed datagrams.
+    /// Frame order is kept per source and session, so a restarted detector or a stray frame
+    /// number never locks out the genuine stream; a pose farther than the robot can have moved
+    /// is held until the next frames confirm it. Whatever is dropped is counted and logged,
+    /// never fatal.
     Run {
         /// UDP address to listen on, e.g. 127.0.0.1:5600 (port 0 picks one and prints it).
         #[arg(long)]
@@ -50,6 +59,10 @@ enum Command {
         /// hold robots on late poses, the bridge drops what nobody could use.
         #[arg(long, default_value_t = camera_bridge::bridge::DEFAULT_MAX_STAMP_AGE)]
         max_stamp_age: f64,
+        #[command(flatten)]
+        trust: TrustArgs,
+        #[command(flatten)]
+        motion: MotionArgs,
         /// Bus namespace.
         #[arg(long, default_value = "perimeter")]
         namespace: String,
@@ -164,6 +177,8 @@ struct CaptureArgs {
     /// Frames whose capture stamp is older than this (s) when detection is done are dropped.
     #[arg(long, default_value_t = bridge::DEFAULT_MAX_STAMP_AGE, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
     max_stamp_age: f64,
+    #[command(flatten)]
+    motion: MotionArgs,
     /// Bus namespace.
     #[arg(long, default_value = "perimeter")]
     namespace: String,
@@ -171,15 +186,31 @@ struct CaptureArgs {
     realtime: Realtime,
 }
 
-fn run(
+/// `camera_bridge run`'s settings.
+struct RunArgs {
     listen: String,
     marker_map: String,
     calibration: Option<PathBuf>,
     arena: Option<String>,
     max_stamp_age: f64,
+    trust: TrustArgs,
+    motion: MotionArgs,
     namespace: String,
     rt: Realtime,
-) -> Result<()> {
+}
+
+fn run(a: RunArgs) -> Result<()> {
+    let RunArgs {
+        listen,
+        marker_map,
+        calibration,
+        arena,
+        max_stamp_age,
+        trust,
+        motion,
+        namespace,
+        rt,
+    } = a;
     if !(max_stamp_age.is_finite() && max_stamp_age > 0.0) {
         anyhow::bail!("--max-stamp-age must be a positive number of seconds");
     }
@@ -189,10 +220,20 @@ fn run(
         .map(|a| bridge::parse_arena(&a))
         .transpose()
         .map_err(anyhow::Error::msg)?;
-    let bridge = Bridge::new(map, calibration.map(|c| c.homography), arena)
-        .with_max_stamp_age(max_stamp_age);
+    let key = trust
+        .key_file
+        .as_deref()
+        .map(Key::load)
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("--key-file {e}"))?;
+    let mut bridge = Bridge::new(map, calibration.map(|c| c.homography), arena)
+        .with_max_stamp_age(max_stamp_age)
+        .with_motion(motion);
+    if let Some(key) = key {
+        bridge = bridge.with_key(key);
+    }
     let bus = Bus::new(&namespace, "camera_bridge")?;
-    camera_bridge::udp::run(bridge, &listen, &bus, &rt)
+    camera_bridge::udp::run(bridge, &listen, trust.allow_from, &bus, &rt)
 }
 
 /// Exit status 1 when the camera is gone (the process that started us must know).
@@ -227,8 +268,9 @@ fn capture(a: CaptureArgs) -> Result<()> {
     }
     let detector = Detector::new(family, a.threads, a.decimate)
         .map_err(|e| anyhow::anyhow!("--decimate: {e}"))?;
-    let bridge =
-        Bridge::new(map, fixed.map(|c| c.homography), arena).with_max_stamp_age(a.max_stamp_age);
+    let bridge = Bridge::new(map, fixed.map(|c| c.homography), arena)
+        .with_max_stamp_age(a.max_stamp_age)
+        .with_motion(a.motion);
     let mut capture = Capture::new(detector, floor, bridge);
     // A device or file is opened before joining the bus: a bad one leaves nothing behind.
     let opened: Option<Box<dyn FrameSource>> = match (&a.device, &a.video, a.shm) {
@@ -297,17 +339,21 @@ fn main() {
             calibration,
             arena,
             max_stamp_age,
+            trust,
+            motion,
             namespace,
             realtime,
-        } => run(
+        } => run(RunArgs {
             listen,
-            markers,
+            marker_map: markers,
             calibration,
             arena,
             max_stamp_age,
+            trust,
+            motion,
             namespace,
-            realtime,
-        ),
+            rt: realtime,
+        }),
         Command::Capture(args) => capture(args),
         Command::Calibrate { points, out } => calibration::calibrate(&points, &out),
         Command::Replay {

@@ -62,6 +62,7 @@ pub fn run(settings: &ArenaSettings, to: &str, world: &Mutex<World>) -> Result<(
                     now + latency,
                     Detection {
                         frame,
+                        session: None,
                         capture_ns: settings.capture_stamps.then_some(now),
                         markers,
                         pixels: Vec::new(),
