@@ -90,6 +90,10 @@ fn calibrated_pixel_detections_become_floor_poses() {
             "17=0,18=1",
             "--arena",
             "0,0,1.5,1.25",
+            // This test places the marker wherever it checks the mapping next, faster than any
+            // robot could move: no pose may be held as a jump (tests/camera_inputs.rs has those).
+            "--top-speed",
+            "1000",
             "--namespace",
             &ns,
         ])
@@ -285,7 +289,8 @@ fn reference_detector_datagrams_parse_as_documented() {
         [&datagrams[0], &datagrams[1]].map(|d| camera_bridge::datagram::parse(d).unwrap());
     assert!(datagrams[1].starts_with(b"PMD1") && datagrams[0].starts_with(b"{"));
     for d in [&json, &compact] {
-        assert_eq!((d.frame, d.capture_ns), (42, Some(123_456_789)));
+        assert_eq!((d.frame, d.session), (42, Some(7)));
+        assert_eq!(d.capture_ns, Some(123_456_789));
         assert_eq!(d.pixels.len(), 2);
         assert_eq!(d.pixels[0].id, 17);
         assert_eq!(
@@ -294,4 +299,47 @@ fn reference_detector_datagrams_parse_as_documented() {
         );
     }
     assert_eq!(json.pixels[0].corners, compact.pixels[0].corners);
+
+    // Signed with a key file (python's hmac module): the bridge's check accepts both, and they
+    // are the unsigned datagrams with the trailer.
+    let dir = scratch("detector-key");
+    let key_file = dir.join("detector.key");
+    std::fs::write(&key_file, "a7f3c9e1b2d4f6a8c0e2b4d6f8a0c2e4\n").unwrap();
+    let out = Command::new("python3")
+        .arg(e2e::workspace().join("tools/aruco_detector.py"))
+        .args(["--self-test", "--key-file", key_file.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let key = camera_bridge::auth::Key::load(&key_file).unwrap();
+    let signed: Vec<Vec<u8>> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            (0..l.len())
+                .step_by(2)
+                .map(|i| u8::from_str_radix(&l[i..i + 2], 16).unwrap())
+                .collect()
+        })
+        .collect();
+    assert_eq!(signed.len(), 2);
+    for (s, plain) in signed.iter().zip(&datagrams) {
+        assert_eq!(key.verify(s), Ok(&plain[..]));
+    }
+    // A key file too short is refused, naming the file.
+    std::fs::write(&key_file, "short\n").unwrap();
+    let out = Command::new("python3")
+        .arg(e2e::workspace().join("tools/aruco_detector.py"))
+        .args(["--self-test", "--key-file", key_file.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("detector.key: 5 bytes"),
+        "{err}"
+    );
 }
