@@ -80,6 +80,24 @@ impl Counters {
         )
     }
 
+    /// What the bridge refused or held for not trusting it, in words (None: nothing), for the
+    /// verdict's summary: poses that jumped, foreign and unauthenticated datagrams, detector
+    /// restarts and stale frames.
+    pub fn distrusted(&self) -> Option<String> {
+        let parts: Vec<String> = [
+            (self.jumps, "poses held as jumps"),
+            (self.foreign, "datagrams from sources not allowed"),
+            (self.unauthenticated, "unauthenticated datagrams"),
+            (self.stale_frames, "stale frames"),
+            (self.restarts, "detector restarts"),
+        ]
+        .iter()
+        .filter(|(n, _)| *n > 0)
+        .map(|(n, what)| format!("{n} {what}"))
+        .collect();
+        (!parts.is_empty()).then(|| parts.join(", "))
+    }
+
     /// Reads back a [`Counters::status`] text (the part after `status `); None unless every
     /// field is there and numeric.
     pub fn parse_status(text: &str) -> Option<Counters> {

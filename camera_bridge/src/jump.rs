@@ -30,6 +30,15 @@ pub struct MotionArgs {
     pub jump_allowance: f64,
 }
 
+impl Default for MotionArgs {
+    fn default() -> MotionArgs {
+        MotionArgs {
+            top_speed: EPUCK_TOP_SPEED,
+            jump_allowance: DEFAULT_ALLOWANCE,
+        }
+    }
+}
+
 impl MotionArgs {
     /// As command-line arguments (for `lab run`, which passes them on).
     pub fn to_args(&self) -> Vec<String> {

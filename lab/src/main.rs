@@ -116,6 +116,10 @@ enum Command {
         /// Verdict: longest a robot may go without a fresh pose (s; default 1).
         #[arg(long)]
         max_unseen: Option<f64>,
+        #[command(flatten)]
+        trust: camera_bridge::udp::TrustArgs,
+        #[command(flatten)]
+        motion: camera_bridge::jump::MotionArgs,
     },
     /// Record every channel of a running pipeline into an MCAP file (JSON, opens in Foxglove)
     /// until SIGINT/SIGTERM or --duration, with the view channels in Foxglove's schemas (scene,
@@ -529,6 +533,8 @@ fn main() {
             min_robot_distance,
             max_unseen,
             live,
+            trust,
+            motion,
         } => robot_poses
             .map(|p| parse_poses(&p))
             .transpose()
@@ -557,6 +563,8 @@ fn main() {
                     faults: fault,
                     camera_no_stamps,
                     live,
+                    trust,
+                    motion,
                     limits: lab::verdict::LimitFlags {
                         max_tracking_error,
                         min_obstacle_distance,

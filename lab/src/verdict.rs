@@ -766,6 +766,9 @@ pub fn print(m: &Metrics) {
             eprintln!("lab:   [{}] {}", x.kind, x.message);
         }
     }
+    if let Some(d) = m.camera_bridge.as_ref().and_then(Counters::distrusted) {
+        eprintln!("lab: camera bridge: {d}");
+    }
 }
 
 fn esc(s: &str) -> String {
@@ -805,12 +808,16 @@ pub fn html(m: &Metrics) -> String {
     if let Some(b) = &m.camera_bridge {
         let _ = write!(
             s,
-            "<p>Camera bridge: {} frames published; dropped {} with capture stamps too old, {} in the future, {} malformed, {} out of order; {} stamped by the detector, {} with the receive time.</p>",
+            "<p>Camera bridge: {} frames published; dropped {} with capture stamps too old, {} in the future, {} malformed, {} out of order, {} from sources not allowed, {} unauthenticated; {} poses held as jumps; {} detector restarts; {} stamped by the detector, {} with the receive time.</p>",
             b.frames,
             b.too_old,
             b.future,
             b.malformed,
             b.stale_frames,
+            b.foreign,
+            b.unauthenticated,
+            b.jumps,
+            b.restarts,
             b.detector_stamps,
             b.receive_stamps
         );

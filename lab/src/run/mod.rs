@@ -63,6 +63,11 @@ pub struct RunSettings {
     pub live: Option<String>,
     /// Overrides of the verdict's safety limits.
     pub limits: crate::verdict::LimitFlags,
+    /// Whom the camera bridge hears (`camera_bridge run --allow-from`, `--key-file`); real
+    /// detectors only (with `fleet`).
+    pub trust: camera_bridge::udp::TrustArgs,
+    /// How far a robot moves between frames, for the bridge's jump check.
+    pub motion: camera_bridge::jump::MotionArgs,
 }
 
 /// The real-time setup of each hot-path process under `lab run --realtime`.

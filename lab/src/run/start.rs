@@ -75,6 +75,17 @@ pub(super) fn launch(
             ],
             None => vec!["run".into(), "--listen".into(), listen],
         };
+        let trust = settings.trust.to_args();
+        if !trust.is_empty() && settings.fleet.is_none() {
+            bail!(
+                "--allow-from and --key-file are for a real detector (with --fleet): the simulated \
+                 camera sends unsigned datagrams from this host"
+            );
+        }
+        if render.is_none() {
+            args.extend(trust);
+        }
+        args.extend(settings.motion.to_args());
         args.extend([
             "--markers".into(),
             markers.join(","),
