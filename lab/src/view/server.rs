@@ -8,6 +8,11 @@
 //! Protocol (server side): on connect `serverInfo` then `advertise` with every channel; the
 //! client's `subscribe` / `unsubscribe`; each message as a binary frame: opcode 0x01, the
 //! subscription id (u32 LE), the log time in ns (u64 LE), the JSON payload.
+//!
+//! Read-only: no client capability is offered (no `clientPublish`, no services, no parameters)
+//! and every other client message is answered with an error status, so a viewer can move no
+//! robot. It shows the run to whoever reaches the port: hence loopback by default, and a
+//! warning when bound elsewhere (docs/pipeline.md "What each listener trusts").
 
 use super::scene::Channel;
 use anyhow::{Context, Result};
@@ -49,6 +54,17 @@ struct Client {
 /// the whole picture at once, before its WebSocket has delivered anything.
 pub const SNAPSHOT_CHANNEL: usize = super::scene::SCENE;
 
+/// The warning for a server bound beyond this host; None on loopback.
+fn exposure_warning(addr: SocketAddr) -> Option<String> {
+    (!addr.ip().is_loopback()).then(|| {
+        format!(
+            "lab: warning: the live view listens on {addr}, not on loopback: anyone who can \
+             reach it sees the run (it is read-only and moves no robot); `lab run \
+             --live=127.0.0.1:PORT` or `lab view --listen 127.0.0.1:PORT` keeps it on this host"
+        )
+    })
+}
+
 /// A running server.
 pub struct Server {
     addr: SocketAddr,
@@ -64,6 +80,9 @@ impl Server {
         let listener =
             TcpListener::bind(addr).with_context(|| format!("cannot listen on {addr}"))?;
         let addr = listener.local_addr()?;
+        if let Some(w) = exposure_warning(addr) {
+            eprintln!("{w}");
+        }
         let clients: Arc<Mutex<Vec<Client>>> = Arc::default();
         let snapshot: Arc<Mutex<Option<Vec<u8>>>> = Arc::default();
         let stop = Arc::new(AtomicBool::new(false));
@@ -432,6 +451,25 @@ fn handle(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_viewer_cannot_publish_and_an_exposed_server_is_warned_about() {
+        let subs = Mutex::new(HashMap::new());
+        for op in ["clientAdvertise", "publish", "callService", "setParameters"] {
+            let text = Utf8Bytes::from(json!({"op": op, "channels": []}).to_string());
+            let answer = handle(&text, &subs, 3).unwrap();
+            assert!(answer.contains("is not supported"), "{op}: {answer}");
+        }
+        assert!(server_info().contains(r#""capabilities":[]"#));
+        for quiet in ["127.0.0.1:8765", "[::1]:8765"] {
+            assert_eq!(exposure_warning(quiet.parse().unwrap()), None);
+        }
+        let w = exposure_warning("0.0.0.0:8765".parse().unwrap()).unwrap();
+        assert!(
+            w.contains("listens on 0.0.0.0:8765, not on loopback"),
+            "{w}"
+        );
+    }
 
     #[test]
     fn the_accept_key_is_rfc_6455s_example() {
