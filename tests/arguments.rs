@@ -34,6 +34,18 @@ fn nan_infinite_and_negative_seconds_are_usage_errors() {
         "--duration",
     );
     refused("lab", &["latency", "--every", "0"], "--every");
+    let bridge_run =
+        |flag: &'static str, value: &'static str| ["run", "--listen", "127.0.0.1:0", flag, value];
+    refused(
+        "camera_bridge",
+        &bridge_run("--top-speed", "nan"),
+        "--top-speed",
+    );
+    refused(
+        "camera_bridge",
+        &bridge_run("--jump-allowance", "-1"),
+        "--jump-allowance",
+    );
     refused(
         "camera_bridge",
         &["replay", "x.mcap", "--rate", "nan"],

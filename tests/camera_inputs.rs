@@ -284,6 +284,25 @@ fn only_the_allowed_source_with_the_key_is_heard() {
             "{err}"
         );
     }
+    // `lab run` passes them on with real robots only: the simulated camera does not sign.
+    let o = e2e::run(
+        "lab",
+        &[
+            "run",
+            "tests/data/short_lab.toml",
+            "--namespace",
+            &format!("e2e-{}-trust-sim", std::process::id()),
+            "--out",
+            dir.join("run").to_str().unwrap(),
+            "--key-file",
+            key_file.to_str().unwrap(),
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("for a real detector (with --fleet)"),
+        "{err}"
+    );
     let o = e2e::run(
         "camera_bridge",
         &["run", "--listen", "127.0.0.1:0", "--allow-from", "lab/33"],

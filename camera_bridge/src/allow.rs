@@ -41,15 +41,6 @@ impl Net {
         })
     }
 
-    /// The network of exactly this address.
-    pub fn host(addr: IpAddr) -> Net {
-        let addr = canonical(addr);
-        Net {
-            addr,
-            prefix: if addr.is_ipv4() { 32 } else { 128 },
-        }
-    }
-
     /// Whether `ip` is in this network.
     pub fn contains(&self, ip: IpAddr) -> bool {
         let bits = |a: u128, width: u32| -> u128 {

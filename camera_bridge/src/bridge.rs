@@ -766,6 +766,35 @@ mod tests {
         assert_eq!(open.counters.malformed, 0);
     }
 
+    #[test]
+    fn what_was_distrusted_reads_back_and_reaches_metrics_in_words() {
+        let c = Counters {
+            frames: 90,
+            jumps: 3,
+            foreign: 1,
+            unauthenticated: 2,
+            restarts: 1,
+            ..Default::default()
+        };
+        assert_eq!(Counters::parse_status(&c.status()), Some(c));
+        assert_eq!(
+            c.distrusted().unwrap(),
+            "3 poses held as jumps, 1 datagrams from sources not allowed, 2 unauthenticated \
+             datagrams, 1 detector restarts"
+        );
+        assert_eq!(Counters::default().distrusted(), None);
+        // metrics.json carries them by name.
+        let json = serde_json::to_value(c).unwrap();
+        for (key, n) in [
+            ("jumps", 3),
+            ("foreign", 1),
+            ("unauthenticated", 2),
+            ("restarts", 1),
+        ] {
+            assert_eq!(json[key], n, "{key}");
+        }
+    }
+
     /// No datagram makes the bridge panic: random bytes, and random edits of valid datagrams.
     #[test]
     fn arbitrary_datagrams_never_panic() {
