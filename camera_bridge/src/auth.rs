@@ -25,14 +25,17 @@ pub const TRAILER_LEN: usize = TAG_MAGIC.len() + TAG_LEN;
 /// Shortest key accepted (bytes): below 128 bits a key could be guessed.
 pub const MIN_KEY_LEN: usize = 16;
 
-/// The shared key.
+/// The shared key, as the HMAC state keyed with it (each tag starts from a copy).
 #[derive(Clone)]
-pub struct Key(Vec<u8>);
+pub struct Key {
+    keyed: Hmac<Sha256>,
+    len: usize,
+}
 
 impl std::fmt::Debug for Key {
-    // Never into a log.
+    // Never the key itself into a log.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Key({} bytes)", self.0.len())
+        write!(f, "Key({} bytes)", self.len)
     }
 }
 
@@ -63,7 +66,16 @@ impl Key {
                 bytes.len()
             ));
         }
-        Ok(Key(bytes.to_vec()))
+        Key::any_length(bytes)
+    }
+
+    fn any_length(bytes: &[u8]) -> Result<Key, String> {
+        let keyed = <Hmac<Sha256> as Mac>::new_from_slice(bytes)
+            .map_err(|e| format!("not an HMAC key: {e}"))?;
+        Ok(Key {
+            keyed,
+            len: bytes.len(),
+        })
     }
 
     /// Reads a key file: its bytes, less leading and trailing ASCII whitespace (so that an
@@ -74,9 +86,7 @@ impl Key {
     }
 
     fn mac(&self, body: &[u8]) -> Hmac<Sha256> {
-        // HMAC takes keys of any length: this cannot fail.
-        let mut mac = <Hmac<Sha256> as Mac>::new_from_slice(&self.0)
-            .unwrap_or_else(|_| unreachable!("HMAC accepts every key length"));
+        let mut mac = self.keyed.clone();
         mac.update(body);
         mac
     }
@@ -115,7 +125,7 @@ mod tests {
     /// RFC 4231 test case 2 ("Jefe" is below our minimum, so the check goes through `mac`).
     #[test]
     fn the_tag_is_rfc_4231_hmac_sha256() {
-        let key = Key(b"Jefe".to_vec());
+        let key = Key::any_length(b"Jefe").unwrap();
         let tag = key
             .mac(b"what do ya want for nothing?")
             .finalize()
@@ -168,7 +178,10 @@ mod tests {
         let file = dir.join("k");
         std::fs::write(&file, "  0123456789abcdef0123\n").unwrap();
         let key = Key::load(&file).unwrap();
-        assert_eq!(key.0, b"0123456789abcdef0123");
+        // Surrounding whitespace is not part of the key.
+        let same = Key::new(b"0123456789abcdef0123").unwrap();
+        let signed = same.sign(b"body");
+        assert_eq!(key.verify(&signed), Ok(&b"body"[..]));
         assert_eq!(format!("{key:?}"), "Key(20 bytes)");
         std::fs::write(&file, "\n").unwrap();
         let e = Key::load(&file).unwrap_err();
