@@ -218,7 +218,7 @@ fn only_the_allowed_source_with_the_key_is_heard() {
     // Both forms, signed.
     let genuine = |k: u64| {
         let d = detection(k, Some(1), TRUE_X);
-        if k % 2 == 0 {
+        if k.is_multiple_of(2) {
             key.sign(&d.encode())
         } else {
             key.sign(&camera_bridge::compact::encode(&d).unwrap())

@@ -177,6 +177,7 @@ struct CaptureArgs {
     /// Frames whose capture stamp is older than this (s) when detection is done are dropped.
     #[arg(long, default_value_t = bridge::DEFAULT_MAX_STAMP_AGE, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
     max_stamp_age: f64,
+    // Not with --fast (frames off real time); see capture().
     #[command(flatten)]
     motion: MotionArgs,
     /// Bus namespace.
@@ -268,9 +269,13 @@ fn capture(a: CaptureArgs) -> Result<()> {
     }
     let detector = Detector::new(family, a.threads, a.decimate)
         .map_err(|e| anyhow::anyhow!("--decimate: {e}"))?;
-    let bridge = Bridge::new(map, fixed.map(|c| c.homography), arena)
-        .with_max_stamp_age(a.max_stamp_age)
-        .with_motion(a.motion);
+    let mut bridge =
+        Bridge::new(map, fixed.map(|c| c.homography), arena).with_max_stamp_age(a.max_stamp_age);
+    // A video played as fast as the detector goes is not on real time: robots would seem to
+    // move faster than they can, so there is no jump check then.
+    if !a.fast {
+        bridge = bridge.with_motion(a.motion);
+    }
     let mut capture = Capture::new(detector, floor, bridge);
     // A device or file is opened before joining the bus: a bad one leaves nothing behind.
     let opened: Option<Box<dyn FrameSource>> = match (&a.device, &a.video, a.shm) {

@@ -116,10 +116,11 @@ enum Command {
         /// Verdict: longest a robot may go without a fresh pose (s; default 1).
         #[arg(long)]
         max_unseen: Option<f64>,
+        // Boxed: `Run` is by far the largest command already.
         #[command(flatten)]
-        trust: camera_bridge::udp::TrustArgs,
+        trust: Box<camera_bridge::udp::TrustArgs>,
         #[command(flatten)]
-        motion: camera_bridge::jump::MotionArgs,
+        motion: Box<camera_bridge::jump::MotionArgs>,
     },
     /// Record every channel of a running pipeline into an MCAP file (JSON, opens in Foxglove)
     /// until SIGINT/SIGTERM or --duration, with the view channels in Foxglove's schemas (scene,
@@ -563,8 +564,8 @@ fn main() {
                     faults: fault,
                     camera_no_stamps,
                     live,
-                    trust,
-                    motion,
+                    trust: *trust,
+                    motion: *motion,
                     limits: lab::verdict::LimitFlags {
                         max_tracking_error,
                         min_obstacle_distance,
