@@ -32,9 +32,13 @@ struct Rig {
 
 impl Rig {
     fn start(name: &str, extra: &[&str]) -> Rig {
+        Rig::listening("127.0.0.1:0", name, extra)
+    }
+
+    fn listening(listen: &str, name: &str, extra: &[&str]) -> Rig {
         let ns = format!("e2e-{}-{name}", std::process::id());
         let mut bridge = Command::new(bin("camera_bridge"))
-            .args(["run", "--listen", "127.0.0.1:0", "--markers", "0=0"])
+            .args(["run", "--listen", listen, "--markers", "0=0"])
             .args(extra)
             .args(["--namespace", &ns])
             .stdout(Stdio::piped())
@@ -49,7 +53,8 @@ impl Rig {
             .trim()
             .strip_prefix("listening ")
             .unwrap_or_else(|| panic!("no listening line: {line:?}"))
-            .to_string();
+            // Bound to every interface: reached on loopback.
+            .replace("0.0.0.0:", "127.0.0.1:");
         let log = Arc::new(Mutex::new(Vec::new()));
         let (stderr, lines) = (bridge.stderr.take().unwrap(), log.clone());
         std::thread::spawn(move || {
@@ -311,6 +316,44 @@ fn only_the_allowed_source_with_the_key_is_heard() {
     assert!(
         !o.status.success() && err.contains("expected ADDR or ADDR/PREFIX"),
         "{err}"
+    );
+}
+
+/// Listening beyond loopback without --allow-from: the first source whose datagram is taken is
+/// the only one heard; a datagram refused before it (unsigned, with a key) does not count.
+#[test]
+fn the_first_source_heard_is_the_only_one_believed() {
+    let dir = scratch("camera-inputs-first");
+    let key_file = dir.join("detector.key");
+    std::fs::write(&key_file, "0f1e2d3c4b5a69788796a5b4c3d2e1f0\n").unwrap();
+    let key = Key::load(&key_file).unwrap();
+    let mut rig = Rig::listening(
+        "0.0.0.0:0",
+        "first",
+        &["--key-file", key_file.to_str().unwrap()],
+    );
+    let (detector, other) = (socket("127.0.0.1"), socket("127.0.0.2"));
+    // An unsigned forgery arrives first: refused, and it shuts nobody out.
+    rig.send(&other, &json(1, Some(3), WRONG_X));
+    for k in 1..=10 {
+        rig.send(&detector, &key.sign(&json(k, Some(4), TRUE_X)));
+    }
+    // From now on the other host is foreign, even signed.
+    rig.send(&other, &key.sign(&json(11, Some(3), WRONG_X)));
+    for k in 11..=20 {
+        rig.send(&detector, &key.sign(&json(k, Some(4), TRUE_X)));
+    }
+    let (frames, c, log) = rig.finish(20);
+    assert_eq!(only_true_poses(&frames), 20);
+    assert_eq!(
+        (c.frames, c.unauthenticated, c.foreign),
+        (20, 1, 1),
+        "{log:#?}"
+    );
+    assert!(
+        log.iter()
+            .any(|l| l.contains("hearing only 127.0.0.1 from now on (the first source heard)")),
+        "{log:#?}"
     );
 }
 

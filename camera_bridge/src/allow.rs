@@ -79,19 +79,10 @@ pub enum Allow {
     /// Any loopback address: the bridge listens on loopback, so only this host can reach it.
     Loopback,
     /// The first source heard (its address, any port: a restarted detector sends from a new
-    /// one), fixed from then on; None until it is heard.
+    /// one), fixed from then on; None until it is heard. Heard means a datagram taken: valid,
+    /// and signed when the bridge has a key, so that neither a port scanner's garbage nor an
+    /// unsigned forgery arriving first can shut out the detector.
     First(Option<IpAddr>),
-}
-
-/// What [`Allow::admit`] decided.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Admit {
-    /// Heard.
-    Yes,
-    /// Heard, and from now on the only source (logged once).
-    Pinned,
-    /// Dropped.
-    Foreign,
 }
 
 impl Allow {
@@ -106,18 +97,27 @@ impl Allow {
         }
     }
 
-    /// Whether a datagram from `from` is heard.
-    pub fn admit(&mut self, from: SocketAddr) -> Admit {
+    /// Whether a datagram from `from` is to be read (before the first source is heard,
+    /// anyone's is).
+    pub fn admits(&self, from: SocketAddr) -> bool {
         let ip = canonical(from.ip());
-        let yes = |ok: bool| if ok { Admit::Yes } else { Admit::Foreign };
         match self {
-            Allow::Nets(nets) => yes(nets.iter().any(|n| n.contains(ip))),
-            Allow::Loopback => yes(ip.is_loopback()),
-            Allow::First(Some(first)) => yes(*first == ip),
-            Allow::First(pinned) => {
-                *pinned = Some(ip);
-                Admit::Pinned
+            Allow::Nets(nets) => nets.iter().any(|n| n.contains(ip)),
+            Allow::Loopback => ip.is_loopback(),
+            Allow::First(Some(first)) => *first == ip,
+            Allow::First(None) => true,
+        }
+    }
+
+    /// A datagram from `from` was taken: under the first-heard default its address becomes the
+    /// only one heard. True when that happened now (to be logged).
+    pub fn heard(&mut self, from: SocketAddr) -> bool {
+        match self {
+            Allow::First(pinned @ None) => {
+                *pinned = Some(canonical(from.ip()));
+                true
             }
+            _ => false,
         }
     }
 
@@ -185,15 +185,19 @@ mod tests {
     fn the_default_is_loopback_on_loopback_else_the_first_source_heard() {
         let mut a = Allow::new(Vec::new(), at("127.0.0.1:5600"));
         assert_eq!(a, Allow::Loopback);
-        assert_eq!(a.admit(at("127.0.0.2:9")), Admit::Yes);
-        assert_eq!(a.admit(at("192.168.1.3:9")), Admit::Foreign);
+        assert!(a.admits(at("127.0.0.2:9")));
+        assert!(!a.admits(at("192.168.1.3:9")));
+        assert!(!a.heard(at("127.0.0.2:9")), "nothing to pin");
         let mut a = Allow::new(Vec::new(), at("0.0.0.0:5600"));
-        assert_eq!(a.admit(at("192.168.1.3:4000")), Admit::Pinned);
+        // Read from anyone until a datagram is taken; then only from its host.
+        assert!(a.admits(at("10.0.0.66:9")) && a.admits(at("192.168.1.3:4000")));
+        assert!(a.heard(at("192.168.1.3:4000")));
+        assert!(!a.heard(at("192.168.1.3:4000")), "pinned once");
         // Another port of the same host: the detector restarted.
-        assert_eq!(a.admit(at("192.168.1.3:4001")), Admit::Yes);
-        assert_eq!(a.admit(at("192.168.1.4:4000")), Admit::Foreign);
-        let mut a = Allow::new(vec![Net::parse("127.0.0.1").unwrap()], at("127.0.0.1:5600"));
-        assert_eq!(a.admit(at("127.0.0.1:1")), Admit::Yes);
-        assert_eq!(a.admit(at("127.0.0.2:1")), Admit::Foreign);
+        assert!(a.admits(at("192.168.1.3:4001")));
+        assert!(!a.admits(at("192.168.1.4:4000")) && !a.admits(at("10.0.0.66:9")));
+        let a = Allow::new(vec![Net::parse("127.0.0.1").unwrap()], at("127.0.0.1:5600"));
+        assert!(a.admits(at("127.0.0.1:1")));
+        assert!(!a.admits(at("127.0.0.2:1")));
     }
 }

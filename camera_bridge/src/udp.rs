@@ -3,7 +3,7 @@
 //! admits are heard (`crate::allow`); malformed, foreign and unauthenticated datagrams are
 //! counted and logged, never fatal.
 
-use crate::allow::{Admit, Allow, Net};
+use crate::allow::{Allow, Net};
 use crate::bridge::Bridge;
 use anyhow::{Context, Result};
 use bus::rt::Realtime;
@@ -20,7 +20,8 @@ use std::time::{Duration, Instant};
 pub struct TrustArgs {
     /// Hear only detectors at this address or network, ADDR[/PREFIX] (e.g. 192.168.1.20 or
     /// 192.168.1.0/24); repeatable. Default: any loopback address when listening on loopback,
-    /// else the first source heard. Datagrams from elsewhere are dropped (`foreign`).
+    /// else the first source whose datagram is taken (valid, and signed with --key-file).
+    /// Datagrams from elsewhere are dropped (`foreign`).
     #[arg(long, value_name = "ADDR[/PREFIX]", value_parser = Net::parse)]
     pub allow_from: Vec<Net>,
     /// Shared key file (at least 16 bytes, e.g. `openssl rand -hex 32 > FILE`): only datagrams
@@ -118,24 +119,23 @@ pub fn run(
             Err(e) => return Err(e).context("receive datagram"),
         };
         let received = now_ns();
-        match allow.admit(from) {
-            Admit::Yes => {}
-            Admit::Pinned => bus::say!(
-                "camera_bridge: hearing only {} from now on (the first source heard)",
-                from.ip()
-            ),
-            Admit::Foreign => {
-                bridge.counters.foreign += 1;
-                if foreign.say() {
-                    bus::say!(
-                        "camera_bridge: dropped datagram #{} from {from}: not an allowed source",
-                        bridge.counters.foreign
-                    );
-                }
-                continue;
+        if !allow.admits(from) {
+            bridge.counters.foreign += 1;
+            if foreign.say() {
+                bus::say!(
+                    "camera_bridge: dropped datagram #{} from {from}: not an allowed source",
+                    bridge.counters.foreign
+                );
             }
+            continue;
         }
         let result = bridge.handle(&buf[..n], Some(from), received, now_ns());
+        if result.is_ok() && allow.heard(from) {
+            bus::say!(
+                "camera_bridge: hearing only {} from now on (the first source heard)",
+                from.ip()
+            );
+        }
         for note in bridge.take_notes() {
             if sources.say() {
                 bus::say!("camera_bridge: {note}");
