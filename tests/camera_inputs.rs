@@ -395,3 +395,38 @@ fn a_one_metre_pose_jump_is_held_until_frames_confirm_it() {
     assert_eq!(xs, want);
     assert_eq!(c.jumps, 2);
 }
+
+/// `lab run` passes the bridge's motion flags on, and its verdict's summary and metrics.json say
+/// how many poses were held: here robots allowed 1 cm/s and no noise are held whenever they move.
+#[test]
+fn lab_run_passes_the_motion_flags_on_and_names_the_jumps() {
+    let dir = scratch("camera-inputs-lab");
+    let o = e2e::run(
+        "lab",
+        &[
+            "run",
+            "tests/data/short_lab.toml",
+            "--duration",
+            "4",
+            "--camera-noise",
+            "0",
+            "--top-speed",
+            "0.01",
+            "--jump-allowance",
+            "0",
+            "--namespace",
+            &format!("e2e-{}-lab-jumps", std::process::id()),
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    let metrics: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("metrics.json")).unwrap()).unwrap();
+    let jumps = metrics["camera_bridge"]["jumps"].as_u64().unwrap();
+    assert!(jumps > 0, "{err}");
+    assert!(
+        err.contains(&format!("lab: camera bridge: {jumps} poses held as jumps")),
+        "{err}"
+    );
+}

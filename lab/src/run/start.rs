@@ -85,7 +85,21 @@ pub(super) fn launch(
         if render.is_none() {
             args.extend(trust);
         }
-        args.extend(settings.motion.to_args());
+        let mut motion = settings.motion;
+        if settings.fleet.is_none() {
+            // Two noisy sightings of a robot at rest are this far apart once in ~10⁷ (Rayleigh,
+            // σ√2 per axis): below it the bridge would hold the simulated robots for noise.
+            let noisy = 8.0 * settings.camera.1;
+            if noisy > motion.jump_allowance {
+                eprintln!(
+                    "lab: the bridge's jump allowance is {noisy:.3} m for the simulated camera's \
+                     {:.3} m noise (--jump-allowance {})",
+                    settings.camera.1, motion.jump_allowance
+                );
+                motion.jump_allowance = noisy;
+            }
+        }
+        args.extend(motion.to_args());
         args.extend([
             "--markers".into(),
             markers.join(","),
