@@ -478,6 +478,7 @@ fn describe(event: Event, from: Origin, d: &Detection) -> String {
     let who = from.map_or_else(|| "the camera".to_string(), |a| a.to_string());
     let session = |s: Option<u64>| s.map_or_else(|| "none".to_string(), |s| s.to_string());
     match event {
+        Event::NewSource if from.is_none() => format!("the camera's first frame: {}", d.frame),
         Event::NewSource => format!(
             "new source {who} (session {}, frame {})",
             session(d.session),
