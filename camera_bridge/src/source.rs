@@ -7,7 +7,9 @@
 //!
 //! - a frame above its source's last one is taken;
 //! - a new session from a known source is a restart: taken, and its numbering starts afresh
-//!   (frames of a session that source left earlier are stale);
+//!   (late frames of a session that source left are stale; one with a newer stamp than the
+//!   source's last is that session going on, so one forged datagram under another session does
+//!   not shut the detector out);
 //! - without sessions, a frame number going back with a newer capture stamp is a restart too
 //!   (a reordered or repeated datagram carries an older or equal stamp); with no stamps at all,
 //!   one going back by more than [`REORDER_WINDOW`] frames;
@@ -122,9 +124,16 @@ impl Sources {
             }
             Some(i) => {
                 let t = &mut self.tracks[i];
+                let newer = matches!((capture_ns, t.last_capture_ns), (Some(now), Some(before)) if now > before);
                 let event = if t.session != session {
-                    if session.is_some_and(|s| t.old_sessions.contains(&s)) {
-                        return None;
+                    // A late frame of a session this source left is stale. One with a newer
+                    // stamp is that session going on: a single datagram under another session
+                    // (forged with the detector's address) must not shut the detector out.
+                    if let Some(k) = t.old_sessions.iter().position(|&s| Some(s) == session) {
+                        if !newer {
+                            return None;
+                        }
+                        t.old_sessions.remove(k);
                     }
                     if let Some(old) = t.session {
                         if t.old_sessions.len() >= OLD_SESSIONS {
@@ -139,7 +148,7 @@ impl Sources {
                     None
                 } else {
                     let restarted = match (capture_ns, t.last_capture_ns) {
-                        (Some(now), Some(before)) => now > before,
+                        (Some(_), Some(_)) => newer,
                         (None, None) => t.last_frame - frame > REORDER_WINDOW,
                         // The detector started or stopped stamping: it is another program.
                         _ => true,
@@ -256,6 +265,17 @@ mod tests {
         assert_eq!(take(&mut s, d, Some(8), 2, Some(150)), Some((15, None)));
         // A late frame of the session it left: stale, not another restart.
         assert_eq!(take(&mut s, d, Some(7), 14, Some(135)), None);
+        // One datagram under another session (forged from the detector's address), then the
+        // detector going on: taken again, as a switch back.
+        assert!(take(&mut s, d, Some(666), 1_000_000, Some(155)).is_some());
+        assert_eq!(
+            take(&mut s, d, Some(8), 3, Some(160)).map(|g| g.1),
+            Some(Some(Event::NewSession { from: Some(666) }))
+        );
+        assert_eq!(
+            take(&mut s, d, Some(8), 4, Some(170)).map(|g| g.1),
+            Some(None)
+        );
         // Without sessions: back with a newer stamp is a restart, with an older one stale.
         let e = at(5000);
         assert!(take(&mut s, e, None, 500, Some(1000)).is_some());
