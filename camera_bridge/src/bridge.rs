@@ -670,8 +670,9 @@ mod tests {
         assert_eq!(Counters::parse_status("frames=1 too_old=x"), None);
     }
 
-    /// The run: frames 1–30, one far-ahead datagram from another socket with the robot
-    /// elsewhere, frames 31–60, then the detector restarted (frames from 1 again).
+    /// The run that used to blind the bridge: frames 1–30, one far-ahead datagram from another
+    /// socket with the robot elsewhere, frames 31–60, then the detector restarted (frames from 1
+    /// again).
     #[test]
     fn a_stray_far_ahead_datagram_and_a_restart_lose_no_genuine_frame() {
         const MS: u64 = 1_000_000;
