@@ -124,6 +124,11 @@ enum Command {
         /// Verdict, even spacing: largest neighbour gap allowed (fraction of L(t)/N; default 1.15).
         #[arg(long)]
         max_gap: Option<f64>,
+        // Boxed: `Run` is by far the largest command already.
+        #[command(flatten)]
+        trust: Box<camera_bridge::udp::TrustArgs>,
+        #[command(flatten)]
+        motion: Box<camera_bridge::jump::MotionArgs>,
     },
     /// Record every channel of a running pipeline into an MCAP file (JSON, opens in Foxglove)
     /// until SIGINT/SIGTERM or --duration, with the view channels in Foxglove's schemas (scene,
@@ -546,6 +551,8 @@ fn main() {
             min_gap,
             max_gap,
             live,
+            trust,
+            motion,
         } => robot_poses
             .map(|p| parse_poses(&p))
             .transpose()
@@ -574,6 +581,8 @@ fn main() {
                     faults: fault,
                     camera_no_stamps,
                     live,
+                    trust: *trust,
+                    motion: *motion,
                     limits: lab::verdict::LimitFlags {
                         max_tracking_error,
                         min_obstacle_distance,

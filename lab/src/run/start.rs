@@ -75,6 +75,34 @@ pub(super) fn launch(
             ],
             None => vec!["run".into(), "--listen".into(), listen],
         };
+        let trust = settings.trust.to_args();
+        if !trust.is_empty() && settings.fleet.is_none() {
+            bail!(
+                "--allow-from and --key-file are for a real detector (with --fleet): the simulated \
+                 camera sends unsigned datagrams from this host"
+            );
+        }
+        if render.is_none() {
+            args.extend(trust);
+        }
+        let mut motion = settings.motion;
+        // The scenario's robots may be faster than an e-puck (the paper's): a pose within their
+        // own reach is no jump.
+        motion.top_speed = motion.top_speed.max(sc.robots.top_speed);
+        if settings.fleet.is_none() {
+            // Two noisy sightings of a robot at rest are this far apart once in ~10⁷ (Rayleigh,
+            // σ√2 per axis): below it the bridge would hold the simulated robots for noise.
+            let noisy = 8.0 * settings.camera.1;
+            if noisy > motion.jump_allowance {
+                eprintln!(
+                    "lab: the bridge's jump allowance is {noisy:.3} m for the simulated camera's \
+                     {:.3} m noise (--jump-allowance {})",
+                    settings.camera.1, motion.jump_allowance
+                );
+                motion.jump_allowance = noisy;
+            }
+        }
+        args.extend(motion.to_args());
         args.extend([
             "--markers".into(),
             markers.join(","),
