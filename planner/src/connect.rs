@@ -448,7 +448,9 @@ pub fn search(
             }
         }
         let towards = a.q[new];
-        loop {
+        // The greedy connect can take many steps across a large room: the clock is read before
+        // each, so the time budget holds within an iteration too.
+        while !budget.out_of_time() {
             match space.extend(checker, b, &towards) {
                 Extend::Advanced(_) => continue,
                 Extend::Trapped => break,

@@ -82,7 +82,8 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
     })?;
     if outcome.plan.metadata.approximate {
         bail!(
-            "no plan reaches the goal within the budget (best stops {:.3} m short)",
+            "no plan reaches the goal (the search ended by {}; the best stops {:.3} m short)",
+            outcome.ending(),
             outcome.plan.metadata.goal_distance.unwrap_or(f64::NAN)
         );
     }
@@ -98,10 +99,11 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
     }
     let boundary = &outcome.plan.boundary;
     bus::say!(
-        "planner: plan of {} segments, {:.1} s, in {:.2} s",
+        "planner: plan of {} segments, {:.1} s, in {:.2} s; search ended: {}",
         boundary.segments().len(),
         boundary.t_end() - boundary.t_start(),
-        outcome.planning_time
+        outcome.planning_time,
+        outcome.ending()
     );
 
     // 3. Start points at equal arc length, robots assigned to minimise the longest walk.

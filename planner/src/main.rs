@@ -163,6 +163,7 @@ fn plan_command(
         outcome.planning_time,
         stats.validity_checks as f64 / outcome.planning_time.max(1e-9)
     );
+    println!("ended      {}", outcome.ending());
     let [tf, ts, tm, tv] = outcome.phase_times;
     println!(
         "phases     field {tf:.3} s, search {ts:.3} s, smoothing {tm:.3} s, verification {tv:.3} s"

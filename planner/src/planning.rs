@@ -31,7 +31,8 @@ pub struct PlanOptions {
     pub max_time: Option<f64>,
     /// Search algorithm (default: the scenario's `planner.algorithm`).
     pub algorithm: Option<Algorithm>,
-    /// Ignore the scenario's iteration cap: only the time budget ends the search (benchmarks).
+    /// Ignore an iteration cap the scenario sets: only the time budget ends the search
+    /// (benchmarks compare planners on time).
     pub unlimited_iterations: bool,
 }
 
@@ -62,6 +63,29 @@ pub struct PlanOutcome {
     pub tree: Vec<Vertex>,
     /// Wall-clock seconds spent in: distance field, tree search, smoothing, verification.
     pub phase_times: [f64; 4],
+    /// Why the search stopped.
+    pub termination: Termination,
+    /// The search settings in force (seed and budget, after the options' overrides).
+    pub settings: SearchSettings,
+}
+
+impl PlanOutcome {
+    /// Which limit ended the search, in words: "solved", or the budget that ran out.
+    pub fn ending(&self) -> String {
+        let cap = match self.settings.max_iterations {
+            Some(n) => format!("an iteration cap of {n}"),
+            None => "no iteration cap".into(),
+        };
+        let budget = self.settings.max_time;
+        match self.termination {
+            Termination::Solved => format!("solved (within the {budget} s budget, {cap})"),
+            Termination::Time => format!("time: the {budget} s budget ran out ({cap})"),
+            Termination::Iterations => format!(
+                "iterations: the scenario's cap of {} was reached (before the {budget} s budget)",
+                self.settings.max_iterations.unwrap_or_default()
+            ),
+        }
+    }
 }
 
 /// Why no plan could be made.
@@ -174,7 +198,7 @@ pub fn plan(
         alpha: options.alpha.unwrap_or(p.alpha),
         k: p.k,
         max_iterations: if options.unlimited_iterations {
-            usize::MAX
+            None
         } else {
             p.max_iterations
         },
@@ -247,12 +271,7 @@ pub fn plan(
         validity_checks: checker.stats.configurations,
         edges_checked: checker.stats.edges,
         edges_valid: checker.stats.valid_edges,
-        termination: match result.termination {
-            Termination::Solved => "solved",
-            Termination::Iterations => "iterations",
-            Termination::Time => "time",
-        }
-        .into(),
+        termination: result.termination.name().into(),
         duration_before_smoothing: duration_before,
         duration: boundary.t_end() - boundary.t_start(),
         min_clearance: verification.min_clearance,
@@ -277,5 +296,7 @@ pub fn plan(
         planning_time: started.elapsed().as_secs_f64(),
         tree: result.tree,
         phase_times: [field_time, search_time, smooth_time, verify_time],
+        termination: result.termination,
+        settings,
     })
 }

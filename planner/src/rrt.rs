@@ -40,10 +40,21 @@ pub struct Vertex {
 pub enum Termination {
     /// Connected exactly to the goal.
     Solved,
-    /// Iteration budget used up.
+    /// The scenario's iteration cap was reached.
     Iterations,
     /// Time budget used up.
     Time,
+}
+
+impl Termination {
+    /// The name recorded in a plan's `metadata.stats.termination`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Termination::Solved => "solved",
+            Termination::Iterations => "iterations",
+            Termination::Time => "time",
+        }
+    }
 }
 
 /// What the search produced.
@@ -70,8 +81,8 @@ pub struct SearchSettings {
     pub alpha: f64,
     /// k.
     pub k: usize,
-    /// Iteration budget.
-    pub max_iterations: usize,
+    /// Iteration cap (None: only the time budget ends the search).
+    pub max_iterations: Option<usize>,
     /// Time budget (s).
     pub max_time: f64,
     /// Random controls sampled per expansion (1: the paper).
@@ -91,8 +102,13 @@ pub struct Progress {
     pub elapsed: f64,
 }
 
-/// The search budget (iterations, wall-clock time) and the progress reports twice a second,
-/// shared by both searches.
+/// The search budget (wall-clock time, and iterations when the scenario caps them) and the
+/// progress reports twice a second, shared by both searches.
+///
+/// The clock is read before every extension (`exhausted` once per iteration, `out_of_time`
+/// inside RRT-Connect's greedy connect loop), so a search overshoots its budget by at most one
+/// extension: a clock read costs tens of nanoseconds, an extension's edge check microseconds to
+/// milliseconds.
 pub(crate) struct Budget<'a> {
     settings: &'a SearchSettings,
     started: Instant,
@@ -116,11 +132,15 @@ impl<'a> Budget<'a> {
         best_distance: f64,
         progress: &mut dyn FnMut(&Progress),
     ) -> Option<Termination> {
-        if iterations >= self.settings.max_iterations {
+        if self
+            .settings
+            .max_iterations
+            .is_some_and(|cap| iterations >= cap)
+        {
             return Some(Termination::Iterations);
         }
         let elapsed = self.started.elapsed().as_secs_f64();
-        if elapsed > self.settings.max_time {
+        if elapsed >= self.settings.max_time {
             return Some(Termination::Time);
         }
         if elapsed >= self.next_report {
@@ -133,6 +153,11 @@ impl<'a> Budget<'a> {
             });
         }
         None
+    }
+
+    /// Whether the time budget is used up (checked between extensions within an iteration).
+    pub(crate) fn out_of_time(&self) -> bool {
+        self.started.elapsed().as_secs_f64() >= self.settings.max_time
     }
 }
 

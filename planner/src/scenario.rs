@@ -257,8 +257,8 @@ pub struct PlannerSettings {
     pub algorithm: Algorithm,
     /// Seed of the ChaCha8 generator.
     pub seed: u64,
-    /// Iteration budget of the tree search.
-    pub max_iterations: usize,
+    /// Iteration cap of the tree search; none by default, so that `max_time` alone ends it.
+    pub max_iterations: Option<usize>,
     /// Wall-clock budget of the tree search (s).
     pub max_time: f64,
     /// Duration of one random control (s).
@@ -285,7 +285,7 @@ impl Default for PlannerSettings {
         PlannerSettings {
             algorithm: Algorithm::Connect,
             seed: 1,
-            max_iterations: 50_000,
+            max_iterations: None,
             max_time: 10.0,
             step: 0.5,
             alpha: 0.1,
@@ -589,6 +589,11 @@ impl Scenario {
             || !positive(p.max_time)
         {
             return Err(invalid("[planner]: need step > 0, alpha in [0, 1], k ≥ 1, controls ≥ 1, polygon_points ≥ 16, max_time > 0".into()));
+        }
+        if p.max_iterations == Some(0) {
+            return Err(invalid(
+                "[planner]: max_iterations must be ≥ 1 (leave it out for no cap)".into(),
+            ));
         }
         if p.grid_cell.is_some_and(|c| !positive(c))
             || p.connect_radius.is_some_and(|c| !positive(c))

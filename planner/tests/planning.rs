@@ -71,15 +71,83 @@ fn same_scenario_and_seed_give_byte_identical_plans() {
 }
 
 #[test]
-fn an_exhausted_budget_returns_a_marked_approximate_plan() {
+fn an_iteration_cap_the_scenario_sets_ends_the_search() {
     let mut sc = common::load("paper_ellipse.toml");
-    sc.planner.max_iterations = 30;
+    sc.planner.max_iterations = Some(30);
     let out = plan(&sc);
     let meta = &out.plan.metadata;
     assert!(meta.approximate);
     let d = meta.goal_distance.unwrap();
     assert!(d > sc.goal.tolerance, "{d}");
     assert_eq!(meta.stats.as_ref().unwrap().termination, "iterations");
+    assert_eq!(meta.stats.as_ref().unwrap().iterations, 30);
+    assert!(out.ending().contains("cap of 30"), "{}", out.ending());
+}
+
+/// A room no plan solves although the pre-checks pass: the wall's gap is 4 mm narrower than the
+/// thinnest admissible ellipse plus its margins, which the distance field's slack of half a
+/// cell's diagonal (7 mm here) lets through.
+fn unsolvable_room() -> Scenario {
+    // The thinnest shape (a = 0.3 m, b = 0.05/(0.3 π) = 0.0531 m) with the 0.055 m margin needs
+    // a 0.2161 m gap; it is 0.2121 m, centred on a row of the field's 1 cm cells.
+    let gap = 2.0 * (0.05 / (0.3 * std::f64::consts::PI) + 0.055) - 0.004;
+    let (south, north) = (1.005 - gap / 2.0, 1.005 + gap / 2.0);
+    let walls = format!(
+        "[[obstacle]]\nname = \"south\"\ntype = \"rectangle\"\ncenter = [1.0, {}]\nsize = [0.1, {south}]\n\
+         [[obstacle]]\nname = \"north\"\ntype = \"rectangle\"\ncenter = [1.0, {}]\nsize = [0.1, {}]\n",
+        south / 2.0,
+        (north + 2.0) / 2.0,
+        2.0 - north
+    );
+    let mut sc = common::room(&walls, [1.6, 1.0]);
+    sc.planner.max_iterations = None;
+    sc.planner.max_time = 1.0;
+    sc
+}
+
+#[test]
+fn without_a_cap_the_time_budget_alone_ends_the_search() {
+    for algorithm in [Algorithm::Connect, Algorithm::Paper] {
+        let sc = unsolvable_room();
+        let options = PlanOptions {
+            algorithm: Some(algorithm),
+            ..PlanOptions::default()
+        };
+        let out = planning::plan(&sc, &options, &mut |_| {}).unwrap();
+        let stats = out.plan.metadata.stats.as_ref().unwrap();
+        assert!(out.plan.metadata.approximate, "{algorithm:?}");
+        assert_eq!(stats.termination, "time", "{algorithm:?}");
+        assert!(
+            out.ending().contains("1 s budget ran out"),
+            "{}",
+            out.ending()
+        );
+        // Behaviour, not speed: the clock is read before every extension, so the search stops
+        // at the budget and not, as the default cap did, thousands of iterations early or late.
+        let search = out.phase_times[1];
+        assert!(
+            (0.9..3.0).contains(&search),
+            "{algorithm:?}: search took {search} s for a 1 s budget ({} iterations)",
+            stats.iterations
+        );
+        // The same room with a cap still stops at the cap.
+        let mut capped = sc.clone();
+        capped.planner.max_iterations = Some(5);
+        let out = planning::plan(&capped, &options, &mut |_| {}).unwrap();
+        let stats = out.plan.metadata.stats.as_ref().unwrap();
+        assert_eq!(stats.termination, "iterations", "{algorithm:?}");
+        assert_eq!(stats.iterations, 5);
+    }
+}
+
+#[test]
+fn a_zero_iteration_cap_is_refused_with_a_hint() {
+    let text = std::fs::read_to_string(common::scenario_file("epuck_lab.toml")).unwrap();
+    let bad = text.replacen("max_iterations = 40000", "max_iterations = 0", 1);
+    let err = Scenario::parse(&bad, Path::new("lab.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("max_iterations must be ≥ 1"), "{err}");
 }
 
 #[test]
