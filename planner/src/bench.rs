@@ -46,6 +46,8 @@ struct Run {
     /// Wall-clock seconds, the limit for unsolved runs (censored).
     time: f64,
     duration: f64,
+    /// The scenario's lower bound on any plan's duration (NaN when planning failed before it).
+    bound: f64,
     tree: usize,
     checks: u64,
     error: Option<String>,
@@ -99,6 +101,7 @@ fn plan_once(
         solved: false,
         time: limit,
         duration: f64::NAN,
+        bound: f64::NAN,
         tree: 0,
         checks: 0,
         error: None,
@@ -111,6 +114,7 @@ fn plan_once(
                 run.time = o.planning_time.min(limit);
                 run.duration = st.duration;
             }
+            run.bound = o.bound.seconds;
             run.tree = st.tree_size;
             run.checks = st.validity_checks;
         }
@@ -162,10 +166,10 @@ fn group_of(path: &Path) -> String {
 
 fn table(runs: &[Run], key: impl Fn(&Run) -> String, limit: f64) {
     println!(
-        "| {:<34} | success | time p50 (s) | time p90 (s) | mean time (s) | t_f p50 (s) | tree p50 | checks/s |",
+        "| {:<34} | success | time p50 (s) | time p90 (s) | mean time (s) | t_f p50 (s) | t_f / bound p50 | t_f / bound max | tree p50 | checks/s |",
         "group"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     let mut keys: Vec<String> = runs.iter().map(&key).collect();
     keys.dedup();
     let mut seen = std::collections::BTreeSet::new();
@@ -180,6 +184,14 @@ fn table(runs: &[Run], key: impl Fn(&Run) -> String, limit: f64) {
                 .map(|r| r.duration)
                 .collect(),
         );
+        // How far solved plans are from the fastest possible (scenarios whose bound is 0, the
+        // start already in the goal, have no ratio).
+        let ratios = sorted(
+            mine.iter()
+                .filter(|r| r.solved && r.bound > 0.0)
+                .map(|r| r.duration / r.bound)
+                .collect(),
+        );
         let trees = sorted(mine.iter().map(|r| r.tree as f64).collect());
         let (checks, time) = mine
             .iter()
@@ -187,13 +199,15 @@ fn table(runs: &[Run], key: impl Fn(&Run) -> String, limit: f64) {
         let mean = time / mine.len().max(1) as f64;
         let p90 = quantile(&times, 0.9);
         println!(
-            "| {k:<34} | {solved}/{} ({:.0} %) | {:.3} | {}{:.3} | {mean:.3} | {:.1} | {:.0} | {:.0} |",
+            "| {k:<34} | {solved}/{} ({:.0} %) | {:.3} | {}{:.3} | {mean:.3} | {:.1} | {:.2} | {:.2} | {:.0} | {:.0} |",
             mine.len(),
             100.0 * solved as f64 / mine.len().max(1) as f64,
             quantile(&times, 0.5),
             if p90 >= limit { "≥ " } else { "" },
             p90,
             quantile(&durations, 0.5),
+            quantile(&ratios, 0.5),
+            ratios.last().copied().unwrap_or(f64::NAN),
             quantile(&trees, 0.5),
             checks as f64 / time.max(1e-9)
         );
@@ -289,12 +303,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
             .with_context(|| format!("cannot create {}", path.display()))?;
         writeln!(
             f,
-            "scenario,group,config,seed,solved,time_s,duration_s,tree_size,validity_checks,error"
+            "scenario,group,config,seed,solved,time_s,duration_s,bound_s,tree_size,validity_checks,error"
         )?;
         for r in &runs {
             writeln!(
                 f,
-                "{},{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{},{},{}",
                 csv_field(&r.scenario),
                 csv_field(&r.group),
                 csv_field(r.config),
@@ -302,6 +316,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 r.solved,
                 r.time,
                 r.duration,
+                r.bound,
                 r.tree,
                 r.checks,
                 csv_field(r.error.as_deref().unwrap_or_default())

@@ -174,6 +174,17 @@ fn plan_command(
         stats.duration,
         outcome.plan.boundary.segments().len()
     );
+    let bound = &outcome.bound;
+    println!(
+        "bound      no plan can take less than {:.2} s (the centre travels ≥ {:.3} m; limit: {}); this one takes {}",
+        bound.seconds,
+        bound.distance,
+        bound.limit,
+        match stats.duration_over_bound {
+            Some(r) => format!("{r:.2} × the bound"),
+            None => "any time (the start is in the goal)".into(),
+        }
+    );
     print_verification(&outcome.verification);
     let (shortest, at) =
         planner::fit::shortest_on_plan(&sc.shape.model, outcome.plan.boundary.segments());

@@ -2,6 +2,7 @@
 //! field, Algorithm 1, shortcut smoothing, and independent verification.
 
 use crate::connect;
+use crate::duration_bound::{self, DurationBound};
 use crate::field::FieldMethod;
 use crate::fit;
 use crate::heuristic::Heuristic;
@@ -61,10 +62,13 @@ pub struct PlanOutcome {
     pub planning_time: f64,
     /// The search tree, for pictures.
     pub tree: Vec<Vertex>,
-    /// Wall-clock seconds spent in: distance field, tree search, smoothing, verification.
+    /// Wall-clock seconds spent in: distance fields (and the duration bound), tree search,
+    /// smoothing, verification.
     pub phase_times: [f64; 4],
     /// Why the search stopped.
     pub termination: Termination,
+    /// The lower bound on any plan's duration for the scenario.
+    pub bound: DurationBound,
     /// The search settings in force (seed and budget, after the options' overrides).
     pub settings: SearchSettings,
 }
@@ -183,6 +187,7 @@ pub fn plan(
         cell,
         options.field,
     );
+    let bound = duration_bound::duration_bound(scenario, checker.map());
     let field_time = t_field.elapsed().as_secs_f64();
     if heuristic
         .thinnest()
@@ -276,6 +281,9 @@ pub fn plan(
         duration: boundary.t_end() - boundary.t_start(),
         min_clearance: verification.min_clearance,
         max_boundary_speed: verification.max_boundary_speed,
+        duration_bound: (bound.seconds > 0.0).then_some(bound.seconds),
+        duration_over_bound: (bound.seconds > 0.0)
+            .then(|| (boundary.t_end() - boundary.t_start()) / bound.seconds),
     };
     let metadata = PlanMetadata {
         generator: format!("planner {}", env!("CARGO_PKG_VERSION")),
@@ -297,6 +305,7 @@ pub fn plan(
         tree: result.tree,
         phase_times: [field_time, search_time, smooth_time, verify_time],
         termination: result.termination,
+        bound,
         settings,
     })
 }

@@ -405,3 +405,23 @@ fn more_robots_than_the_boundary_holds_are_refused() {
     assert!(matches!(err, PlanError::RobotsDoNotFit(_)), "{err}");
     assert!(err.to_string().contains("0.868"), "{err}");
 }
+
+#[test]
+fn no_plan_of_the_repositorys_scenarios_beats_the_duration_bound() {
+    for name in [
+        "epuck_lab.toml",
+        "paper_ellipse.toml",
+        "paper_egg_maze.toml",
+    ] {
+        let out = plan(&common::load(name));
+        let stats = out.plan.metadata.stats.as_ref().unwrap();
+        let bound = stats.duration_bound.unwrap();
+        assert!(
+            bound > 0.0 && bound <= stats.duration,
+            "{name}: bound {bound} s, plan {} s",
+            stats.duration
+        );
+        assert!((stats.duration_over_bound.unwrap() - stats.duration / bound).abs() < 1e-12);
+        assert_eq!(bound, out.bound.seconds);
+    }
+}

@@ -3,6 +3,7 @@
 //! benchmark (`planner bench --suite`), not a test.
 
 use planner::planning::{self, PlanOptions};
+use planner::shortcut;
 use planner::suite::{self, Family};
 use planner::verify;
 
@@ -25,6 +26,18 @@ fn the_default_planner_solves_a_slice_of_the_generated_suite() {
                         let report = verify::verify(&g.scenario, o.plan.boundary.segments());
                         if !report.passed() {
                             failures.push(format!("{}: {:?}", g.name, report.failures));
+                        }
+                        // No plan, and so not this one nor the witness, beats the lower bound.
+                        let duration = o.plan.boundary.t_end() - o.plan.boundary.t_start();
+                        let witness = shortcut::duration(&g.witness);
+                        if !(o.bound.seconds > 0.0
+                            && o.bound.seconds <= duration
+                            && o.bound.seconds <= witness)
+                        {
+                            failures.push(format!(
+                                "{}: bound {} s, plan {duration} s, witness {witness} s",
+                                g.name, o.bound.seconds
+                            ));
                         }
                     }
                     Ok(_) => failures.push(format!("{}: not solved in 60 s", g.name)),

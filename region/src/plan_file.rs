@@ -70,6 +70,13 @@ pub struct PlanStats {
     pub min_clearance: f64,
     /// Largest boundary speed max |γ_t| found by verification (m/s).
     pub max_boundary_speed: f64,
+    /// A lower bound on the duration of any plan for the scenario (s; docs/planner.md): absent
+    /// when it is 0 (and in plans written before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_bound: Option<f64>,
+    /// `duration` / `duration_bound`: how far the plan is from the fastest possible (≥ 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_over_bound: Option<f64>,
 }
 
 #[derive(Debug, Serialize, Deserialize)]

@@ -1,0 +1,380 @@
+//! A lower bound on the duration of any plan for a scenario, derived in docs/planner.md ("A lower
+//! bound on a plan's duration").
+//!
+//! The region's centre point p = (q_cx, q_cy) (the ellipses' centre, the egg's pole) moves from
+//! rest to rest with |ṗ_x| ≤ v_cx, |p̈_x| ≤ u_cx (likewise y), and never faster than the
+//! boundary speed limit S = (1 − ε) v: an ellipse's centre is the mean of two antipodal boundary
+//! points, and the egg's pole moves exactly as the boundary point where ∂Φ/∂q0 vanishes. So over
+//! a path of length D it needs at least the bang-bang time with speed min(S, |v_c|) and
+//! acceleration |u_c|. D is at least the Euclidean distance to the goal set, and at least a grid
+//! geodesic that never exceeds the true one (`geodesic`). Every coordinate with a goal adds its
+//! own one-dimensional bang-bang bound.
+
+use crate::inscribed;
+use crate::map::Map;
+use crate::scenario::Scenario;
+use nalgebra::Vector2;
+use region::shapes::{ShapeModel, crooked_egg};
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+/// Chebyshev radius (in cells) of one step of the geodesic's graph: a larger one loses less to
+/// the cells' extent (at most one cell per step, 1/RING of the way), a smaller one is quicker.
+const RING: i64 = 8;
+
+/// The bound and what it rests on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DurationBound {
+    /// Seconds no plan can beat.
+    pub seconds: f64,
+    /// Lower bound on the length of the centre point's path to the goal set (m).
+    pub distance: f64,
+    /// Which limit gives the bound: "path" (the centre's path at its speed and acceleration
+    /// limits) or the name of one coordinate's own limits.
+    pub limit: &'static str,
+}
+
+/// Least time to move a distance `d` from rest to rest with speed ≤ `v` and acceleration ≤ `u`:
+/// accelerate, cruise, brake (a triangle when the cruise speed is not reached). 0 when a limit is
+/// not positive: such a coordinate cannot move, and the planner reports that itself.
+pub fn rest_to_rest(d: f64, v: f64, u: f64) -> f64 {
+    if d <= 0.0 || v <= 0.0 || u <= 0.0 {
+        0.0
+    } else if d >= v * v / u {
+        d / v + v / u
+    } else {
+        2.0 * (d / u).sqrt()
+    }
+}
+
+/// The lower bound on the duration of any valid plan for `scenario` in the room `map`.
+pub fn duration_bound(scenario: &Scenario, map: &Map) -> DurationBound {
+    let model = scenario.shape.model;
+    let (ci, cj) = model.centre_indices();
+    let goal = &scenario.goal;
+    let [gx, gy] = goal.point(&model);
+    let target = Vector2::new(gx, gy);
+    // How far the centre point may end from `target`.
+    let radius = match goal.centroid {
+        Some(_) => match model {
+            // The egg's centroid lies in the region, within max r(θ) = √2 k of its pole.
+            ShapeModel::CrookedEgg { area } => {
+                goal.tolerance + 2f64.sqrt() * crooked_egg::scale(area)
+            }
+            _ => goal.tolerance,
+        },
+        None => {
+            let tol = |j: usize| goal.coordinates[j].map_or(f64::INFINITY, |(_, t)| t);
+            tol(ci).hypot(tol(cj))
+        }
+    };
+    // The clearance the centre point keeps from obstacles and walls: a boundary point keeps the
+    // margin; an ellipse's centre is its centroid, which has the inscribed disc around it inside
+    // the region, and the boundary beyond that.
+    let clearance = match model {
+        ShapeModel::CrookedEgg { .. } => scenario.margin(),
+        _ => {
+            inscribed::min_radius(&model, &scenario.shape.lower, &scenario.shape.upper)
+                + scenario.margin()
+        }
+    };
+    let start = Vector2::new(scenario.start[ci], scenario.start[cj]);
+    let arena = scenario.arena;
+    let cell = scenario
+        .planner
+        .grid_cell
+        .unwrap_or((arena.max[0] - arena.min[0]).max(arena.max[1] - arena.min[1]) / 200.0);
+    let euclid = ((start - target).norm() - radius).max(0.0);
+    let distance = geodesic(map, start, target, radius, clearance, cell).max(euclid);
+
+    let (u, v) = (&scenario.u_max, &scenario.v_max);
+    let speed = scenario.speed_limit().min(v[ci].hypot(v[cj]));
+    let mut best = DurationBound {
+        seconds: rest_to_rest(distance, speed, u[ci].hypot(u[cj])),
+        distance,
+        limit: "path",
+    };
+    let names = model.parameter_names();
+    for j in 0..model.dof() {
+        // Each centre coordinate on its own: it must cover its share of the way to the goal set.
+        let axis = if j == ci {
+            Some((start.x - target.x).abs() - radius)
+        } else if j == cj {
+            Some((start.y - target.y).abs() - radius)
+        } else {
+            None
+        };
+        let own = goal.coordinates[j].map(|(value, tol)| (scenario.start[j] - value).abs() - tol);
+        let Some(d) = [axis, own].into_iter().flatten().reduce(f64::max) else {
+            continue;
+        };
+        let rate = if axis.is_some() {
+            v[j].min(scenario.speed_limit())
+        } else {
+            v[j]
+        };
+        let t = rest_to_rest(d, rate, u[j]);
+        if t > best.seconds {
+            best.seconds = t;
+            best.limit = names[j];
+        }
+    }
+    best
+}
+
+#[derive(PartialEq)]
+struct Item(f64, usize);
+impl Eq for Item {}
+impl PartialOrd for Item {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Item {
+    // Min-heap on distance, ties broken by index for determinism.
+    fn cmp(&self, other: &Self) -> Ordering {
+        other
+            .0
+            .total_cmp(&self.0)
+            .then_with(|| other.1.cmp(&self.1))
+    }
+}
+
+/// A lower bound on the length of any path from `from` to the disc of `radius` around `to`
+/// through the points at least `clearance` from every obstacle and wall (the set F).
+///
+/// Why it is never above the true length: clearance is 1-Lipschitz, so a cell whose centre has
+/// less than `clearance` − half its diagonal holds no point of F, and a path in F only visits
+/// the other cells ("open"). Follow a path from x₀ = `from`; let x_{k+1} be its first point in a
+/// cell at Chebyshev distance exactly RING from x_k's cell. Up to x_{k+1} the path stays among
+/// open cells nearer than RING to x_k's cell, 8-connected, so the graph below has the edge, and
+/// |x_{k+1} − x_k| is at least its weight, the least distance between the two squares. Past the
+/// last x_m the path stays nearer than RING to x_m's cell, so the disc meets that box, and it
+/// needs at least the distance from x_m's square to the disc. So the cheapest graph path plus
+/// that tail, minimised over the cells whose box the disc meets, is below the path's length.
+pub fn geodesic(
+    map: &Map,
+    from: Vector2<f64>,
+    to: Vector2<f64>,
+    radius: f64,
+    clearance: f64,
+    cell: f64,
+) -> f64 {
+    let arena = map.arena();
+    let origin = Vector2::new(arena.min[0], arena.min[1]);
+    let nx = (((arena.max[0] - arena.min[0]) / cell).ceil() as usize).max(2);
+    let ny = (((arena.max[1] - arena.min[1]) / cell).ceil() as usize).max(2);
+    let slack = cell * std::f64::consts::FRAC_1_SQRT_2;
+    let open: Vec<bool> = (0..nx * ny)
+        .map(|k| {
+            let (i, j) = (k % nx, k / nx);
+            let centre = origin + Vector2::new((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell);
+            map.point_distance(centre) >= clearance - slack
+        })
+        .collect();
+    let index = |p: Vector2<f64>| {
+        let i = ((p.x - origin.x) / cell)
+            .floor()
+            .clamp(0.0, (nx - 1) as f64) as usize;
+        let j = ((p.y - origin.y) / cell)
+            .floor()
+            .clamp(0.0, (ny - 1) as f64) as usize;
+        j * nx + i
+    };
+    // Distance from `to` to the square of the cells within Chebyshev distance `reach` of k.
+    let away = |k: usize, reach: f64| {
+        let (i, j) = ((k % nx) as f64, (k / nx) as f64);
+        let lo = origin + Vector2::new((i - reach) * cell, (j - reach) * cell);
+        let size = (2.0 * reach + 1.0) * cell;
+        let nearest = Vector2::new(to.x.clamp(lo.x, lo.x + size), to.y.clamp(lo.y, lo.y + size));
+        (nearest - to).norm()
+    };
+    // The rest of the way from the last x_m, in cell k: it stays nearer than RING to k, so it can
+    // end there only if the disc meets that box, and it is at least the distance from k's square
+    // to the disc.
+    let tail = |k: usize| {
+        if away(k, (RING - 1) as f64) > radius {
+            f64::INFINITY
+        } else {
+            (away(k, 0.0) - radius).max(0.0)
+        }
+    };
+    let source = index(from);
+    if !open[source] {
+        // Only when `from` itself is not in F (a start the planner refuses anyway).
+        return 0.0;
+    }
+    // Blocked cells per box in O(1): a summed-area table.
+    let mut blocked = vec![0u32; (nx + 1) * (ny + 1)];
+    for j in 0..ny {
+        for i in 0..nx {
+            let b = u32::from(!open[j * nx + i]);
+            blocked[(j + 1) * (nx + 1) + i + 1] =
+                b + blocked[j * (nx + 1) + i + 1] + blocked[(j + 1) * (nx + 1) + i]
+                    - blocked[j * (nx + 1) + i];
+        }
+    }
+    let blocked_in = |i0: usize, j0: usize, i1: usize, j1: usize| {
+        blocked[(j1 + 1) * (nx + 1) + i1 + 1] + blocked[j0 * (nx + 1) + i0]
+            - blocked[j0 * (nx + 1) + i1 + 1]
+            - blocked[(j1 + 1) * (nx + 1) + i0]
+    };
+    let side = (2 * RING + 1) as usize;
+    let mut reached = vec![false; side * side];
+    let mut stack = Vec::new();
+    let mut dist = vec![f64::INFINITY; nx * ny];
+    let mut done = vec![false; nx * ny];
+    let mut heap = BinaryHeap::new();
+    dist[source] = 0.0;
+    heap.push(Item(0.0, source));
+    let mut best = f64::INFINITY;
+    while let Some(Item(d, k)) = heap.pop() {
+        if done[k] {
+            continue;
+        }
+        // Weights and tails are never negative: nothing left can beat the best.
+        if d >= best {
+            break;
+        }
+        done[k] = true;
+        best = best.min(d + tail(k));
+        let (i, j) = ((k % nx) as i64, (k / nx) as i64);
+        let inside = |a: i64, b: i64| a >= 0 && b >= 0 && a < nx as i64 && b < ny as i64;
+        let (i0, j0) = ((i - RING).max(0), (j - RING).max(0));
+        let (i1, j1) = ((i + RING).min(nx as i64 - 1), (j + RING).min(ny as i64 - 1));
+        let clear = blocked_in(i0 as usize, j0 as usize, i1 as usize, j1 as usize) == 0;
+        if !clear {
+            // Which open cells nearer than RING the cell reaches without leaving that box.
+            reached.iter_mut().for_each(|r| *r = false);
+            let slot = |a: i64, b: i64| ((b - j + RING) as usize) * side + (a - i + RING) as usize;
+            reached[slot(i, j)] = true;
+            stack.clear();
+            stack.push((i, j));
+            while let Some((a, b)) = stack.pop() {
+                for (da, db) in NEIGHBOURS {
+                    let (x, y) = (a + da, b + db);
+                    if (x - i).abs().max((y - j).abs()) >= RING
+                        || !inside(x, y)
+                        || reached[slot(x, y)]
+                        || !open[y as usize * nx + x as usize]
+                    {
+                        continue;
+                    }
+                    reached[slot(x, y)] = true;
+                    stack.push((x, y));
+                }
+            }
+        }
+        let ring = (-RING..=RING)
+            .flat_map(|dj| (-RING..=RING).map(move |di| (di, dj)))
+            .filter(|&(di, dj)| di.abs().max(dj.abs()) == RING);
+        for (di, dj) in ring {
+            let (a, b) = (i + di, j + dj);
+            if !inside(a, b) || !open[b as usize * nx + a as usize] {
+                continue;
+            }
+            if !clear {
+                let slot =
+                    |x: i64, y: i64| ((y - j + RING) as usize) * side + (x - i + RING) as usize;
+                let linked = NEIGHBOURS.iter().any(|&(da, db)| {
+                    let (x, y) = (a + da, b + db);
+                    (x - i).abs().max((y - j).abs()) < RING && inside(x, y) && reached[slot(x, y)]
+                });
+                if !linked {
+                    continue;
+                }
+            }
+            let n = b as usize * nx + a as usize;
+            let gap = |d: i64| (d.abs() - 1).max(0) as f64;
+            let candidate = d + cell * gap(di).hypot(gap(dj));
+            if candidate < dist[n] {
+                dist[n] = candidate;
+                heap.push(Item(candidate, n));
+            }
+        }
+    }
+    // Infinite only when no open cells join start and goal, which the planner's own reachability
+    // check refuses first; the straight line then stands in.
+    if best.is_finite() { best } else { 0.0 }
+}
+
+const NEIGHBOURS: [(i64, i64); 8] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (1, -1),
+    (-1, 1),
+    (-1, -1),
+];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn room(obstacles: &str) -> Map {
+        let text = format!(
+            r#"
+[arena]
+max = [10.0, 10.0]
+{obstacles}
+[shape]
+model = "constant-area-ellipse"
+area = 0.5
+bounds = {{ a = [0.3, 1.0] }}
+[start]
+q = [0.5, 1.0, 1.0]
+[goal]
+center = [9.0, 9.0]
+tolerance = 0.2
+[dynamics]
+u_max = [0.1, 0.1, 0.1]
+v_max = [0.1, 0.1, 0.1]
+[robots]
+count = 4
+speed = 0.4
+"#
+        );
+        Map::new(&Scenario::parse(&text, Path::new("test.toml")).unwrap())
+    }
+
+    #[test]
+    fn the_geodesic_bound_is_close_below_the_straight_line_in_an_empty_room() {
+        let map = room("");
+        let (from, to) = (Vector2::new(1.0, 1.0), Vector2::new(8.0, 6.0));
+        for radius in [0.0, 0.5] {
+            let d = geodesic(&map, from, to, radius, 0.1, 0.05);
+            let straight = (to - from).norm() - radius;
+            assert!(d <= straight && d > 0.85 * straight, "{d} for {straight}");
+        }
+    }
+
+    #[test]
+    fn the_geodesic_bound_sees_the_detour_round_a_wall_and_stays_below_it() {
+        // A wall from the floor to y = 9.4 at x = 5: from (1, 1) to (9, 1) keeping 0.1 m, the
+        // shortest path goes over its top, 2 · |(1, 1) − (4.9, 9.4)| + 0.2 m ≈ 18.72 m or more.
+        let map =
+            room("[[obstacle]]\ntype = \"rectangle\"\ncenter = [5.0, 4.7]\nsize = [0.2, 9.4]\n");
+        let d = geodesic(
+            &map,
+            Vector2::new(1.0, 1.0),
+            Vector2::new(9.0, 1.0),
+            0.0,
+            0.1,
+            0.05,
+        );
+        let shortest = 2.0 * 3.9f64.hypot(8.4) + 0.2;
+        assert!(d > 15.0 && d < shortest, "{d} for {shortest}");
+    }
+
+    #[test]
+    fn rest_to_rest_is_the_bang_bang_time() {
+        // 1 m at a = 1 without reaching v = 10: 2 s; with v = 0.5: 0.5 + 1.5 + 0.5 s.
+        assert!((rest_to_rest(1.0, 10.0, 1.0) - 2.0).abs() < 1e-12);
+        assert!((rest_to_rest(1.0, 0.5, 1.0) - 2.5).abs() < 1e-12);
+        assert_eq!(rest_to_rest(0.0, 1.0, 1.0), 0.0);
+        assert_eq!(rest_to_rest(1.0, 0.0, 1.0), 0.0);
+    }
+}
