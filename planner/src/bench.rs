@@ -35,6 +35,9 @@ pub struct BenchArgs {
     /// Search for --suite runs: connect (default) or rrt (the paper's Algorithm 1).
     #[arg(long, value_parser = ["connect", "rrt"], default_value = "connect")]
     algorithm: String,
+    /// Stop every run at its first solution (as `plan --first`): no anytime improvement.
+    #[arg(long)]
+    first: bool,
 }
 
 struct Run {
@@ -43,9 +46,12 @@ struct Run {
     config: &'static str,
     seed: u64,
     solved: bool,
-    /// Wall-clock seconds, the limit for unsolved runs (censored).
+    /// Wall-clock seconds to the first verified plan (improvement not counted), the limit for
+    /// unsolved runs (censored).
     time: f64,
     duration: f64,
+    /// The first solution's duration after its smoothing, before improvement.
+    first_duration: f64,
     /// The scenario's lower bound on any plan's duration (NaN when planning failed before it).
     bound: f64,
     tree: usize,
@@ -86,9 +92,11 @@ fn plan_once(
     base: &PlanOptions,
     seed: u64,
     limit: f64,
+    first: bool,
 ) -> Run {
     let options = PlanOptions {
         seed: Some(seed),
+        first,
         max_time: Some(limit),
         unlimited_iterations: true,
         ..*base
@@ -101,6 +109,7 @@ fn plan_once(
         solved: false,
         time: limit,
         duration: f64::NAN,
+        first_duration: f64::NAN,
         bound: f64::NAN,
         tree: 0,
         checks: 0,
@@ -111,8 +120,9 @@ fn plan_once(
             let st = o.plan.metadata.stats.clone().unwrap_or_default();
             run.solved = !o.plan.metadata.approximate;
             if run.solved {
-                run.time = o.planning_time.min(limit);
+                run.time = (o.planning_time - o.phase_times[3]).min(limit);
                 run.duration = st.duration;
+                run.first_duration = o.first_duration;
             }
             run.bound = o.bound.seconds;
             run.tree = st.tree_size;
@@ -166,10 +176,10 @@ fn group_of(path: &Path) -> String {
 
 fn table(runs: &[Run], key: impl Fn(&Run) -> String, limit: f64) {
     println!(
-        "| {:<34} | success | time p50 (s) | time p90 (s) | mean time (s) | t_f p50 (s) | t_f / bound p50 | t_f / bound max | tree p50 | checks/s |",
+        "| {:<34} | success | time p50 (s) | time p90 (s) | mean time (s) | first t_f p50 (s) | t_f p50 (s) | t_f / bound p50 | t_f / bound max | tree p50 | checks/s |",
         "group"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     let mut keys: Vec<String> = runs.iter().map(&key).collect();
     keys.dedup();
     let mut seen = std::collections::BTreeSet::new();
@@ -182,6 +192,12 @@ fn table(runs: &[Run], key: impl Fn(&Run) -> String, limit: f64) {
             mine.iter()
                 .filter(|r| r.solved)
                 .map(|r| r.duration)
+                .collect(),
+        );
+        let firsts = sorted(
+            mine.iter()
+                .filter(|r| r.solved)
+                .map(|r| r.first_duration)
                 .collect(),
         );
         // How far solved plans are from the fastest possible (scenarios whose bound is 0, the
@@ -199,12 +215,13 @@ fn table(runs: &[Run], key: impl Fn(&Run) -> String, limit: f64) {
         let mean = time / mine.len().max(1) as f64;
         let p90 = quantile(&times, 0.9);
         println!(
-            "| {k:<34} | {solved}/{} ({:.0} %) | {:.3} | {}{:.3} | {mean:.3} | {:.1} | {:.2} | {:.2} | {:.0} | {:.0} |",
+            "| {k:<34} | {solved}/{} ({:.0} %) | {:.3} | {}{:.3} | {mean:.3} | {:.1} | {:.1} | {:.2} | {:.2} | {:.0} | {:.0} |",
             mine.len(),
             100.0 * solved as f64 / mine.len().max(1) as f64,
             quantile(&times, 0.5),
             if p90 >= limit { "≥ " } else { "" },
             p90,
+            quantile(&firsts, 0.5),
             quantile(&durations, 0.5),
             quantile(&ratios, 0.5),
             ratios.last().copied().unwrap_or(f64::NAN),
@@ -243,7 +260,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
         }
         for (name, base) in &configs {
             for seed in 0..args.seeds {
-                runs.push(plan_once(&sc, &sc.name, name, base, seed, limit));
+                runs.push(plan_once(
+                    &sc, &sc.name, name, base, seed, limit, args.first,
+                ));
             }
             eprintln!("planner bench: {name} done");
         }
@@ -268,7 +287,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 ..PlanOptions::default()
             };
             for seed in 0..args.seeds {
-                runs.push(plan_once(&sc, &group, config, &options, seed, limit));
+                runs.push(plan_once(
+                    &sc, &group, config, &options, seed, limit, args.first,
+                ));
             }
             let mine = &runs[before..];
             eprintln!(
@@ -282,9 +303,14 @@ pub fn run(args: BenchArgs) -> Result<()> {
             );
         }
         println!(
-            "suite {} — {} search, {} scenarios × {} seeds, {limit} s limit per run (unsolved runs count as {limit} s)",
+            "suite {} — {} search{}, {} scenarios × {} seeds, {limit} s limit per run (unsolved runs count as {limit} s; time is to the first verified plan)",
             dir.display(),
             args.algorithm,
+            if args.first {
+                ", first solutions"
+            } else {
+                " with anytime improvement"
+            },
             files.len(),
             args.seeds
         );
@@ -303,12 +329,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
             .with_context(|| format!("cannot create {}", path.display()))?;
         writeln!(
             f,
-            "scenario,group,config,seed,solved,time_s,duration_s,bound_s,tree_size,validity_checks,error"
+            "scenario,group,config,seed,solved,time_s,duration_s,first_duration_s,bound_s,tree_size,validity_checks,error"
         )?;
         for r in &runs {
             writeln!(
                 f,
-                "{},{},{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{},{},{},{}",
                 csv_field(&r.scenario),
                 csv_field(&r.group),
                 csv_field(r.config),
@@ -316,6 +342,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 r.solved,
                 r.time,
                 r.duration,
+                r.first_duration,
                 r.bound,
                 r.tree,
                 r.checks,

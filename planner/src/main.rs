@@ -39,9 +39,14 @@ enum Command {
         /// Also write the search tree (centroids and parents) as JSON, for `plot --tree`.
         #[arg(long)]
         tree: Option<PathBuf>,
-        /// Skip shortcut smoothing.
+        /// Skip shortcut smoothing (and so the improvement).
         #[arg(long)]
         no_smooth: bool,
+        /// Return the first solution, smoothed by the scenario's `shortcut_iterations`
+        /// attempts, instead of spending the rest of `max_time` improving it (the same seed
+        /// then always writes the same plan).
+        #[arg(long)]
+        first: bool,
     },
     /// Re-check a plan against its scenario with independent code; exit 1 on any failure.
     Verify {
@@ -124,11 +129,13 @@ fn plan_command(
     out: PathBuf,
     tree: Option<PathBuf>,
     no_smooth: bool,
+    first: bool,
 ) -> Result<()> {
     let sc = Scenario::load(&scenario)?;
     let options = PlanOptions {
         seed,
         smooth: !no_smooth,
+        first,
         ..PlanOptions::default()
     };
     let mut progress = |p: &planner::rrt::Progress| {
@@ -164,14 +171,20 @@ fn plan_command(
         stats.validity_checks as f64 / outcome.planning_time.max(1e-9)
     );
     println!("ended      {}", outcome.ending());
-    let [tf, ts, tm, tv] = outcome.phase_times;
+    let [tf, ts, tm, ti, tv] = outcome.phase_times;
     println!(
-        "phases     field {tf:.3} s, search {ts:.3} s, smoothing {tm:.3} s, verification {tv:.3} s"
+        "phases     field {tf:.3} s, search {ts:.3} s, smoothing {tm:.3} s, improvement {ti:.3} s, verification {tv:.3} s"
     );
+    let improved = match stats.duration_first {
+        Some(d) => format!(
+            "{d:.2} s smoothed, {:.2} s improved ({} shortcuts in {} attempts)",
+            stats.duration, outcome.improvements, outcome.improvement_attempts
+        ),
+        None => format!("{:.2} s after", stats.duration),
+    };
     println!(
-        "duration   {:.2} s before smoothing, {:.2} s after ({} segments)",
+        "duration   {:.2} s before smoothing, {improved} ({} segments)",
         stats.duration_before_smoothing,
-        stats.duration,
         outcome.plan.boundary.segments().len()
     );
     let bound = &outcome.bound;
@@ -274,7 +287,8 @@ fn main() {
             out,
             tree,
             no_smooth,
-        } => plan_command(scenario, seed, out, tree, no_smooth),
+            first,
+        } => plan_command(scenario, seed, out, tree, no_smooth, first),
         Command::Verify { scenario, plan } => verify_command(scenario, plan),
         Command::Plot {
             scenario,

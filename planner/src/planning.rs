@@ -9,13 +9,13 @@ use crate::heuristic::Heuristic;
 use crate::inscribed;
 use crate::rrt::{self, SearchSettings, Termination, Vertex};
 use crate::scenario::{Algorithm, Scenario};
-use crate::shortcut;
+use crate::shortcut::{self, Improvement, Smoothed};
 use crate::validity::{Checker, Collision};
 use crate::verify::{self, VerifyReport};
 use nalgebra::Vector2;
 use region::boundary::Boundary;
 use region::plan_file::{Plan, PlanMetadata, PlanStats};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// Knobs that benchmarks and the command line override.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -32,6 +32,9 @@ pub struct PlanOptions {
     pub max_time: Option<f64>,
     /// Search algorithm (default: the scenario's `planner.algorithm`).
     pub algorithm: Option<Algorithm>,
+    /// Return the first solution, smoothed by `planner.shortcut_iterations` attempts, without
+    /// spending the rest of the budget on improving it (deterministic for a seed).
+    pub first: bool,
     /// Ignore an iteration cap the scenario sets: only the time budget ends the search
     /// (benchmarks compare planners on time).
     pub unlimited_iterations: bool,
@@ -46,6 +49,7 @@ impl Default for PlanOptions {
             smooth: true,
             max_time: None,
             algorithm: None,
+            first: false,
             unlimited_iterations: false,
         }
     }
@@ -63,8 +67,14 @@ pub struct PlanOutcome {
     /// The search tree, for pictures.
     pub tree: Vec<Vertex>,
     /// Wall-clock seconds spent in: distance fields (and the duration bound), tree search,
-    /// smoothing, verification.
-    pub phase_times: [f64; 4],
+    /// smoothing of the first solution, anytime improvement, verification.
+    pub phase_times: [f64; 5],
+    /// The plan's duration after the first solution's smoothing, before improvement (s).
+    pub first_duration: f64,
+    /// Shortcuts the anytime improvement accepted.
+    pub improvements: usize,
+    /// Attempts the anytime improvement made.
+    pub improvement_attempts: usize,
     /// Why the search stopped.
     pub termination: Termination,
     /// The lower bound on any plan's duration for the scenario.
@@ -223,25 +233,40 @@ pub fn plan(
     let raw = result.segments;
     let duration_before = shortcut::duration(&raw);
     let solved = result.termination == Termination::Solved;
-    let segments = if solved && options.smooth && raw.len() > 1 {
+    let smoothed = if solved && options.smooth && raw.len() > 1 {
+        // The anytime improvement has what is left of the search's budget.
+        let improvement = if options.first {
+            Improvement::None
+        } else {
+            Improvement::Until {
+                deadline: t_search + Duration::from_secs_f64(settings.max_time),
+                stall: p.shortcut_iterations,
+            }
+        };
         shortcut::shortcut(
             raw,
             &mut checker,
-            &scenario.u_max,
-            &scenario.v_max,
-            model.dof(),
+            scenario,
             p.shortcut_iterations,
+            improvement,
             settings.seed,
         )
     } else {
-        raw
+        Smoothed {
+            first_duration: duration_before,
+            segments: raw,
+            improvements: 0,
+            improvement_attempts: 0,
+            improvement_time: 0.0,
+        }
     };
+    let segments = smoothed.segments;
     if segments.is_empty() {
         return Err(PlanError::Internal(
             "the search returned an empty path".into(),
         ));
     }
-    let smooth_time = t_smooth.elapsed().as_secs_f64();
+    let smooth_time = t_smooth.elapsed().as_secs_f64() - smoothed.improvement_time;
     let t_verify = Instant::now();
     let verification = verify::verify(scenario, &segments);
     let verify_time = t_verify.elapsed().as_secs_f64();
@@ -278,6 +303,8 @@ pub fn plan(
         edges_valid: checker.stats.valid_edges,
         termination: result.termination.name().into(),
         duration_before_smoothing: duration_before,
+        duration_first: (!options.first && solved && options.smooth)
+            .then_some(smoothed.first_duration),
         duration: boundary.t_end() - boundary.t_start(),
         min_clearance: verification.min_clearance,
         max_boundary_speed: verification.max_boundary_speed,
@@ -303,7 +330,16 @@ pub fn plan(
         verification,
         planning_time: started.elapsed().as_secs_f64(),
         tree: result.tree,
-        phase_times: [field_time, search_time, smooth_time, verify_time],
+        phase_times: [
+            field_time,
+            search_time,
+            smooth_time,
+            smoothed.improvement_time,
+            verify_time,
+        ],
+        first_duration: smoothed.first_duration,
+        improvements: smoothed.improvements,
+        improvement_attempts: smoothed.improvement_attempts,
         termination: result.termination,
         bound,
         settings,

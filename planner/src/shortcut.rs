@@ -1,12 +1,23 @@
 //! Shortcut smoothing (Hauser & Ng-Thow-Hing 2010): replace the piece of the path between two
 //! random times by the time-optimal steering between the states there, when that is valid and
 //! faster. Steering is piecewise constant-acceleration, so τ stays piecewise quadratic and C¹.
+//!
+//! After the fixed number of attempts (`planner.shortcut_iterations`, the first solution's
+//! smoothing) the anytime improvement goes on with the rest of the search's budget, re-timing
+//! each bridge to the bounds: time-optimal steering at full rates often moves the boundary faster
+//! than the robots can follow, so a bridge the speed limit rejects is steered again with the
+//! rates scaled down to what the limit allows. Every accepted shortcut is strictly faster, so
+//! improvement never lengthens a plan, and it starts from the first solution's smoothed plan
+//! with the same random sequence, so it never ends longer than `--first` does for that seed.
 
+use crate::scenario::Scenario;
 use crate::steer::{self, State};
-use crate::validity::Checker;
+use crate::validity::{Checker, segment_box};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use region::boundary::Segment;
+use region::shapes::MAX_DOF;
+use std::time::Instant;
 
 /// Total duration of a chain.
 pub fn duration(segments: &[Segment]) -> f64 {
@@ -38,58 +49,181 @@ fn cut(s: &Segment, a: f64, b: f64, start: f64) -> Option<Segment> {
     })
 }
 
-/// Runs `iterations` shortcut attempts; returns the smoothed chain (t0 = 0).
-#[allow(clippy::too_many_arguments)]
+/// How long to go on after the fixed attempts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Improvement {
+    /// Stop after the fixed attempts (`--first`).
+    None,
+    /// Go on, re-timing bridges to the bounds, until `deadline` or until `stall` attempts in a
+    /// row have found nothing faster.
+    Until {
+        /// When the search's budget ends.
+        deadline: Instant,
+        /// Attempts in a row without a shorter plan that count as converged.
+        stall: usize,
+    },
+}
+
+/// What smoothing and improvement did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Smoothed {
+    /// The chain (t0 = 0).
+    pub segments: Vec<Segment>,
+    /// Its duration after the fixed attempts, before improvement (s).
+    pub first_duration: f64,
+    /// Shortcuts accepted during improvement.
+    pub improvements: usize,
+    /// Attempts made during improvement.
+    pub improvement_attempts: usize,
+    /// Wall-clock seconds of the improvement.
+    pub improvement_time: f64,
+}
+
+/// Runs `iterations` shortcut attempts, then improves as `improvement` says.
 pub fn shortcut(
-    mut segments: Vec<Segment>,
+    segments: Vec<Segment>,
     checker: &mut Checker,
-    u_max: &region::Config,
-    v_max: &region::Config,
-    dof: usize,
+    scenario: &Scenario,
     iterations: usize,
+    improvement: Improvement,
     seed: u64,
-) -> Vec<Segment> {
+) -> Smoothed {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5348_4f52_5443_5554);
+    let mut segments = segments;
     for _ in 0..iterations {
-        let total = duration(&segments);
-        if segments.len() < 2 || total <= 0.0 {
+        if let Attempt::Stop = attempt(&mut segments, checker, scenario, &mut rng, false) {
             break;
         }
-        let (mut ta, mut tb) = (rng.random_range(0.0..total), rng.random_range(0.0..total));
-        if ta > tb {
-            std::mem::swap(&mut ta, &mut tb);
-        }
-        if tb - ta < 1e-3 * total {
-            continue;
-        }
-        let ((ia, a), (ib, b)) = (state_at(&segments, ta), state_at(&segments, tb));
-        let Some(bridge) = steer::steer(&a, &b, u_max, v_max, dof) else {
-            continue;
-        };
-        let new_len = duration(&bridge);
-        if new_len >= tb - ta - 1e-6 || !checker.check_path(&bridge) {
-            continue;
-        }
-        let shift = new_len - (tb - ta);
-        let mut out: Vec<Segment> = segments[..ia].to_vec();
-        out.extend(cut(&segments[ia], segments[ia].t0, ta, segments[ia].t0));
-        out.extend(bridge.into_iter().map(|mut s| {
-            s.t0 += ta;
-            s
-        }));
-        out.extend(cut(&segments[ib], tb, segments[ib].t1(), tb + shift));
-        out.extend(segments[ib + 1..].iter().map(|s| Segment {
-            t0: s.t0 + shift,
-            ..*s
-        }));
-        // Re-anchor every knot on the previous segment's end so the chain stays exactly C¹.
-        for i in 1..out.len() {
-            let (q, qd) = out[i - 1].end_state();
-            out[i].t0 = out[i - 1].t1();
-            out[i].q = q;
-            out[i].qd = qd;
-        }
-        segments = out;
     }
-    segments
+    let first_duration = duration(&segments);
+    let (mut improvements, mut attempts) = (0, 0);
+    let started = Instant::now();
+    if let Improvement::Until { deadline, stall } = improvement {
+        let mut idle = 0;
+        while idle < stall && Instant::now() < deadline {
+            attempts += 1;
+            match attempt(&mut segments, checker, scenario, &mut rng, true) {
+                Attempt::Shorter => {
+                    improvements += 1;
+                    idle = 0;
+                }
+                Attempt::Same => idle += 1,
+                Attempt::Stop => break,
+            }
+        }
+    }
+    Smoothed {
+        segments,
+        first_duration,
+        improvements,
+        improvement_attempts: attempts,
+        improvement_time: started.elapsed().as_secs_f64(),
+    }
+}
+
+enum Attempt {
+    Shorter,
+    Same,
+    /// Nothing left to shortcut (a single segment or no duration).
+    Stop,
+}
+
+/// One shortcut attempt between two random times; with `retime`, a bridge too fast for the
+/// boundary speed limit is steered again with slower rates.
+fn attempt(
+    segments: &mut Vec<Segment>,
+    checker: &mut Checker,
+    scenario: &Scenario,
+    rng: &mut ChaCha8Rng,
+    retime: bool,
+) -> Attempt {
+    let total = duration(segments);
+    if segments.len() < 2 || total <= 0.0 {
+        return Attempt::Stop;
+    }
+    let (mut ta, mut tb) = (rng.random_range(0.0..total), rng.random_range(0.0..total));
+    if ta > tb {
+        std::mem::swap(&mut ta, &mut tb);
+    }
+    if tb - ta < 1e-3 * total {
+        return Attempt::Same;
+    }
+    let ((ia, a), (ib, b)) = (state_at(segments, ta), state_at(segments, tb));
+    let Some(bridge) = bridge(&a, &b, tb - ta, checker, scenario, retime) else {
+        return Attempt::Same;
+    };
+    let new_len = duration(&bridge);
+    let shift = new_len - (tb - ta);
+    let mut out: Vec<Segment> = segments[..ia].to_vec();
+    out.extend(cut(&segments[ia], segments[ia].t0, ta, segments[ia].t0));
+    out.extend(bridge.into_iter().map(|mut s| {
+        s.t0 += ta;
+        s
+    }));
+    out.extend(cut(&segments[ib], tb, segments[ib].t1(), tb + shift));
+    out.extend(segments[ib + 1..].iter().map(|s| Segment {
+        t0: s.t0 + shift,
+        ..*s
+    }));
+    // Re-anchor every knot on the previous segment's end so the chain stays exactly C¹.
+    for i in 1..out.len() {
+        let (q, qd) = out[i - 1].end_state();
+        out[i].t0 = out[i - 1].t1();
+        out[i].q = q;
+        out[i].qd = qd;
+    }
+    *segments = out;
+    Attempt::Shorter
+}
+
+/// Steering from a to b, valid and faster than `within`; with `retime`, when the time-optimal
+/// one breaks the boundary speed limit, up to three slower ones: the speed bound is linear in the
+/// rates, so scaling every rate limit by limit / speed brings it under the limit, except where
+/// the end states' own rates (which the plan already flies) keep a floor.
+fn bridge(
+    a: &State,
+    b: &State,
+    within: f64,
+    checker: &mut Checker,
+    scenario: &Scenario,
+    retime: bool,
+) -> Option<Vec<Segment>> {
+    let model = scenario.shape.model;
+    let dof = model.dof();
+    let mut v_max = scenario.v_max;
+    for round in 0..4 {
+        let candidate = steer::steer(a, b, &scenario.u_max, &v_max, dof)?;
+        if duration(&candidate) >= within - 1e-6 {
+            return None;
+        }
+        if checker.check_path(&candidate) {
+            return Some(candidate);
+        }
+        if !retime {
+            return None;
+        }
+        let speed = candidate
+            .iter()
+            .map(|s| {
+                let (lo, hi) = segment_box(s, dof);
+                let (_, qd_end) = s.end_state();
+                let mut rate = [0.0; MAX_DOF];
+                for j in 0..dof {
+                    rate[j] = s.qd[j].abs().max(qd_end[j].abs());
+                }
+                model.speed_bound(&lo, &hi, &rate)
+            })
+            .fold(0.0, f64::max);
+        let limit = scenario.speed_limit();
+        if speed <= limit {
+            // Rejected for clearance or bounds, not speed: slower steering would not help.
+            return None;
+        }
+        // Each round asks for a little more headroom, in case the floor kept it too fast.
+        let scale = limit / speed * 0.9f64.powi(round);
+        for j in 0..dof {
+            v_max[j] = (v_max[j] * scale).max(a.qd[j].abs()).max(b.qd[j].abs());
+        }
+    }
+    None
 }

@@ -37,12 +37,13 @@ fn the_lab_scenario_solves_with_a_verified_smoothed_plan() {
 }
 
 #[test]
-fn same_scenario_and_seed_give_byte_identical_plans() {
+fn the_first_solution_is_byte_identical_for_the_same_seed() {
     let sc = common::load("epuck_lab.toml");
     let a = planning::plan(
         &sc,
         &PlanOptions {
             seed: Some(7),
+            first: true,
             ..PlanOptions::default()
         },
         &mut |_| {},
@@ -52,6 +53,7 @@ fn same_scenario_and_seed_give_byte_identical_plans() {
         &sc,
         &PlanOptions {
             seed: Some(7),
+            first: true,
             ..PlanOptions::default()
         },
         &mut |_| {},
@@ -61,6 +63,7 @@ fn same_scenario_and_seed_give_byte_identical_plans() {
         &sc,
         &PlanOptions {
             seed: Some(8),
+            first: true,
             ..PlanOptions::default()
         },
         &mut |_| {},
@@ -424,4 +427,47 @@ fn no_plan_of_the_repositorys_scenarios_beats_the_duration_bound() {
         assert!((stats.duration_over_bound.unwrap() - stats.duration / bound).abs() < 1e-12);
         assert_eq!(bound, out.bound.seconds);
     }
+}
+
+#[test]
+fn improvement_never_lengthens_a_plan_and_every_improved_plan_verifies() {
+    let g = planner::suite::generate(planner::suite::Family::Maze, "rotated-ellipse", 3.0, 5, 0)
+        .unwrap();
+    let scenarios = [
+        common::load("epuck_lab.toml"),
+        common::load("paper_ellipse.toml"),
+        common::load("paper_egg_maze.toml"),
+        g.scenario,
+    ];
+    let mut gained = 0.0;
+    for sc in &scenarios {
+        let options = |first| PlanOptions {
+            seed: Some(4),
+            first,
+            ..PlanOptions::default()
+        };
+        let first = planning::plan(sc, &options(true), &mut |_| {}).unwrap();
+        let best = planning::plan(sc, &options(false), &mut |_| {}).unwrap();
+        let (f, b) = (
+            first.plan.metadata.stats.as_ref().unwrap(),
+            best.plan.metadata.stats.as_ref().unwrap(),
+        );
+        // `--first` stops at the first solution's smoothing; improvement starts from exactly
+        // that plan and only ever accepts faster pieces.
+        assert_eq!(first.improvement_attempts, 0, "{}", sc.name);
+        assert_eq!(f.duration_first, None, "{}", sc.name);
+        assert_eq!(b.duration_first, Some(f.duration), "{}", sc.name);
+        assert!(
+            b.duration <= f.duration,
+            "{}: {} > {}",
+            sc.name,
+            b.duration,
+            f.duration
+        );
+        gained += f.duration - b.duration;
+        let report = verify::verify(sc, best.plan.boundary.segments());
+        assert!(report.passed(), "{}: {:?}", sc.name, report.failures);
+        assert!(b.duration >= b.duration_bound.unwrap(), "{}", sc.name);
+    }
+    assert!(gained > 0.0, "improvement shortened none of the plans");
 }

@@ -66,6 +66,10 @@ pub struct PlanStats {
     pub duration_before_smoothing: f64,
     /// Plan duration t_f (s).
     pub duration: f64,
+    /// Duration of the first solution after its smoothing, when anytime improvement went on
+    /// from there (s); `duration` is what it improved to.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_first: Option<f64>,
     /// Smallest clearance found by verification (m).
     pub min_clearance: f64,
     /// Largest boundary speed max |γ_t| found by verification (m/s).
