@@ -172,8 +172,33 @@ fn attempt(
         out[i].q = q;
         out[i].qd = qd;
     }
+    if retime && end_rate(&out) > end_rate(segments).max(1e-10) {
+        // Belt and braces for verification's rest check (see `land_on`): improvement never lets
+        // the end's rounding drift grow.
+        return Attempt::Same;
+    }
     *segments = out;
     Attempt::Shorter
+}
+
+/// The largest rate left at the end of a chain (0 for a plan that ends exactly at rest).
+fn end_rate(segments: &[Segment]) -> f64 {
+    segments.last().map_or(0.0, |s| {
+        s.end_state().1.iter().fold(0.0, |m: f64, v| m.max(v.abs()))
+    })
+}
+
+/// Makes the bridge's last piece end exactly at b's rates. Steering lands within ~1e-10 of them
+/// (its ramps' switch times are merged within 1e-9 s), and the chain after the bridge is
+/// re-anchored on its end, so over thousands of improvement shortcuts those errors would add up
+/// to a plan that no longer ends at rest (verification allows 1e-9). The piece's acceleration
+/// takes up the difference; the validity check that follows sees the corrected piece.
+fn land_on(bridge: &mut [Segment], b: &State, dof: usize) {
+    if let Some(last) = bridge.last_mut() {
+        for j in 0..dof {
+            last.u[j] = (b.qd[j] - last.qd[j]) / last.duration;
+        }
+    }
 }
 
 /// Steering from a to b, valid and faster than `within`; with `retime`, when the time-optimal
@@ -192,7 +217,10 @@ fn bridge(
     let dof = model.dof();
     let mut v_max = scenario.v_max;
     for round in 0..4 {
-        let candidate = steer::steer(a, b, &scenario.u_max, &v_max, dof)?;
+        let mut candidate = steer::steer(a, b, &scenario.u_max, &v_max, dof)?;
+        if retime {
+            land_on(&mut candidate, b, dof);
+        }
         if duration(&candidate) >= within - 1e-6 {
             return None;
         }

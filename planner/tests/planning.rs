@@ -431,18 +431,22 @@ fn no_plan_of_the_repositorys_scenarios_beats_the_duration_bound() {
 
 #[test]
 fn improvement_never_lengthens_a_plan_and_every_improved_plan_verifies() {
-    let g = planner::suite::generate(planner::suite::Family::Maze, "rotated-ellipse", 3.0, 5, 0)
-        .unwrap();
-    let scenarios = [
-        common::load("epuck_lab.toml"),
-        common::load("paper_ellipse.toml"),
-        common::load("paper_egg_maze.toml"),
-        g.scenario,
+    use planner::suite::{Family, generate};
+    let maze = generate(Family::Maze, "rotated-ellipse", 3.0, 5, 0).unwrap();
+    // Thousands of shortcuts here once added up steering's rounding until the plan no longer
+    // ended at rest.
+    let clutter = generate(Family::Clutter, "rotated-ellipse", 10.0, 1, 0).unwrap();
+    let runs = [
+        (common::load("epuck_lab.toml"), 4),
+        (common::load("paper_ellipse.toml"), 4),
+        (common::load("paper_egg_maze.toml"), 4),
+        (maze.scenario, 4),
+        (clutter.scenario, 0),
     ];
     let mut gained = 0.0;
-    for sc in &scenarios {
+    for (sc, seed) in &runs {
         let options = |first| PlanOptions {
-            seed: Some(4),
+            seed: Some(*seed),
             first,
             ..PlanOptions::default()
         };
