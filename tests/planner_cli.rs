@@ -28,6 +28,7 @@ fn plan_verify_plot_and_track_the_lab_scenario() {
             lab,
             "--seed",
             "3",
+            "--first",
             "--out",
             p,
             "--tree",
@@ -35,7 +36,10 @@ fn plan_verify_plot_and_track_the_lab_scenario() {
         ],
     ));
     assert!(
-        out.contains("result     solved") && out.contains("before smoothing"),
+        out.contains("result     solved")
+            && out.contains("ended      solved")
+            && out.contains("before smoothing")
+            && out.contains("bound      no plan can take less than"),
         "{out}"
     );
 
@@ -56,7 +60,8 @@ fn plan_verify_plot_and_track_the_lab_scenario() {
             > 0
     );
 
-    // A second run with the same seed writes the same bytes.
+    // A second run with the same seed writes the same bytes (the first solution does not depend
+    // on the clock).
     let again = dir.join("again.json");
     ok(&run(
         "planner",
@@ -66,6 +71,7 @@ fn plan_verify_plot_and_track_the_lab_scenario() {
             lab,
             "--seed",
             "3",
+            "--first",
             "--out",
             again.to_str().unwrap(),
         ],

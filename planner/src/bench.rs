@@ -52,6 +52,8 @@ struct Run {
     duration: f64,
     /// The first solution's duration after its smoothing, before improvement.
     first_duration: f64,
+    /// Wall-clock seconds of the anytime improvement (spent on validity checks too).
+    improvement: f64,
     /// The scenario's lower bound on any plan's duration (NaN when planning failed before it).
     bound: f64,
     tree: usize,
@@ -110,6 +112,7 @@ fn plan_once(
         time: limit,
         duration: f64::NAN,
         first_duration: f64::NAN,
+        improvement: 0.0,
         bound: f64::NAN,
         tree: 0,
         checks: 0,
@@ -123,6 +126,7 @@ fn plan_once(
                 run.time = (o.planning_time - o.phase_times[3]).min(limit);
                 run.duration = st.duration;
                 run.first_duration = o.first_duration;
+                run.improvement = o.phase_times[3];
             }
             run.bound = o.bound.seconds;
             run.tree = st.tree_size;
@@ -209,9 +213,9 @@ fn table(runs: &[Run], key: impl Fn(&Run) -> String, limit: f64) {
                 .collect(),
         );
         let trees = sorted(mine.iter().map(|r| r.tree as f64).collect());
-        let (checks, time) = mine
-            .iter()
-            .fold((0u64, 0.0), |(c, t), r| (c + r.checks, t + r.time));
+        let (checks, time, busy) = mine.iter().fold((0u64, 0.0, 0.0), |(c, t, b), r| {
+            (c + r.checks, t + r.time, b + r.time + r.improvement)
+        });
         let mean = time / mine.len().max(1) as f64;
         let p90 = quantile(&times, 0.9);
         println!(
@@ -226,7 +230,7 @@ fn table(runs: &[Run], key: impl Fn(&Run) -> String, limit: f64) {
             quantile(&ratios, 0.5),
             ratios.last().copied().unwrap_or(f64::NAN),
             quantile(&trees, 0.5),
-            checks as f64 / time.max(1e-9)
+            checks as f64 / busy.max(1e-9)
         );
     }
 }

@@ -1,5 +1,6 @@
 //! From a scenario to a verified plan: pre-checks (start, goal, reachability), the distance
-//! field, Algorithm 1, shortcut smoothing, and independent verification.
+//! field and the lower bound on a plan's duration, the search, shortcut smoothing, the anytime
+//! improvement with the rest of the budget, and independent verification.
 
 use crate::connect;
 use crate::duration_bound::{self, DurationBound};
