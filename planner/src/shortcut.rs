@@ -8,8 +8,11 @@
 //! than the robots can follow, so a bridge the speed limit rejects is steered again with the
 //! rates scaled down to what the limit allows. Every accepted shortcut is strictly faster, so
 //! improvement never lengthens a plan, and it starts from the first solution's smoothed plan
-//! with the same random sequence, so it never ends longer than `--first` does for that seed.
+//! with the same random sequence, so it never ends longer than `--first` does for that seed. A
+//! quarter of its attempts try a new end instead (`new_end`): the search's goal configuration
+//! fixes whatever form it sampled, and a plan may deform only to reach it.
 
+use crate::rrt;
 use crate::scenario::Scenario;
 use crate::steer::{self, State};
 use crate::validity::{Checker, segment_box};
@@ -141,6 +144,9 @@ fn attempt(
     if segments.len() < 2 || total <= 0.0 {
         return Attempt::Stop;
     }
+    if retime && rng.random_bool(NEW_END) {
+        return new_end(segments, checker, scenario, rng);
+    }
     let (mut ta, mut tb) = (rng.random_range(0.0..total), rng.random_range(0.0..total));
     if ta > tb {
         std::mem::swap(&mut ta, &mut tb);
@@ -165,20 +171,72 @@ fn attempt(
         t0: s.t0 + shift,
         ..*s
     }));
-    // Re-anchor every knot on the previous segment's end so the chain stays exactly C¹.
+    reanchor(&mut out);
+    if retime && !still_ends_well(&out, segments, scenario) {
+        return Attempt::Same;
+    }
+    *segments = out;
+    Attempt::Shorter
+}
+
+/// Share of improvement attempts that try a new end instead of a shortcut between two times.
+const NEW_END: f64 = 0.25;
+
+/// An improvement attempt that ends the plan elsewhere in the goal: from the state at a random
+/// time straight to the goal at rest in the form it has then (`rrt::goal_state`: the goal's
+/// coordinates set, the centroid moved onto the goal point). The search's goal configuration
+/// fixes the free coordinates (form, angle) it happened to sample, and a shortcut between two
+/// times keeps that end, so a plan that deforms only to reach the sampled form sheds it this way.
+fn new_end(
+    segments: &mut Vec<Segment>,
+    checker: &mut Checker,
+    scenario: &Scenario,
+    rng: &mut ChaCha8Rng,
+) -> Attempt {
+    let total = duration(segments);
+    let ta = rng.random_range(0.0..total);
+    let (ia, a) = state_at(segments, ta);
+    let goal = rrt::goal_state(scenario, &a.q);
+    if !checker.in_bounds(&goal.q) || !scenario.goal.contains(&scenario.shape.model, &goal.q) {
+        return Attempt::Same;
+    }
+    let Some(bridge) = bridge(&a, &goal, total - ta, checker, scenario, true) else {
+        return Attempt::Same;
+    };
+    let mut out: Vec<Segment> = segments[..ia].to_vec();
+    out.extend(cut(&segments[ia], segments[ia].t0, ta, segments[ia].t0));
+    out.extend(bridge.into_iter().map(|mut s| {
+        s.t0 += ta;
+        s
+    }));
+    reanchor(&mut out);
+    if !still_ends_well(&out, segments, scenario) {
+        return Attempt::Same;
+    }
+    *segments = out;
+    Attempt::Shorter
+}
+
+/// Re-anchors every knot on the previous segment's end so the chain stays exactly C¹.
+fn reanchor(out: &mut [Segment]) {
     for i in 1..out.len() {
         let (q, qd) = out[i - 1].end_state();
         out[i].t0 = out[i - 1].t1();
         out[i].q = q;
         out[i].qd = qd;
     }
-    if retime && end_rate(&out) > end_rate(segments).max(1e-10) {
-        // Belt and braces for verification's rest check (see `land_on`): improvement never lets
-        // the end's rounding drift grow.
-        return Attempt::Same;
-    }
-    *segments = out;
-    Attempt::Shorter
+}
+
+/// Belt and braces for verification's checks of the end (see `land_on`): an improved chain still
+/// ends in the goal, and the rounding left in its end rates has not grown.
+fn still_ends_well(out: &[Segment], before: &[Segment], scenario: &Scenario) -> bool {
+    let Some(last) = out.last() else {
+        return false;
+    };
+    scenario
+        .goal
+        .contains(&scenario.shape.model, &last.end_state().0)
+        && end_rate(out) <= end_rate(before).max(1e-10)
 }
 
 /// The largest rate left at the end of a chain (0 for a plan that ends exactly at rest).
