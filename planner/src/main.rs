@@ -25,7 +25,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Plan a scenario (guided RRT-Connect, or the paper's RRT) and write the plan (refuses plans that fail verification).
+    /// Plan a scenario (guided RRT-Connect, or the paper's RRT), improve the plan with the rest of the time budget and write it (refuses plans that fail verification).
     Plan {
         /// Scenario file (TOML, see docs/planner.md "Scenario files").
         #[arg(long)]
@@ -43,8 +43,8 @@ enum Command {
         #[arg(long)]
         no_smooth: bool,
         /// Return the first solution, smoothed by the scenario's `shortcut_iterations`
-        /// attempts, instead of spending the rest of `max_time` improving it (the same seed
-        /// then always writes the same plan).
+        /// attempts, instead of spending the rest of `max_time` improving it (a solved search
+        /// then writes the same plan for the same seed, whatever the machine's speed).
         #[arg(long)]
         first: bool,
     },
