@@ -25,7 +25,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Plan a scenario (guided RRT-Connect, or the paper's RRT) and write the plan (refuses plans that fail verification).
+    /// Plan a scenario (guided RRT-Connect, or the paper's RRT), improve the plan with the rest of the time budget and write it (refuses plans that fail verification).
     Plan {
         /// Scenario file (TOML, see docs/planner.md "Scenario files").
         #[arg(long)]
@@ -39,13 +39,18 @@ enum Command {
         /// Also write the search tree (centroids and parents) as JSON, for `plot --tree`.
         #[arg(long)]
         tree: Option<PathBuf>,
-        /// Skip shortcut smoothing.
+        /// Skip shortcut smoothing (and so the improvement).
         #[arg(long)]
         no_smooth: bool,
         /// Plan for this way of sharing the boundary instead of the scenario's
         /// `[robots] spacing`: `even` or `constant-speed`.
         #[arg(long)]
         spacing: Option<Spacing>,
+        /// Return the first solution, smoothed by the scenario's `shortcut_iterations`
+        /// attempts, instead of spending the rest of `max_time` improving it (a solved search
+        /// then writes the same plan for the same seed, whatever the machine's speed).
+        #[arg(long)]
+        first: bool,
     },
     /// Re-check a plan against its scenario with independent code; exit 1 on any failure.
     Verify {
@@ -152,11 +157,13 @@ fn plan_command(
     tree: Option<PathBuf>,
     no_smooth: bool,
     spacing: Option<Spacing>,
+    first: bool,
 ) -> Result<()> {
     let sc = load_scenario(&scenario, spacing)?;
     let options = PlanOptions {
         seed,
         smooth: !no_smooth,
+        first,
         ..PlanOptions::default()
     };
     let mut progress = |p: &planner::rrt::Progress| {
@@ -198,15 +205,33 @@ fn plan_command(
         outcome.planning_time,
         stats.validity_checks as f64 / outcome.planning_time.max(1e-9)
     );
-    let [tf, ts, tm, tv] = outcome.phase_times;
+    println!("ended      {}", outcome.ending());
+    let [tf, ts, tm, ti, tv] = outcome.phase_times;
     println!(
-        "phases     field {tf:.3} s, search {ts:.3} s, smoothing {tm:.3} s, verification {tv:.3} s"
+        "phases     field {tf:.3} s, search {ts:.3} s, smoothing {tm:.3} s, improvement {ti:.3} s, verification {tv:.3} s"
     );
+    let improved = match stats.duration_first {
+        Some(d) => format!(
+            "{d:.2} s smoothed, {:.2} s improved ({} shortcuts in {} attempts)",
+            stats.duration, outcome.improvements, outcome.improvement_attempts
+        ),
+        None => format!("{:.2} s after", stats.duration),
+    };
     println!(
-        "duration   {:.2} s before smoothing, {:.2} s after ({} segments)",
+        "duration   {:.2} s before smoothing, {improved} ({} segments)",
         stats.duration_before_smoothing,
-        stats.duration,
         outcome.plan.boundary.segments().len()
+    );
+    let bound = &outcome.bound;
+    println!(
+        "bound      no plan can take less than {:.2} s (the centre travels ≥ {:.3} m; limit: {}); this one takes {}",
+        bound.seconds,
+        bound.distance,
+        bound.limit,
+        match stats.duration_over_bound {
+            Some(r) => format!("{r:.2} × the bound"),
+            None => "any time (the start is in the goal)".into(),
+        }
     );
     print_verification(&outcome.verification);
     let (shortest, at) =
@@ -305,7 +330,8 @@ fn main() {
             tree,
             no_smooth,
             spacing,
-        } => plan_command(scenario, seed, out, tree, no_smooth, spacing),
+            first,
+        } => plan_command(scenario, seed, out, tree, no_smooth, spacing, first),
         Command::Verify {
             scenario,
             plan,

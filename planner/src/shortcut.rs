@@ -1,12 +1,26 @@
 //! Shortcut smoothing (Hauser & Ng-Thow-Hing 2010): replace the piece of the path between two
 //! random times by the time-optimal steering between the states there, when that is valid and
 //! faster. Steering is piecewise constant-acceleration, so τ stays piecewise quadratic and C¹.
+//!
+//! After the fixed number of attempts (`planner.shortcut_iterations`, the first solution's
+//! smoothing) the anytime improvement goes on with the rest of the search's budget, re-timing
+//! each bridge to the bounds: time-optimal steering at full rates often moves the boundary faster
+//! than the robots can follow, so a bridge the speed limit rejects is steered again with the
+//! rates scaled down to what the limit allows. Every accepted shortcut is strictly faster, so
+//! improvement never lengthens a plan, and it starts from the first solution's smoothed plan
+//! with the same random sequence, so it never ends longer than `--first` does for that seed. A
+//! quarter of its attempts try a new end instead (`new_end`): the search's goal configuration
+//! fixes whatever form it sampled, and a plan may deform only to reach it.
 
+use crate::rrt;
+use crate::scenario::Scenario;
 use crate::steer::{self, State};
-use crate::validity::Checker;
+use crate::validity::{Checker, segment_box};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use region::boundary::Segment;
+use region::shapes::MAX_DOF;
+use std::time::Instant;
 
 /// Total duration of a chain.
 pub fn duration(segments: &[Segment]) -> f64 {
@@ -38,58 +52,265 @@ fn cut(s: &Segment, a: f64, b: f64, start: f64) -> Option<Segment> {
     })
 }
 
-/// Runs `iterations` shortcut attempts; returns the smoothed chain (t0 = 0).
-#[allow(clippy::too_many_arguments)]
+/// How long to go on after the fixed attempts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Improvement {
+    /// Stop after the fixed attempts (`--first`).
+    None,
+    /// Go on, re-timing bridges to the bounds, until `deadline` or until `stall` attempts in a
+    /// row have found nothing faster.
+    Until {
+        /// When the search's budget ends.
+        deadline: Instant,
+        /// Attempts in a row without a shorter plan that count as converged.
+        stall: usize,
+    },
+}
+
+/// What smoothing and improvement did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Smoothed {
+    /// The chain (t0 = 0).
+    pub segments: Vec<Segment>,
+    /// Its duration after the fixed attempts, before improvement (s).
+    pub first_duration: f64,
+    /// Shortcuts accepted during improvement.
+    pub improvements: usize,
+    /// Attempts made during improvement.
+    pub improvement_attempts: usize,
+    /// Wall-clock seconds of the improvement.
+    pub improvement_time: f64,
+}
+
+/// Runs `iterations` shortcut attempts, then improves as `improvement` says.
 pub fn shortcut(
-    mut segments: Vec<Segment>,
+    segments: Vec<Segment>,
     checker: &mut Checker,
-    u_max: &region::Config,
-    v_max: &region::Config,
-    dof: usize,
+    scenario: &Scenario,
     iterations: usize,
+    improvement: Improvement,
     seed: u64,
-) -> Vec<Segment> {
+) -> Smoothed {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5348_4f52_5443_5554);
+    let mut segments = segments;
     for _ in 0..iterations {
-        let total = duration(&segments);
-        if segments.len() < 2 || total <= 0.0 {
+        if let Attempt::Stop = attempt(&mut segments, checker, scenario, &mut rng, false) {
             break;
         }
-        let (mut ta, mut tb) = (rng.random_range(0.0..total), rng.random_range(0.0..total));
-        if ta > tb {
-            std::mem::swap(&mut ta, &mut tb);
-        }
-        if tb - ta < 1e-3 * total {
-            continue;
-        }
-        let ((ia, a), (ib, b)) = (state_at(&segments, ta), state_at(&segments, tb));
-        let Some(bridge) = steer::steer(&a, &b, u_max, v_max, dof) else {
-            continue;
-        };
-        let new_len = duration(&bridge);
-        if new_len >= tb - ta - 1e-6 || !checker.check_path(&bridge) {
-            continue;
-        }
-        let shift = new_len - (tb - ta);
-        let mut out: Vec<Segment> = segments[..ia].to_vec();
-        out.extend(cut(&segments[ia], segments[ia].t0, ta, segments[ia].t0));
-        out.extend(bridge.into_iter().map(|mut s| {
-            s.t0 += ta;
-            s
-        }));
-        out.extend(cut(&segments[ib], tb, segments[ib].t1(), tb + shift));
-        out.extend(segments[ib + 1..].iter().map(|s| Segment {
-            t0: s.t0 + shift,
-            ..*s
-        }));
-        // Re-anchor every knot on the previous segment's end so the chain stays exactly C¹.
-        for i in 1..out.len() {
-            let (q, qd) = out[i - 1].end_state();
-            out[i].t0 = out[i - 1].t1();
-            out[i].q = q;
-            out[i].qd = qd;
-        }
-        segments = out;
     }
-    segments
+    let first_duration = duration(&segments);
+    let (mut improvements, mut attempts) = (0, 0);
+    let started = Instant::now();
+    if let Improvement::Until { deadline, stall } = improvement {
+        let mut idle = 0;
+        while idle < stall && Instant::now() < deadline {
+            attempts += 1;
+            match attempt(&mut segments, checker, scenario, &mut rng, true) {
+                Attempt::Shorter => {
+                    improvements += 1;
+                    idle = 0;
+                }
+                Attempt::Same => idle += 1,
+                Attempt::Stop => break,
+            }
+        }
+    }
+    Smoothed {
+        segments,
+        first_duration,
+        improvements,
+        improvement_attempts: attempts,
+        improvement_time: started.elapsed().as_secs_f64(),
+    }
+}
+
+enum Attempt {
+    Shorter,
+    Same,
+    /// Nothing left to shortcut (a single segment or no duration).
+    Stop,
+}
+
+/// One shortcut attempt between two random times; with `retime`, a bridge too fast for the
+/// boundary speed limit is steered again with slower rates.
+fn attempt(
+    segments: &mut Vec<Segment>,
+    checker: &mut Checker,
+    scenario: &Scenario,
+    rng: &mut ChaCha8Rng,
+    retime: bool,
+) -> Attempt {
+    let total = duration(segments);
+    if segments.len() < 2 || total <= 0.0 {
+        return Attempt::Stop;
+    }
+    if retime && rng.random_bool(NEW_END) {
+        return new_end(segments, checker, scenario, rng);
+    }
+    let (mut ta, mut tb) = (rng.random_range(0.0..total), rng.random_range(0.0..total));
+    if ta > tb {
+        std::mem::swap(&mut ta, &mut tb);
+    }
+    if tb - ta < 1e-3 * total {
+        return Attempt::Same;
+    }
+    let ((ia, a), (ib, b)) = (state_at(segments, ta), state_at(segments, tb));
+    let Some(bridge) = bridge(&a, &b, tb - ta, checker, scenario, retime) else {
+        return Attempt::Same;
+    };
+    let new_len = duration(&bridge);
+    let shift = new_len - (tb - ta);
+    let mut out: Vec<Segment> = segments[..ia].to_vec();
+    out.extend(cut(&segments[ia], segments[ia].t0, ta, segments[ia].t0));
+    out.extend(bridge.into_iter().map(|mut s| {
+        s.t0 += ta;
+        s
+    }));
+    out.extend(cut(&segments[ib], tb, segments[ib].t1(), tb + shift));
+    out.extend(segments[ib + 1..].iter().map(|s| Segment {
+        t0: s.t0 + shift,
+        ..*s
+    }));
+    reanchor(&mut out);
+    if retime && !still_ends_well(&out, segments, scenario) {
+        return Attempt::Same;
+    }
+    *segments = out;
+    Attempt::Shorter
+}
+
+/// Share of improvement attempts that try a new end instead of a shortcut between two times.
+const NEW_END: f64 = 0.25;
+
+/// An improvement attempt that ends the plan elsewhere in the goal: from the state at a random
+/// time straight to the goal at rest in the form it has then (`rrt::goal_state`: the goal's
+/// coordinates set, the centroid moved onto the goal point). The search's goal configuration
+/// fixes the free coordinates (form, angle) it happened to sample, and a shortcut between two
+/// times keeps that end, so a plan that deforms only to reach the sampled form sheds it this way.
+fn new_end(
+    segments: &mut Vec<Segment>,
+    checker: &mut Checker,
+    scenario: &Scenario,
+    rng: &mut ChaCha8Rng,
+) -> Attempt {
+    let total = duration(segments);
+    let ta = rng.random_range(0.0..total);
+    let (ia, a) = state_at(segments, ta);
+    let goal = rrt::goal_state(scenario, &a.q);
+    if !checker.in_bounds(&goal.q) || !scenario.goal.contains(&scenario.shape.model, &goal.q) {
+        return Attempt::Same;
+    }
+    let Some(bridge) = bridge(&a, &goal, total - ta, checker, scenario, true) else {
+        return Attempt::Same;
+    };
+    let mut out: Vec<Segment> = segments[..ia].to_vec();
+    out.extend(cut(&segments[ia], segments[ia].t0, ta, segments[ia].t0));
+    out.extend(bridge.into_iter().map(|mut s| {
+        s.t0 += ta;
+        s
+    }));
+    reanchor(&mut out);
+    if !still_ends_well(&out, segments, scenario) {
+        return Attempt::Same;
+    }
+    *segments = out;
+    Attempt::Shorter
+}
+
+/// Re-anchors every knot on the previous segment's end so the chain stays exactly C¹.
+fn reanchor(out: &mut [Segment]) {
+    for i in 1..out.len() {
+        let (q, qd) = out[i - 1].end_state();
+        out[i].t0 = out[i - 1].t1();
+        out[i].q = q;
+        out[i].qd = qd;
+    }
+}
+
+/// Belt and braces for verification's checks of the end (see `land_on`): an improved chain still
+/// ends in the goal, and the rounding left in its end rates has not grown.
+fn still_ends_well(out: &[Segment], before: &[Segment], scenario: &Scenario) -> bool {
+    let Some(last) = out.last() else {
+        return false;
+    };
+    scenario
+        .goal
+        .contains(&scenario.shape.model, &last.end_state().0)
+        && end_rate(out) <= end_rate(before).max(1e-10)
+}
+
+/// The largest rate left at the end of a chain (0 for a plan that ends exactly at rest).
+fn end_rate(segments: &[Segment]) -> f64 {
+    segments.last().map_or(0.0, |s| {
+        s.end_state().1.iter().fold(0.0, |m: f64, v| m.max(v.abs()))
+    })
+}
+
+/// Makes the bridge's last piece end exactly at b's rates. Steering lands within ~1e-10 of them
+/// (its ramps' switch times are merged within 1e-9 s), and the chain after the bridge is
+/// re-anchored on its end, so over thousands of improvement shortcuts those errors would add up
+/// to a plan that no longer ends at rest (verification allows 1e-9). The piece's acceleration
+/// takes up the difference; the validity check that follows sees the corrected piece.
+fn land_on(bridge: &mut [Segment], b: &State, dof: usize) {
+    if let Some(last) = bridge.last_mut() {
+        for j in 0..dof {
+            last.u[j] = (b.qd[j] - last.qd[j]) / last.duration;
+        }
+    }
+}
+
+/// Steering from a to b, valid and faster than `within`; with `retime`, when the time-optimal
+/// one breaks the motion limit (`MotionLimit`: what the robots can follow), up to three slower
+/// ones: the bound is linear in the
+/// rates, so scaling every rate limit by limit / speed brings it under the limit, except where
+/// the end states' own rates (which the plan already flies) keep a floor.
+fn bridge(
+    a: &State,
+    b: &State,
+    within: f64,
+    checker: &mut Checker,
+    scenario: &Scenario,
+    retime: bool,
+) -> Option<Vec<Segment>> {
+    let model = scenario.shape.model;
+    let dof = model.dof();
+    let mut v_max = scenario.v_max;
+    for round in 0..4 {
+        let mut candidate = steer::steer(a, b, &scenario.u_max, &v_max, dof)?;
+        if retime {
+            land_on(&mut candidate, b, dof);
+        }
+        if duration(&candidate) >= within - 1e-6 {
+            return None;
+        }
+        if checker.check_path(&candidate) {
+            return Some(candidate);
+        }
+        if !retime {
+            return None;
+        }
+        let speed = candidate
+            .iter()
+            .map(|s| {
+                let (lo, hi) = segment_box(s, dof);
+                let (_, qd_end) = s.end_state();
+                let mut rate = [0.0; MAX_DOF];
+                for j in 0..dof {
+                    rate[j] = s.qd[j].abs().max(qd_end[j].abs());
+                }
+                checker.motion().bound(&lo, &hi, &rate)
+            })
+            .fold(0.0, f64::max);
+        let limit = checker.motion().limit();
+        if speed <= limit {
+            // Rejected for clearance or bounds, not speed: slower steering would not help.
+            return None;
+        }
+        // Each round asks for a little more headroom, in case the floor kept it too fast.
+        let scale = limit / speed * 0.9f64.powi(round);
+        for j in 0..dof {
+            v_max[j] = (v_max[j] * scale).max(a.qd[j].abs()).max(b.qd[j].abs());
+        }
+    }
+    None
 }

@@ -37,12 +37,13 @@ fn the_lab_scenario_solves_with_a_verified_smoothed_plan() {
 }
 
 #[test]
-fn same_scenario_and_seed_give_byte_identical_plans() {
+fn the_first_solution_is_byte_identical_for_the_same_seed() {
     let sc = common::load("epuck_lab.toml");
     let a = planning::plan(
         &sc,
         &PlanOptions {
             seed: Some(7),
+            first: true,
             ..PlanOptions::default()
         },
         &mut |_| {},
@@ -52,6 +53,7 @@ fn same_scenario_and_seed_give_byte_identical_plans() {
         &sc,
         &PlanOptions {
             seed: Some(7),
+            first: true,
             ..PlanOptions::default()
         },
         &mut |_| {},
@@ -61,6 +63,7 @@ fn same_scenario_and_seed_give_byte_identical_plans() {
         &sc,
         &PlanOptions {
             seed: Some(8),
+            first: true,
             ..PlanOptions::default()
         },
         &mut |_| {},
@@ -71,15 +74,83 @@ fn same_scenario_and_seed_give_byte_identical_plans() {
 }
 
 #[test]
-fn an_exhausted_budget_returns_a_marked_approximate_plan() {
+fn an_iteration_cap_the_scenario_sets_ends_the_search() {
     let mut sc = common::load("paper_ellipse.toml");
-    sc.planner.max_iterations = 30;
+    sc.planner.max_iterations = Some(30);
     let out = plan(&sc);
     let meta = &out.plan.metadata;
     assert!(meta.approximate);
     let d = meta.goal_distance.unwrap();
     assert!(d > sc.goal.tolerance, "{d}");
     assert_eq!(meta.stats.as_ref().unwrap().termination, "iterations");
+    assert_eq!(meta.stats.as_ref().unwrap().iterations, 30);
+    assert!(out.ending().contains("cap of 30"), "{}", out.ending());
+}
+
+/// A room no plan solves although the pre-checks pass: the wall's gap is 4 mm narrower than the
+/// thinnest admissible ellipse plus its margins, which the distance field's slack of half a
+/// cell's diagonal (7 mm here) lets through.
+fn unsolvable_room() -> Scenario {
+    // The thinnest shape (a = 0.3 m, b = 0.05/(0.3 π) = 0.0531 m) with the 0.055 m margin needs
+    // a 0.2161 m gap; it is 0.2121 m, centred on a row of the field's 1 cm cells.
+    let gap = 2.0 * (0.05 / (0.3 * std::f64::consts::PI) + 0.055) - 0.004;
+    let (south, north) = (1.005 - gap / 2.0, 1.005 + gap / 2.0);
+    let walls = format!(
+        "[[obstacle]]\nname = \"south\"\ntype = \"rectangle\"\ncenter = [1.0, {}]\nsize = [0.1, {south}]\n\
+         [[obstacle]]\nname = \"north\"\ntype = \"rectangle\"\ncenter = [1.0, {}]\nsize = [0.1, {}]\n",
+        south / 2.0,
+        (north + 2.0) / 2.0,
+        2.0 - north
+    );
+    let mut sc = common::room(&walls, [1.6, 1.0]);
+    sc.planner.max_iterations = None;
+    sc.planner.max_time = 1.0;
+    sc
+}
+
+#[test]
+fn without_a_cap_the_time_budget_alone_ends_the_search() {
+    for algorithm in [Algorithm::Connect, Algorithm::Paper] {
+        let sc = unsolvable_room();
+        let options = PlanOptions {
+            algorithm: Some(algorithm),
+            ..PlanOptions::default()
+        };
+        let out = planning::plan(&sc, &options, &mut |_| {}).unwrap();
+        let stats = out.plan.metadata.stats.as_ref().unwrap();
+        assert!(out.plan.metadata.approximate, "{algorithm:?}");
+        assert_eq!(stats.termination, "time", "{algorithm:?}");
+        assert!(
+            out.ending().contains("1 s budget ran out"),
+            "{}",
+            out.ending()
+        );
+        // Behaviour, not speed: the clock is read before every extension, so the search stops
+        // at the budget and not, as the default cap did, thousands of iterations early or late.
+        let search = out.phase_times[1];
+        assert!(
+            (0.9..3.0).contains(&search),
+            "{algorithm:?}: search took {search} s for a 1 s budget ({} iterations)",
+            stats.iterations
+        );
+        // The same room with a cap still stops at the cap.
+        let mut capped = sc.clone();
+        capped.planner.max_iterations = Some(5);
+        let out = planning::plan(&capped, &options, &mut |_| {}).unwrap();
+        let stats = out.plan.metadata.stats.as_ref().unwrap();
+        assert_eq!(stats.termination, "iterations", "{algorithm:?}");
+        assert_eq!(stats.iterations, 5);
+    }
+}
+
+#[test]
+fn a_zero_iteration_cap_is_refused_with_a_hint() {
+    let text = std::fs::read_to_string(common::scenario_file("epuck_lab.toml")).unwrap();
+    let bad = text.replacen("max_iterations = 40000", "max_iterations = 0", 1);
+    let err = Scenario::parse(&bad, Path::new("lab.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("max_iterations must be ≥ 1"), "{err}");
 }
 
 #[test]
@@ -336,4 +407,71 @@ fn more_robots_than_the_boundary_holds_are_refused() {
     let err = planning::plan(&sc, &PlanOptions::default(), &mut |_| {}).unwrap_err();
     assert!(matches!(err, PlanError::RobotsDoNotFit(_)), "{err}");
     assert!(err.to_string().contains("0.868"), "{err}");
+}
+
+#[test]
+fn no_plan_of_the_repositorys_scenarios_beats_the_duration_bound() {
+    for name in [
+        "epuck_lab.toml",
+        "paper_ellipse.toml",
+        "paper_egg_maze.toml",
+    ] {
+        let out = plan(&common::load(name));
+        let stats = out.plan.metadata.stats.as_ref().unwrap();
+        let bound = stats.duration_bound.unwrap();
+        assert!(
+            bound > 0.0 && bound <= stats.duration,
+            "{name}: bound {bound} s, plan {} s",
+            stats.duration
+        );
+        assert!((stats.duration_over_bound.unwrap() - stats.duration / bound).abs() < 1e-12);
+        assert_eq!(bound, out.bound.seconds);
+    }
+}
+
+#[test]
+fn improvement_never_lengthens_a_plan_and_every_improved_plan_verifies() {
+    use planner::suite::{Family, generate};
+    let maze = generate(Family::Maze, "rotated-ellipse", 3.0, 5, 0).unwrap();
+    // Thousands of shortcuts here once added up steering's rounding until the plan no longer
+    // ended at rest.
+    let clutter = generate(Family::Clutter, "rotated-ellipse", 10.0, 1, 0).unwrap();
+    let runs = [
+        (common::load("epuck_lab.toml"), 4),
+        (common::load("paper_ellipse.toml"), 4),
+        (common::load("paper_egg_maze.toml"), 4),
+        (maze.scenario, 4),
+        (clutter.scenario, 0),
+    ];
+    let mut gained = 0.0;
+    for (sc, seed) in &runs {
+        let options = |first| PlanOptions {
+            seed: Some(*seed),
+            first,
+            ..PlanOptions::default()
+        };
+        let first = planning::plan(sc, &options(true), &mut |_| {}).unwrap();
+        let best = planning::plan(sc, &options(false), &mut |_| {}).unwrap();
+        let (f, b) = (
+            first.plan.metadata.stats.as_ref().unwrap(),
+            best.plan.metadata.stats.as_ref().unwrap(),
+        );
+        // `--first` stops at the first solution's smoothing; improvement starts from exactly
+        // that plan and only ever accepts faster pieces.
+        assert_eq!(first.improvement_attempts, 0, "{}", sc.name);
+        assert_eq!(f.duration_first, None, "{}", sc.name);
+        assert_eq!(b.duration_first, Some(f.duration), "{}", sc.name);
+        assert!(
+            b.duration <= f.duration,
+            "{}: {} > {}",
+            sc.name,
+            b.duration,
+            f.duration
+        );
+        gained += f.duration - b.duration;
+        let report = verify::verify(sc, best.plan.boundary.segments());
+        assert!(report.passed(), "{}: {:?}", sc.name, report.failures);
+        assert!(b.duration >= b.duration_bound.unwrap(), "{}", sc.name);
+    }
+    assert!(gained > 0.0, "improvement shortened none of the plans");
 }

@@ -70,6 +70,10 @@ pub struct PlanStats {
     pub duration_before_smoothing: f64,
     /// Plan duration t_f (s).
     pub duration: f64,
+    /// Duration of the first solution after its smoothing, when anytime improvement went on
+    /// from there (s); `duration` is what it improved to.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_first: Option<f64>,
     /// Smallest clearance found by verification (m).
     pub min_clearance: f64,
     /// Largest boundary speed max |γ_t| found by verification (m/s).
@@ -77,6 +81,13 @@ pub struct PlanStats {
     /// Even spacing: the largest speed verification found a robot needs (m/s).
     #[serde(default)]
     pub max_robot_speed: f64,
+    /// A lower bound on the duration of any plan for the scenario (s; docs/planner.md): absent
+    /// when it is 0 (and in plans written before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_bound: Option<f64>,
+    /// `duration` / `duration_bound`: how far the plan is from the fastest possible (≥ 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_over_bound: Option<f64>,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
