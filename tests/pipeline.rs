@@ -212,6 +212,20 @@ fn four_robots_gather_escort_and_stop() {
     for r in m["robots"].as_array().unwrap() {
         assert!(r["samples"].as_u64().unwrap() > 100, "{r}");
     }
+    // Even spacing by default: the robots guarded the boundary evenly — every gap within the
+    // verdict's limits once settled, and no boundary point waited much longer than its share.
+    assert_eq!(m["spacing"].as_str(), Some("even"));
+    let limits = &m["verdict"]["limits"]["gaps"];
+    assert_eq!(
+        (limits[0].as_f64(), limits[1].as_f64()),
+        (Some(0.85), Some(1.15))
+    );
+    let judged = &m["verdict"]["measured"]["gaps"];
+    let (small, large) = (judged[0].as_f64().unwrap(), judged[1].as_f64().unwrap());
+    assert!(small >= 0.85 && large <= 1.15, "gaps {small} .. {large}");
+    let ratio = m["guard"]["revisit_ratio"].as_f64().unwrap();
+    assert!(ratio > 0.8 && ratio < 1.2, "revisit ratio {ratio}");
+    assert!(m["guard"]["gap_range"].as_array().unwrap().len() > 50);
     assert!(
         m["min_obstacle_distance_m"].as_f64().unwrap() >= m["body_radius_m"].as_f64().unwrap(),
         "{m}"

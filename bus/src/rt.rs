@@ -221,28 +221,18 @@ fn lock_memory() -> std::io::Result<Option<String>> {
         .then(|| "RLIMIT_MEMLOCK is limited: only the current mappings are locked".to_string()))
 }
 
-/// Runs `f` with normal scheduling on the calling thread, then gives the thread its policy
-/// back. For long computations in a real-time process (a tracker precomputing its trajectory,
-/// ~0.1 s): at SCHED_FIFO they would run to completion ahead of every pipeline process of equal
-/// or lower priority on that CPU, the driver included.
-pub fn at_normal_priority<R>(f: impl FnOnce() -> R) -> R {
-    let before = policy_of(0).ok().filter(|&(p, _)| p != libc::SCHED_OTHER);
-    let set = |policy: i32, priority: i32| {
-        let param = libc::sched_param {
-            sched_priority: priority,
-        };
-        // SAFETY: plain system call on the calling thread with a valid parameter. Lowering is
-        // always allowed; raising back is allowed because the thread held that priority.
-        unsafe { libc::sched_setscheduler(0, policy, &param) }
-    };
-    if before.is_some() {
-        set(libc::SCHED_OTHER, 0);
+/// Makes the calling thread a background one for good: normal scheduling at nice +10, so a
+/// long computation (a tracker's trajectory for a new plan) takes about a tenth of a CPU that
+/// the pipeline's hot path wants and all of one it does not — the camera bridge, the arena and
+/// the other trackers keep their frames on time on a loaded machine. For a thread of its own.
+pub fn into_background() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain system calls on the calling thread (Linux keeps policy and nice value per
+    // thread; `0` names the caller) with valid arguments; lowering is always allowed.
+    unsafe {
+        libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
+        libc::setpriority(libc::PRIO_PROCESS, 0, 10);
     }
-    let r = f();
-    if let Some((policy, priority)) = before {
-        set(policy, priority);
-    }
-    r
 }
 
 /// The scheduling policy and priority of process `pid` (0: this one), as the kernel reports.
@@ -305,7 +295,7 @@ mod tests {
     }
 
     #[test]
-    fn long_work_runs_at_normal_priority_and_the_priority_comes_back() {
+    fn background_work_runs_at_normal_scheduling_and_nice_10() {
         // A thread of its own: the test harness's threads keep their scheduling.
         std::thread::spawn(|| {
             let rt = Realtime {
@@ -313,16 +303,20 @@ mod tests {
                 ..Default::default()
             };
             let fifo = rt.apply().unwrap().priority.is_some();
-            let before = policy_of(0).unwrap();
-            let during = at_normal_priority(|| policy_of(0).unwrap());
-            assert_eq!(during, (libc::SCHED_OTHER, 0));
-            assert_eq!(policy_of(0).unwrap(), before);
             if fifo {
-                assert_eq!(before, (libc::SCHED_FIFO, 3));
+                assert_eq!(policy_of(0).unwrap(), (libc::SCHED_FIFO, 3));
             }
+            into_background();
+            assert_eq!(policy_of(0).unwrap(), (libc::SCHED_OTHER, 0));
+            // SAFETY: plain system call on the calling thread.
+            let nice = unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) };
+            assert_eq!(nice, 10);
         })
         .join()
         .unwrap();
+        // Only that thread: this one keeps its nice value.
+        // SAFETY: as above.
+        assert_ne!(unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) }, 10);
     }
 
     #[test]

@@ -62,6 +62,20 @@ fn integrate(boundary: &Boundary, t: f64, a: f64, b: f64) -> (f64, f64) {
     (acc.0 * half, acc.1 * half)
 }
 
+/// The perimeter L(t) alone, by the same quadrature as [`ArcLength::length`] (half the work:
+/// no σ_t).
+pub fn perimeter(boundary: &Boundary, t: f64) -> f64 {
+    let h = 1.0 / PANELS as f64;
+    let mut total = 0.0;
+    for j in 0..PANELS {
+        let (mid, half) = ((j as f64 + 0.5) * h, 0.5 * h);
+        for (x, w) in GL_NODES.iter().zip(GL_WEIGHTS) {
+            total += w * half * boundary.eval(t, mid + half * x).ds.norm();
+        }
+    }
+    total
+}
+
 impl<'a> ArcLength<'a> {
     /// Tabulates the curve γ(t, ·).
     pub fn new(boundary: &'a Boundary, t: f64) -> Self {

@@ -15,15 +15,17 @@
 //! Only Λ is tabulated (one number per time, shared by the fleet); a robot's point is computed
 //! when asked, from the arc-length table of γ(t, ·) — on the stack, no allocation.
 
-use crate::trajectory::{H_MAX, Sample};
+use crate::trajectory::Sample;
 use nalgebra::Vector2;
 use region::Boundary;
 use region::arclength::ArcLength;
 use std::sync::Arc;
 
 /// Largest error of Λ's cubic Hermite table against Simpson's rule at mid-step (fraction of a
-/// lap); steps halve until met.
-const PHASE_TOL: f64 = 1e-12;
+/// lap: a few nanometres); steps halve until met.
+const PHASE_TOL: f64 = 1e-9;
+/// Longest step of Λ's table (s): L(t) is smooth between knots, where steps end anyway.
+const PHASE_H_MAX: f64 = 1.0;
 
 /// The fleet's common phase Λ(t), tabulated over the plan; after it Λ grows at v / L_final.
 #[derive(Debug, Clone)]
@@ -35,11 +37,11 @@ pub struct Phase {
 }
 
 impl Phase {
-    /// Integrates Λ̇ = v / L(t) over the plan: steps of at most `H_MAX` that end on every knot
+    /// Integrates Λ̇ = v / L(t) over the plan: steps of at most a second that end on every knot
     /// (L̇ jumps there with τ̈), Simpson's rule per step, halved until the Hermite table agrees
     /// with Simpson at mid-step.
     pub fn new(boundary: Arc<Boundary>, v: f64) -> Phase {
-        let rate = |t: f64| v / ArcLength::new(&boundary, t).length();
+        let rate = |t: f64| v / region::arclength::perimeter(&boundary, t);
         let t0 = boundary.t_start();
         let mut table = vec![(t0, 0.0, rate(t0))];
         let knots: Vec<f64> = boundary.knots().skip(1).collect();
@@ -49,7 +51,7 @@ impl Phase {
                 if t >= t_knot {
                     break;
                 }
-                let mut h = H_MAX.min(t_knot - t);
+                let mut h = PHASE_H_MAX.min(t_knot - t);
                 loop {
                     let (rm, r1) = (rate(t + 0.5 * h), rate(t + h));
                     let next = lam + h / 6.0 * (r0 + 4.0 * rm + r1);
@@ -258,7 +260,7 @@ mod tests {
         );
         // Λ̇ = v / L at any time.
         for t in [0.3, 2.7, 5.55] {
-            assert!((phase.at(t).1 - rate(t)).abs() < 1e-9);
+            assert!((phase.at(t).1 - rate(t)).abs() < 1e-7 * rate(t));
         }
     }
 

@@ -141,12 +141,10 @@ impl Pending {
         std::thread::Builder::new()
             .name(format!("trajectory-{robot}"))
             .spawn(move || {
-                // Not at a real-time priority others would wait behind (the thread inherits
-                // the tracker's).
-                let r = bus::rt::at_normal_priority(|| {
-                    trajectory_for(Arc::new(boundary), &header, &assignment)
-                });
-                let _ = tx.send(r);
+                // Behind the hot path: the thread would inherit the tracker's (real-time)
+                // priority, and four trackers computing at once would starve the camera.
+                bus::rt::into_background();
+                let _ = tx.send(trajectory_for(Arc::new(boundary), &header, &assignment));
             })?;
         Ok(Pending { header, result })
     }

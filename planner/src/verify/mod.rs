@@ -9,7 +9,7 @@
 //! In even spacing the robots' own speeds are checked too ([`robot_speed`]): at every sample,
 //! by finite differences of robots' positions taken on dense polygons.
 
-mod robot_speed;
+pub(crate) mod robot_speed;
 
 use crate::map::Outline;
 use crate::outline;
