@@ -139,15 +139,17 @@ fn a_stale_camera_is_dropped_and_counted_and_the_robots_are_held() {
 }
 
 /// Robot 1's wheels block for 3 s in the middle of the plan: the link is fine, the robot falls
-/// far behind S_1(t); the run fails on its tracking error, with the number and the time (and a
-/// neighbour held up behind it may fail on its own tracking error and on touching it).
+/// far behind S_1(t); the run fails on its tracking error, with the number and the time, and on
+/// the spacing it broke (and a neighbour held up behind it may fail on its own tracking error
+/// and on touching it).
 #[test]
 fn a_blocked_robot_fails_the_verdict_on_its_tracking_error() {
-    // 600 packets at the 30 Hz camera's pace is ~20 s after the driver connects: well inside
-    // the 32 s plan, however long planning and gathering take here.
+    // 600 packets at the 30 Hz camera's pace is ~20 s after the driver connects: inside the
+    // escort (a 9 s plan and 25 s of patrolling the final boundary, which the tracking limit
+    // covers too), however long planning and gathering take here.
     let (out, dir) = lab_run(
         "blocked-robot",
-        &["--fault", "1:block=600:3000", "--patrol", "1"],
+        &["--fault", "1:block=600:3000", "--patrol", "25"],
     );
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
@@ -175,8 +177,22 @@ fn a_blocked_robot_fails_the_verdict_on_its_tracking_error() {
     assert!(
         violations
             .iter()
-            .all(|v| ["tracking_error", "robot_distance"].contains(&v["kind"].as_str().unwrap())),
+            .all(|v| ["tracking_error", "robot_distance", "spacing"]
+                .contains(&v["kind"].as_str().unwrap())),
         "{violations:#?}"
+    );
+    // The boundary was not guarded evenly meanwhile: the blocked robot's gap ahead opened, the
+    // one behind it closed.
+    let spacing: Vec<_> = violations
+        .iter()
+        .filter(|v| v["kind"] == "spacing")
+        .collect();
+    assert!(!spacing.is_empty(), "{violations:#?}");
+    assert!(
+        spacing
+            .iter()
+            .all(|v| v["t_s"].as_f64().unwrap() > 5.0 && v["value"].as_f64().is_some()),
+        "{spacing:#?}"
     );
     let x = mine[0];
     let limit = x["limit"].as_f64().unwrap();
@@ -223,7 +239,7 @@ fn a_blocked_robot_fails_the_verdict_on_its_tracking_error() {
 /// pose outlives the trackers' 0.3 s before the next frame is refused before anything starts.
 #[test]
 fn a_5_hz_camera_runs_without_stop_and_go_and_a_slower_one_is_refused() {
-    let (out, dir) = lab_run("camera-5hz", &["--camera-rate", "5", "--patrol", "1"]);
+    let (out, dir) = lab_run("camera-5hz", &["--camera-rate", "5", "--patrol", "15"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     let fleet = std::fs::read_to_string(dir.join("fleet.toml")).unwrap();
@@ -234,7 +250,7 @@ fn a_5_hz_camera_runs_without_stop_and_go_and_a_slower_one_is_refused() {
     assert_eq!(v["measured"]["stale_stops"].as_u64(), Some(0), "{v}");
     for r in m["robots"].as_array().unwrap() {
         assert_eq!(r["stale_stops"].as_u64(), Some(0), "{r}");
-        // 5 Hz over a 32 s plan.
+        // 5 Hz over a 9 s plan and 15 s of patrolling.
         assert!(r["samples"].as_u64().unwrap() > 100, "{r}");
     }
     assert!(stderr.contains("lab: verdict: passed"), "{stderr}");

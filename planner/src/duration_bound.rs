@@ -312,33 +312,8 @@ const NEIGHBOURS: [(i64, i64); 8] = [
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::Path;
 
-    fn room(obstacles: &str) -> Map {
-        let text = format!(
-            r#"
-[arena]
-max = [10.0, 10.0]
-{obstacles}
-[shape]
-model = "constant-area-ellipse"
-area = 0.5
-bounds = {{ a = [0.3, 1.0] }}
-[start]
-q = [0.5, 1.0, 1.0]
-[goal]
-center = [9.0, 9.0]
-tolerance = 0.2
-[dynamics]
-u_max = [0.1, 0.1, 0.1]
-v_max = [0.1, 0.1, 0.1]
-[robots]
-count = 4
-speed = 0.4
-"#
-        );
-        Map::new(&Scenario::parse(&text, Path::new("test.toml")).unwrap())
-    }
+    use crate::test_room::room;
 
     #[test]
     fn the_geodesic_bound_is_close_below_the_straight_line_in_an_empty_room() {

@@ -25,5 +25,7 @@ pub mod scenario;
 pub mod shortcut;
 pub mod steer;
 pub mod suite;
+#[cfg(test)]
+mod test_room;
 pub mod validity;
 pub mod verify;

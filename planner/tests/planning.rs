@@ -301,17 +301,30 @@ fn verification_catches_a_plan_through_a_wall_and_too_fast_motion() {
         "{:?}",
         report.failures
     );
-    // The same motion in an empty room but at a speed the robots cannot follow.
+    // The same motion in an empty room but faster than the robots can follow: evenly spaced
+    // (the default), the fastest robot is above 90 % of their top speed …
     let mut fast = common::room("", [1.6, 0.4]);
     fast.robots.speed = 0.1;
+    fast.robots.top_speed = 0.2;
     fast.v_max = [1.0; 4];
+    let report = verify::verify(&fast, &[first, second]);
+    assert!(
+        report
+            .failures
+            .iter()
+            .any(|f| f.contains("even spacing at 0.1 m/s needs a robot to move at")),
+        "{:?}",
+        report.failures
+    );
+    assert!(report.min_clearance > fast.margin());
+    // … and at constant speed the boundary outruns them.
+    fast.robots.spacing = planner::scenario::Spacing::ConstantSpeed;
     let report = verify::verify(&fast, &[first, second]);
     assert!(
         report.failures.iter().any(|f| f.contains("boundary speed")),
         "{:?}",
         report.failures
     );
-    assert!(report.min_clearance > fast.margin());
 }
 
 #[test]
@@ -322,7 +335,7 @@ fn scenario_errors_name_line_column_and_expectation() {
         .unwrap_err()
         .to_string();
     assert!(
-        err.contains("lab.toml") && err.contains("line 33, column 10") && err.contains("expected"),
+        err.contains("lab.toml") && err.contains("line 34, column 10") && err.contains("expected"),
         "{err}"
     );
     let bad = text.replacen("tolerance = 0.03", "tolerance = 0.03\ncolour = \"red\"", 1);

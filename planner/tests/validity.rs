@@ -53,7 +53,9 @@ fn an_edge_through_a_thin_wall_is_rejected_although_both_ends_are_free() {
 
 #[test]
 fn edges_faster_than_the_robots_allow_are_rejected() {
-    let sc = common::room("", [1.6, 1.6]);
+    // At constant speed (the paper's bound).
+    let mut sc = common::room("", [1.6, 1.6]);
+    sc.robots.spacing = planner::scenario::Spacing::ConstantSpeed;
     let mut checker = Checker::new(&sc);
     // Spinning at 0.3 rad/s moves the tips of a 0.3 m semi-axis at 0.09 m/s: fine at v = 0.2.
     let mut q = sc.start;
@@ -73,6 +75,16 @@ fn edges_faster_than_the_robots_allow_are_rejected() {
         ..spin
     };
     assert!(!checker.check_segment(&fast));
+    // Evenly spaced, robots of 0.4 m/s circulating at 0.2 m/s have (1 − ε)·0.4 − 0.2 = 0.16 m/s
+    // for the boundary's motion and its redistribution: the spin fits, the fast edge does not;
+    // robots of 0.5 m/s (0.25 m/s left) take both.
+    for (top, fast_fits) in [(0.4, false), (0.5, true)] {
+        let mut even = common::room("", [1.6, 1.6]);
+        even.robots.top_speed = top;
+        let mut checker = Checker::new(&even);
+        assert!(checker.check_segment(&spin), "top speed {top}");
+        assert_eq!(checker.check_segment(&fast), fast_fits, "top speed {top}");
+    }
     // Above v_max or u_max.
     assert!(!checker.check_segment(&Segment {
         qd: [0.0, 0.09, 0.0, 0.0],

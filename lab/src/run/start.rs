@@ -86,9 +86,11 @@ pub(super) fn launch(
             args.extend(trust);
         }
         let mut motion = settings.motion;
-        // The scenario's robots may be faster than an e-puck (the paper's): a pose within their
-        // own reach is no jump.
-        motion.top_speed = motion.top_speed.max(sc.robots.top_speed);
+        // Unless --top-speed says otherwise, the reach of the scenario's robots (the paper's are
+        // faster than an e-puck): a pose within it is no jump.
+        if motion.top_speed == camera_bridge::jump::MotionArgs::default().top_speed {
+            motion.top_speed = sc.robots.top_speed;
+        }
         if settings.fleet.is_none() {
             // Two noisy sightings of a robot at rest are this far apart once in ~10⁷ (Rayleigh,
             // σ√2 per axis): below it the bridge would hold the simulated robots for noise.

@@ -16,7 +16,8 @@ pub fn load(name: &str) -> Scenario {
 }
 
 /// A 2 × 2 m room with a constant-area ellipse (0.05 m², start a disc of radius 0.126 m at
-/// (0.4, 0.4)) and the given extra TOML (obstacles, overrides).
+/// (0.4, 0.4)), robots circulating at 0.2 m/s (0.5 m/s differential-drive robots, evenly
+/// spaced) and the given extra TOML (obstacles, overrides).
 pub fn room(extra: &str, goal: [f64; 2]) -> Scenario {
     let text = format!(
         r#"
@@ -38,6 +39,9 @@ v_max = [0.03, 0.08, 0.08, 0.3]
 [robots]
 count = 4
 speed = 0.2
+kind = "differential-drive"
+top_speed = 0.5
+wheel_base = 0.05
 [planner]
 max_iterations = 20000
 max_time = 20.0
