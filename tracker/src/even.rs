@@ -290,6 +290,37 @@ mod tests {
         }
     }
 
+    /// 2 and 32 robots on every kind of boundary motion (an egg changing form, a rotating and
+    /// a drifting ellipse): shares exact, velocities the derivative of the positions.
+    #[test]
+    fn from_two_to_thirty_two_robots_on_every_shape() {
+        use crate::fixtures::{rotating_ellipse, sweeping_egg};
+        for b in [sweeping_egg(), rotating_ellipse(), drifting_ellipse()] {
+            let phase = Arc::new(Phase::new(b.clone(), 0.05));
+            for n in [2usize, 32] {
+                let robots: Vec<EvenTrajectory> = (0..n)
+                    .map(|i| EvenTrajectory::new(phase.clone(), Offset::fixed(i as f64 / n as f64)))
+                    .collect();
+                for k in 0..8 {
+                    let t = b.t_start() + 0.1 + (b.t_end() - b.t_start()) * k as f64 / 8.0;
+                    let arc = ArcLength::new(&b, t);
+                    let first = arc.sigma(robots[0].sample(t).s);
+                    for (i, r) in robots.iter().enumerate() {
+                        let smp = r.sample(t);
+                        let want = first + i as f64 * arc.length() / n as f64;
+                        assert!((arc.sigma(smp.s) - want).abs() < 1e-9, "n = {n}, robot {i}");
+                        let h = 1e-5;
+                        let fd = (r.sample(t + h).position - r.sample(t - h).position) / (2.0 * h);
+                        assert!(
+                            (fd - smp.velocity).norm() < 1e-5,
+                            "n = {n}, robot {i}, t = {t}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn re_spacing_moves_smoothly_to_the_new_share() {
         let b = drifting_ellipse();
