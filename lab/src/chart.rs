@@ -23,6 +23,8 @@ pub struct Chart<'a> {
     pub series: Vec<(u32, Vec<(f64, f64)>)>,
     /// A horizontal reference line (y, label).
     pub reference: Option<(f64, &'a str)>,
+    /// The lines' names in the legend, in order; empty: "robot ID".
+    pub names: &'a [&'a str],
 }
 
 /// Tick spacing of 1, 2 or 5 × 10^k giving about `count` ticks over `span`.
@@ -139,11 +141,25 @@ impl Chart<'_> {
                 crate::palette::hex(*id)
             );
         }
-        s.push_str(&legend(
-            self.series.iter().map(|(id, _)| *id),
-            LEFT,
-            H + 14.0,
-        ));
+        if self.names.is_empty() {
+            s.push_str(&legend(
+                self.series.iter().map(|(id, _)| *id),
+                LEFT,
+                H + 14.0,
+            ));
+        } else {
+            for (k, ((id, _), name)) in self.series.iter().zip(self.names).enumerate() {
+                let xk = LEFT + 150.0 * k as f64;
+                let _ = write!(
+                    s,
+                    r#"<rect x="{xk}" y="{}" width="12" height="12" fill="{}"/><text x="{}" y="{}" font-size="11">{name}</text>"#,
+                    H + 4.0,
+                    crate::palette::hex(*id),
+                    xk + 16.0,
+                    H + 14.0
+                );
+            }
+        }
         s.push_str("</svg>");
         s
     }
@@ -188,6 +204,7 @@ mod tests {
             y_label: "speed (cm/s)",
             series: vec![(0, vec![(0.0, 1.0), (10.0, 9.0)]), (3, vec![(0.0, 2.0)])],
             reference: Some((5.0, "limit")),
+            names: &[],
         }
         .svg();
         for text in [

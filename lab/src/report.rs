@@ -503,6 +503,7 @@ fn series_svg(rec: &Recording, m: &Metrics) -> String {
             .verdict
             .as_ref()
             .map(|v| (v.limits.max_tracking_error_m * 100.0, "verdict limit")),
+        names: &[],
     };
     let speeds = crate::chart::Chart {
         title: "Speed over 0.2 s windows (before 0: gathering)",
@@ -514,11 +515,17 @@ fn series_svg(rec: &Recording, m: &Metrics) -> String {
                 .map(|&(ns, v)| (seconds(h, ns), v * 100.0))
                 .collect()
         }),
-        reference: Some((h.speed * 100.0, "planned speed")),
+        // Evenly spaced robots vary their speed; what bounds it is their top speed.
+        reference: Some(if m.spacing == "even" {
+            (h.top_speed * 100.0, "top speed")
+        } else {
+            (h.speed * 100.0, "planned speed")
+        }),
+        names: &[],
     };
     let gaps = crate::chart::Chart {
-        title: if m.spacing == "even-spacing" {
-            "Gap to the next robot along the boundary (even-spacing mode: the gaps stay at 1)"
+        title: if m.spacing == "even" {
+            "Gap to the next robot along the boundary (even spacing: the gaps stay at 1)"
         } else {
             "Gap to the next robot along the boundary (constant-speed mode: bunching shows as a spread)"
         },
@@ -526,8 +533,40 @@ fn series_svg(rec: &Recording, m: &Metrics) -> String {
         y_label: "gap (× L(t)/N)",
         series: per_robot(&|r| r.gaps.iter().map(|&(ns, g)| (seconds(h, ns), g)).collect()),
         reference: Some((1.0, "even spacing")),
+        names: &[],
     };
-    [errors.svg(), speeds.svg(), gaps.svg()].join("<br>")
+    let g = &m.guard;
+    let guarding = crate::chart::Chart {
+        title: "Guarding: largest and smallest gap (× L/N), longest wait of a boundary point (× L̄/(N v))",
+        x_label: "plan time (s)",
+        y_label: "× ideal",
+        series: vec![
+            (
+                0,
+                g.gap_range
+                    .iter()
+                    .map(|&(ns, _, large)| (seconds(h, ns), large))
+                    .collect(),
+            ),
+            (
+                1,
+                g.gap_range
+                    .iter()
+                    .map(|&(ns, small, _)| (seconds(h, ns), small))
+                    .collect(),
+            ),
+            (
+                2,
+                g.revisits
+                    .iter()
+                    .map(|&(ns, _, ratio)| (seconds(h, ns), ratio))
+                    .collect(),
+            ),
+        ],
+        reference: Some((1.0, "ideal")),
+        names: &["largest gap", "smallest gap", "longest wait"],
+    };
+    [errors.svg(), speeds.svg(), gaps.svg(), guarding.svg()].join("<br>")
 }
 
 fn latency_svg(rec: &Recording) -> String {
@@ -593,7 +632,8 @@ pub fn write(dir: &Path, scenario: &Scenario, rec: &Recording, m: &Metrics) -> R
 <p>Ended: {ending}. Phase reached: {phase}. Plan {dur:.1} s long, gathering took {gather:.1} s, {covered:.1} s of plan time covered.</p>
 <h2>Arena, plan and tracks</h2>{arena}
 <h2>Figures</h2>
-<p>Tracking error: mean {mean:.2} cm, max {max:.2} cm. Gaps between neighbours along the boundary: largest {lg:.2}, smallest {sg:.2} × L/N.
+<p>Tracking error: mean {mean:.2} cm, max {max:.2} cm. Gaps between neighbours along the boundary: largest {lg:.2}, smallest {sg:.2} × L/N ({spacing} spacing).
+Revisit time: the longest any point of the boundary waited between two robots was {revisit:.2} s, {ratio:.2} × its ideal share L̄/(N v) (over the escort L̄/(N v) = {ideal:.2} s).
 Closest approach to an obstacle or wall: {obs:.1} cm (body radius {radius:.1} cm).</p>
 <h2>Over time: tracking error, speed, spacing</h2>{series}
 <h2>The plan and the planner's search tree</h2>{plan}
@@ -619,6 +659,10 @@ Closest approach to an obstacle or wall: {obs:.1} cm (body radius {radius:.1} cm
         max = m.max_tracking_error_m * 100.0,
         lg = m.largest_gap,
         sg = m.smallest_gap,
+        spacing = m.spacing,
+        revisit = m.guard.revisit_time_s,
+        ratio = m.guard.revisit_ratio,
+        ideal = m.guard.ideal_revisit_s,
         obs = m.min_obstacle_distance_m * 100.0,
         radius = m.body_radius_m * 100.0,
         camera = m.camera,
