@@ -10,12 +10,12 @@
 //! geodesic that never exceeds the true one (`geodesic`). Every coordinate with a goal adds its
 //! own one-dimensional bang-bang bound.
 
+use crate::field::Item;
 use crate::inscribed;
 use crate::map::Map;
 use crate::scenario::Scenario;
 use nalgebra::Vector2;
 use region::shapes::{ShapeModel, crooked_egg};
-use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
 /// Chebyshev radius (in cells) of one step of the geodesic's graph: a larger one loses less to
@@ -120,24 +120,6 @@ pub fn duration_bound(scenario: &Scenario, map: &Map) -> DurationBound {
         }
     }
     best
-}
-
-#[derive(PartialEq)]
-struct Item(f64, usize);
-impl Eq for Item {}
-impl PartialOrd for Item {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
-    }
-}
-impl Ord for Item {
-    // Min-heap on distance, ties broken by index for determinism.
-    fn cmp(&self, other: &Self) -> Ordering {
-        other
-            .0
-            .total_cmp(&self.0)
-            .then_with(|| other.1.cmp(&self.1))
-    }
 }
 
 /// A lower bound on the length of any path from `from` to the disc of `radius` around `to`

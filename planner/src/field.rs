@@ -30,8 +30,10 @@ pub struct DistanceField {
     values: Vec<f64>,
 }
 
+/// A heap entry (distance, cell index) for the grid searches (the field's and the duration
+/// bound's geodesic).
 #[derive(PartialEq)]
-struct Item(f64, usize);
+pub(crate) struct Item(pub(crate) f64, pub(crate) usize);
 impl Eq for Item {}
 impl PartialOrd for Item {
     fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
