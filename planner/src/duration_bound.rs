@@ -10,7 +10,7 @@
 //! geodesic that never exceeds the true one (`geodesic`). Every coordinate with a goal adds its
 //! own one-dimensional bang-bang bound.
 
-use crate::field::Item;
+use crate::field::{Item, NEIGHBOURS};
 use crate::inscribed;
 use crate::map::Map;
 use crate::scenario::Scenario;
@@ -279,17 +279,6 @@ pub fn geodesic(
     // check refuses first; the straight line then stands in.
     if best.is_finite() { best } else { 0.0 }
 }
-
-const NEIGHBOURS: [(i64, i64); 8] = [
-    (1, 0),
-    (-1, 0),
-    (0, 1),
-    (0, -1),
-    (1, 1),
-    (1, -1),
-    (-1, 1),
-    (-1, -1),
-];
 
 #[cfg(test)]
 mod tests {

@@ -30,6 +30,18 @@ pub struct DistanceField {
     values: Vec<f64>,
 }
 
+/// A grid cell's eight neighbours (the Dijkstra field's and the duration bound's steps).
+pub(crate) const NEIGHBOURS: [(i64, i64); 8] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (1, -1),
+    (-1, 1),
+    (-1, -1),
+];
+
 /// A heap entry (distance, cell index) for the grid searches (the field's and the duration
 /// bound's geodesic).
 #[derive(PartialEq)]
@@ -143,16 +155,7 @@ impl DistanceField {
             let (i, j) = (k % nx, k / nx);
             let neighbours: &[(i64, i64)] = match method {
                 FieldMethod::FastMarching => &[(1, 0), (-1, 0), (0, 1), (0, -1)],
-                FieldMethod::Dijkstra => &[
-                    (1, 0),
-                    (-1, 0),
-                    (0, 1),
-                    (0, -1),
-                    (1, 1),
-                    (1, -1),
-                    (-1, 1),
-                    (-1, -1),
-                ],
+                FieldMethod::Dijkstra => &NEIGHBOURS,
             };
             for &(di, dj) in neighbours {
                 let (a, b) = (i as i64 + di, j as i64 + dj);
