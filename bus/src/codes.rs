@@ -120,6 +120,35 @@ wire_enum! {
 }
 
 wire_enum! {
+    /// Why a robot left the escort (`Assignment::retired`; 0 while it escorts).
+    LossCause, "loss_cause" {
+        /// It escorts.
+        Escorting = 0,
+        /// Its link was down longer than the planner's loss timeout.
+        Link = 1,
+        /// The camera did not see it for longer than the loss timeout.
+        Camera = 2,
+        /// The driver reported its battery below the fleet file's threshold.
+        Battery = 3,
+        /// An operator retired it (`lab retire`).
+        Operator = 4,
+    }
+}
+
+impl LossCause {
+    /// A word for logs and reports.
+    pub fn word(self) -> &'static str {
+        match self {
+            LossCause::Escorting => "escorting",
+            LossCause::Link => "link",
+            LossCause::Camera => "camera",
+            LossCause::Battery => "battery",
+            LossCause::Operator => "operator",
+        }
+    }
+}
+
+wire_enum! {
     /// Origin of a frame's capture stamp (`PoseFrame::stamp_source`).
     StampSource, "stamp_source" {
         /// The detector's own stamp (same monotonic clock).

@@ -69,13 +69,13 @@ impl PoseFrame {
 /// Which robot starts where on the initial boundary, and, in even spacing, which share of the
 /// boundary it keeps.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("perimeter::Assignment/2")]
+#[type_name("perimeter::Assignment/3")]
 #[repr(C)]
 pub struct Assignment {
     /// Robot id.
     pub robot_id: u32,
-    /// 1: the robot was lost (stopped, out of the escort) at the header's `respace_t0`; the
-    /// others re-space over the window. 0: it escorts.
+    /// 0 while the robot escorts; else the [`LossCause`](crate::LossCause) code of why it
+    /// was lost (it is stopped and out of the escort from `lost_t` on).
     pub retired: u32,
     /// Start parameter s0 on γ(t0, ·).
     pub s0: f64,
@@ -84,11 +84,13 @@ pub struct Assignment {
     pub offset_from: f64,
     /// Even spacing: its place after the re-spacing window (= `offset_from` when there is none).
     pub offset_to: f64,
+    /// Plan time at which the robot was declared lost (meaningful when `retired` is not 0).
+    pub lost_t: f64,
 }
 
 /// The plan's header (user header of the plan service; the payload is `[PlanSegment]`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("perimeter::PlanHeader/2")]
+#[type_name("perimeter::PlanHeader/3")]
 #[repr(C)]
 pub struct PlanHeader {
     /// Increases with every new plan.
@@ -116,7 +118,8 @@ pub struct PlanHeader {
     /// Padding.
     pub _pad: u32,
     /// Even spacing: plan time at which the robots start moving from `offset_from` to
-    /// `offset_to` (after a robot was lost).
+    /// `offset_to` (after a robot was lost). A header with a new window is only published
+    /// after the previous window has ended, so `offset_from` is where the last one left off.
     pub respace_t0: f64,
     /// Even spacing: how long that takes (s); 0 when nothing is re-spaced.
     pub respace_duration: f64,
@@ -171,6 +174,19 @@ impl PlanHeader {
         self.assigned()
             .iter()
             .find(|a| a.robot_id == id && a.retired == 0)
+    }
+}
+
+impl Assignment {
+    /// Why the robot left the escort ([`LossCause::Escorting`](crate::LossCause) while it
+    /// escorts), validated.
+    pub fn cause(&self) -> Result<crate::LossCause, Invalid> {
+        crate::LossCause::try_from(self.retired)
+    }
+
+    /// Whether it escorts at plan time `t` (a lost robot escorted until it was lost).
+    pub fn escorts_at(&self, t: f64) -> bool {
+        self.retired == 0 || t < self.lost_t
     }
 }
 
@@ -229,7 +245,7 @@ impl WheelCommand {
 
 /// The driver's view of one robot link.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("perimeter::LinkStatus/2")]
+#[type_name("perimeter::LinkStatus/3")]
 #[repr(C)]
 pub struct LinkStatus {
     /// Robot id.
@@ -268,6 +284,11 @@ pub struct LinkStatus {
     pub left_steps: i64,
     /// Unwrapped right step counter.
     pub right_steps: i64,
+    /// Last battery reading, raw as the firmware reports it (0: none yet).
+    pub battery_raw: u32,
+    /// 1 once the battery has read below the fleet file's `battery_min_raw` several times in
+    /// a row (the robot should leave the escort); it stays set.
+    pub battery_low: u32,
 }
 
 impl LinkStatus {
@@ -287,5 +308,19 @@ pub struct EStop {
     /// Padding.
     pub _pad: u32,
     /// When it was set or cleared.
+    pub stamp_ns: u64,
+}
+
+/// An operator's request that a robot leave the escort (`lab retire`); the planner decides
+/// what follows (docs/pipeline.md, "A robot lost").
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("perimeter::RetireRequest")]
+#[repr(C)]
+pub struct RetireRequest {
+    /// Robot id.
+    pub robot_id: u32,
+    /// Padding.
+    pub _pad: u32,
+    /// When it was asked (monotonic ns).
     pub stamp_ns: u64,
 }

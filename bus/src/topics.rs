@@ -16,6 +16,8 @@ pub enum Topic {
     EStop,
     /// Camera images (`bus::image`), for `camera_bridge capture --shm`.
     Images,
+    /// `RetireRequest`s from the operator (`lab retire`), to the planner.
+    Retire,
 }
 
 /// Queue settings of a topic.
@@ -41,6 +43,7 @@ impl Topic {
             Topic::Link => format!("{namespace}/link"),
             Topic::EStop => format!("{namespace}/estop"),
             Topic::Images => format!("{namespace}/images"),
+            Topic::Retire => format!("{namespace}/retire"),
         }
     }
 
@@ -70,7 +73,7 @@ impl Topic {
             Topic::Link => Qos {
                 history: 0,
                 buffer: 64,
-                max_subscribers: 4,
+                max_subscribers: 8,
                 max_publishers: 2,
             },
             Topic::EStop => Qos {
@@ -85,6 +88,13 @@ impl Topic {
                 buffer: 2,
                 max_subscribers: 2,
                 max_publishers: 1,
+            },
+            // Rare requests: kept until the planner reads them, from several operators.
+            Topic::Retire => Qos {
+                history: 0,
+                buffer: 16,
+                max_subscribers: 4,
+                max_publishers: 8,
             },
         }
     }

@@ -72,13 +72,15 @@ pub fn pose_json(f: &PoseFrame) -> Value {
 fn plan_json(h: &PlanHeader, segments: &[PlanSegment]) -> Value {
     let robots: Vec<Value> = h.assignments[..(h.robot_count as usize).min(bus::MAX_ROBOTS)]
         .iter()
-        .map(|a| json!({"robot_id": a.robot_id, "s0": a.s0}))
+        .map(|a| json!({"robot_id": a.robot_id, "s0": a.s0, "retired": a.retired, "lost_t": a.lost_t, "offset_from": a.offset_from, "offset_to": a.offset_to}))
         .collect();
     let segs: Vec<Value> = segments
         .iter()
         .map(|s| json!({"t0": s.t0, "duration": s.duration, "q": s.q, "qd": s.qd, "u": s.u}))
         .collect();
-    json!({"plan_id": h.plan_id, "start_ns": h.start_ns, "state": h.state, "model": h.model, "area": h.area, "speed": h.speed, "k": h.k, "d": h.d, "assignments": robots, "segments": segs})
+    json!({"plan_id": h.plan_id, "start_ns": h.start_ns, "state": h.state, "model": h.model, "area": h.area, "speed": h.speed, "k": h.k, "d": h.d,
+           "top_speed": h.top_speed, "wheel_base": h.wheel_base, "spacing": h.spacing, "respace_t0": h.respace_t0, "respace_duration": h.respace_duration,
+           "assignments": robots, "segments": segs})
 }
 
 /// A wheel command as `/robots/ID/command` carries it.
@@ -94,7 +96,7 @@ pub fn link_json(l: &LinkStatus) -> Value {
            "tracker_receive_ns": s.tracker_receive_ns, "tracker_publish_ns": s.tracker_publish_ns, "driver_receive_ns": l.driver_receive_ns,
            "wire_write_ns": l.wire_write_ns, "frame_sequence": s.frame_sequence, "left": l.left, "right": l.right, "refused": l.refused, "sent": l.sent, "bytes": l.bytes, "clamped": l.clamped,
            "errors": l.errors, "reconnects": l.reconnects, "stale_stops": l.stale_stops, "has_odometry": l.has_odometry != 0,
-           "left_steps": l.left_steps, "right_steps": l.right_steps})
+           "left_steps": l.left_steps, "right_steps": l.right_steps, "battery_raw": l.battery_raw, "battery_low": l.battery_low != 0})
 }
 
 /// A JSON schema listing the message's top-level fields (numbers unless named here).
@@ -774,6 +776,9 @@ fn link_from_json(v: &Value) -> Option<LinkStatus> {
         has_odometry: u32::from(v["has_odometry"].as_bool()?),
         left_steps: v["left_steps"].as_i64()?,
         right_steps: v["right_steps"].as_i64()?,
+        // Recordings from before the driver reported the battery have none.
+        battery_raw: u("battery_raw").unwrap_or(0) as u32,
+        battery_low: u32::from(v["battery_low"].as_bool().unwrap_or(false)),
     })
 }
 

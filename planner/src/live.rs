@@ -145,6 +145,7 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
             s0: s0[k],
             offset_from: offset,
             offset_to: offset,
+            lost_t: 0.0,
         };
     }
     let segments = wire::to_wire(boundary);

@@ -1,0 +1,396 @@
+//! Watching for lost robots while the plan runs, and confirming that a lost robot has stopped.
+//!
+//! A robot is lost when its link is down longer than the timeout (no `Active` status from the
+//! driver, after it had one), when the camera keeps sending frames but not seeing it for longer
+//! than the timeout, when the driver reports its battery low, or when an operator retires it.
+//! Once lost, its tracker stops it; the fleet may re-space without it only when that stop is
+//! confirmed: by the driver (a zero-speed command written after the loss, answered by the
+//! robot), by the camera (it stands still for a second), or because it is outside the arena.
+//! A robot whose link died while its wheels turn (the firmware keeps its last speeds) is none of
+//! these, and the caller stops everyone.
+
+use crate::scenario::Arena;
+use bus::{LinkState, LinkStatus, LossCause, PoseFrame};
+use nalgebra::Vector2;
+use std::collections::{BTreeMap, VecDeque};
+
+/// A robot standing still moves less than this over [`STILL_WINDOW`] on the camera (m): a few
+/// times the camera's noise, far below a robot's travel at even a tenth of its speed.
+pub const STILL_DISTANCE: f64 = 0.01;
+/// How long the camera must see it still (s).
+pub const STILL_WINDOW: f64 = 1.0;
+/// The camera counts as working when its newest frame is at most this old (s); a camera that
+/// sends nothing loses every robot at once, which is the camera's fault (the trackers hold).
+const CAMERA_ALIVE: f64 = 0.3;
+
+/// How the planner watches.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LossSettings {
+    /// Link down or robot unseen for longer than this loses the robot (s).
+    pub timeout: f64,
+    /// A lost robot not confirmed stopped within this stops everyone (s).
+    pub confirm_timeout: f64,
+}
+
+impl Default for LossSettings {
+    fn default() -> Self {
+        LossSettings {
+            timeout: 1.0,
+            confirm_timeout: 3.0,
+        }
+    }
+}
+
+/// A robot found lost.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Loss {
+    /// Robot id.
+    pub robot: u32,
+    /// Why.
+    pub cause: LossCause,
+    /// In words, with the numbers.
+    pub why: String,
+}
+
+/// How a lost robot is known to be harmless.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Stopped {
+    /// Standing at this centre (the driver or the camera says so).
+    At(Option<Vector2<f64>>, String),
+    /// Outside the arena: nothing to avoid.
+    Outside(String),
+}
+
+#[derive(Debug, Default)]
+struct Robot {
+    last_seen_ns: Option<u64>,
+    last_active_ns: Option<u64>,
+    battery: Option<u32>,
+    battery_low: bool,
+    retire_asked: bool,
+    lost: bool,
+    /// Visible poses of the last two windows (capture ns, centre).
+    poses: VecDeque<(u64, Vector2<f64>)>,
+    /// The last zero-speed command the robot answered (wire write ns).
+    last_stop_written_ns: Option<u64>,
+}
+
+/// The fleet as the planner sees it while the plan runs.
+#[derive(Debug)]
+pub struct Watch {
+    settings: LossSettings,
+    arena: Arena,
+    robots: BTreeMap<u32, Robot>,
+    newest_frame_ns: Option<u64>,
+    /// Robots and links are timed from here (the plan's start), not from the start of time.
+    since_ns: u64,
+}
+
+impl Watch {
+    /// Watches robots `ids` from monotonic `since_ns`.
+    pub fn new(ids: &[u32], settings: LossSettings, arena: Arena, since_ns: u64) -> Watch {
+        Watch {
+            settings,
+            arena,
+            robots: ids.iter().map(|&id| (id, Robot::default())).collect(),
+            newest_frame_ns: None,
+            since_ns,
+        }
+    }
+
+    /// A pose frame.
+    pub fn frame(&mut self, f: &PoseFrame) {
+        self.newest_frame_ns = Some(self.newest_frame_ns.unwrap_or(0).max(f.capture_ns));
+        let keep = (2.0 * STILL_WINDOW * 1e9) as u64;
+        for (&id, r) in &mut self.robots {
+            if let Some(p) = f.visible(id) {
+                r.last_seen_ns = Some(r.last_seen_ns.unwrap_or(0).max(f.capture_ns));
+                r.poses.push_back((f.capture_ns, Vector2::new(p.x, p.y)));
+                while r
+                    .poses
+                    .front()
+                    .is_some_and(|q| q.0 + keep < f.capture_ns)
+                {
+                    r.poses.pop_front();
+                }
+            }
+        }
+    }
+
+    /// A link status from the driver, received at monotonic `received_ns`.
+    pub fn link(&mut self, l: &LinkStatus, received_ns: u64) {
+        let Some(r) = self.robots.get_mut(&l.robot_id) else {
+            return;
+        };
+        if l.state() == Ok(LinkState::Active) {
+            r.last_active_ns = Some(received_ns);
+            if (l.left, l.right) == (0, 0) {
+                r.last_stop_written_ns = Some(l.wire_write_ns);
+            }
+        }
+        if l.battery_raw != 0 {
+            r.battery = Some(l.battery_raw);
+        }
+        r.battery_low |= l.battery_low != 0;
+    }
+
+    /// An operator's request to retire robot `id`; false when no such robot escorts.
+    pub fn retire(&mut self, id: u32) -> bool {
+        match self.robots.get_mut(&id) {
+            Some(r) if !r.lost => {
+                r.retire_asked = true;
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// The robots lost since the last call, at monotonic `now_ns` (each reported once).
+    pub fn losses(&mut self, now_ns: u64) -> Vec<Loss> {
+        let timeout_ns = (self.settings.timeout * 1e9) as u64;
+        let camera_alive = self
+            .newest_frame_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) as f64 * 1e-9 <= CAMERA_ALIVE);
+        let since = self.since_ns;
+        let timeout = self.settings.timeout;
+        let mut out = Vec::new();
+        for (&robot, r) in &mut self.robots {
+            if r.lost {
+                continue;
+            }
+            let unseen = now_ns.saturating_sub(r.last_seen_ns.unwrap_or(since).max(since));
+            let loss = if r.retire_asked {
+                Some((LossCause::Operator, "retired by an operator".to_string()))
+            } else if r.battery_low {
+                Some((
+                    LossCause::Battery,
+                    format!(
+                        "battery low (reads {})",
+                        r.battery.map_or("nothing".into(), |b| b.to_string())
+                    ),
+                ))
+            } else if let Some(active) = r.last_active_ns
+                && now_ns.saturating_sub(active) > timeout_ns
+            {
+                Some((
+                    LossCause::Link,
+                    format!(
+                        "link down for {:.1} s (timeout {timeout} s)",
+                        now_ns.saturating_sub(active) as f64 * 1e-9
+                    ),
+                ))
+            } else if camera_alive && unseen > timeout_ns {
+                Some((
+                    LossCause::Camera,
+                    format!(
+                        "not seen by the camera for {:.1} s (timeout {timeout} s)",
+                        unseen as f64 * 1e-9
+                    ),
+                ))
+            } else {
+                None
+            };
+            if let Some((cause, why)) = loss {
+                r.lost = true;
+                out.push(Loss { robot, cause, why });
+            }
+        }
+        out
+    }
+
+    /// Whether lost robot `id` is known to be stopped (or gone) since monotonic `lost_ns`.
+    pub fn stopped(&self, id: u32, lost_ns: u64) -> Option<Stopped> {
+        let r = self.robots.get(&id)?;
+        let last = r.poses.back().copied();
+        if let Some((_, p)) = last
+            && !self.inside_arena(p)
+        {
+            return Some(Stopped::Outside(format!(
+                "its centre ({:.3}, {:.3}) is outside the arena",
+                p.x, p.y
+            )));
+        }
+        if let Some(t) = r.last_stop_written_ns
+            && t >= lost_ns
+        {
+            return Some(Stopped::At(
+                last.map(|x| x.1),
+                "the driver wrote it a stop and it answered".into(),
+            ));
+        }
+        let window = (STILL_WINDOW * 1e9) as u64;
+        let recent: Vec<Vector2<f64>> = r
+            .poses
+            .iter()
+            .filter(|q| q.0 >= lost_ns && last.is_some_and(|l| q.0 + window >= l.0))
+            .map(|q| q.1)
+            .collect();
+        let spans = r
+            .poses
+            .iter()
+            .find(|q| q.0 >= lost_ns)
+            .zip(last)
+            .is_some_and(|(a, b)| b.0 - a.0 >= window);
+        if spans && !recent.is_empty() {
+            let c = recent.iter().sum::<Vector2<f64>>() / recent.len() as f64;
+            let moved = recent.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
+            if 2.0 * moved <= STILL_DISTANCE {
+                return Some(Stopped::At(
+                    Some(c),
+                    format!("the camera sees it standing still for {STILL_WINDOW} s"),
+                ));
+            }
+        }
+        None
+    }
+
+    /// Whether lost robot `id` moved on the camera since `lost_ns` (for the log, when it cannot
+    /// be confirmed stopped).
+    pub fn travel_since(&self, id: u32, lost_ns: u64) -> Option<f64> {
+        let r = self.robots.get(&id)?;
+        let first = r.poses.iter().find(|q| q.0 >= lost_ns)?;
+        let last = r.poses.back()?;
+        Some((last.1 - first.1).norm())
+    }
+
+    fn inside_arena(&self, p: Vector2<f64>) -> bool {
+        let a = self.arena;
+        p.x >= a.min[0] && p.x <= a.max[0] && p.y >= a.min[1] && p.y <= a.max[1]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bus::RobotPose;
+
+    const MS: u64 = 1_000_000;
+
+    fn arena() -> Arena {
+        Arena {
+            min: [0.0, 0.0],
+            max: [1.5, 1.25],
+        }
+    }
+
+    /// Robots 0 and 1 at x0 and x1 (None: not visible), captured at `t`.
+    fn frame(t: u64, at: [Option<f64>; 2]) -> PoseFrame {
+        let mut f = PoseFrame {
+            capture_ns: t,
+            count: 2,
+            ..Default::default()
+        };
+        for (i, x) in at.iter().enumerate() {
+            f.robots[i] = RobotPose {
+                id: i as u32,
+                visible: u32::from(x.is_some()),
+                x: x.unwrap_or(0.0),
+                y: 0.5,
+                ..Default::default()
+            };
+        }
+        f
+    }
+
+    fn status(id: u32, state: LinkState, wheels: i16, written: u64) -> LinkStatus {
+        LinkStatus {
+            robot_id: id,
+            state: state.code(),
+            left: wheels,
+            right: wheels,
+            wire_write_ns: written,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_robot_the_camera_stops_seeing_is_lost_after_the_timeout_and_only_then() {
+        let mut w = Watch::new(&[0, 1], LossSettings::default(), arena(), 0);
+        for k in 0..60 {
+            let t = k * 33 * MS;
+            // Robot 1 unseen from 0.5 s on.
+            let one = (t < 500 * MS).then_some(0.6);
+            w.frame(&frame(t, [Some(0.4), one]));
+            let lost = w.losses(t);
+            if t < 1_500 * MS {
+                assert!(lost.is_empty(), "{t}: {lost:?}");
+            } else if !lost.is_empty() {
+                assert_eq!(lost[0].robot, 1);
+                assert_eq!(lost[0].cause, LossCause::Camera);
+                assert!(t <= 1_550 * MS);
+                return;
+            }
+        }
+        panic!("never lost");
+    }
+
+    #[test]
+    fn a_silent_camera_loses_nobody() {
+        let mut w = Watch::new(&[0, 1], LossSettings::default(), arena(), 0);
+        w.frame(&frame(0, [Some(0.4), Some(0.6)]));
+        assert!(w.losses(5_000 * MS).is_empty());
+    }
+
+    #[test]
+    fn a_link_down_loses_the_robot_and_a_moving_one_is_not_confirmed_stopped() {
+        let mut w = Watch::new(&[0, 1], LossSettings::default(), arena(), 0);
+        w.link(&status(1, LinkState::Active, 300, 10 * MS), 10 * MS);
+        w.link(&status(1, LinkState::Disconnected, 300, 10 * MS), 400 * MS);
+        assert!(w.losses(900 * MS).is_empty());
+        let lost = w.losses(1_100 * MS);
+        assert_eq!(lost.len(), 1);
+        assert_eq!(lost[0].cause, LossCause::Link);
+        // Reported once.
+        assert!(w.losses(1_200 * MS).is_empty());
+        // The camera sees it driving on at 5 cm/s.
+        for k in 0..60u64 {
+            let t = 1_100 * MS + k * 33 * MS;
+            w.frame(&frame(t, [Some(0.4), Some(0.6 + 0.05 * (k * 33) as f64 * 1e-3)]));
+        }
+        assert_eq!(w.stopped(1, 1_100 * MS), None);
+        assert!(w.travel_since(1, 1_100 * MS).unwrap() > 0.09);
+    }
+
+    #[test]
+    fn a_stop_is_confirmed_by_the_driver_the_camera_or_the_arena_edge() {
+        let lost = 1_000 * MS;
+        // The driver: a zero command written after the loss.
+        let mut w = Watch::new(&[0, 1], LossSettings::default(), arena(), 0);
+        w.link(&status(1, LinkState::Active, 0, lost - MS), lost - MS);
+        assert_eq!(w.stopped(1, lost), None, "a stop from before the loss");
+        w.link(&status(1, LinkState::Active, 0, lost + 40 * MS), lost + 40 * MS);
+        assert!(matches!(w.stopped(1, lost), Some(Stopped::At(..))));
+        // The camera: still (1 mm of noise) for a second.
+        let mut w = Watch::new(&[0, 1], LossSettings::default(), arena(), 0);
+        for k in 0..40u64 {
+            let t = lost + k * 33 * MS;
+            let noise = if k % 2 == 0 { 0.001 } else { -0.001 };
+            w.frame(&frame(t, [Some(0.4), Some(0.6 + noise)]));
+            let ok = w.stopped(1, lost);
+            assert_eq!(ok.is_some(), k * 33 >= 1000, "{k}: {ok:?}");
+        }
+        // Outside the arena.
+        let mut w = Watch::new(&[0, 1], LossSettings::default(), arena(), 0);
+        w.frame(&frame(lost + MS, [Some(0.4), Some(1.6)]));
+        assert!(matches!(w.stopped(1, lost), Some(Stopped::Outside(_))));
+    }
+
+    #[test]
+    fn battery_and_operator_lose_at_once_and_unknown_robots_are_refused() {
+        let mut w = Watch::new(&[0, 1, 2], LossSettings::default(), arena(), 0);
+        let mut low = status(2, LinkState::Active, 100, MS);
+        low.battery_raw = 2900;
+        low.battery_low = 1;
+        w.link(&low, MS);
+        assert!(w.retire(0));
+        assert!(!w.retire(7));
+        let lost = w.losses(2 * MS);
+        let causes: Vec<(u32, LossCause)> = lost.iter().map(|l| (l.robot, l.cause)).collect();
+        assert_eq!(
+            causes,
+            vec![(0, LossCause::Operator), (2, LossCause::Battery)]
+        );
+        assert!(lost[1].why.contains("2900"));
+        assert!(!w.retire(0), "already lost");
+    }
+}
