@@ -40,20 +40,19 @@ pub struct Guard {
     pub revisits: Vec<(u64, f64, f64)>,
 }
 
-/// Whether robot `id` escorts at plan time t under `header` (retired ones stop at the
-/// re-spacing window's start).
+/// Whether robot `id` escorts at plan time t under `header` (a lost one until it was lost).
 fn escorts(header: &PlanHeader, id: u32, t: f64) -> bool {
     header
         .assigned()
         .iter()
-        .any(|a| a.robot_id == id && (a.retired == 0 || t < header.respace_t0))
+        .any(|a| a.robot_id == id && a.escorts_at(t))
 }
 
 /// Measures the frames taken after the plan started; `d` is the controlled point's offset.
 pub fn measure(frames: &[PoseFrame], header: &PlanHeader, boundary: &Boundary, d: f64) -> Guard {
     let mut g = Guard::default();
-    // (capture stamp, L) per sample, and per robot its (stamp, λ) track.
-    let mut lengths: Vec<(u64, f64)> = Vec::new();
+    // (capture stamp, L, robots escorting) per sample, and per robot its (stamp, λ) track.
+    let mut lengths: Vec<(u64, f64, usize)> = Vec::new();
     let mut tracks: Vec<(u32, Vec<(u64, f64)>)> = Vec::new();
     for f in frames
         .iter()
@@ -77,7 +76,7 @@ pub fn measure(frames: &[PoseFrame], header: &PlanHeader, boundary: &Boundary, d
         }
         let arc = ArcLength::new(boundary, t);
         let len = arc.length();
-        lengths.push((f.capture_ns, len));
+        lengths.push((f.capture_ns, len, ids.len()));
         let mut pos: Vec<(f64, u32)> = pts
             .iter()
             .zip(&ids)
@@ -110,7 +109,14 @@ pub fn measure(frames: &[PoseFrame], header: &PlanHeader, boundary: &Boundary, d
 }
 
 /// The waits of every perimeter point between robots' passes.
-fn revisits(g: &mut Guard, tracks: &[(u32, Vec<(u64, f64)>)], lengths: &[(u64, f64)], v: f64) {
+/// Each wait's ideal is a share of the mean perimeter at v among the robots escorting when it
+/// ends (fewer after a robot is lost).
+fn revisits(
+    g: &mut Guard,
+    tracks: &[(u32, Vec<(u64, f64)>)],
+    lengths: &[(u64, f64, usize)],
+    v: f64,
+) {
     let mut passes: Vec<Vec<u64>> = vec![Vec::new(); POINTS];
     for (_, track) in tracks {
         for w in track.windows(2) {
@@ -129,17 +135,22 @@ fn revisits(g: &mut Guard, tracks: &[(u32, Vec<(u64, f64)>)], lengths: &[(u64, f
             }
         }
     }
-    let robots = tracks.len().max(1) as f64;
+    let robots_at = |t: u64| {
+        lengths
+            .iter()
+            .min_by_key(|x| x.0.abs_diff(t))
+            .map_or(1, |x| x.2.max(1)) as f64
+    };
     let mean_length = |a: u64, b: u64| {
         let inside: Vec<f64> = lengths
             .iter()
-            .filter(|(t, _)| *t >= a && *t <= b)
+            .filter(|(t, _, _)| *t >= a && *t <= b)
             .map(|x| x.1)
             .collect();
         if inside.is_empty() {
             lengths
                 .iter()
-                .min_by_key(|(t, _)| t.abs_diff(a))
+                .min_by_key(|(t, _, _)| t.abs_diff(a))
                 .map_or(f64::NAN, |x| x.1)
         } else {
             inside.iter().sum::<f64>() / inside.len() as f64
@@ -150,7 +161,7 @@ fn revisits(g: &mut Guard, tracks: &[(u32, Vec<(u64, f64)>)], lengths: &[(u64, f
         p.sort_unstable();
         for w in p.windows(2) {
             let wait = (w[1] - w[0]) as f64 * 1e-9;
-            let ideal = mean_length(w[0], w[1]) / (robots * v);
+            let ideal = mean_length(w[0], w[1]) / (robots_at(w[1]) * v);
             waits.push((w[1], wait, wait / ideal));
         }
     }
@@ -171,6 +182,7 @@ fn revisits(g: &mut Guard, tracks: &[(u32, Vec<(u64, f64)>)], lengths: &[(u64, f
     g.revisits.sort_by_key(|r| r.0);
     if !lengths.is_empty() {
         let mean = lengths.iter().map(|x| x.1).sum::<f64>() / lengths.len() as f64;
+        let robots = lengths.iter().map(|x| x.2).max().unwrap_or(1).max(1) as f64;
         g.ideal_revisit_s = mean / (robots * v);
     }
 }
@@ -184,7 +196,8 @@ mod tests {
     fn even_circulation_on_a_circle_waits_its_share() {
         let (n, v, r) = (4usize, 0.05, 0.2);
         let length = 2.0 * std::f64::consts::PI * r;
-        let lengths: Vec<(u64, f64)> = (0..600).map(|k| (k * 100_000_000, length)).collect();
+        let lengths: Vec<(u64, f64, usize)> =
+            (0..600).map(|k| (k * 100_000_000, length, n)).collect();
         let tracks: Vec<(u32, Vec<(u64, f64)>)> = (0..n as u32)
             .map(|i| {
                 let track = (0..600u64)
@@ -211,5 +224,11 @@ mod tests {
         let mut g = Guard::default();
         revisits(&mut g, &tracks[1..], &lengths, v);
         assert!((g.revisit_time_s - 2.0 * ideal).abs() < 0.01);
+        assert!((g.revisit_ratio - 2.0).abs() < 0.02);
+        // Judged against three robots' share, as after a loss, the same wait is 1.5 × ideal.
+        let three: Vec<(u64, f64, usize)> = lengths.iter().map(|x| (x.0, x.1, 3)).collect();
+        let mut g = Guard::default();
+        revisits(&mut g, &tracks[1..], &three, v);
+        assert!((g.revisit_ratio - 1.5).abs() < 0.02, "{}", g.revisit_ratio);
     }
 }

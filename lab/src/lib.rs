@@ -8,6 +8,8 @@ pub mod arena;
 pub mod awake;
 pub mod camera_bench;
 pub mod chart;
+pub mod degradation;
+pub mod followed;
 pub mod guard;
 pub mod latency;
 pub mod launch;

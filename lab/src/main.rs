@@ -93,10 +93,23 @@ enum Command {
         /// normally scheduled processes would wait behind the spinners (measured: p99 in ms).
         #[arg(long, requires = "realtime")]
         keep_awake: bool,
-        /// Simulated robots' faults, as `lab arena --fault` (ROBOT:drop-after=N,
-        /// ROBOT:stall=N:MS, ROBOT:corrupt=N, ROBOT:block=N:MS); repeatable.
+        /// Simulated robots' faults, as `lab arena --fault`, each after the robot's N-th command
+        /// (about 30 a second): ROBOT:drop-after=N, ROBOT:stall=N:MS, ROBOT:corrupt=N,
+        /// ROBOT:block=N:MS, and the ways to lose a robot: ROBOT:power-off=N (wheels stop, radio
+        /// dead), ROBOT:link-down=N (radio dead, wheels keep turning), ROBOT:hide=N:MS (the
+        /// camera loses it), ROBOT:battery=N:RAW (the battery reads RAW; the simulated fleet's
+        /// threshold is 2850); repeatable.
         #[arg(long, conflicts_with_all = ["fleet", "replay"])]
         fault: Vec<String>,
+        /// When a robot is lost during the run (its link down or the camera not seeing it for
+        /// --loss-timeout, its battery low, `lab retire`): `respace` the others to equal shares
+        /// once it is confirmed stopped or out of the arena and 2 or more are left (else every
+        /// robot stops), or `stop` every robot. The verdict records each loss.
+        #[arg(long, value_enum, default_value_t = planner::escort::OnLoss::Respace)]
+        on_robot_loss: planner::escort::OnLoss,
+        /// Seconds a robot's link may be down, or the camera not see it, before it is lost.
+        #[arg(long, default_value_t = 1.0, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
+        loss_timeout: f64,
         /// Serve the live view while the run goes: the Foxglove WebSocket protocol and a built-in
         /// page (open http://ADDR/ in a browser, or connect Foxglove to ws://ADDR). `--live`
         /// alone serves 127.0.0.1:8765, `--live=ADDR` another address; `lab view` does the same
@@ -220,6 +233,21 @@ enum Command {
         /// Bus namespace.
         #[arg(long, default_value = "perimeter")]
         namespace: String,
+    },
+    /// Take a robot out of the running escort (an operator's decision: a robot to service, one
+    /// behaving oddly). The planner stops it; the others re-space without it when that is safe
+    /// (`planner run --on-robot-loss`), else every robot stops. Waits for the planner's answer
+    /// in the plan header; exit 1 if no plan runs, the robot does not escort, or no answer came.
+    Retire {
+        /// The robot's id.
+        #[arg(long)]
+        robot: u32,
+        /// Bus namespace.
+        #[arg(long, default_value = "perimeter")]
+        namespace: String,
+        /// Seconds to wait for the planner's answer.
+        #[arg(long, default_value_t = 5.0, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
+        timeout: f64,
     },
     /// The simulated lab: e-puck2 WiFi robots on loopback TCP and an overhead camera emulator.
     ///
@@ -468,6 +496,59 @@ fn driver_runs(namespace: &str) -> Result<bool> {
         .any(|n| n == "robot_driver"))
 }
 
+fn retire(robot: u32, namespace: &str, timeout: f64) -> Result<()> {
+    bus::ports::check_namespace(namespace)?;
+    let bus = bus::Bus::new(namespace, "lab-retire")?;
+    let plans = bus.plan_subscriber()?;
+    let requests = bus.publisher::<bus::RetireRequest>(bus::Topic::Retire)?;
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs_f64(timeout);
+    let mut header = None;
+    let mut last_sent: Option<std::time::Instant> = None;
+    while std::time::Instant::now() < deadline {
+        if let Some((h, _)) = plans.latest()? {
+            header = Some(h);
+        }
+        if let Some(h) = &header {
+            if h.state() != Ok(bus::PlanState::Running) {
+                anyhow::bail!("no plan is running in namespace {namespace}: nothing to retire from");
+            }
+            let Some(a) = h.assigned().iter().find(|a| a.robot_id == robot) else {
+                anyhow::bail!("robot {robot} is not part of the running plan");
+            };
+            if a.retired != 0 && last_sent.is_none() {
+                anyhow::bail!(
+                    "robot {robot} already left the escort ({})",
+                    a.cause().map_or("unknown cause", bus::LossCause::word)
+                );
+            }
+            if a.retired != 0 {
+                println!(
+                    "robot {robot} retired at plan time {:.2} s: its tracker stops it; the planner re-spaces the others once it is confirmed stopped (see the planner's log)",
+                    a.lost_t
+                );
+                return Ok(());
+            }
+            // Sent again every half second until the planner answers: a request sent before
+            // its subscription connected is lost.
+            if last_sent.is_none_or(|t| t.elapsed().as_secs_f64() >= 0.5) {
+                requests.send(bus::RetireRequest {
+                    robot_id: robot,
+                    _pad: 0,
+                    stamp_ns: bus::now_ns(),
+                })?;
+                last_sent = Some(std::time::Instant::now());
+            }
+        }
+        if !bus.pause(std::time::Duration::from_millis(20)) {
+            anyhow::bail!("interrupted");
+        }
+    }
+    match header {
+        None => anyhow::bail!("no plan in namespace {namespace} (is `lab run` or `planner run` up?)"),
+        Some(_) => anyhow::bail!("the planner did not retire robot {robot} within {timeout} s"),
+    }
+}
+
 fn estop(clear: bool, namespace: &str, fleet: Option<&std::path::Path>) -> Result<()> {
     bus::ports::check_namespace(namespace)?;
     if let Some(fleet) = fleet
@@ -544,6 +625,8 @@ fn main() {
             realtime,
             keep_awake,
             fault,
+            on_robot_loss,
+            loss_timeout,
             max_tracking_error,
             min_obstacle_distance,
             min_robot_distance,
@@ -569,6 +652,8 @@ fn main() {
                     listen,
                     duration,
                     patrol,
+                    on_robot_loss,
+                    loss_timeout,
                     out,
                     namespace,
                     robot_poses,
@@ -599,6 +684,11 @@ fn main() {
             namespace,
             fleet,
         } => estop(clear, &namespace, fleet.as_deref()),
+        Command::Retire {
+            robot,
+            namespace,
+            timeout,
+        } => retire(robot, &namespace, timeout),
         Command::CameraBench { settings, json } => {
             lab::camera_bench::run(&settings).and_then(|rows| {
                 emit(&lab::camera_bench::table(&rows))?;

@@ -3,7 +3,7 @@
 
 use crate::record::Recording;
 use anyhow::{Context, Result};
-use bus::{PlanHeader, PlanState, RobotPose};
+use bus::{PlanHeader, PlanState, PoseFrame, RobotPose};
 use nalgebra::Vector2;
 use planner::map::{Map, Outline};
 use planner::scenario::Scenario;
@@ -13,7 +13,6 @@ use serde::Serialize;
 use std::fmt::Write;
 use std::path::Path;
 use std::sync::Arc;
-use tracker::Desired;
 
 /// One robot's figures.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -154,13 +153,9 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
     let running = plan
         .as_ref()
         .filter(|(h, _)| h.start_ns > 0 && h.state() != Ok(PlanState::Armed));
-    // What the trackers followed: the plan header's spacing, the same computation.
-    let fleet = running
-        .map(|(h, b)| tracker::desired::fleet(b, h))
-        .unwrap_or_default();
-    let trajectories: Vec<Option<&Desired>> = (0..n)
-        .map(|id| fleet.iter().find(|(r, _)| *r == id).map(|(_, d)| d))
-        .collect();
+    // What the trackers followed: each header's spacing and window, the same computation; a
+    // lost robot is not judged against a trajectory once lost.
+    let followed = running.map(|(h, b)| crate::followed::Followed::new(rec, h, b));
     let (mut all_sum, mut all_n, mut all_max) = (0.0, 0usize, 0.0f64);
     for id in 0..n {
         let mut errs = Vec::new();
@@ -172,9 +167,13 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
             let c = Vector2::new(p.x, p.y);
             min_obstacle = min_obstacle.min(map.point_distance(c));
             track.push((f.capture_ns, c));
-            if let (Some((h, b)), Some(traj)) = (running, trajectories[id as usize]) {
+            if let (Some((h, b)), Some(followed)) = (running, &followed) {
                 let t = plan_time(h, b, f.capture_ns);
-                if f.capture_ns >= h.start_ns && t >= b.t_start() {
+                if let Some(traj) = followed.at(id, t)
+                    && f.capture_ns < rec.stopped_ns.unwrap_or(u64::MAX)
+                    && f.capture_ns >= h.start_ns
+                    && t >= b.t_start()
+                {
                     let e = (traj.sample(t).position - offset_point(p, d)).norm();
                     errs.push(e);
                     stamped.push((f.capture_ns, e));
@@ -229,7 +228,16 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
 
     // How evenly they guarded the boundary.
     let guard = running
-        .map(|(h, b)| crate::guard::measure(&rec.frames, h, b, d))
+        .map(|(h, b)| {
+            let until = rec.stopped_ns.unwrap_or(u64::MAX);
+            let frames: Vec<PoseFrame> = rec
+                .frames
+                .iter()
+                .filter(|f| f.capture_ns < until)
+                .copied()
+                .collect();
+            crate::guard::measure(&frames, h, b, d)
+        })
         .unwrap_or_default();
     for &(id, ns, ratio) in &guard.gaps {
         if let Some(r) = robots.iter_mut().find(|r| r.robot == id) {

@@ -166,6 +166,9 @@ pub struct Verdict {
     pub measured: Measured,
     /// Every broken limit.
     pub violations: Vec<Violation>,
+    /// Robots lost during the run, the escort going on without them (docs/pipeline.md,
+    /// "A robot lost"): recorded, not failed.
+    pub degradations: Vec<crate::degradation::Degradation>,
 }
 
 /// The bridge's latest counters, from the last `camera_bridge: status …` line of its log.
@@ -226,6 +229,11 @@ pub struct Watch {
     /// The driver's command timeout (ms), once the camera's rate is to be checked against it.
     cmd_timeout_ms: Option<u64>,
     rate_checked: bool,
+    /// A lost robot was already failing this long before the planner declared it lost (s):
+    /// the loss timeout and half a second.
+    loss_lead_s: f64,
+    /// The planner stopped every robot while the run went on (monotonic ns, why).
+    escort_stopped: Option<(u64, String)>,
 }
 
 impl Watch {
@@ -255,7 +263,14 @@ impl Watch {
             stamps_checked: false,
             cmd_timeout_ms,
             rate_checked: false,
+            loss_lead_s: settings.loss_timeout + 0.5,
+            escort_stopped: None,
         }
+    }
+
+    /// The planner stopped every robot (a loss it could not re-space, `--on-robot-loss stop`).
+    pub fn escort_stopped(&mut self, why: String) {
+        self.escort_stopped.get_or_insert((now_ns(), why));
     }
 
     fn secs(&self, ns: u64) -> f64 {
@@ -392,12 +407,39 @@ impl Watch {
             message,
         };
 
+        // The running plan: lost robots are judged until their loss began to show.
+        let running = rec
+            .plan
+            .as_ref()
+            .filter(|(h, _)| h.start_ns > 0)
+            .and_then(|(h, segs)| {
+                region::wire::from_wire(h.model, h.area, segs)
+                    .ok()
+                    .map(|b| (*h, std::sync::Arc::new(b)))
+            });
+        let lead = self.loss_lead_s;
+        let failing = |id: u32| -> u64 {
+            running
+                .as_ref()
+                .and_then(|(h, b)| crate::degradation::failing_from(h, b, id, lead))
+                .unwrap_or(u64::MAX)
+        };
+
+        // While a loss is handled (from when it shows until the re-spacing settled) the robots
+        // may brake before the lost one's body: recorded with the loss, not judged.
+        let excused = running
+            .as_ref()
+            .map(|(h, b)| crate::degradation::excused(rec, h, b, lead, SPACING_SETTLE_S))
+            .unwrap_or_default();
+        let is_excused = |ns: u64| excused.iter().any(|&(a, b)| ns >= a && ns <= b);
+
         // Tracking error, from the camera (what the trackers saw).
         for r in &m.robots {
             let above: Vec<&(u64, f64)> = r
                 .tracking_errors
                 .iter()
-                .filter(|e| e.1 > lim.max_tracking_error_m)
+                .filter(|e| e.1 > lim.max_tracking_error_m && e.0 < failing(r.robot))
+                .filter(|e| !is_excused(e.0))
                 .collect();
             let (Some(first), Some(worst)) = (
                 above.first(),
@@ -429,21 +471,16 @@ impl Watch {
 
         // Spacing: every neighbour gap within its limits once the plan has settled.
         let mut judged_gaps = None;
-        if let (Some((lo, hi)), Some(start)) = (lim.gaps, rec.plan.as_ref().map(|(h, _)| *h)) {
+        if let (Some((lo, hi)), Some((start, _))) = (lim.gaps, running.as_ref()) {
             let settle = (SPACING_SETTLE_S * 1e9) as u64;
-            let window = (start.respace_duration > 0.0).then(|| {
-                let t0 = start.start_ns as f64 + start.respace_t0 * 1e9;
-                (
-                    t0 as u64,
-                    (t0 + start.respace_duration * 1e9) as u64 + settle,
-                )
-            });
+            // A loss, from when it began to show until the re-spacing settled, is recorded as
+            // a degradation, not judged.
             let judged: Vec<&(u64, f64, f64)> = m
                 .guard
                 .gap_range
                 .iter()
                 .filter(|g| g.0 >= start.start_ns + settle)
-                .filter(|g| window.is_none_or(|(a, b)| g.0 < a || g.0 > b))
+                .filter(|g| !is_excused(g.0))
                 .collect();
             let small = judged.iter().min_by(|a, b| a.1.total_cmp(&b.1));
             let large = judged.iter().max_by(|a, b| a.2.total_cmp(&b.2));
@@ -596,6 +633,8 @@ impl Watch {
         let mut longest_unseen = 0.0f64;
         let first_frame = rec.frames.first().map(|f| f.capture_ns.max(self.start_ns));
         for id in 0..self.robots {
+            // A lost robot's stretch unseen is part of its loss.
+            let stop_ns = stop_ns.min(failing(id));
             let fresh: Vec<u64> = rec
                 .frames
                 .iter()
@@ -661,10 +700,13 @@ impl Watch {
         let (mut stale_total, mut errors_total, mut reconnects_total) = (0, 0, 0);
         if !self.replay {
             for id in 0..self.robots {
+                // A lost robot's link is judged until its loss began to show (a dead link's
+                // statuses carry its last good write, from about then).
+                let until = stop_ns.min(failing(id));
                 let links: Vec<_> = rec
                     .links
                     .iter()
-                    .filter(|l| l.robot_id == id && l.wire_write_ns <= stop_ns)
+                    .filter(|l| l.robot_id == id && l.wire_write_ns <= until)
                     .collect();
                 let Some(last) = links.last() else {
                     v.push(violation(
@@ -761,6 +803,24 @@ impl Watch {
             v.push(x);
         }
 
+        if let Some((ns, why)) = &self.escort_stopped {
+            let mut x = violation(
+                "escort_stopped",
+                Vec::new(),
+                format!(
+                    "the planner stopped every robot at {:.1} s: {why}",
+                    self.secs(*ns)
+                ),
+            );
+            x.t_s = Some(self.secs(*ns));
+            x.process = Some("planner".into());
+            v.push(x);
+        }
+        let degradations = running
+            .as_ref()
+            .map(|(h, b)| crate::degradation::degradations(rec, h, b, m, lead))
+            .unwrap_or_default();
+
         m.verdict = Some(Verdict {
             passed: v.is_empty(),
             limits: lim,
@@ -777,6 +837,7 @@ impl Watch {
                 revisit_ratio: m.guard.revisit_ratio,
             },
             violations: v,
+            degradations,
         });
     }
 }
@@ -850,6 +911,36 @@ pub fn print(m: &Metrics) {
     if let Some(d) = m.camera_bridge.as_ref().and_then(Counters::distrusted) {
         eprintln!("lab: camera bridge: {d}");
     }
+    for d in &v.degradations {
+        eprintln!("lab: degraded: {}", degradation_words(d));
+    }
+}
+
+/// A loss in words: who, when, why, the re-spacing and how soon the gaps were even again.
+fn degradation_words(d: &crate::degradation::Degradation) -> String {
+    let (lo, hi) = crate::degradation::EVEN_AGAIN;
+    let respaced = match (d.respace_t0_s, d.respace_duration_s) {
+        (Some(t0), Some(dur)) => format!(
+            "the {} left re-spaced from {t0:.1} s over {dur:.1} s{}",
+            d.robots_left,
+            d.max_speed_asked_mps
+                .map(|v| format!(", none asked to go faster than {v:.3} m/s"))
+                .unwrap_or_default()
+        ),
+        _ => format!("{} left, not re-spaced", d.robots_left),
+    };
+    let braked = format!(
+        "the others' tracking error up to {:.1} cm meanwhile",
+        d.max_tracking_error_m * 100.0
+    );
+    let even = match d.even_again_after_s {
+        Some(s) => format!("gaps within [{lo}, {hi}] × L/{} {s:.1} s after the loss", d.robots_left),
+        None => format!("gaps never within [{lo}, {hi}] × L/{} for 2 s after it", d.robots_left),
+    };
+    format!(
+        "robot {} lost ({}) at plan time {:.1} s; {respaced}; {even}; {braked}",
+        d.robot, d.cause, d.lost_t_s
+    )
 }
 
 /// The spacing limit in words (none at constant speed).
@@ -901,6 +992,13 @@ pub fn html(m: &Metrics) -> String {
             );
         }
         s.push_str("</table>");
+    }
+    if !v.degradations.is_empty() {
+        s.push_str("<h3>Robots lost</h3><ul>");
+        for d in &v.degradations {
+            let _ = write!(s, "<li>{}</li>", esc(&degradation_words(d)));
+        }
+        s.push_str("</ul>");
     }
     if let Some(b) = &m.camera_bridge {
         let _ = write!(

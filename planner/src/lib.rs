@@ -9,6 +9,7 @@ pub mod assign;
 pub mod bound_grid;
 pub mod connect;
 pub mod duration_bound;
+pub mod escort;
 pub mod field;
 pub mod fit;
 pub mod heuristic;

@@ -1,15 +1,14 @@
 //! `planner run`: the planner as a process of the pipeline. Waits until the camera sees every
 //! robot, plans, assigns robots to start points on the initial boundary minimising the longest
 //! walk, publishes the armed plan, waits until every robot has gathered, then starts the plan
-//! clock. It stays up (the plan's history serves late-joining trackers) until SIGINT/SIGTERM,
-//! when it publishes a stop.
+//! clock. It stays up (the plan's history serves late-joining trackers; lost robots are handled
+//! by [`crate::escort`]) until SIGINT/SIGTERM, when it publishes a stop.
 
 use crate::assign;
 use crate::planning::{self, PlanOptions};
 use crate::scenario::Scenario;
 use anyhow::{Result, bail};
 use bus::{Assignment, Bus, MAX_ROBOTS, PlanHeader, PlanState, PoseFrame, Topic, now_ns};
-use iceoryx2::prelude::*;
 use nalgebra::Vector2;
 use region::arclength::ArcLength;
 use region::wire;
@@ -29,6 +28,8 @@ pub struct LiveSettings {
     pub gather_timeout: f64,
     /// Where to write the search tree once planned (JSON, [`crate::plot::tree_json`]).
     pub tree: Option<std::path::PathBuf>,
+    /// What happens when a robot is lost while the plan runs.
+    pub escort: crate::escort::EscortSettings,
 }
 
 fn offset_point(p: &bus::RobotPose, d: f64) -> Vector2<f64> {
@@ -205,19 +206,17 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
     plan_pub.send(&header, &segments)?;
     bus::say!("planner: every robot gathered; plan running");
 
-    // 5. Serve the plan until told to stop.
-    let waiter = bus::Waiter::new()?;
-    let _tick = waiter.every(Duration::from_millis(200))?;
-    let _ = waiter.run(|_| {
-        let _ = poses.latest();
-        // History reaches late joiners (a restarted tracker) only when the publisher acts.
-        if let Err(e) = plan_pub.update_connections() {
-            bus::say!("planner: {e}");
-        }
-        CallbackProgression::Continue
-    });
-    header.state = PlanState::Stop.code();
-    plan_pub.send(&header, &segments)?;
-    bus::say!("planner: plan stopped");
-    Ok(())
+    // 5. Serve the plan until told to stop, handling lost robots.
+    crate::escort::serve(
+        &bus,
+        scenario,
+        &poses,
+        &plan_pub,
+        crate::escort::Running {
+            header,
+            segments: &segments,
+            boundary: std::sync::Arc::new(boundary.clone()),
+        },
+        settings.escort,
+    )
 }

@@ -14,9 +14,10 @@ use bus::{LinkState, LinkStatus, LossCause, PoseFrame};
 use nalgebra::Vector2;
 use std::collections::{BTreeMap, VecDeque};
 
-/// A robot standing still moves less than this over [`STILL_WINDOW`] on the camera (m): a few
-/// times the camera's noise, far below a robot's travel at even a tenth of its speed.
-pub const STILL_DISTANCE: f64 = 0.01;
+/// A robot standing still: the mean of its camera positions over the second half of
+/// [`STILL_WINDOW`] is within this of the first half's (m). Four standard deviations of that
+/// difference with 2 mm of camera noise at 30 Hz; a robot creeping at 6 mm/s moves it as much.
+pub const STILL_DRIFT: f64 = 0.003;
 /// How long the camera must see it still (s).
 pub const STILL_WINDOW: f64 = 1.0;
 /// The camera counts as working when its newest frame is at most this old (s); a camera that
@@ -231,17 +232,23 @@ impl Watch {
             .find(|q| q.0 >= lost_ns)
             .zip(last)
             .is_some_and(|(a, b)| b.0 - a.0 >= window);
-        if spans && !recent.is_empty() {
-            let c = recent.iter().sum::<Vector2<f64>>() / recent.len() as f64;
-            let moved = recent.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
-            if 2.0 * moved <= STILL_DISTANCE {
+        if spans && recent.len() >= 4 {
+            let mean = |ps: &[Vector2<f64>]| ps.iter().sum::<Vector2<f64>>() / ps.len() as f64;
+            let (a, b) = recent.split_at(recent.len() / 2);
+            if (mean(b) - mean(a)).norm() <= STILL_DRIFT {
                 return Some(Stopped::At(
-                    Some(c),
+                    Some(mean(&recent)),
                     format!("the camera sees it standing still for {STILL_WINDOW} s"),
                 ));
             }
         }
         None
+    }
+
+    /// Where the camera last saw robot `id`, when that is inside the arena.
+    pub fn last_position(&self, id: u32) -> Option<Vector2<f64>> {
+        let p = self.robots.get(&id)?.poses.back()?.1;
+        self.inside_arena(p).then_some(p)
     }
 
     /// Whether lost robot `id` moved on the camera since `lost_ns` (for the log, when it cannot
@@ -349,6 +356,13 @@ mod tests {
         }
         assert_eq!(w.stopped(1, 1_100 * MS), None);
         assert!(w.travel_since(1, 1_100 * MS).unwrap() > 0.09);
+        // Creeping at 1 cm/s is not standing still either.
+        let mut w = Watch::new(&[0, 1], LossSettings::default(), arena(), 0);
+        for k in 0..60u64 {
+            let t = 1_100 * MS + k * 33 * MS;
+            w.frame(&frame(t, [Some(0.4), Some(0.6 + 0.01 * (k * 33) as f64 * 1e-3)]));
+        }
+        assert_eq!(w.stopped(1, 1_100 * MS), None);
     }
 
     #[test]
@@ -360,11 +374,11 @@ mod tests {
         assert_eq!(w.stopped(1, lost), None, "a stop from before the loss");
         w.link(&status(1, LinkState::Active, 0, lost + 40 * MS), lost + 40 * MS);
         assert!(matches!(w.stopped(1, lost), Some(Stopped::At(..))));
-        // The camera: still (1 mm of noise) for a second.
+        // The camera: still (3 mm of noise, more than a real camera's) for a second.
         let mut w = Watch::new(&[0, 1], LossSettings::default(), arena(), 0);
         for k in 0..40u64 {
             let t = lost + k * 33 * MS;
-            let noise = if k % 2 == 0 { 0.001 } else { -0.001 };
+            let noise = 0.003 * (k as f64 * 2.7).sin();
             w.frame(&frame(t, [Some(0.4), Some(0.6 + noise)]));
             let ok = w.stopped(1, lost);
             assert_eq!(ok.is_some(), k * 33 >= 1000, "{k}: {ok:?}");

@@ -109,6 +109,20 @@ enum Command {
         /// `[robots] spacing`: `even` or `constant-speed`.
         #[arg(long)]
         spacing: Option<Spacing>,
+        /// When a robot is lost (link down or unseen for --loss-timeout, battery low, retired
+        /// by `lab retire`): `respace` the others to equal shares once it is confirmed stopped
+        /// or out of the arena and at least 2 are left (else everyone stops), or `stop` every
+        /// robot.
+        #[arg(long, value_enum, default_value_t = planner::escort::OnLoss::Respace)]
+        on_robot_loss: planner::escort::OnLoss,
+        /// Seconds a robot's link may be down, or the camera not see it, before it counts as
+        /// lost.
+        #[arg(long, default_value_t = 1.0, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
+        loss_timeout: f64,
+        /// Seconds a lost robot has to be confirmed stopped (by the driver or the camera)
+        /// before every robot is stopped instead.
+        #[arg(long, default_value_t = 3.0, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
+        confirm_timeout: f64,
     },
 }
 
@@ -353,6 +367,9 @@ fn main() {
             gather_timeout,
             tree,
             spacing,
+            on_robot_loss,
+            loss_timeout,
+            confirm_timeout,
         } => load_scenario(&scenario, spacing).and_then(|sc| {
             planner::live::run(
                 &sc,
@@ -361,6 +378,13 @@ fn main() {
                     see_timeout,
                     gather_timeout,
                     tree,
+                    escort: planner::escort::EscortSettings {
+                        on_loss: on_robot_loss,
+                        loss: planner::loss::LossSettings {
+                            timeout: loss_timeout,
+                            confirm_timeout,
+                        },
+                    },
                 },
             )
         }),

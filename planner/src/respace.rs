@@ -10,10 +10,13 @@
 //!
 //! A lost robot stays where it stopped, usually on or near the boundary, and the region moves on:
 //! its boundary may sweep over the body later, carrying the live robots into it. Shifting c by up
-//! to one share changes when each robot passes; the shift kept is the one whose closest pass of
-//! a live robot's controlled point to any body, over the rest of the plan and one lap of the
-//! final shape (after which the pattern repeats), is largest. When even that is too close, the
-//! fleet cannot re-space safely and the caller stops every robot instead.
+//! to one share changes when each robot passes; the shift kept is the first (the smallest moves)
+//! whose closest pass of a live robot's controlled point to any body, from the end of the window
+//! over the rest of the plan and one lap of the final shape (after which the pattern repeats),
+//! keeps the clearance asked. During the window the robot behind a fresh body is usually too
+//! close to steer clear by spacing alone; the trackers' brake (`tracker::follow::BRAKE_RANGE`)
+//! keeps it off the body until the window has moved its place away. When no shift keeps the
+//! re-spaced fleet clear, it cannot go on safely and the caller stops every robot instead.
 
 use bus::PlanHeader;
 use nalgebra::Vector2;
@@ -50,8 +53,8 @@ pub struct Respacing {
     pub duration: f64,
     /// (robot, offset before, offset after), the robots left in order along the boundary.
     pub offsets: Vec<(u32, f64, f64)>,
-    /// Closest pass of a live robot's controlled point to a body from `t0` on (m; infinite
-    /// when no body comes within the clearance asked of the boundary).
+    /// Closest pass of a live robot's controlled point to a body once the window is over (m;
+    /// infinite when no body comes within the clearance asked of the boundary).
     pub clearance: f64,
     /// The largest |Δ| (fraction of the perimeter).
     pub largest_move: f64,
@@ -165,6 +168,9 @@ pub fn respace(
         let (lam, _) = phase.at(t);
         let length = arc.length();
         for (k, cand) in candidates.iter().enumerate() {
+            if t < cand.t0 + cand.duration {
+                continue;
+            }
             for &(_, from, to) in &cand.offsets {
                 let offset = Offset {
                     from,
@@ -404,7 +410,7 @@ mod tests {
                     duration: x.duration,
                 },
             );
-            let mut t = x.t0;
+            let mut t = x.t0 + x.duration;
             while t < 40.0 {
                 closest = closest.min((traj.sample(t).position - body.at).norm());
                 t += 0.01;

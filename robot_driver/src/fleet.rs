@@ -39,6 +39,10 @@ pub struct DriverSettings {
     pub cmd_timeout_ms: u64,
     /// Commands answering a pose older than this stop the robot (ms).
     pub max_pose_age_ms: u64,
+    /// Battery readings (raw, as the firmware reports them) below this, five in a row, mark a
+    /// robot's battery low in its link status, and the planner retires it; 0: not checked.
+    /// A robot's own `battery_min_raw` overrides it.
+    pub battery_min_raw: u16,
 }
 
 impl Default for DriverSettings {
@@ -46,6 +50,7 @@ impl Default for DriverSettings {
         DriverSettings {
             cmd_timeout_ms: 200,
             max_pose_age_ms: 300,
+            battery_min_raw: 0,
         }
     }
 }
@@ -99,6 +104,9 @@ pub struct RobotEntry {
     /// Silence that ends the handshake's reading of the banner and of the version reply (ms;
     /// default 150).
     pub handshake_quiet_ms: Option<u64>,
+    /// This robot's low-battery threshold (raw; default `[driver] battery_min_raw`). The raw
+    /// scale depends on the robot: docs/epuck.md gives each firmware's.
+    pub battery_min_raw: Option<u16>,
 }
 
 fn default_max_speed() -> i16 {
@@ -147,6 +155,11 @@ impl RobotEntry {
     pub fn marker(&self) -> u32 {
         self.marker.unwrap_or(self.id)
     }
+
+    /// The low-battery threshold (raw; 0: not checked).
+    pub fn battery_min(&self) -> u16 {
+        self.battery_min_raw.unwrap_or(0)
+    }
 }
 
 impl Fleet {
@@ -159,8 +172,12 @@ impl Fleet {
 
     /// Parses fleet text.
     pub fn parse(text: &str) -> anyhow::Result<Fleet> {
-        let fleet: Fleet =
+        let mut fleet: Fleet =
             toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.to_string().trim_end()))?;
+        let battery_min = fleet.driver.battery_min_raw;
+        for r in &mut fleet.robots {
+            r.battery_min_raw.get_or_insert(battery_min);
+        }
         if fleet.robots.is_empty() {
             anyhow::bail!("the fleet needs at least one [[robot]]");
         }

@@ -149,7 +149,14 @@ pub struct Session {
     /// The error that sent a serial link into resynchronisation, for the log.
     failed: String,
     odometry: (Unwrapper, Unwrapper),
+    /// Low-battery threshold (raw; 0: not checked) and readings below it in a row.
+    battery_min: u16,
+    low_reads: u32,
 }
+
+/// Readings below the threshold in a row that make a battery low: one reading can be a load
+/// spike (the motors starting) or a bad sample.
+pub const BATTERY_LOW_READS: u32 = 5;
 
 impl Session {
     /// A disconnected link to `entry`.
@@ -171,6 +178,8 @@ impl Session {
             last_version: None,
             failed: String::new(),
             odometry: Default::default(),
+            battery_min: entry.battery_min(),
+            low_reads: 0,
         }
     }
 
@@ -329,6 +338,19 @@ impl Session {
                     s.has_odometry = 1;
                     s.left_steps = self.odometry.0.update(sensors.steps_left);
                     s.right_steps = self.odometry.1.update(sensors.steps_right);
+                    s.battery_raw = u32::from(sensors.battery_raw);
+                    if self.battery_min > 0 && sensors.battery_raw < self.battery_min {
+                        self.low_reads += 1;
+                    } else {
+                        self.low_reads = 0;
+                    }
+                    if self.low_reads >= BATTERY_LOW_READS && s.battery_low == 0 {
+                        s.battery_low = 1;
+                        note = Some(Note::Trouble(format!(
+                            "{}: battery low: {} readings in a row below {} (last {})",
+                            self.tag, BATTERY_LOW_READS, self.battery_min, sensors.battery_raw
+                        )));
+                    }
                 }
                 if w.quit.is_some() && (w.order.left, w.order.right) == (0, 0) {
                     self.phase = Phase::Done(true);
@@ -460,6 +482,55 @@ mod tests {
         assert_eq!(s.next(0), Step::Connect);
         s.connected(0, Ok(None));
         s
+    }
+
+    /// Five readings in a row below the fleet's threshold mark the battery low (and say so
+    /// once); a single low one among good ones does not, and without a threshold nothing does.
+    #[test]
+    fn a_battery_reads_low_after_five_low_readings_in_a_row() {
+        let with = |battery: u16| -> io::Result<Exchange> {
+            Ok(Exchange {
+                written_ns: 0,
+                bytes: 8,
+                sensors: Some(Sensors {
+                    battery_raw: battery,
+                    ..Sensors::default()
+                }),
+            })
+        };
+        let fleet = Fleet::parse(
+            "[driver]\nbattery_min_raw = 3000\n[[robot]]\nid = 3\nprotocol = \"epuck2-wifi\"\naddress = \"127.0.0.1:1\"\n",
+        )
+        .unwrap();
+        let mut s = Session::new(&fleet.robots[0]);
+        s.next(0);
+        s.connected(0, Ok(None));
+        let mut notes = 0;
+        for (k, raw) in [3300, 2900, 3300, 2900, 2900, 2900, 2900, 2900].into_iter().enumerate() {
+            s.want(Wanted {
+                order: order(100, 100, k as u64 + 1),
+                version: k as u64 + 1,
+                quit: None,
+            });
+            assert!(matches!(s.next(k as u64 * MS), Step::Write(_)));
+            let out = s.exchanged(k as u64 * MS, with(raw));
+            notes += usize::from(matches!(out.note, Some(Note::Trouble(ref l)) if l.contains("battery low")));
+            let st = out.status.unwrap();
+            assert_eq!(st.battery_raw, u32::from(raw));
+            assert_eq!(st.battery_low, u32::from(k == 7), "reading {k}");
+        }
+        assert_eq!(notes, 1);
+        // No threshold: never low.
+        let mut s = up("epuck2-wifi");
+        for k in 0..10u64 {
+            s.want(Wanted {
+                order: order(100, 100, k + 1),
+                version: k + 1,
+                quit: None,
+            });
+            s.next(k * MS);
+            assert_eq!(s.exchanged(k * MS, with(1)).status.unwrap().battery_low, 0);
+        }
     }
 
     #[test]

@@ -1,6 +1,11 @@
 //! One robot's control loop, free of I/O: from the plan, the robot's pose and the clock to a
 //! wheel command. Gather to the start point before the plan clock starts, then eq. 7 + eq. 12
-//! on the trajectory; hold when the pose is missing or stale; stop when told.
+//! on the trajectory; hold when the pose is missing or stale; stop when told. And a reflex: a
+//! robot lost from the escort stands where it stopped, often on the boundary the others follow,
+//! and the one behind may reach it before the fleet has re-spaced; within [`BRAKE_RANGE`] of
+//! such a body a robot's controlled point loses the part of its velocity that points at the
+//! body, so it slides round it instead of into it, and within [`STOP_RANGE`] it does not drive
+//! towards it at all (it still turns).
 
 use crate::control::{self, DiffDrive, Pose};
 use crate::desired::Desired;
@@ -13,6 +18,11 @@ pub const MAX_POSE_AGE: f64 = 0.3;
 pub const GATHER_TOLERANCE: f64 = 0.01;
 /// Gathering speed cap (m/s).
 const GATHER_SPEED: f64 = 0.08;
+/// Centre distance to a lost robot's body within which a robot brakes (m): two e-puck radii
+/// and 2.5 cm, the distance covered in the ~0.2 s from a frame to the wheels at top speed, twice.
+pub const BRAKE_RANGE: f64 = 0.095;
+/// Closer than this (two radii and 1 cm) a robot only turns, whatever its controlled point asks.
+pub const STOP_RANGE: f64 = 0.08;
 
 /// What to send.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,6 +57,8 @@ pub struct Follower {
     pub robot: u32,
     drive: DiffDrive,
     plan: Option<(PlanHeader, Desired)>,
+    /// Where the camera last saw each other robot (id, centre): a lost one's body.
+    last_seen: Vec<(u32, Vector2<f64>)>,
 }
 
 impl Follower {
@@ -56,6 +68,7 @@ impl Follower {
             robot,
             drive,
             plan: None,
+            last_seen: Vec::new(),
         }
     }
 
@@ -151,7 +164,39 @@ impl Follower {
                 )
             }
         };
-        let (v, omega) = control::unicycle_command(w, pose.theta, header.d);
+        let centre = Vector2::new(pose.x, pose.y);
+        let bodies: Vec<Vector2<f64>> = self
+            .last_seen
+            .iter()
+            .filter(|&&(id, b)| {
+                (b - centre).norm() < BRAKE_RANGE
+                    && header
+                        .assigned()
+                        .iter()
+                        .any(|a| a.robot_id == id && a.retired != 0)
+            })
+            .map(|b| b.1)
+            .collect();
+        let mut w = w;
+        if out_mode == Mode::Track {
+            for b in &bodies {
+                let n = (b - centre).normalize();
+                let towards = w.dot(&n);
+                if towards > 0.0 {
+                    w -= n * towards;
+                }
+            }
+        }
+        let (mut v, omega) = control::unicycle_command(w, pose.theta, header.d);
+        let heading = Vector2::new(pose.theta.cos(), pose.theta.sin());
+        if out_mode == Mode::Track
+            && bodies.iter().any(|b| {
+                let to = b - centre;
+                to.norm() < STOP_RANGE && v * heading.dot(&to) > 0.0
+            })
+        {
+            v = 0.0;
+        }
         let wheels = self.drive.wheel_speeds(v, omega);
         Output {
             mode: out_mode,
@@ -170,13 +215,22 @@ impl Follower {
     /// alone and a replay reproduces it exactly; the camera latency this leaves in the loop
     /// (~10 ms) is ~1 mm at 0.1 m/s.
     pub fn answer(
-        &self,
+        &mut self,
         sequence: u64,
         frame: Option<&PoseFrame>,
         received_ns: u64,
         clock: impl Fn() -> u64,
     ) -> WheelCommand {
         let now = clock();
+        if let Some(f) = frame {
+            for p in f.poses().iter().filter(|p| p.visible != 0 && p.id != self.robot) {
+                let at = Vector2::new(p.x, p.y);
+                match self.last_seen.iter_mut().find(|b| b.0 == p.id) {
+                    Some(b) => b.1 = at,
+                    None => self.last_seen.push((p.id, at)),
+                }
+            }
+        }
         let pose = frame.and_then(|f| f.visible(self.robot));
         let age = frame
             .map(|f| (now as f64 - f.capture_ns as f64) * 1e-9)
@@ -226,7 +280,7 @@ mod tests {
 
     #[test]
     fn a_frames_answer_carries_its_stamps_and_holds_without_a_plan() {
-        let f = Follower::new(2, EPUCK);
+        let mut f = Follower::new(2, EPUCK);
         let mut frame = PoseFrame {
             sequence: 41,
             capture_ns: 1_000,
@@ -292,5 +346,81 @@ mod tests {
         header.robot_count = 0;
         assert!(f.update_header(header));
         assert_eq!(f.command(Some(&pose), 0.0, 0).mode, Mode::Stop);
+    }
+
+    /// A robot tracking towards a lost robot's body slides round it (its controlled point never
+    /// moves towards the body) and, closer still, does not drive towards it at all; a robot
+    /// still escorting is no reason to brake.
+    #[test]
+    fn a_robot_brakes_before_a_lost_robots_body_and_only_for_it() {
+        // Robot 0 on a still circle of radius 0.2, heading along it (counter-clockwise) at s = 0.
+        let boundary = crate::fixtures::translating_circle(0.2, 0.0, 50.0);
+        let trajectory =
+            crate::trajectory::Trajectory::constant_speed(boundary, 0.05, 0.0).unwrap();
+        let d = 0.02;
+        let mut header = PlanHeader {
+            plan_id: 1,
+            state: PlanState::Running.code(),
+            start_ns: 1,
+            k: 2.0,
+            d,
+            robot_count: 2,
+            ..PlanHeader::default()
+        };
+        header.assignments[0].robot_id = 0;
+        header.assignments[1].robot_id = 1;
+        let mut f = Follower::new(0, EPUCK);
+        f.set_plan(header, Desired::ConstantSpeed(trajectory));
+        let theta = std::f64::consts::FRAC_PI_2;
+        let frame = |other: (f64, f64)| {
+            let mut fr = PoseFrame {
+                sequence: 1,
+                capture_ns: 1_000_000_000,
+                count: 2,
+                ..PoseFrame::default()
+            };
+            fr.robots[0] = RobotPose {
+                id: 0,
+                visible: 1,
+                x: 0.2,
+                y: 0.0,
+                theta,
+                quality: 1.0,
+            };
+            fr.robots[1] = RobotPose {
+                id: 1,
+                visible: 1,
+                x: other.0,
+                y: other.1,
+                theta: 0.0,
+                quality: 1.0,
+            };
+            fr
+        };
+        let answer = |f: &mut Follower, fr: &PoseFrame| f.answer(1, Some(fr), 0, || 1_000_000_000);
+        // The controlled point's velocity towards robot 1 (centre to centre direction).
+        let towards = |c: &WheelCommand, other: (f64, f64)| {
+            let h = Vector2::new(theta.cos(), theta.sin());
+            let velocity = h * c.v + Vector2::new(-h.y, h.x) * (c.omega * d);
+            let n = (Vector2::new(other.0, other.1) - Vector2::new(0.2, 0.0)).normalize();
+            velocity.dot(&n)
+        };
+        let (near, close) = ((0.17, 0.08), (0.2, 0.07));
+        // Robot 1 escorts: no brake, robot 0 heads on along the circle.
+        assert!(towards(&answer(&mut f, &frame(near)), near) > 0.0);
+        // Lost: robot 0 slides round it, and stops short of it when closer still.
+        header.assignments[1].retired = bus::LossCause::Link.code();
+        assert!(f.update_header(header));
+        let slide = answer(&mut f, &frame(near));
+        assert!(towards(&slide, near) <= 1e-9, "{slide:?}");
+        assert!(slide.v != 0.0 || slide.omega != 0.0);
+        assert!(answer(&mut f, &frame(close)).v.abs() < 1e-12);
+        // Unseen now, remembered where it stopped.
+        let mut unseen = frame(close);
+        unseen.robots[1].visible = 0;
+        assert!(answer(&mut f, &unseen).v.abs() < 1e-12);
+        // Behind robot 0, or out of range: it drives on.
+        assert!(answer(&mut f, &frame((0.2, -0.07))).v > 0.0);
+        assert!(answer(&mut f, &frame((0.2, 0.2))).v > 0.0);
     }
 }

@@ -31,7 +31,10 @@ pub fn run(robot: u32, namespace: &str, rt: &Realtime) -> Result<()> {
     let plan_guard = waiter.on_event(plans.listener())?;
     let mut failure: Option<anyhow::Error> = None;
     let mut pending: Option<Pending> = None;
-    let mut send = |follower: &Follower, frame: Option<&PoseFrame>, received: u64| -> Result<()> {
+    let mut send = |follower: &mut Follower,
+                    frame: Option<&PoseFrame>,
+                    received: u64|
+     -> Result<()> {
         sequence += 1;
         commands.send(follower.answer(sequence, frame, received, now_ns))?;
         Ok(())
@@ -92,9 +95,9 @@ pub fn run(robot: u32, namespace: &str, rt: &Realtime) -> Result<()> {
                 if let Some(frame) = poses.latest()? {
                     last_frame = Some(frame);
                 }
-                send(&follower, last_frame.as_ref(), received)?;
+                send(&mut follower, last_frame.as_ref(), received)?;
             } else if id.has_missed_deadline(&pose_guard) {
-                send(&follower, last_frame.as_ref(), received)?;
+                send(&mut follower, last_frame.as_ref(), received)?;
             }
             Ok(())
         })();

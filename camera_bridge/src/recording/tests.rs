@@ -417,6 +417,8 @@ fn commands_and_link_statuses_read_back_with_every_stamp() {
         stale_stops: 7,
         left_steps: -70_000,
         right_steps: 70_000,
+        battery_raw: 2900,
+        battery_low: 1,
     };
     let mut w = Writer::create(&path).unwrap();
     w.command(&c).unwrap();

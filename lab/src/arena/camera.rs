@@ -49,6 +49,9 @@ pub fn run(settings: &ArenaSettings, to: &str, world: &Mutex<World>) -> Result<(
             let mut markers = Vec::with_capacity(robots.len());
             for (id, r) in robots.iter().enumerate() {
                 writeln!(truth, "{now},{id},{},{},{}", r.x, r.y, r.theta)?;
+                if !r.visible_at(now) {
+                    continue;
+                }
                 markers.push(Marker {
                     id: id as u32,
                     x: r.x + settings.noise * gaussian(&mut rng),

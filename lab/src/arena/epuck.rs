@@ -29,6 +29,25 @@ pub struct Robot {
     pub steps: (f64, f64),
     /// The wheels do not turn before this monotonic time (ns): the `block` fault.
     pub blocked_until_ns: u64,
+    /// The camera does not see it before this monotonic time (ns): the `hide` fault.
+    pub hidden_until_ns: u64,
+    /// Its radio answers nothing any more: the `power-off` and `link-down` faults.
+    pub radio_dead: bool,
+    /// Battery reading, raw (the e-puck2's scale: about 819 per volt, 3300 ≈ 4.0 V).
+    pub battery_raw: u16,
+}
+
+/// A full battery on the e-puck2's raw scale.
+pub const FULL_BATTERY: u16 = 3300;
+/// The low-battery threshold `lab run` writes into the simulated fleet's file: about 3.48 V,
+/// a little above the 3.4 V at which an e-puck's battery is flat.
+pub const LOW_BATTERY: u16 = 2850;
+
+impl Robot {
+    /// Whether the camera sees it at monotonic `now`.
+    pub fn visible_at(&self, now: u64) -> bool {
+        now >= self.hidden_until_ns
+    }
 }
 
 /// The e-puck's body radius (m): two robots closer than twice this touch.
@@ -71,6 +90,9 @@ impl World {
                     right: 0,
                     steps: (0.0, 0.0),
                     blocked_until_ns: 0,
+                    hidden_until_ns: 0,
+                    radio_dead: false,
+                    battery_raw: FULL_BATTERY,
                 })
                 .collect(),
             contacts: Contacts::default(),
@@ -160,6 +182,30 @@ pub fn block(world: &Mutex<World>, id: usize, ms: u64) {
     }
 }
 
+/// Applies a fault that changes the robot rather than one exchange (power, radio, camera,
+/// battery); true when the robot answers no more.
+pub fn befall(world: &Mutex<World>, id: usize, action: Action) -> bool {
+    let mut w = lock(world);
+    let Some(r) = w.robots.get_mut(id) else {
+        return false;
+    };
+    match action {
+        Action::PowerOff => {
+            (r.left, r.right) = (0, 0);
+            r.radio_dead = true;
+        }
+        Action::LinkDown => r.radio_dead = true,
+        Action::Hide(ms) => r.hidden_until_ns = now_ns() + ms * 1_000_000,
+        Action::Battery(raw) => r.battery_raw = raw,
+        _ => {}
+    }
+    r.radio_dead
+}
+
+fn radio_dead(world: &Mutex<World>, id: usize) -> bool {
+    lock(world).robots.get(id).is_some_and(|r| r.radio_dead)
+}
+
 /// Physics at 200 Hz in its own thread.
 pub fn spawn_physics(world: Arc<Mutex<World>>) -> std::thread::JoinHandle<()> {
     std::thread::spawn(move || {
@@ -185,6 +231,10 @@ pub fn serve(
     std::thread::spawn(move || {
         let mut fault = fault;
         for stream in listener.incoming().flatten() {
+            // A dead radio accepts nothing: the connection is dropped at once.
+            if radio_dead(&world, id) {
+                continue;
+            }
             // One client at a time, like the robot's TCP server.
             let _ = talk(id, stream, &mut fault, &world, &wire);
         }
@@ -214,12 +264,12 @@ fn talk(
             cmd.left.clamp(-SPEED_LIMIT, SPEED_LIMIT),
             cmd.right.clamp(-SPEED_LIMIT, SPEED_LIMIT),
         );
-        let steps = {
+        let (steps, battery_raw) = {
             let mut w = lock(world);
             let r = &mut w.robots[id];
             r.left = left;
             r.right = right;
-            r.steps
+            (r.steps, r.battery_raw)
         };
         {
             let mut log = wire.lock().unwrap_or_else(|e| e.into_inner());
@@ -232,6 +282,11 @@ fn talk(
             Action::Drop => return Ok(()),
             Action::Stall(ms) => std::thread::sleep(Duration::from_millis(ms)),
             Action::Block(ms) => block(world, id, ms),
+            a @ (Action::PowerOff | Action::LinkDown | Action::Hide(_) | Action::Battery(_)) => {
+                if befall(world, id, a) {
+                    return Ok(());
+                }
+            }
             // A header no reply has: the driver must notice it is out of step.
             Action::Corrupt => {
                 stream.write_all(&[0x7F])?;
@@ -243,7 +298,7 @@ fn talk(
             let s = Sensors {
                 steps_left: wrap(steps.0),
                 steps_right: wrap(steps.1),
-                battery_raw: 3300,
+                battery_raw,
             };
             let mut reply = vec![0x02];
             reply.extend_from_slice(&wifi::encode_sensors(&s));

@@ -48,6 +48,7 @@ pub fn run(
         let bodies: Vec<Body> = robots
             .iter()
             .enumerate()
+            .filter(|(_, r)| r.visible_at(now))
             .map(|(id, r)| {
                 let step = drive.metres_per_step();
                 let (vl, vr) = (r.left as f64 * step, r.right as f64 * step);

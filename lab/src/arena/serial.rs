@@ -97,12 +97,12 @@ fn set_speed(
 }
 
 fn sensors(id: usize, world: &Mutex<World>) -> Sensors {
-    let steps = lock(world).robots[id].steps;
+    let r = lock(world).robots[id];
     let wrap = |x: f64| (x.round() as i64 as u16) as i16;
     Sensors {
-        steps_left: wrap(steps.0),
-        steps_right: wrap(steps.1),
-        battery_raw: 3300,
+        steps_left: wrap(r.steps.0),
+        steps_right: wrap(r.steps.1),
+        battery_raw: r.battery_raw,
     }
 }
 
@@ -156,6 +156,10 @@ fn talk(
             std::thread::sleep(Duration::from_millis(5));
             continue;
         }
+        if lock(world).robots[id].radio_dead {
+            // Out of reach: whatever the driver sends is never heard.
+            continue;
+        }
         buf.extend_from_slice(&chunk[..n]);
         while let Some(&first) = buf.first() {
             if first == 0x00 {
@@ -176,7 +180,8 @@ fn talk(
                             reply.extend_from_slice(&s.steps_left.to_le_bytes());
                             reply.extend_from_slice(&s.steps_right.to_le_bytes());
                         }
-                        (Op::GetBattery, _) => reply.extend_from_slice(&3300u16.to_le_bytes()),
+                        (Op::GetBattery, _) => reply
+                            .extend_from_slice(&sensors(id, world).battery_raw.to_le_bytes()),
                         (Op::GetSensors, Dialect::Epuck2) => reply.extend_from_slice(
                             &wifi::encode_sensors(&sensors(id, world))[..sercom::EPUCK2_REPLY],
                         ),
@@ -201,6 +206,13 @@ fn talk(
                     // One byte short: the driver times out mid-reply and must resynchronise.
                     super::faults::Action::Corrupt => {
                         port.write_all(&reply[..reply.len().saturating_sub(1)])?
+                    }
+                    a => {
+                        if super::epuck::befall(world, id, a) {
+                            buf.clear();
+                            break;
+                        }
+                        port.write_all(&reply)?;
                     }
                 }
             } else {

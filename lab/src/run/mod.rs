@@ -33,6 +33,10 @@ pub struct RunSettings {
     pub duration: Option<f64>,
     /// Seconds of patrolling the final boundary after the plan ends.
     pub patrol: f64,
+    /// What the planner does when a robot is lost (`--on-robot-loss`).
+    pub on_robot_loss: planner::escort::OnLoss,
+    /// Link down or unseen this long loses a robot (s; `--loss-timeout`).
+    pub loss_timeout: f64,
     /// Report directory; None: a new folder under `runs/`.
     pub out: Option<PathBuf>,
     /// Bus namespace.

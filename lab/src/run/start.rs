@@ -166,6 +166,14 @@ pub(super) fn launch(
         // What the run shares the boundary by (the scenario's, or lab run's --spacing).
         "--spacing".into(),
         sc.robots.spacing.name().into(),
+        "--on-robot-loss".into(),
+        match settings.on_robot_loss {
+            planner::escort::OnLoss::Respace => "respace",
+            planner::escort::OnLoss::Stop => "stop",
+        }
+        .into(),
+        "--loss-timeout".into(),
+        settings.loss_timeout.to_string(),
     ];
     nsarg(&mut args);
     launcher.spawn("planner", "planner", &args, false)?;
@@ -252,7 +260,11 @@ fn start_arena(
         serde_json::from_str::<serde_json::Value>(l).ok()
     })?;
     let mut fleet = String::from("# written by lab run for the simulated arena\n")
-        + &crate::timing::driver_table(rate);
+        + &crate::timing::driver_table(rate)
+        + &format!(
+            "# about 3.48 V on the e-puck2's raw scale (`lab run --fault ROBOT:battery=N:RAW`)\nbattery_min_raw = {}\n",
+            crate::arena::epuck::LOW_BATTERY
+        );
     for r in json["robots"].as_array().context("arena robots")? {
         let (key, value) = match r["device"].as_str() {
             Some(d) => ("device", d),

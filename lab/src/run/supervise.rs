@@ -64,6 +64,7 @@ pub(super) fn supervise(
     let mut ending = String::from("interrupted");
     let mut ok = false;
     let mut failure: Option<anyhow::Error> = None;
+    let mut losses = Losses::default();
     let result = waiter.run(|_| {
         if let Err(e) = live.take(&recorder, &mut rec) {
             failure = Some(e);
@@ -90,6 +91,22 @@ pub(super) fn supervise(
                 eprintln!("lab: the end of {name}'s log:\n{tail}");
             }
             return CallbackProgression::Stop;
+        }
+        if let Some((h, _)) = &rec.plan {
+            losses.tell(h);
+            // The planner stopped everyone (a loss it could not re-space): its reason is in its
+            // log; the run ends, failed.
+            if h.state() == Ok(PlanState::Stop)
+                && let Some(why) = launcher.log_tail("planner", 20).and_then(|t| {
+                    t.lines()
+                        .rev()
+                        .find_map(|l| l.split_once("stopping every robot: ").map(|x| x.1.to_string()))
+                })
+            {
+                ending = format!("the planner stopped every robot: {why}");
+                watch.escort_stopped(why);
+                return CallbackProgression::Stop;
+            }
         }
         let (ph, progress) = phase(&rec);
         if last_print.elapsed() > Duration::from_secs(1) {
@@ -180,6 +197,39 @@ fn phase(rec: &Recording) -> (String, Option<(f64, f64)>) {
                 phase.into(),
                 Some((t - b.t_start(), b.t_end() - b.t_start())),
             )
+        }
+    }
+}
+
+/// What the lab has said about lost robots, so each loss and window is said once.
+#[derive(Default)]
+struct Losses {
+    lost: Vec<u32>,
+    windows: Vec<(u64, u64)>,
+}
+
+impl Losses {
+    /// Says what is new in plan header `h`.
+    fn tell(&mut self, h: &bus::PlanHeader) {
+        for a in h.assigned() {
+            if a.retired != 0 && !self.lost.contains(&a.robot_id) {
+                self.lost.push(a.robot_id);
+                eprintln!(
+                    "lab: robot {} lost ({}) at plan time {:.1} s; it is stopped, the planner decides what follows",
+                    a.robot_id,
+                    a.cause().map_or("unknown cause", bus::LossCause::word),
+                    a.lost_t
+                );
+            }
+        }
+        let window = (h.respace_t0.to_bits(), h.respace_duration.to_bits());
+        if h.respace_duration > 0.0 && !self.windows.contains(&window) {
+            self.windows.push(window);
+            let left = h.assigned().iter().filter(|a| a.retired == 0).count();
+            eprintln!(
+                "lab: the {left} robots left re-space to 1/{left} of the boundary each, from plan time {:.1} s over {:.1} s",
+                h.respace_t0, h.respace_duration
+            );
         }
     }
 }
