@@ -16,7 +16,9 @@ pub mod topics;
 pub mod waiter;
 
 pub use clock::now_ns;
-pub use codes::{Invalid, LinkState, LossCause, Mode, PlanState, ShapeKind, SpacingKind, StampSource};
+pub use codes::{
+    Invalid, LinkState, LossCause, Mode, PlanState, ShapeKind, SpacingKind, StampSource,
+};
 pub use error::BusError;
 pub use payload::*;
 pub use ports::{Bus, PlanPublisher, PlanSubscriber, Publisher, Subscriber};

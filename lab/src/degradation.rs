@@ -28,6 +28,8 @@ pub struct Degradation {
     pub cause: String,
     /// Plan time the planner declared it lost (s).
     pub lost_t_s: f64,
+    /// The same moment on the monotonic clock every stamp and `truth.csv` use (ns).
+    pub lost_ns: u64,
     /// Robots escorting after it.
     pub robots_left: usize,
     /// The re-spacing window that followed: plan time it opened and its length (s); none when
@@ -54,7 +56,13 @@ pub fn degradations(
     lead_s: f64,
 ) -> Vec<Degradation> {
     let followed = Followed::new(rec, header, boundary);
-    let excused = excused(rec, header, boundary, lead_s, crate::verdict::SPACING_SETTLE_S);
+    let excused = excused(
+        rec,
+        header,
+        boundary,
+        lead_s,
+        crate::verdict::SPACING_SETTLE_S,
+    );
     let mut lost: Vec<_> = header
         .assigned()
         .iter()
@@ -104,6 +112,7 @@ pub fn degradations(
                 robot: a.robot_id,
                 cause: a.cause().map_or("unknown", LossCause::word).to_string(),
                 lost_t_s: a.lost_t - boundary.t_start(),
+                lost_ns,
                 robots_left: left,
                 respace_t0_s: window.map(|w| w.0 - boundary.t_start()),
                 respace_duration_s: window.map(|w| w.1),
@@ -136,7 +145,11 @@ pub fn excused(
                 .iter()
                 .find(|h| h.respace_duration > 0.0 && h.respace_t0 >= a.lost_t)
                 .map_or(ns_at(header, boundary, a.lost_t + settle_s), |h| {
-                    ns_at(header, boundary, h.respace_t0 + h.respace_duration + settle_s)
+                    ns_at(
+                        header,
+                        boundary,
+                        h.respace_t0 + h.respace_duration + settle_s,
+                    )
                 });
             (ns_at(header, boundary, a.lost_t - lead_s), end)
         })
@@ -196,7 +209,11 @@ mod tests {
             .map(|k| {
                 let t = 10 * S + k * S / 10;
                 let out = t < 13 * S || (13 * S + S / 2..14 * S).contains(&t);
-                (t, if out { 0.7 } else { 0.95 }, if out { 1.6 } else { 1.05 })
+                (
+                    t,
+                    if out { 0.7 } else { 0.95 },
+                    if out { 1.6 } else { 1.05 },
+                )
             })
             .collect();
         assert_eq!(even_again(&g, 10 * S), Some(4.0));

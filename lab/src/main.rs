@@ -510,7 +510,9 @@ fn retire(robot: u32, namespace: &str, timeout: f64) -> Result<()> {
         }
         if let Some(h) = &header {
             if h.state() != Ok(bus::PlanState::Running) {
-                anyhow::bail!("no plan is running in namespace {namespace}: nothing to retire from");
+                anyhow::bail!(
+                    "no plan is running in namespace {namespace}: nothing to retire from"
+                );
             }
             let Some(a) = h.assigned().iter().find(|a| a.robot_id == robot) else {
                 anyhow::bail!("robot {robot} is not part of the running plan");
@@ -544,7 +546,9 @@ fn retire(robot: u32, namespace: &str, timeout: f64) -> Result<()> {
         }
     }
     match header {
-        None => anyhow::bail!("no plan in namespace {namespace} (is `lab run` or `planner run` up?)"),
+        None => {
+            anyhow::bail!("no plan in namespace {namespace} (is `lab run` or `planner run` up?)")
+        }
         Some(_) => anyhow::bail!("the planner did not retire robot {robot} within {timeout} s"),
     }
 }

@@ -934,8 +934,14 @@ fn degradation_words(d: &crate::degradation::Degradation) -> String {
         d.max_tracking_error_m * 100.0
     );
     let even = match d.even_again_after_s {
-        Some(s) => format!("gaps within [{lo}, {hi}] × L/{} {s:.1} s after the loss", d.robots_left),
-        None => format!("gaps never within [{lo}, {hi}] × L/{} for 2 s after it", d.robots_left),
+        Some(s) => format!(
+            "gaps within [{lo}, {hi}] × L/{} {s:.1} s after the loss",
+            d.robots_left
+        ),
+        None => format!(
+            "gaps never within [{lo}, {hi}] × L/{} for 2 s after it",
+            d.robots_left
+        ),
     };
     format!(
         "robot {} lost ({}) at plan time {:.1} s; {respaced}; {even}; {braked}",

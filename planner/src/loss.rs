@@ -107,11 +107,7 @@ impl Watch {
             if let Some(p) = f.visible(id) {
                 r.last_seen_ns = Some(r.last_seen_ns.unwrap_or(0).max(f.capture_ns));
                 r.poses.push_back((f.capture_ns, Vector2::new(p.x, p.y)));
-                while r
-                    .poses
-                    .front()
-                    .is_some_and(|q| q.0 + keep < f.capture_ns)
-                {
+                while r.poses.front().is_some_and(|q| q.0 + keep < f.capture_ns) {
                     r.poses.pop_front();
                 }
             }
@@ -352,7 +348,10 @@ mod tests {
         // The camera sees it driving on at 5 cm/s.
         for k in 0..60u64 {
             let t = 1_100 * MS + k * 33 * MS;
-            w.frame(&frame(t, [Some(0.4), Some(0.6 + 0.05 * (k * 33) as f64 * 1e-3)]));
+            w.frame(&frame(
+                t,
+                [Some(0.4), Some(0.6 + 0.05 * (k * 33) as f64 * 1e-3)],
+            ));
         }
         assert_eq!(w.stopped(1, 1_100 * MS), None);
         assert!(w.travel_since(1, 1_100 * MS).unwrap() > 0.09);
@@ -360,7 +359,10 @@ mod tests {
         let mut w = Watch::new(&[0, 1], LossSettings::default(), arena(), 0);
         for k in 0..60u64 {
             let t = 1_100 * MS + k * 33 * MS;
-            w.frame(&frame(t, [Some(0.4), Some(0.6 + 0.01 * (k * 33) as f64 * 1e-3)]));
+            w.frame(&frame(
+                t,
+                [Some(0.4), Some(0.6 + 0.01 * (k * 33) as f64 * 1e-3)],
+            ));
         }
         assert_eq!(w.stopped(1, 1_100 * MS), None);
     }
@@ -372,7 +374,10 @@ mod tests {
         let mut w = Watch::new(&[0, 1], LossSettings::default(), arena(), 0);
         w.link(&status(1, LinkState::Active, 0, lost - MS), lost - MS);
         assert_eq!(w.stopped(1, lost), None, "a stop from before the loss");
-        w.link(&status(1, LinkState::Active, 0, lost + 40 * MS), lost + 40 * MS);
+        w.link(
+            &status(1, LinkState::Active, 0, lost + 40 * MS),
+            lost + 40 * MS,
+        );
         assert!(matches!(w.stopped(1, lost), Some(Stopped::At(..))));
         // The camera: still (3 mm of noise, more than a real camera's) for a second.
         let mut w = Watch::new(&[0, 1], LossSettings::default(), arena(), 0);

@@ -416,6 +416,10 @@ mod tests {
                 t += 0.01;
             }
         }
-        assert!((closest - x.clearance).abs() < 0.01, "{closest} vs {}", x.clearance);
+        assert!(
+            (closest - x.clearance).abs() < 0.01,
+            "{closest} vs {}",
+            x.clearance
+        );
     }
 }

@@ -506,7 +506,10 @@ mod tests {
         s.next(0);
         s.connected(0, Ok(None));
         let mut notes = 0;
-        for (k, raw) in [3300, 2900, 3300, 2900, 2900, 2900, 2900, 2900].into_iter().enumerate() {
+        for (k, raw) in [3300, 2900, 3300, 2900, 2900, 2900, 2900, 2900]
+            .into_iter()
+            .enumerate()
+        {
             s.want(Wanted {
                 order: order(100, 100, k as u64 + 1),
                 version: k as u64 + 1,
@@ -514,7 +517,9 @@ mod tests {
             });
             assert!(matches!(s.next(k as u64 * MS), Step::Write(_)));
             let out = s.exchanged(k as u64 * MS, with(raw));
-            notes += usize::from(matches!(out.note, Some(Note::Trouble(ref l)) if l.contains("battery low")));
+            notes += usize::from(
+                matches!(out.note, Some(Note::Trouble(ref l)) if l.contains("battery low")),
+            );
             let st = out.status.unwrap();
             assert_eq!(st.battery_raw, u32::from(raw));
             assert_eq!(st.battery_low, u32::from(k == 7), "reading {k}");

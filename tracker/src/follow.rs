@@ -223,7 +223,11 @@ impl Follower {
     ) -> WheelCommand {
         let now = clock();
         if let Some(f) = frame {
-            for p in f.poses().iter().filter(|p| p.visible != 0 && p.id != self.robot) {
+            for p in f
+                .poses()
+                .iter()
+                .filter(|p| p.visible != 0 && p.id != self.robot)
+            {
                 let at = Vector2::new(p.x, p.y);
                 match self.last_seen.iter_mut().find(|b| b.0 == p.id) {
                     Some(b) => b.1 = at,

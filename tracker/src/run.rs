@@ -31,14 +31,12 @@ pub fn run(robot: u32, namespace: &str, rt: &Realtime) -> Result<()> {
     let plan_guard = waiter.on_event(plans.listener())?;
     let mut failure: Option<anyhow::Error> = None;
     let mut pending: Option<Pending> = None;
-    let mut send = |follower: &mut Follower,
-                    frame: Option<&PoseFrame>,
-                    received: u64|
-     -> Result<()> {
-        sequence += 1;
-        commands.send(follower.answer(sequence, frame, received, now_ns))?;
-        Ok(())
-    };
+    let mut send =
+        |follower: &mut Follower, frame: Option<&PoseFrame>, received: u64| -> Result<()> {
+            sequence += 1;
+            commands.send(follower.answer(sequence, frame, received, now_ns))?;
+            Ok(())
+        };
     bus::say!("tracker {robot}: waiting for a plan (namespace {namespace})");
     let result = waiter.run(|id| {
         let received = now_ns();

@@ -276,7 +276,7 @@ fn talk(
             writeln!(log, "{},{id},{left},{right}", now_ns())?;
             log.flush()?;
         }
-        match fault.next_command() {
+        match fault.next_command(now_ns(), (left, right) != (0, 0)) {
             Action::None => {}
             // The robot goes away: connection closed, the driver must reconnect.
             Action::Drop => return Ok(()),

@@ -1,29 +1,18 @@
-//! Faults the simulated robots inject on request (`lab arena --fault ROBOT:KIND=N[:X]`), each
-//! after the robot's N-th command, once: drop the connection, stall M ms, corrupt the reply,
-//! block the wheels for M ms; and the ways a robot is lost: power off (wheels stop, radio dead),
-//! lose the radio while the wheels keep their last speeds (the firmware has no watchdog), hide
-//! from the camera for M ms, or report the battery at a raw value.
+//! Faults the simulated robots inject on request (`lab arena --fault ROBOT:KIND=WHEN[:X]`), each
+//! once: drop the connection, stall M ms, corrupt the reply, block the wheels for M ms; and the
+//! ways a robot is lost: power off (wheels stop, radio dead), lose the radio while the wheels
+//! keep their last speeds (the firmware has no watchdog), hide from the camera for M ms, or
+//! report the battery at a raw value. WHEN is the robot's N-th command, or `@S`: S seconds after
+//! the robot first moved (its first command with a wheel turning) — the same moment of the
+//! plan however long the planning took, since gathering and the plan follow from there.
 
-/// One robot's faults.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct Fault {
-    /// Drop the link after this many commands.
-    pub drop_after: Option<u64>,
-    /// Stall (ms) after this many commands.
-    pub stall: Option<(u64, u64)>,
-    /// Corrupt the reply to this command.
-    pub corrupt_at: Option<u64>,
-    /// Block the wheels (ms) after this many commands.
-    pub block: Option<(u64, u64)>,
-    /// Power off after this many commands.
-    pub power_off: Option<u64>,
-    /// The radio dies after this many commands; the wheels go on.
-    pub link_down: Option<u64>,
-    /// Invisible to the camera (ms) after this many commands.
-    pub hide: Option<(u64, u64)>,
-    /// Report this raw battery reading from this many commands on.
-    pub battery: Option<(u64, u16)>,
-    commands: u64,
+/// When a fault happens.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum When {
+    /// At the robot's N-th command.
+    Command(u64),
+    /// At the first command this many seconds after the robot first moved.
+    Moving(f64),
 }
 
 /// What to do with the current command's reply.
@@ -50,58 +39,51 @@ pub enum Action {
     Battery(u16),
 }
 
+/// One robot's faults.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Fault {
+    planned: Vec<(When, Action, bool)>,
+    commands: u64,
+    moving_since_ns: Option<u64>,
+}
+
 impl Fault {
-    /// Counts a command and says what to do with it.
-    pub fn next_command(&mut self) -> Action {
+    /// Counts a command (`turning`: a wheel is asked to turn) at monotonic `now_ns` and says
+    /// what to do with it.
+    pub fn next_command(&mut self, now_ns: u64, turning: bool) -> Action {
         self.commands += 1;
-        let n = self.commands;
-        if self.drop_after == Some(n) {
-            return Action::Drop;
+        if turning && self.moving_since_ns.is_none() {
+            self.moving_since_ns = Some(now_ns);
         }
-        if let Some((at, ms)) = self.stall
-            && at == n
-        {
-            return Action::Stall(ms);
-        }
-        if self.corrupt_at == Some(n) {
-            return Action::Corrupt;
-        }
-        if let Some((at, ms)) = self.block
-            && at == n
-        {
-            return Action::Block(ms);
-        }
-        if self.power_off == Some(n) {
-            return Action::PowerOff;
-        }
-        if self.link_down == Some(n) {
-            return Action::LinkDown;
-        }
-        if let Some((at, ms)) = self.hide
-            && at == n
-        {
-            return Action::Hide(ms);
-        }
-        if let Some((at, raw)) = self.battery
-            && at == n
-        {
-            return Action::Battery(raw);
+        let (n, moving) = (self.commands, self.moving_since_ns);
+        for (when, action, done) in &mut self.planned {
+            let due = match *when {
+                When::Command(k) => k == n,
+                When::Moving(s) => {
+                    moving.is_some_and(|t| now_ns.saturating_sub(t) as f64 * 1e-9 >= s)
+                }
+            };
+            if due && !*done {
+                *done = true;
+                return *action;
+            }
         }
         Action::None
     }
 }
 
 /// Parses `--fault` values: `1:drop-after=40`, `2:stall=30:500`, `0:corrupt=25`,
-/// `3:block=200:2000`, `1:power-off=600`, `2:link-down=600`, `0:hide=600:3000`,
-/// `3:battery=600:2700`.
+/// `3:block=200:2000`, `1:power-off=@30`, `2:link-down=600`, `0:hide=@30:3000`,
+/// `3:battery=@30:2700`.
 pub fn parse(specs: &[String], robots: usize) -> Result<Vec<Fault>, String> {
     let mut out = vec![Fault::default(); robots];
     for spec in specs {
         let bad = || {
             format!(
-                "--fault {spec}: expected ROBOT:drop-after=N, ROBOT:stall=N:MS, ROBOT:corrupt=N, \
-                 ROBOT:block=N:MS, ROBOT:power-off=N, ROBOT:link-down=N, ROBOT:hide=N:MS or \
-                 ROBOT:battery=N:RAW (N: after the robot's N-th command)"
+                "--fault {spec}: expected ROBOT:drop-after=WHEN, ROBOT:stall=WHEN:MS, \
+                 ROBOT:corrupt=WHEN, ROBOT:block=WHEN:MS, ROBOT:power-off=WHEN, \
+                 ROBOT:link-down=WHEN, ROBOT:hide=WHEN:MS or ROBOT:battery=WHEN:RAW (WHEN: the \
+                 robot's N-th command, or @S seconds after it first moved)"
             )
         };
         let (robot, rest) = spec.split_once(':').ok_or_else(bad)?;
@@ -110,23 +92,32 @@ pub fn parse(specs: &[String], robots: usize) -> Result<Vec<Fault>, String> {
             .get_mut(robot)
             .ok_or_else(|| format!("--fault {spec}: no robot {robot}"))?;
         let (kind, value) = rest.split_once('=').ok_or_else(bad)?;
-        let nums: Vec<u64> = value
-            .split(':')
+        let mut parts = value.split(':');
+        let when = match parts.next().ok_or_else(bad)? {
+            s if s.starts_with('@') => {
+                let secs: f64 = s[1..].parse().map_err(|_| bad())?;
+                if !(secs.is_finite() && secs >= 0.0) {
+                    return Err(bad());
+                }
+                When::Moving(secs)
+            }
+            s => When::Command(s.parse().map_err(|_| bad())?),
+        };
+        let nums: Vec<u64> = parts
             .map(|x| x.parse().map_err(|_| bad()))
             .collect::<Result<_, _>>()?;
-        match (kind, &nums[..]) {
-            ("drop-after", [n]) => f.drop_after = Some(*n),
-            ("stall", [n, ms]) => f.stall = Some((*n, *ms)),
-            ("corrupt", [n]) => f.corrupt_at = Some(*n),
-            ("block", [n, ms]) => f.block = Some((*n, *ms)),
-            ("power-off", [n]) => f.power_off = Some(*n),
-            ("link-down", [n]) => f.link_down = Some(*n),
-            ("hide", [n, ms]) => f.hide = Some((*n, *ms)),
-            ("battery", [n, raw]) => {
-                f.battery = Some((*n, u16::try_from(*raw).map_err(|_| bad())?));
-            }
+        let action = match (kind, &nums[..]) {
+            ("drop-after", []) => Action::Drop,
+            ("stall", [ms]) => Action::Stall(*ms),
+            ("corrupt", []) => Action::Corrupt,
+            ("block", [ms]) => Action::Block(*ms),
+            ("power-off", []) => Action::PowerOff,
+            ("link-down", []) => Action::LinkDown,
+            ("hide", [ms]) => Action::Hide(*ms),
+            ("battery", [raw]) => Action::Battery(u16::try_from(*raw).map_err(|_| bad())?),
             _ => return Err(bad()),
-        }
+        };
+        f.planned.push((when, action, false));
     }
     Ok(out)
 }
@@ -147,14 +138,36 @@ mod tests {
             4,
         )
         .unwrap();
-        let actions = |mut f: Fault| (0..4).map(|_| f.next_command()).collect::<Vec<_>>();
+        let actions = |mut f: Fault| (0..4).map(|_| f.next_command(0, false)).collect::<Vec<_>>();
         use Action::*;
-        assert_eq!(actions(f[0]), [None, None, PowerOff, None]);
-        assert_eq!(actions(f[1]), [None, LinkDown, None, None]);
-        assert_eq!(actions(f[2]), [Hide(3000), None, None, None]);
-        assert_eq!(actions(f[3]), [None, Battery(2700), None, None]);
-        for bad in ["0:battery=2:70000", "0:hide=5", "0:power-off=1:2", "4:link-down=1"] {
+        assert_eq!(actions(f[0].clone()), [None, None, PowerOff, None]);
+        assert_eq!(actions(f[1].clone()), [None, LinkDown, None, None]);
+        assert_eq!(actions(f[2].clone()), [Hide(3000), None, None, None]);
+        assert_eq!(actions(f[3].clone()), [None, Battery(2700), None, None]);
+        for bad in [
+            "0:battery=2:70000",
+            "0:hide=5",
+            "0:power-off=1:2",
+            "4:link-down=1",
+            "0:power-off=@-1",
+            "0:power-off=@x",
+        ] {
             assert!(parse(&[bad.into()], 4).is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn a_fault_at_seconds_counts_from_the_robots_first_move() {
+        let mut f = parse(&["0:power-off=@2".into()], 1).unwrap().remove(0);
+        const S: u64 = 1_000_000_000;
+        // Held (wheels still) for 10 s while planning: nothing happens.
+        for k in 0..10 {
+            assert_eq!(f.next_command(k * S, false), Action::None);
+        }
+        // First moves at 10 s; 2 s later it powers off, once.
+        assert_eq!(f.next_command(10 * S, true), Action::None);
+        assert_eq!(f.next_command(11 * S, true), Action::None);
+        assert_eq!(f.next_command(12 * S, true), Action::PowerOff);
+        assert_eq!(f.next_command(13 * S, true), Action::None);
     }
 }

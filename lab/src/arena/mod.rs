@@ -123,7 +123,7 @@ pub fn run(settings: ArenaSettings) -> Result<()> {
             .get(id)
             .copied()
             .unwrap_or(Protocol::Epuck2Wifi);
-        let fault = settings.faults.get(id).copied().unwrap_or_default();
+        let fault = settings.faults.get(id).cloned().unwrap_or_default();
         robots.push(match protocol {
             Protocol::Epuck2Wifi => {
                 let a = epuck::serve(id, fault, world.clone(), wire.clone())?;

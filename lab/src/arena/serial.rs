@@ -180,15 +180,20 @@ fn talk(
                             reply.extend_from_slice(&s.steps_left.to_le_bytes());
                             reply.extend_from_slice(&s.steps_right.to_le_bytes());
                         }
-                        (Op::GetBattery, _) => reply
-                            .extend_from_slice(&sensors(id, world).battery_raw.to_le_bytes()),
+                        (Op::GetBattery, _) => {
+                            reply.extend_from_slice(&sensors(id, world).battery_raw.to_le_bytes())
+                        }
                         (Op::GetSensors, Dialect::Epuck2) => reply.extend_from_slice(
                             &wifi::encode_sensors(&sensors(id, world))[..sercom::EPUCK2_REPLY],
                         ),
                         _ => {}
                     }
                 }
-                match fault.next_command() {
+                let turning = {
+                    let r = lock(world).robots[id];
+                    (r.left, r.right) != (0, 0)
+                };
+                match fault.next_command(now_ns(), turning) {
                     super::faults::Action::None => port.write_all(&reply)?,
                     // A radio drop-out: the robot hears nothing for a while, answers nothing.
                     super::faults::Action::Drop => {

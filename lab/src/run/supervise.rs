@@ -98,9 +98,10 @@ pub(super) fn supervise(
             // log; the run ends, failed.
             if h.state() == Ok(PlanState::Stop)
                 && let Some(why) = launcher.log_tail("planner", 20).and_then(|t| {
-                    t.lines()
-                        .rev()
-                        .find_map(|l| l.split_once("stopping every robot: ").map(|x| x.1.to_string()))
+                    t.lines().rev().find_map(|l| {
+                        l.split_once("stopping every robot: ")
+                            .map(|x| x.1.to_string())
+                    })
                 })
             {
                 ending = format!("the planner stopped every robot: {why}");
