@@ -218,8 +218,11 @@ impl View {
         let boundary = Arc::new(b);
         let running = h.start_ns > 0 && h.state() != Ok(PlanState::Armed);
         // What the trackers follow: the header's spacing, the same computation.
+        // A robot lost is no longer followed: no target, no tracking error, not in the gaps.
         let trajectories = if running {
-            tracker::desired::fleet(&boundary, h)
+            let mut fleet = tracker::desired::fleet(&boundary, h);
+            fleet.retain(|(id, _)| h.escorting(*id).is_some());
+            fleet
         } else {
             Vec::new()
         };
