@@ -8,7 +8,8 @@
 //! for the stop's confirmation would bring it within reach. The stop must then be confirmed (the
 //! driver or the camera, or the robot is out of the arena) within the confirmation timeout. A
 //! robot that is not, a fleet reduced to one robot, a body the re-spaced fleet could not pass,
-//! or `--on-robot-loss stop` stop every robot, as before losses were handled at all.
+//! a plan at constant speed (no shares to re-space) or `--on-robot-loss stop` stop every robot,
+//! as before losses were handled at all.
 
 use crate::loss::{LossSettings, Stopped, Watch};
 use crate::respace::{self, Body};
@@ -243,6 +244,13 @@ impl Escort<'_> {
                     loss.robot
                 ));
             }
+            if self.phase.is_none() {
+                return self.stop_all(&format!(
+                    "robot {} lost at constant speed, where every robot's place follows from \
+                     eq. 5 and the others cannot re-space round its body",
+                    loss.robot
+                ));
+            }
         }
         let confirm_ns = (self.settings.loss.confirm_timeout * 1e9) as u64;
         let mut i = 0;
@@ -286,7 +294,7 @@ impl Escort<'_> {
         }
         self.unspaced = false;
         let Some(phase) = &self.phase else {
-            // At constant speed the shares breathe anyway: the others go on as they were.
+            // Constant speed stopped everyone at the loss.
             return Ok(());
         };
         match respace::respace(

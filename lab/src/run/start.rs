@@ -280,23 +280,40 @@ fn start_arena(
     Ok(p)
 }
 
-/// Default start poses: robots spread around the start region, just outside it.
+/// Default start poses: robots spread around the start region, 8 cm outside it. In a narrow
+/// room that ring runs through walls: a robot whose place there leaves its body no room (the
+/// simulated e-puck's or the scenario's, whichever is larger) stands on the region's boundary
+/// instead, facing along it, where the start region's own clearance keeps it off obstacles.
 fn default_poses(sc: &Scenario) -> Vec<[f64; 3]> {
+    let map = planner::map::Map::new(sc);
     let model = sc.shape.model;
     let c = model.centroid(&sc.start);
-    let r = model
-        .polygon(&sc.start, 64)
+    let outline = model.polygon(&sc.start, 256);
+    let r = outline
         .iter()
         .map(|p| (p - c).norm())
         .fold(0.0, f64::max)
         + 0.08;
+    let body = sc.robots.radius.max(crate::arena::epuck::BODY_RADIUS);
     let n = sc.robots.count;
     (0..n)
         .map(|i| {
             let a = std::f64::consts::TAU * (i as f64 + 0.5) / n as f64;
             let x = (c.x + r * a.cos()).clamp(sc.arena.min[0] + 0.05, sc.arena.max[0] - 0.05);
             let y = (c.y + r * a.sin()).clamp(sc.arena.min[1] + 0.05, sc.arena.max[1] - 0.05);
-            [x, y, a + std::f64::consts::FRAC_PI_2]
+            if map.point_distance(nalgebra::Vector2::new(x, y)) >= body + 0.01 {
+                return [x, y, a + std::f64::consts::FRAC_PI_2];
+            }
+            // The outline point in that direction, heading to the next one.
+            let dir = nalgebra::Vector2::new(a.cos(), a.sin());
+            let k = (0..outline.len())
+                .max_by(|&i, &j| {
+                    let along = |k: usize| (outline[k] - c).normalize().dot(&dir);
+                    along(i).total_cmp(&along(j))
+                })
+                .unwrap_or(0);
+            let (p, next) = (outline[k], outline[(k + 1) % outline.len()]);
+            [p.x, p.y, (next.y - p.y).atan2(next.x - p.x)]
         })
         .collect()
 }
