@@ -312,6 +312,9 @@ enum Command {
         /// Distance between the robots' wheels (m).
         #[arg(long, default_value_t = planner::scenario::EPUCK_WHEEL_BASE, value_parser = bus::args::positive, allow_negative_numbers = true)]
         wheel_base: f64,
+        /// The robots' body radius (m): two closer than twice this touch and are pushed apart.
+        #[arg(long, default_value_t = lab::arena::epuck::BODY_RADIUS, value_parser = bus::args::positive, allow_negative_numbers = true)]
+        body_radius: f64,
     },
 }
 
@@ -738,6 +741,7 @@ fn main() {
             fault,
             top_speed,
             wheel_base,
+            body_radius,
         } => parse_poses(&robots).and_then(|robots| {
             if !(rate > 0.0 && rate.is_finite()) {
                 anyhow::bail!("--rate must be positive");
@@ -762,6 +766,7 @@ fn main() {
                 protocols,
                 faults,
                 drive: tracker::control::DiffDrive::with_top_speed(top_speed, wheel_base),
+                body_radius,
                 robots,
                 camera,
                 rate,

@@ -69,6 +69,8 @@ pub struct World {
     pub robots: Vec<Robot>,
     /// Their wheels: the e-puck's, or another differential drive's in the e-puck's units.
     pub drive: DiffDrive,
+    /// Their body radius (m; the e-puck's unless the scenario's robots are others).
+    pub body_radius: f64,
     /// Robot–robot contacts so far.
     pub contacts: Contacts,
     /// Pairs (i < j) touching after the last step.
@@ -80,6 +82,7 @@ impl World {
     pub fn new(poses: &[[f64; 3]], drive: DiffDrive) -> World {
         World {
             drive,
+            body_radius: BODY_RADIUS,
             robots: poses
                 .iter()
                 .map(|&[x, y, theta]| Robot {
@@ -139,7 +142,7 @@ impl World {
                 let (a, b) = (self.robots[i], self.robots[j]);
                 let (dx, dy) = (b.x - a.x, b.y - a.y);
                 let d = dx.hypot(dy);
-                let overlap = 2.0 * BODY_RADIUS - d;
+                let overlap = 2.0 * self.body_radius - d;
                 if overlap < 0.0 {
                     continue;
                 }

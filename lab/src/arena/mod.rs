@@ -55,6 +55,8 @@ pub struct ArenaSettings {
     pub faults: Vec<faults::Fault>,
     /// The robots' wheels.
     pub drive: tracker::control::DiffDrive,
+    /// The robots' body radius (m): bodies closer than twice this touch.
+    pub body_radius: f64,
 }
 
 /// The arena's overhead camera.
@@ -116,6 +118,7 @@ pub fn run(settings: ArenaSettings) -> Result<()> {
         &settings.robots,
         settings.drive,
     )));
+    world.lock().unwrap_or_else(|e| e.into_inner()).body_radius = settings.body_radius;
     let mut robots = Vec::new();
     for id in 0..settings.robots.len() {
         let protocol = settings

@@ -232,6 +232,8 @@ fn start_arena(
         sc.robots.top_speed.to_string(),
         "--wheel-base".into(),
         sc.robots.wheel_base.to_string(),
+        "--body-radius".into(),
+        sc.robots.radius.to_string(),
     ];
     for f in &settings.faults {
         args.extend(["--fault".to_string(), f.clone()]);
@@ -281,8 +283,8 @@ fn start_arena(
 }
 
 /// Default start poses: robots spread around the start region, 8 cm outside it. In a narrow
-/// room that ring runs through walls: a robot whose place there leaves its body no room (the
-/// simulated e-puck's or the scenario's, whichever is larger) stands on the region's boundary
+/// room that ring runs through walls: a robot whose place there leaves its body no room stands
+/// on the region's boundary
 /// instead, facing along it, where the start region's own clearance keeps it off obstacles.
 fn default_poses(sc: &Scenario) -> Vec<[f64; 3]> {
     let map = planner::map::Map::new(sc);
@@ -294,7 +296,7 @@ fn default_poses(sc: &Scenario) -> Vec<[f64; 3]> {
         .map(|p| (p - c).norm())
         .fold(0.0, f64::max)
         + 0.08;
-    let body = sc.robots.radius.max(crate::arena::epuck::BODY_RADIUS);
+    let body = sc.robots.radius;
     let n = sc.robots.count;
     (0..n)
         .map(|i| {
