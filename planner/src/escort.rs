@@ -60,11 +60,10 @@ struct Unconfirmed {
     lost_ns: u64,
 }
 
-/// The running plan and its publisher.
-struct Escort<'a> {
+/// The running plan's decisions, free of I/O: headers to publish go to `outbox`.
+struct Escort {
     header: PlanHeader,
-    segments: &'a [PlanSegment],
-    plan_pub: &'a PlanPublisher,
+    outbox: Vec<PlanHeader>,
     boundary: Arc<Boundary>,
     phase: Option<Phase>,
     settings: EscortSettings,
@@ -104,21 +103,7 @@ pub fn serve(
     let retire = bus.subscriber::<RetireRequest>(Topic::Retire)?;
     let ids: Vec<u32> = header.assigned().iter().map(|a| a.robot_id).collect();
     let mut watch = Watch::new(&ids, settings.loss, scenario.arena, header.start_ns);
-    let even = header.spacing() == Ok(bus::SpacingKind::Even);
-    let mut escort = Escort {
-        header,
-        segments,
-        plan_pub,
-        phase: even.then(|| Phase::new(boundary.clone(), header.speed)),
-        boundary,
-        settings,
-        clearance: 2.0 * scenario.robots.radius
-            + scenario.robots.d
-            + scenario.safety.tracking_allowance,
-        bodies: Vec::new(),
-        unconfirmed: Vec::new(),
-        unspaced: false,
-    };
+    let mut escort = Escort::new(header, boundary, settings, scenario);
     let (mut frames, mut statuses, mut requests) = (Vec::new(), Vec::new(), Vec::new());
     let waiter = bus::Waiter::new()?;
     let _tick = waiter.every(Duration::from_millis(50))?;
@@ -149,7 +134,10 @@ pub fn serve(
                 }
             }
             if escort.header.state() == Ok(PlanState::Running) {
-                escort.step(&mut watch, now)?;
+                escort.step(&mut watch, now);
+            }
+            for h in escort.outbox.drain(..) {
+                plan_pub.send(&h, segments)?;
             }
             // History reaches late joiners (a restarted tracker) only when the publisher acts.
             plan_pub.update_connections()?;
@@ -172,20 +160,41 @@ pub fn serve(
     }
 }
 
-impl Escort<'_> {
+impl Escort {
+    fn new(
+        header: PlanHeader,
+        boundary: Arc<Boundary>,
+        settings: EscortSettings,
+        scenario: &Scenario,
+    ) -> Escort {
+        let even = header.spacing() == Ok(bus::SpacingKind::Even);
+        Escort {
+            header,
+            outbox: Vec::new(),
+            phase: even.then(|| Phase::new(boundary.clone(), header.speed)),
+            boundary,
+            settings,
+            clearance: 2.0 * scenario.robots.radius
+                + scenario.robots.d
+                + scenario.safety.tracking_allowance,
+            bodies: Vec::new(),
+            unconfirmed: Vec::new(),
+            unspaced: false,
+        }
+    }
+
     fn plan_time(&self, now_ns: u64) -> f64 {
         self.boundary.t_start() + (now_ns as f64 - self.header.start_ns as f64) * 1e-9
     }
 
-    fn publish(&self) -> Result<()> {
-        self.plan_pub.send(&self.header, self.segments)?;
-        Ok(())
+    fn publish(&mut self) {
+        self.outbox.push(self.header);
     }
 
-    fn stop_all(&mut self, why: &str) -> Result<()> {
+    fn stop_all(&mut self, why: &str) {
         bus::say!("planner: stopping every robot: {why}");
         self.header.state = PlanState::Stop.code();
-        self.publish()
+        self.publish();
     }
 
     fn escorting(&self) -> usize {
@@ -197,7 +206,7 @@ impl Escort<'_> {
     }
 
     /// One tick of the running plan at monotonic `now`.
-    fn step(&mut self, watch: &mut Watch, now: u64) -> Result<()> {
+    fn step(&mut self, watch: &mut Watch, now: u64) {
         let t = self.plan_time(now);
         for loss in watch.losses(now) {
             let Some(a) = self
@@ -216,7 +225,7 @@ impl Escort<'_> {
                 loss.robot,
                 loss.why
             );
-            self.publish()?;
+            self.publish();
             self.unconfirmed.push(Unconfirmed {
                 robot: loss.robot,
                 cause: loss.cause,
@@ -290,12 +299,12 @@ impl Escort<'_> {
         // One window at a time: a loss during one is re-spaced when it ends.
         let window_over = t >= self.header.respace_t0 + self.header.respace_duration;
         if !(self.unspaced && window_over) {
-            return Ok(());
+            return;
         }
         self.unspaced = false;
         let Some(phase) = &self.phase else {
             // Constant speed stopped everyone at the loss.
-            return Ok(());
+            return;
         };
         match respace::respace(
             &self.boundary,
@@ -332,9 +341,257 @@ impl Escort<'_> {
                     x.duration,
                     x.largest_move
                 );
-                self.publish()
+                self.publish();
             }
             Err(e) => self.stop_all(&e.to_string()),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bus::{Assignment, LinkState, RobotPose, SpacingKind};
+    use nalgebra::Vector2;
+    use region::{Segment, ShapeModel};
+    use std::path::Path;
+    use tracker::even::{EvenTrajectory, Offset};
+
+    const S: u64 = 1_000_000_000;
+    /// Plan time 0 on the monotonic clock.
+    const START: u64 = 10 * S;
+
+    fn scenario() -> Scenario {
+        Scenario::parse(
+            r#"
+[arena]
+max = [3.0, 2.0]
+[shape]
+model = "ellipse"
+bounds = { a = [0.1, 0.5], b = [0.1, 0.5] }
+[start]
+q = [0.3, 0.3, 0.6, 1.0]
+[goal]
+center = [2.0, 1.0]
+tolerance = 0.05
+[dynamics]
+u_max = [0.1, 0.1, 0.1, 0.1]
+v_max = [0.1, 0.1, 0.1, 0.1]
+[robots]
+count = 4
+speed = 0.06
+"#,
+            Path::new("escort.toml"),
+        )
+        .unwrap()
+    }
+
+    /// A circle of radius 0.3 m drifting along +x at 2 cm/s for 40 s, N robots at i/N.
+    fn plan(n: usize, spacing: SpacingKind) -> (PlanHeader, Arc<Boundary>) {
+        let boundary = Arc::new(
+            Boundary::new(
+                ShapeModel::Ellipse,
+                vec![Segment {
+                    t0: 0.0,
+                    duration: 40.0,
+                    q: [0.3, 0.3, 0.6, 1.0],
+                    qd: [0.0, 0.0, 0.02, 0.0],
+                    u: [0.0; 4],
+                }],
+            )
+            .unwrap(),
+        );
+        let mut h = PlanHeader {
+            plan_id: 1,
+            start_ns: START,
+            state: PlanState::Running.code(),
+            speed: 0.06,
+            k: 2.0,
+            d: 0.02,
+            top_speed: 0.1288,
+            wheel_base: 0.053,
+            spacing: spacing.code(),
+            robot_count: n as u32,
+            ..Default::default()
+        };
+        for i in 0..n {
+            let o = i as f64 / n as f64;
+            h.assignments[i] = Assignment {
+                robot_id: i as u32,
+                offset_from: o,
+                offset_to: o,
+                ..Default::default()
+            };
+        }
+        (h, boundary)
+    }
+
+    /// How robot 1 is lost at plan time 5 s.
+    #[derive(Clone, Copy, PartialEq)]
+    enum Fault {
+        /// Wheels stop, radio dead.
+        PowerOff,
+        /// Radio dead, wheels turning on.
+        LinkDown,
+    }
+
+    /// Runs the escort for `seconds` with robots on their even-spacing places (robot 1 lost
+    /// as `fault` says at 5 s), ticking every 50 ms; every header it published, in order.
+    fn run(
+        n: usize,
+        spacing: SpacingKind,
+        settings: EscortSettings,
+        fault: Fault,
+        seconds: f64,
+    ) -> Vec<PlanHeader> {
+        let sc = scenario();
+        let (header, boundary) = plan(n, spacing);
+        let phase = Arc::new(Phase::new(boundary.clone(), header.speed));
+        let ids: Vec<u32> = (0..n as u32).collect();
+        let mut watch = Watch::new(&ids, settings.loss, sc.arena, START);
+        let mut escort = Escort::new(header, boundary, settings, &sc);
+        let mut published = Vec::new();
+        let mut frozen: Option<Vector2<f64>> = None;
+        let steps = (seconds / 0.05) as u64;
+        for k in 0..steps {
+            let now = START + k * S / 20;
+            let t = k as f64 * 0.05;
+            // The robots where the latest header puts them.
+            let h = escort.header;
+            let mut f = PoseFrame {
+                sequence: k,
+                capture_ns: now,
+                count: n as u32,
+                ..Default::default()
+            };
+            for (i, a) in h.assigned().iter().enumerate() {
+                let traj = EvenTrajectory::new(
+                    phase.clone(),
+                    Offset {
+                        from: a.offset_from,
+                        to: a.offset_to,
+                        t0: h.respace_t0,
+                        duration: h.respace_duration,
+                    },
+                );
+                let mut p = traj.sample(t).position;
+                let lost = a.robot_id == 1 && t >= 5.0;
+                if lost && fault == Fault::PowerOff {
+                    p = *frozen.get_or_insert(p);
+                }
+                f.robots[i] = RobotPose {
+                    id: a.robot_id,
+                    visible: 1,
+                    x: p.x,
+                    y: p.y,
+                    quality: 1.0,
+                    ..Default::default()
+                };
+                if !lost {
+                    let status = LinkStatus {
+                        robot_id: a.robot_id,
+                        state: LinkState::Active.code(),
+                        left: 300,
+                        right: 300,
+                        wire_write_ns: now,
+                        ..Default::default()
+                    };
+                    watch.link(&status, now);
+                }
+            }
+            watch.frame(&f);
+            if escort.header.state() == Ok(PlanState::Running) {
+                escort.step(&mut watch, now);
+            }
+            published.append(&mut escort.outbox);
+        }
+        published
+    }
+
+    /// A robot that powers off: retired at once, the others re-spaced to thirds in order
+    /// (nobody speeding up), its stop confirmed by the camera, the escort running on.
+    #[test]
+    fn a_robot_that_powers_off_is_retired_and_the_others_respace() {
+        let out = run(
+            4,
+            SpacingKind::Even,
+            EscortSettings::default(),
+            Fault::PowerOff,
+            15.0,
+        );
+        let last = out.last().unwrap();
+        assert_eq!(last.state(), Ok(PlanState::Running), "{out:?}");
+        let lost = last.assigned()[1];
+        assert_eq!(lost.cause(), Ok(LossCause::Link));
+        // Link down at 5 s, lost a second later (the timeout), within a tick.
+        assert!((lost.lost_t - 6.0).abs() <= 0.06, "{}", lost.lost_t);
+        assert!(last.respace_duration > 0.0);
+        assert!((last.respace_t0 - lost.lost_t - respace::RESPACE_LEAD).abs() < 1e-9);
+        let to: Vec<f64> = [0, 2, 3]
+            .iter()
+            .map(|&i| last.assignments[i].offset_to)
+            .collect();
+        for w in to.windows(2) {
+            assert!((w[1] - w[0] - 1.0 / 3.0).abs() < 1e-12, "{to:?}");
+        }
+        for &i in &[0usize, 2, 3] {
+            let a = last.assignments[i];
+            assert!(a.offset_to <= a.offset_from + 1e-12);
+        }
+        // Retired first (its tracker stops it), the window in the same tick's second header.
+        assert_eq!(out[0].assignments[1].retired, LossCause::Link.code());
+        assert_eq!(out.len(), 2, "{out:?}");
+    }
+
+    /// The radio dies while the wheels turn: not confirmed stopped 3 s after the loss, so
+    /// everyone stops.
+    #[test]
+    fn a_robot_still_moving_after_its_link_died_stops_everyone() {
+        let out = run(
+            4,
+            SpacingKind::Even,
+            EscortSettings::default(),
+            Fault::LinkDown,
+            12.0,
+        );
+        let last = out.last().unwrap();
+        assert_eq!(last.state(), Ok(PlanState::Stop));
+        // 5 s fault + 1 s loss timeout + 3 s confirmation.
+        let stops = out
+            .iter()
+            .filter(|h| h.state() == Ok(PlanState::Stop))
+            .count();
+        assert_eq!(stops, 1);
+    }
+
+    /// Two robots losing one, a plan at constant speed, and `--on-robot-loss stop`: the loss
+    /// stops everyone at once.
+    #[test]
+    fn no_escort_goes_on_with_one_robot_at_constant_speed_or_when_told_to_stop() {
+        let stop_at_once = |out: Vec<PlanHeader>| {
+            let last = out.last().unwrap();
+            assert_eq!(last.state(), Ok(PlanState::Stop));
+            assert_eq!(last.respace_duration, 0.0);
+            assert!((last.assignments[1].lost_t - 6.0).abs() <= 0.06);
+        };
+        stop_at_once(run(
+            2,
+            SpacingKind::Even,
+            EscortSettings::default(),
+            Fault::PowerOff,
+            8.0,
+        ));
+        stop_at_once(run(
+            4,
+            SpacingKind::ConstantSpeed,
+            EscortSettings::default(),
+            Fault::PowerOff,
+            8.0,
+        ));
+        let told = EscortSettings {
+            on_loss: OnLoss::Stop,
+            ..EscortSettings::default()
+        };
+        stop_at_once(run(4, SpacingKind::Even, told, Fault::PowerOff, 8.0));
     }
 }

@@ -291,11 +291,7 @@ fn default_poses(sc: &Scenario) -> Vec<[f64; 3]> {
     let model = sc.shape.model;
     let c = model.centroid(&sc.start);
     let outline = model.polygon(&sc.start, 256);
-    let r = outline
-        .iter()
-        .map(|p| (p - c).norm())
-        .fold(0.0, f64::max)
-        + 0.08;
+    let r = outline.iter().map(|p| (p - c).norm()).fold(0.0, f64::max) + 0.08;
     let body = sc.robots.radius;
     let n = sc.robots.count;
     (0..n)
