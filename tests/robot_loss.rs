@@ -2,7 +2,8 @@
 //! injecting the cause about 28 s into the 36.6 s plan): a robot that powers off or whose
 //! battery runs low, one the camera loses and one an operator retires are stopped, the others
 //! re-space and the run goes on to a passing verdict that records the loss; a robot whose radio
-//! dies while its wheels turn, and a fleet of two losing one, stop everything.
+//! dies while its wheels turn, and a fleet of two losing one, stop everything. A robot that comes
+//! back (it reboots, an operator lets it back) rejoins at a largest gap and the four re-space.
 
 use e2e::{bin, scratch, workspace};
 use std::io::{BufRead, BufReader};
@@ -106,14 +107,137 @@ fn a_robot_that_powers_off_is_stopped_and_the_others_respace() {
 
 #[test]
 fn a_robot_whose_battery_runs_low_is_retired_and_the_others_respace() {
-    let (out, dir) = lab_run("battery", &["--fault", "3:battery=@30:2700"]);
+    let (out, dir) = lab_run("battery", &["--fault", "3:battery=@20:2700"]);
     respaced("battery", &out, &dir, 3, "battery");
 }
 
+/// Seen again near the end of the run: rejoining is off, so the test does not depend on whether
+/// the run still has the seconds a rejoin takes.
 #[test]
 fn a_robot_the_camera_loses_is_held_and_the_others_respace() {
-    let (out, dir) = lab_run("hide", &["--fault", "1:hide=@30:10000"]);
+    let (out, dir) = lab_run(
+        "hide",
+        &["--fault", "1:hide=@30:10000", "--rejoin-reach", "0"],
+    );
     respaced("hide", &out, &dir, 1, "camera");
+}
+
+/// The run passed, `robot` lost for `cause` and back: it rejoined, drove onto its place, the
+/// gaps of four were even again, and it circulated from then on.
+fn rejoined(test: &str, out: &Output, dir: &Path, robot: u64, cause: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{test}: {err}");
+    assert!(
+        err.contains(&format!("robot {robot} is back and rejoins the escort")),
+        "{err}"
+    );
+    let m = metrics(dir, out);
+    let v = &m["verdict"];
+    assert_eq!(v["passed"], true, "{v}");
+    let d = &v["degradations"].as_array().unwrap()[0];
+    assert_eq!(
+        (d["robot"].as_u64(), d["cause"].as_str()),
+        (Some(robot), Some(cause)),
+        "{d}"
+    );
+    let back = d["rejoined_t_s"].as_f64().expect("rejoined");
+    assert!(back > d["lost_t_s"].as_f64().unwrap() + 2.0, "{d}");
+    let on_place = d["on_place_after_s"].as_f64().expect("on its place");
+    assert!(on_place < 10.0, "{d}");
+    assert!(d["even_after_rejoin_s"].as_f64().is_some(), "{d}");
+    // The last gaps are a quarter each.
+    let gaps = m["guard"]["gap_range"].as_array().unwrap();
+    let last = gaps.last().unwrap();
+    assert!(
+        last[1].as_f64().unwrap() >= 0.85 && last[2].as_f64().unwrap() <= 1.15,
+        "{last}"
+    );
+    // It moved again: over its last three seconds it travelled at least 10 cm.
+    let rows = truth(dir, robot);
+    let end = rows.last().unwrap().0;
+    let tail: Vec<_> = rows.iter().filter(|r| r.0 + 3_000_000_000 >= end).collect();
+    let travelled: f64 = tail
+        .windows(2)
+        .map(|w| (w[1].1 - w[0].1).hypot(w[1].2 - w[0].2))
+        .sum();
+    assert!(
+        travelled > 0.1,
+        "robot {robot} travelled {travelled} m at the end"
+    );
+}
+
+#[test]
+fn a_robot_back_from_a_reboot_rejoins_at_a_largest_gap() {
+    let (out, dir) = lab_run("reboot", &["--fault", "1:power-off=@20:3000"]);
+    rejoined("reboot", &out, &dir, 1, "link");
+}
+
+/// Reads `lab run`'s stderr into `log` until its progress says plan time `t`.
+fn until_plan_time(stderr: &mut impl BufRead, log: &mut String, t: f64) {
+    let mut line = String::new();
+    while stderr.read_line(&mut line).unwrap() > 0 {
+        log.push_str(&line);
+        let at = line
+            .split("plan time ")
+            .nth(1)
+            .and_then(|x| x.split_whitespace().next())
+            .and_then(|x| x.parse::<f64>().ok());
+        line.clear();
+        if at.is_some_and(|at| at >= t) {
+            return;
+        }
+    }
+}
+
+/// `lab retire` then `lab retire --rejoin`: the robot is retired, and back when allowed.
+#[test]
+fn an_operator_retires_a_robot_and_lets_it_back() {
+    let test = "retire_rejoin";
+    let dir = scratch(test);
+    let mut run = Command::new(bin("lab"))
+        .current_dir(workspace())
+        .args(["run", "--namespace"])
+        .arg(namespace(test))
+        .arg("--out")
+        .arg(&dir)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = BufReader::new(run.stderr.take().unwrap());
+    let mut log = String::new();
+    let lab = |args: &[&str]| {
+        Command::new(bin("lab"))
+            .args(args)
+            .args(["--robot", "1", "--namespace"])
+            .arg(namespace(test))
+            .output()
+            .unwrap()
+    };
+    until_plan_time(&mut stderr, &mut log, 16.0);
+    // Not retired by an operator yet: nothing to let back.
+    let early = lab(&["retire", "--rejoin"]);
+    assert!(!early.status.success());
+    assert!(String::from_utf8_lossy(&early.stderr).contains("escorts: nothing to rejoin"));
+    let retire = lab(&["retire"]);
+    assert!(retire.status.success(), "{retire:?}");
+    until_plan_time(&mut stderr, &mut log, 21.0);
+    let back = lab(&["retire", "--rejoin", "--timeout", "15"]);
+    let said = String::from_utf8_lossy(&back.stdout);
+    assert!(
+        back.status.success() && said.contains("robot 1 rejoined at plan time"),
+        "{said}{}",
+        String::from_utf8_lossy(&back.stderr)
+    );
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut stderr, &mut rest).unwrap();
+    log.push_str(&rest);
+    let status = run.wait().unwrap();
+    let out = Output {
+        status,
+        stdout: Vec::new(),
+        stderr: log.into_bytes(),
+    };
+    rejoined(test, &out, &dir, 1, "operator");
 }
 
 /// `lab retire` while the plan runs: it answers once the planner has retired the robot.
@@ -132,20 +256,8 @@ fn an_operator_retires_a_robot_and_the_others_respace() {
         .unwrap();
     let mut stderr = BufReader::new(run.stderr.take().unwrap());
     let mut log = String::new();
-    let mut line = String::new();
     // Retire robot 1 about 28 s into the plan.
-    while stderr.read_line(&mut line).unwrap() > 0 {
-        log.push_str(&line);
-        let at = line
-            .split("plan time ")
-            .nth(1)
-            .and_then(|x| x.split_whitespace().next())
-            .and_then(|x| x.parse::<f64>().ok());
-        line.clear();
-        if at.is_some_and(|t| t >= 28.0) {
-            break;
-        }
-    }
+    until_plan_time(&mut stderr, &mut log, 28.0);
     let retire = Command::new(bin("lab"))
         .args(["retire", "--robot", "1", "--namespace"])
         .arg(namespace(test))
@@ -198,13 +310,30 @@ fn a_robot_still_moving_after_its_link_died_stops_everyone() {
         .map(|v| v["kind"].as_str().unwrap())
         .collect();
     assert!(kinds.contains(&"escort_stopped"), "{kinds:?}");
-    // The others stood still over the last half second of the arena's poses.
+    // The others were told to stand still: the last commands written to them are zero (their
+    // poses alone would not say: the runaway robot may push one of them).
+    let wire = std::fs::read_to_string(dir.join("wire.csv")).unwrap();
+    let rows: Vec<(u64, u64, i64, i64)> = wire
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[0].parse().unwrap(),
+                f[1].parse().unwrap(),
+                f[2].parse().unwrap(),
+                f[3].parse().unwrap(),
+            )
+        })
+        .collect();
     for id in 1..4 {
-        let rows = truth(&dir, id);
-        let end = rows.last().unwrap().0;
-        let tail: Vec<_> = rows.iter().filter(|r| r.0 + 500_000_000 >= end).collect();
-        let moved = (tail[0].1 - tail[tail.len() - 1].1).hypot(tail[0].2 - tail[tail.len() - 1].2);
-        assert!(moved < 0.005, "robot {id} moved {moved} m at the end");
+        let mine: Vec<_> = rows.iter().filter(|r| r.1 == id).collect();
+        let tail = &mine[mine.len().saturating_sub(5)..];
+        assert_eq!(tail.len(), 5, "robot {id}: {} commands", mine.len());
+        assert!(
+            tail.iter().all(|r| (r.2, r.3) == (0, 0)),
+            "robot {id} was told to move at the end: {tail:?}"
+        );
     }
 }
 

@@ -69,7 +69,7 @@ impl PoseFrame {
 /// Which robot starts where on the initial boundary, and, in even spacing, which share of the
 /// boundary it keeps.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("perimeter::Assignment/3")]
+#[type_name("perimeter::Assignment/4")]
 #[repr(C)]
 pub struct Assignment {
     /// Robot id.
@@ -84,8 +84,11 @@ pub struct Assignment {
     pub offset_from: f64,
     /// Even spacing: its place after the re-spacing window (= `offset_from` when there is none).
     pub offset_to: f64,
-    /// Plan time at which the robot was declared lost (meaningful when `retired` is not 0).
+    /// Plan time at which the robot was last declared lost (0: never).
     pub lost_t: f64,
+    /// Plan time at which it last rejoined the escort after a loss (0: never; meaningful
+    /// when later than `lost_t`).
+    pub rejoined_t: f64,
 }
 
 /// The plan's header (user header of the plan service; the payload is `[PlanSegment]`).
@@ -184,9 +187,21 @@ impl Assignment {
         crate::LossCause::try_from(self.retired)
     }
 
-    /// Whether it escorts at plan time `t` (a lost robot escorted until it was lost).
+    /// Whether it escorts at plan time `t`: a lost robot escorted until it was lost, one that
+    /// rejoined from then on (only its latest loss and rejoin are kept).
     pub fn escorts_at(&self, t: f64) -> bool {
-        self.retired == 0 || t < self.lost_t
+        let lost = self.lost_t > 0.0 || self.retired != 0;
+        !lost || t < self.lost_t || (self.retired == 0 && t >= self.rejoined_t)
+    }
+
+    /// Whether it was lost at some time (it may escort again since).
+    pub fn was_lost(&self) -> bool {
+        self.retired != 0 || self.lost_t > 0.0
+    }
+
+    /// Whether it was lost at some time and escorts again.
+    pub fn rejoined(&self) -> bool {
+        self.retired == 0 && self.rejoined_t > 0.0
     }
 }
 
@@ -311,16 +326,16 @@ pub struct EStop {
     pub stamp_ns: u64,
 }
 
-/// An operator's request that a robot leave the escort (`lab retire`); the planner decides
-/// what follows (docs/pipeline.md, "A robot lost").
+/// An operator's request that a robot leave the escort (`lab retire`) or, retired, come back
+/// (`lab retire --rejoin`); the planner decides what follows (docs/pipeline.md, "A robot lost").
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("perimeter::RetireRequest")]
+#[type_name("perimeter::RetireRequest/2")]
 #[repr(C)]
 pub struct RetireRequest {
     /// Robot id.
     pub robot_id: u32,
-    /// Padding.
-    pub _pad: u32,
+    /// 0: retire it; 1: it may rejoin.
+    pub rejoin: u32,
     /// When it was asked (monotonic ns).
     pub stamp_ns: u64,
 }

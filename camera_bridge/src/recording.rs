@@ -72,7 +72,7 @@ pub fn pose_json(f: &PoseFrame) -> Value {
 fn plan_json(h: &PlanHeader, segments: &[PlanSegment]) -> Value {
     let robots: Vec<Value> = h.assignments[..(h.robot_count as usize).min(bus::MAX_ROBOTS)]
         .iter()
-        .map(|a| json!({"robot_id": a.robot_id, "s0": a.s0, "retired": a.retired, "lost_t": a.lost_t, "offset_from": a.offset_from, "offset_to": a.offset_to}))
+        .map(|a| json!({"robot_id": a.robot_id, "s0": a.s0, "retired": a.retired, "lost_t": a.lost_t, "rejoined_t": a.rejoined_t, "offset_from": a.offset_from, "offset_to": a.offset_to}))
         .collect();
     let segs: Vec<Value> = segments
         .iter()

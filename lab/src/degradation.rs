@@ -2,7 +2,9 @@
 //! why, how the others re-spaced (the window, the fastest any of them was asked to go) and how
 //! long after the loss the gaps were even again. Also the stretches of the run a loss excuses:
 //! from a little before the planner declared the robot lost (it was already failing while the
-//! loss timeout ran) until the re-spacing has settled.
+//! loss timeout ran) until the re-spacing has settled, and, for a robot back, from its rejoin
+//! until the window that made room for it has settled (it drives onto its place meanwhile).
+//! Only a robot's latest loss and rejoin are kept in the plan header.
 
 use crate::followed::Followed;
 use crate::record::Recording;
@@ -44,16 +46,25 @@ pub struct Degradation {
     /// The largest tracking error of a robot left while the loss was handled (m): from when
     /// it showed until the re-spacing settled, the ones behind may brake before the body.
     pub max_tracking_error_m: f64,
+    /// Plan time it came back and rejoined (s); none if it did not.
+    pub rejoined_t_s: Option<f64>,
+    /// From the rejoin until every gap was within [0.9, 1.1] × L/N for 2 s (s).
+    pub even_after_rejoin_s: Option<f64>,
+    /// From the rejoin until its tracking error was within the verdict's limit: it drove onto
+    /// its place (s).
+    pub on_place_after_s: Option<f64>,
 }
 
 /// The losses of the running plan `header` (the latest) on `boundary`, with the run's metrics
-/// `m`; a loss shows `lead_s` before it is declared.
+/// `m`; a loss shows `lead_s` before it is declared; a robot back is on its place once its
+/// tracking error is within `tracking_limit`.
 pub fn degradations(
     rec: &Recording,
     header: &PlanHeader,
     boundary: &Arc<Boundary>,
     m: &Metrics,
     lead_s: f64,
+    tracking_limit: f64,
 ) -> Vec<Degradation> {
     let followed = Followed::new(rec, header, boundary);
     let excused = excused(
@@ -63,11 +74,7 @@ pub fn degradations(
         lead_s,
         crate::verdict::SPACING_SETTLE_S,
     );
-    let mut lost: Vec<_> = header
-        .assigned()
-        .iter()
-        .filter(|a| a.retired != 0)
-        .collect();
+    let mut lost: Vec<_> = header.assigned().iter().filter(|a| a.was_lost()).collect();
     lost.sort_by(|a, b| a.lost_t.total_cmp(&b.lost_t));
     lost.iter()
         .map(|a| {
@@ -110,7 +117,17 @@ pub fn degradations(
                 .fold(0.0, f64::max);
             Degradation {
                 robot: a.robot_id,
-                cause: a.cause().map_or("unknown", LossCause::word).to_string(),
+                // Back, its entry says it escorts: the cause is in the headers from its loss.
+                cause: rec
+                    .headers
+                    .iter()
+                    .rev()
+                    .filter_map(|h| h.assigned().iter().find(|b| b.robot_id == a.robot_id))
+                    .find(|b| b.retired != 0)
+                    .unwrap_or(a)
+                    .cause()
+                    .map_or("unknown", LossCause::word)
+                    .to_string(),
                 lost_t_s: a.lost_t - boundary.t_start(),
                 lost_ns,
                 robots_left: left,
@@ -119,6 +136,16 @@ pub fn degradations(
                 even_again_after_s: even_again(&m.guard.gap_range, lost_ns),
                 max_speed_asked_mps: max_speed,
                 max_tracking_error_m: worst,
+                rejoined_t_s: a.rejoined().then(|| a.rejoined_t - boundary.t_start()),
+                even_after_rejoin_s: a
+                    .rejoined()
+                    .then(|| even_again(&m.guard.gap_range, ns_at(header, boundary, a.rejoined_t)))
+                    .flatten(),
+                on_place_after_s: on_place(header, boundary, m, a.robot_id, tracking_limit)
+                    .flatten()
+                    .map(|ns| {
+                        ns.saturating_sub(ns_at(header, boundary, a.rejoined_t)) as f64 * 1e-9
+                    }),
             }
         })
         .collect()
@@ -127,7 +154,7 @@ pub fn degradations(
 /// The stretches (monotonic ns) that the losses of `header` excuse from the spacing and tracking
 /// checks: from `lead_s` before each loss until its window has ended and settled (`settle_s`),
 /// or `settle_s` after the loss when none followed (constant speed; an escort stopped is not
-/// judged from the stop on anyway).
+/// judged from the stop on anyway), and from each rejoin until its window has settled.
 pub fn excused(
     rec: &Recording,
     header: &PlanHeader,
@@ -135,35 +162,79 @@ pub fn excused(
     lead_s: f64,
     settle_s: f64,
 ) -> Vec<(u64, u64)> {
-    header
-        .assigned()
+    let mut out = Vec::new();
+    for a in header.assigned().iter().filter(|a| a.was_lost()) {
+        out.push((
+            ns_at(header, boundary, a.lost_t - lead_s),
+            settled(rec, header, boundary, a.lost_t, settle_s),
+        ));
+        if a.rejoined() {
+            out.push((
+                ns_at(header, boundary, a.rejoined_t),
+                settled(rec, header, boundary, a.rejoined_t, settle_s),
+            ));
+        }
+    }
+    out
+}
+
+/// When the first window opened at or after plan time `t` has ended and settled (monotonic ns);
+/// `settle_s` after `t` when none did.
+fn settled(
+    rec: &Recording,
+    header: &PlanHeader,
+    boundary: &Boundary,
+    t: f64,
+    settle_s: f64,
+) -> u64 {
+    rec.headers
         .iter()
-        .filter(|a| a.retired != 0)
-        .map(|a| {
-            let end = rec
-                .headers
-                .iter()
-                .find(|h| h.respace_duration > 0.0 && h.respace_t0 >= a.lost_t)
-                .map_or(ns_at(header, boundary, a.lost_t + settle_s), |h| {
-                    ns_at(
-                        header,
-                        boundary,
-                        h.respace_t0 + h.respace_duration + settle_s,
-                    )
-                });
-            (ns_at(header, boundary, a.lost_t - lead_s), end)
+        .find(|h| h.respace_duration > 0.0 && h.respace_t0 >= t)
+        .map_or(ns_at(header, boundary, t + settle_s), |h| {
+            ns_at(
+                header,
+                boundary,
+                h.respace_t0 + h.respace_duration + settle_s,
+            )
         })
-        .collect()
 }
 
 /// When robot `id`'s loss began to show, with `lead_s` before it was declared (monotonic ns),
-/// if it was lost.
+/// if it was ever lost.
 pub fn failing_from(header: &PlanHeader, boundary: &Boundary, id: u32, lead_s: f64) -> Option<u64> {
     let a = header
         .assigned()
         .iter()
-        .find(|a| a.robot_id == id && a.retired != 0)?;
+        .find(|a| a.robot_id == id && a.was_lost())?;
     Some(ns_at(header, boundary, a.lost_t - lead_s))
+}
+
+/// When robot `id`, lost and back, was on its place again: the first sample of its tracking
+/// error at or after its rejoin within `limit` (monotonic ns). None: it did not rejoin; Some(None):
+/// it rejoined but never got there.
+pub fn on_place(
+    header: &PlanHeader,
+    boundary: &Boundary,
+    m: &Metrics,
+    id: u32,
+    limit: f64,
+) -> Option<Option<u64>> {
+    let a = header
+        .assigned()
+        .iter()
+        .find(|a| a.robot_id == id && a.rejoined())?;
+    let from = ns_at(header, boundary, a.rejoined_t);
+    Some(
+        m.robots
+            .iter()
+            .find(|r| r.robot == id)
+            .and_then(|r| {
+                r.tracking_errors
+                    .iter()
+                    .find(|e| e.0 >= from && e.1 <= limit)
+            })
+            .map(|e| e.0),
+    )
 }
 
 /// Monotonic ns of plan time `t`.

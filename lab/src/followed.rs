@@ -1,6 +1,8 @@
 //! What each robot was to follow over a run: the trackers take each plan header as it comes, and
-//! a re-spacing window's offsets hold from its header on, so a time is judged against the header
-//! in force then ([`Recording::header_at`]), and a lost robot against nothing once lost.
+//! a re-spacing window's offsets hold from its header on (published
+//! [`RESPACE_LEAD`](planner::respace::RESPACE_LEAD) before the window opens), so a time is judged
+//! against the header in force then ([`Recording::header_at`]), and a lost robot against nothing
+//! while lost.
 
 use crate::record::Recording;
 use bus::PlanHeader;
@@ -25,7 +27,7 @@ impl Followed {
             rec.headers
                 .iter()
                 .filter(|h| h.respace_duration > 0.0)
-                .map(|h| h.respace_t0),
+                .map(|h| h.respace_t0 - planner::respace::RESPACE_LEAD),
         );
         starts.dedup();
         let windows = starts

@@ -97,8 +97,9 @@ enum Command {
         /// (about 30 a second): ROBOT:drop-after=N, ROBOT:stall=N:MS, ROBOT:corrupt=N,
         /// ROBOT:block=N:MS, and the ways to lose a robot: ROBOT:power-off=N (wheels stop, radio
         /// dead), ROBOT:link-down=N (radio dead, wheels keep turning), ROBOT:hide=N:MS (the
-        /// camera loses it), ROBOT:battery=N:RAW (the battery reads RAW; the simulated fleet's
-        /// threshold is 2850); repeatable.
+        /// camera loses it), ROBOT:power-off=N:MS (off for MS, then back with its wheels still),
+        /// ROBOT:battery=N:RAW (the battery reads RAW; the simulated fleet's threshold is 2850);
+        /// N may be @S, S seconds after the robot first moved; repeatable.
         #[arg(long, conflicts_with_all = ["fleet", "replay"])]
         fault: Vec<String>,
         /// When a robot is lost during the run (its link down or the camera not seeing it for
@@ -110,6 +111,11 @@ enum Command {
         /// Seconds a robot's link may be down, or the camera not see it, before it is lost.
         #[arg(long, default_value_t = 1.0, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
         loss_timeout: f64,
+        /// Metres: a lost robot that is back (seen again, link up, battery not low, or allowed
+        /// back by `lab retire --rejoin`) rejoins at a largest gap once it stands within this of
+        /// the boundary with a clear drive to it (`planner run --rejoin-reach`; 0: never).
+        #[arg(long, default_value_t = planner::escort::DEFAULT_REJOIN_REACH, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
+        rejoin_reach: f64,
         /// Serve the live view while the run goes: the Foxglove WebSocket protocol and a built-in
         /// page (open http://ADDR/ in a browser, or connect Foxglove to ws://ADDR). `--live`
         /// alone serves 127.0.0.1:8765, `--live=ADDR` another address; `lab view` does the same
@@ -238,10 +244,16 @@ enum Command {
     /// behaving oddly). The planner stops it; the others re-space without it when that is safe
     /// (`planner run --on-robot-loss`), else every robot stops. Waits for the planner's answer
     /// in the plan header; exit 1 if no plan runs, the robot does not escort, or no answer came.
+    /// With --rejoin, a robot an operator retired may come back: it rejoins at a largest gap
+    /// once it stands near the boundary (`planner run --rejoin-reach`).
     Retire {
         /// The robot's id.
         #[arg(long)]
         robot: u32,
+        /// Allow a robot an operator retired back into the escort instead: waits until it has
+        /// rejoined (it waits for the boundary to come within reach, and for a largest gap).
+        #[arg(long)]
+        rejoin: bool,
         /// Bus namespace.
         #[arg(long, default_value = "perimeter")]
         namespace: String,
@@ -499,7 +511,7 @@ fn driver_runs(namespace: &str) -> Result<bool> {
         .any(|n| n == "robot_driver"))
 }
 
-fn retire(robot: u32, namespace: &str, timeout: f64) -> Result<()> {
+fn retire(robot: u32, rejoin: bool, namespace: &str, timeout: f64) -> Result<()> {
     bus::ports::check_namespace(namespace)?;
     let bus = bus::Bus::new(namespace, "lab-retire")?;
     let plans = bus.plan_subscriber()?;
@@ -520,17 +532,36 @@ fn retire(robot: u32, namespace: &str, timeout: f64) -> Result<()> {
             let Some(a) = h.assigned().iter().find(|a| a.robot_id == robot) else {
                 anyhow::bail!("robot {robot} is not part of the running plan");
             };
-            if a.retired != 0 && last_sent.is_none() {
+            let cause = a.cause().map_or("unknown cause", bus::LossCause::word);
+            // Asked for and done: the request was answered.
+            let done = if rejoin {
+                a.retired == 0
+            } else {
+                a.retired != 0
+            };
+            if done && last_sent.is_none() {
+                if rejoin {
+                    anyhow::bail!("robot {robot} escorts: nothing to rejoin");
+                }
+                anyhow::bail!("robot {robot} already left the escort ({cause})");
+            }
+            if rejoin && a.cause() != Ok(bus::LossCause::Operator) && !done {
                 anyhow::bail!(
-                    "robot {robot} already left the escort ({})",
-                    a.cause().map_or("unknown cause", bus::LossCause::word)
+                    "robot {robot} was lost ({cause}), not retired by an operator: it rejoins by itself once it is back"
                 );
             }
-            if a.retired != 0 {
-                println!(
-                    "robot {robot} retired at plan time {:.2} s: its tracker stops it; the planner re-spaces the others once it is confirmed stopped (see the planner's log)",
-                    a.lost_t
-                );
+            if done {
+                if rejoin {
+                    println!(
+                        "robot {robot} rejoined at plan time {:.2} s: the others re-space to make room (see the planner's log)",
+                        a.rejoined_t
+                    );
+                } else {
+                    println!(
+                        "robot {robot} retired at plan time {:.2} s: its tracker stops it; the planner re-spaces the others once it is confirmed stopped (see the planner's log)",
+                        a.lost_t
+                    );
+                }
                 return Ok(());
             }
             // Sent again every half second until the planner answers: a request sent before
@@ -538,7 +569,7 @@ fn retire(robot: u32, namespace: &str, timeout: f64) -> Result<()> {
             if last_sent.is_none_or(|t| t.elapsed().as_secs_f64() >= 0.5) {
                 requests.send(bus::RetireRequest {
                     robot_id: robot,
-                    _pad: 0,
+                    rejoin: u32::from(rejoin),
                     stamp_ns: bus::now_ns(),
                 })?;
                 last_sent = Some(std::time::Instant::now());
@@ -552,6 +583,9 @@ fn retire(robot: u32, namespace: &str, timeout: f64) -> Result<()> {
         None => {
             anyhow::bail!("no plan in namespace {namespace} (is `lab run` or `planner run` up?)")
         }
+        Some(_) if rejoin => anyhow::bail!(
+            "robot {robot} did not rejoin within {timeout} s (the planner's log says why it waits)"
+        ),
         Some(_) => anyhow::bail!("the planner did not retire robot {robot} within {timeout} s"),
     }
 }
@@ -634,6 +668,7 @@ fn main() {
             fault,
             on_robot_loss,
             loss_timeout,
+            rejoin_reach,
             max_tracking_error,
             min_obstacle_distance,
             min_robot_distance,
@@ -661,6 +696,7 @@ fn main() {
                     patrol,
                     on_robot_loss,
                     loss_timeout,
+                    rejoin_reach,
                     out,
                     namespace,
                     robot_poses,
@@ -693,9 +729,10 @@ fn main() {
         } => estop(clear, &namespace, fleet.as_deref()),
         Command::Retire {
             robot,
+            rejoin,
             namespace,
             timeout,
-        } => retire(robot, &namespace, timeout),
+        } => retire(robot, rejoin, &namespace, timeout),
         Command::CameraBench { settings, json } => {
             lab::camera_bench::run(&settings).and_then(|rows| {
                 emit(&lab::camera_bench::table(&rows))?;

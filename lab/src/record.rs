@@ -47,13 +47,16 @@ impl Recording {
     }
 
     /// The header whose re-spacing offsets hold at plan time `t`: the one with the latest
-    /// window opening at or before `t` (the first header before any window). Only its offsets
+    /// window published at or before `t`, a lead before it opens (the first header before any
+    /// window). Only its offsets
     /// are meant: the clock and the losses are the latest header's.
     pub fn header_at(&self, t: f64) -> Option<&PlanHeader> {
         self.headers
             .iter()
             .rev()
-            .find(|h| h.respace_duration > 0.0 && h.respace_t0 <= t)
+            .find(|h| {
+                h.respace_duration > 0.0 && h.respace_t0 - planner::respace::RESPACE_LEAD <= t
+            })
             .or(self.headers.first())
     }
 }

@@ -117,26 +117,7 @@ pub(crate) fn plan_time(header: &PlanHeader, boundary: &Boundary, capture_ns: u6
 
 /// Arc-length position of the boundary point nearest p.
 pub(crate) fn arc_position(boundary: &Boundary, arc: &ArcLength, t: f64, p: Vector2<f64>) -> f64 {
-    let n = 256;
-    let mut best = (f64::INFINITY, 0.0);
-    for i in 0..n {
-        let s = i as f64 / n as f64;
-        let d = (boundary.point(t, s) - p).norm_squared();
-        if d < best.0 {
-            best = (d, s);
-        }
-    }
-    let (mut lo, mut hi) = (best.1 - 1.0 / n as f64, best.1 + 1.0 / n as f64);
-    for _ in 0..40 {
-        let (a, b) = (lo + (hi - lo) / 3.0, hi - (hi - lo) / 3.0);
-        if (boundary.point(t, a) - p).norm_squared() < (boundary.point(t, b) - p).norm_squared() {
-            hi = b;
-        } else {
-            lo = a;
-        }
-    }
-    let s = 0.5 * (lo + hi);
-    arc.sigma(s - s.floor())
+    arc.sigma(region::nearest::nearest(boundary, t, p).0)
 }
 
 /// Computes the metrics of a run.

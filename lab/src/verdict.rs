@@ -425,6 +425,30 @@ impl Watch {
                 .unwrap_or(u64::MAX)
         };
 
+        // A lost robot's own tracking is not judged from when its loss began to show until,
+        // back, it has driven onto its place.
+        let on_place = |id: u32| {
+            running.as_ref().and_then(|(h, b)| {
+                crate::degradation::on_place(h, b, m, id, lim.max_tracking_error_m)
+            })
+        };
+        let absent = |id: u32, ns: u64| -> bool {
+            let back = on_place(id).flatten().unwrap_or(u64::MAX);
+            ns >= failing(id) && ns < back
+        };
+        for id in 0..self.robots {
+            if on_place(id) == Some(None) {
+                v.push(violation(
+                    "rejoin",
+                    vec![id],
+                    format!(
+                        "robot {id} rejoined but never came within {:.1} cm of its place",
+                        lim.max_tracking_error_m * 100.0
+                    ),
+                ));
+            }
+        }
+
         // While a loss is handled (from when it shows until the re-spacing settled) the robots
         // may brake before the lost one's body: recorded with the loss, not judged.
         let excused = running
@@ -438,7 +462,7 @@ impl Watch {
             let above: Vec<&(u64, f64)> = r
                 .tracking_errors
                 .iter()
-                .filter(|e| e.1 > lim.max_tracking_error_m && e.0 < failing(r.robot))
+                .filter(|e| e.1 > lim.max_tracking_error_m && !absent(r.robot, e.0))
                 .filter(|e| !is_excused(e.0))
                 .collect();
             let (Some(first), Some(worst)) = (
@@ -818,7 +842,9 @@ impl Watch {
         }
         let degradations = running
             .as_ref()
-            .map(|(h, b)| crate::degradation::degradations(rec, h, b, m, lead))
+            .map(|(h, b)| {
+                crate::degradation::degradations(rec, h, b, m, lead, lim.max_tracking_error_m)
+            })
             .unwrap_or_default();
 
         m.verdict = Some(Verdict {
@@ -943,8 +969,19 @@ fn degradation_words(d: &crate::degradation::Degradation) -> String {
             d.robots_left
         ),
     };
+    let back = match (d.rejoined_t_s, d.even_after_rejoin_s) {
+        (None, _) => String::new(),
+        (Some(t), Some(e)) => format!(
+            "; back, it rejoined at {t:.1} s{}, gaps within [0.9, 1.1] × L/N {e:.1} s later",
+            d.on_place_after_s
+                .map_or(String::new(), |p| format!(" (on its place {p:.1} s later)"))
+        ),
+        (Some(t), None) => format!(
+            "; back, it rejoined at {t:.1} s, but the gaps were not within [0.9, 1.1] × L/N for 2 s after"
+        ),
+    };
     format!(
-        "robot {} lost ({}) at plan time {:.1} s; {respaced}; {even}; {braked}",
+        "robot {} lost ({}) at plan time {:.1} s; {respaced}; {even}; {braked}{back}",
         d.robot, d.cause, d.lost_t_s
     )
 }

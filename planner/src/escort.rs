@@ -10,9 +10,16 @@
 //! robot that is not, a fleet reduced to one robot, a body the re-spaced fleet could not pass,
 //! a plan at constant speed (no shares to re-space) or `--on-robot-loss stop` stop every robot,
 //! as before losses were handled at all.
+//!
+//! A lost robot that is back ([`Watch::back`]) rejoins at a largest gap when it stands within
+//! reach of the boundary ([`crate::rejoin`]): its header entry escorts again from that moment,
+//! and the fleet re-spaces to equal shares with it in a window of the same header. One window
+//! runs at a time, and no rejoin while a loss waits for its confirmation.
 
 use crate::loss::{LossSettings, Stopped, Watch};
-use crate::respace::{self, Body};
+use crate::map::Map;
+use crate::rejoin::{self, Rules};
+use crate::respace::{self, Body, Respacing};
 use crate::scenario::Scenario;
 use anyhow::Result;
 use bus::{
@@ -21,9 +28,14 @@ use bus::{
 };
 use iceoryx2::prelude::*;
 use region::Boundary;
+use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Duration;
 use tracker::even::Phase;
+
+/// Default of `planner run --rejoin-reach` (m): a drive of a few seconds at an e-puck's top
+/// speed, on one side of the boundary (the nearest point's segment crosses it nowhere).
+pub const DEFAULT_REJOIN_REACH: f64 = 0.3;
 
 /// What to do when a robot is lost.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
@@ -42,6 +54,8 @@ pub struct EscortSettings {
     pub on_loss: OnLoss,
     /// Timeouts of loss and confirmation.
     pub loss: LossSettings,
+    /// A robot back rejoins within this of the boundary (m; 0: never).
+    pub rejoin_reach: f64,
 }
 
 impl Default for EscortSettings {
@@ -49,6 +63,7 @@ impl Default for EscortSettings {
         EscortSettings {
             on_loss: OnLoss::Respace,
             loss: LossSettings::default(),
+            rejoin_reach: DEFAULT_REJOIN_REACH,
         }
     }
 }
@@ -73,6 +88,11 @@ struct Escort {
     unconfirmed: Vec<Unconfirmed>,
     /// A loss the offsets do not account for yet.
     unspaced: bool,
+    /// The room, for a rejoining robot's drive.
+    map: Map,
+    rules: Rules,
+    /// Robots back but not rejoining yet, with why (said once per reason).
+    waiting: BTreeMap<u32, String>,
 }
 
 /// The plan as it started running.
@@ -124,7 +144,16 @@ pub fn serve(
             requests.clear();
             retire.all(&mut requests)?;
             for r in &requests {
-                if watch.retire(r.robot_id) {
+                if r.rejoin != 0 {
+                    if watch.allow_back(r.robot_id) {
+                        bus::say!("planner: robot {}: allowed back", r.robot_id);
+                    } else {
+                        bus::say!(
+                            "planner: rejoin request for robot {}, which no operator retired: ignored",
+                            r.robot_id
+                        );
+                    }
+                } else if watch.retire(r.robot_id) {
                     bus::say!("planner: robot {}: retire requested", r.robot_id);
                 } else {
                     bus::say!(
@@ -180,6 +209,16 @@ impl Escort {
             bodies: Vec::new(),
             unconfirmed: Vec::new(),
             unspaced: false,
+            map: Map::new(scenario),
+            rules: Rules {
+                reach: settings.rejoin_reach,
+                radius: scenario.robots.radius,
+                clearance: 2.0 * scenario.robots.radius
+                    + scenario.robots.d
+                    + scenario.safety.tracking_allowance,
+                d: scenario.robots.d,
+            },
+            waiting: BTreeMap::new(),
         }
     }
 
@@ -208,6 +247,7 @@ impl Escort {
     /// One tick of the running plan at monotonic `now`.
     fn step(&mut self, watch: &mut Watch, now: u64) {
         let t = self.plan_time(now);
+        let back = watch.back(now);
         for loss in watch.losses(now) {
             let Some(a) = self
                 .header
@@ -298,36 +338,59 @@ impl Escort {
         }
         // One window at a time: a loss during one is re-spaced when it ends.
         let window_over = t >= self.header.respace_t0 + self.header.respace_duration;
-        if !(self.unspaced && window_over) {
-            return;
-        }
-        self.unspaced = false;
-        let Some(phase) = &self.phase else {
+        if !window_over || self.phase.is_none() {
             // Constant speed stopped everyone at the loss.
             return;
-        };
+        }
+        if self.unspaced {
+            self.unspaced = false;
+            self.respace(t, None);
+            return;
+        }
+        if self.unconfirmed.is_empty() && self.rules.reach > 0.0 {
+            for (robot, pose) in back {
+                if self.rejoin(robot, &pose, t) {
+                    watch.rejoined(robot);
+                    return;
+                }
+            }
+        }
+    }
+
+    /// Re-spaces the escorting robots (and `joining`, its offset) to equal shares, or stops
+    /// everyone when they cannot; false when it did not re-space.
+    fn respace(&mut self, t: f64, joining: Option<(u32, f64)>) -> bool {
+        let phase = self.phase.as_ref().expect("even spacing");
+        let bodies: Vec<Body> = self
+            .bodies
+            .iter()
+            .filter(|b| joining.is_none_or(|j| j.0 != b.robot))
+            .copied()
+            .collect();
         match respace::respace(
             &self.boundary,
             phase,
             &self.header,
             t,
-            &self.bodies,
+            &bodies,
             self.clearance,
+            joining,
         ) {
             Ok(x) => {
-                for &(robot, from, to) in &x.offsets {
-                    if let Some(a) = self
+                if let Some((robot, _)) = joining
+                    && let Some(a) = self
                         .header
                         .assignments
                         .iter_mut()
                         .find(|a| a.robot_id == robot)
-                    {
-                        a.offset_from = from;
-                        a.offset_to = to;
-                    }
+                {
+                    a.retired = 0;
+                    a.rejoined_t = t;
+                    bus::say!(
+                        "planner: robot {robot} is back and rejoins at t = {t:.2} s at a largest gap"
+                    );
                 }
-                self.header.respace_t0 = x.t0;
-                self.header.respace_duration = x.duration;
+                self.apply(&x);
                 let clear = if x.clearance.is_finite() {
                     format!(", passing stopped robots {:.3} m off", x.clearance)
                 } else {
@@ -342,9 +405,71 @@ impl Escort {
                     x.largest_move
                 );
                 self.publish();
+                true
             }
-            Err(e) => self.stop_all(&e.to_string()),
+            // A robot that cannot rejoin stays out: the escort goes on as it was.
+            Err(e) if joining.is_some() => {
+                self.wait(joining.expect("joining").0, e.to_string());
+                false
+            }
+            Err(e) => {
+                self.stop_all(&e.to_string());
+                false
+            }
         }
+    }
+
+    /// Robot `robot`, back at `pose`, rejoins when it can; true when it did.
+    fn rejoin(&mut self, robot: u32, pose: &bus::RobotPose, t: f64) -> bool {
+        let phase = self.phase.as_ref().expect("even spacing");
+        let t0 = respace::window_start(&self.boundary, t);
+        let offset = match rejoin::slot(
+            &self.boundary,
+            phase,
+            &self.header,
+            &self.map,
+            t0,
+            pose,
+            self.rules,
+        ) {
+            Ok(o) => o,
+            Err(why) => {
+                self.wait(robot, why.to_string());
+                return false;
+            }
+        };
+        if !self.respace(t, Some((robot, offset))) {
+            return false;
+        }
+        self.bodies.retain(|b| b.robot != robot);
+        self.waiting.remove(&robot);
+        true
+    }
+
+    /// Says once why robot `robot`, back, does not rejoin yet.
+    fn wait(&mut self, robot: u32, why: String) {
+        // The numbers change every tick: the reason is its words before them.
+        let kind: String = why.chars().take_while(|c| !c.is_ascii_digit()).collect();
+        if self.waiting.get(&robot) != Some(&kind) {
+            bus::say!("planner: robot {robot} is back but waits to rejoin: {why}");
+            self.waiting.insert(robot, kind);
+        }
+    }
+
+    fn apply(&mut self, x: &Respacing) {
+        for &(robot, from, to) in &x.offsets {
+            if let Some(a) = self
+                .header
+                .assignments
+                .iter_mut()
+                .find(|a| a.robot_id == robot)
+            {
+                a.offset_from = from;
+                a.offset_to = to;
+            }
+        }
+        self.header.respace_t0 = x.t0;
+        self.header.respace_duration = x.duration;
     }
 }
 
@@ -433,6 +558,8 @@ speed = 0.06
         PowerOff,
         /// Radio dead, wheels turning on.
         LinkDown,
+        /// Wheels stop, radio dead for 3 s; then it answers again, standing where it stopped.
+        Reboot,
     }
 
     /// Runs the escort for `seconds` with robots on their even-spacing places (robot 1 lost
@@ -475,8 +602,16 @@ speed = 0.06
                     },
                 );
                 let mut p = traj.sample(t).position;
-                let lost = a.robot_id == 1 && t >= 5.0;
-                if lost && fault == Fault::PowerOff {
+                let failed = a.robot_id == 1 && t >= 5.0;
+                let back = fault == Fault::Reboot && t >= 8.0;
+                let lost = failed && !back;
+                // Stopped until it escorts again (a robot back stands still until it rejoins).
+                let standing = match fault {
+                    Fault::PowerOff => failed,
+                    Fault::Reboot => failed && (a.retired != 0 || a.rejoined_t == 0.0),
+                    Fault::LinkDown => false,
+                };
+                if standing {
                     p = *frozen.get_or_insert(p);
                 }
                 f.robots[i] = RobotPose {
@@ -488,11 +623,12 @@ speed = 0.06
                     ..Default::default()
                 };
                 if !lost {
+                    let wheels = if standing { 0 } else { 300 };
                     let status = LinkStatus {
                         robot_id: a.robot_id,
                         state: LinkState::Active.code(),
-                        left: 300,
-                        right: 300,
+                        left: wheels,
+                        right: wheels,
                         wire_write_ns: now,
                         ..Default::default()
                     };
@@ -593,5 +729,45 @@ speed = 0.06
             ..EscortSettings::default()
         };
         stop_at_once(run(4, SpacingKind::Even, told, Fault::PowerOff, 8.0));
+    }
+
+    /// A robot that reboots: lost on its link, confirmed stopped by the camera, back 3 s later;
+    /// once the boundary beside it is in the middle of a gap it rejoins, and the four re-space
+    /// to quarters in order, nobody speeding up.
+    #[test]
+    fn a_robot_back_from_a_reboot_rejoins_and_the_fleet_makes_room() {
+        let out = run(
+            4,
+            SpacingKind::Even,
+            EscortSettings::default(),
+            Fault::Reboot,
+            40.0,
+        );
+        let last = out.last().unwrap();
+        assert_eq!(last.state(), Ok(PlanState::Running), "{out:?}");
+        let one = last.assignments[1];
+        assert_eq!(one.retired, 0, "{out:?}");
+        assert!(one.rejoined(), "{one:?}");
+        // Back at 8 s, healthy for 2 s, and not before the first window is over.
+        let first = out.iter().find(|h| h.respace_duration > 0.0).unwrap();
+        assert!(one.rejoined_t >= (first.respace_t0 + first.respace_duration).max(10.0) - 1e-9);
+        assert!((last.respace_t0 - one.rejoined_t - respace::RESPACE_LEAD).abs() < 1e-9);
+        let mut to: Vec<f64> = last.assigned().iter().map(|a| a.offset_to).collect();
+        to.sort_by(f64::total_cmp);
+        for w in to.windows(2) {
+            assert!((w[1] - w[0] - 0.25).abs() < 1e-12, "{to:?}");
+        }
+        for a in last.assigned() {
+            assert!(a.offset_to <= a.offset_from + 1e-12, "{a:?}");
+        }
+        // Lost once, back once.
+        assert_eq!(
+            out.iter()
+                .filter(|h| h.respace_duration > 0.0)
+                .map(|h| h.respace_t0.to_bits())
+                .collect::<std::collections::BTreeSet<_>>()
+                .len(),
+            2
+        );
     }
 }

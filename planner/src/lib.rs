@@ -22,6 +22,7 @@ pub mod outline;
 pub mod planning;
 pub mod plot;
 pub mod polygon;
+pub mod rejoin;
 pub mod respace;
 pub mod rrt;
 pub mod scenario;

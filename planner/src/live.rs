@@ -147,6 +147,7 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
             offset_from: offset,
             offset_to: offset,
             lost_t: 0.0,
+            rejoined_t: 0.0,
         };
     }
     let segments = wire::to_wire(boundary);

@@ -10,7 +10,7 @@
 //! these, and the caller stops everyone.
 
 use crate::scenario::Arena;
-use bus::{LinkState, LinkStatus, LossCause, PoseFrame};
+use bus::{LinkState, LinkStatus, LossCause, PoseFrame, RobotPose};
 use nalgebra::Vector2;
 use std::collections::{BTreeMap, VecDeque};
 
@@ -20,6 +20,11 @@ use std::collections::{BTreeMap, VecDeque};
 pub const STILL_DRIFT: f64 = 0.003;
 /// How long the camera must see it still (s).
 pub const STILL_WINDOW: f64 = 1.0;
+/// A lost robot is back when it has been healthy this long (s): seen by the camera, its link
+/// up, its battery not low and, retired by an operator, allowed back (`lab retire --rejoin`).
+pub const BACK_HOLD: f64 = 2.0;
+/// Frames further apart than this break a robot's being seen "all along" (s).
+const SEEN_GAP: f64 = 0.3;
 /// The camera counts as working when its newest frame is at most this old (s); a camera that
 /// sends nothing loses every robot at once, which is the camera's fault (the trackers hold).
 const CAMERA_ALIVE: f64 = 0.3;
@@ -65,11 +70,22 @@ pub enum Stopped {
 #[derive(Debug, Default)]
 struct Robot {
     last_seen_ns: Option<u64>,
+    /// Since when the camera has seen it without a break longer than [`SEEN_GAP`].
+    seen_since_ns: Option<u64>,
+    /// Its newest visible pose.
+    last_pose: Option<RobotPose>,
     last_active_ns: Option<u64>,
+    /// Since when its link has been active without a break longer than the timeout.
+    active_since_ns: Option<u64>,
     battery: Option<u32>,
+    /// The driver's latest word on its battery.
     battery_low: bool,
     retire_asked: bool,
-    lost: bool,
+    rejoin_asked: bool,
+    /// Why it was lost, while it is.
+    lost: Option<LossCause>,
+    /// Since when it has been healthy, while lost.
+    healthy_since_ns: Option<u64>,
     /// Visible poses of the last two windows (capture ns, centre).
     poses: VecDeque<(u64, Vector2<f64>)>,
     /// The last zero-speed command the robot answered (wire write ns).
@@ -105,7 +121,12 @@ impl Watch {
         let keep = (2.0 * STILL_WINDOW * 1e9) as u64;
         for (&id, r) in &mut self.robots {
             if let Some(p) = f.visible(id) {
+                let gap = (SEEN_GAP * 1e9) as u64;
+                if r.last_seen_ns.is_none_or(|s| f.capture_ns > s + gap) {
+                    r.seen_since_ns = Some(f.capture_ns);
+                }
                 r.last_seen_ns = Some(r.last_seen_ns.unwrap_or(0).max(f.capture_ns));
+                r.last_pose = Some(*p);
                 r.poses.push_back((f.capture_ns, Vector2::new(p.x, p.y)));
                 while r.poses.front().is_some_and(|q| q.0 + keep < f.capture_ns) {
                     r.poses.pop_front();
@@ -120,6 +141,10 @@ impl Watch {
             return;
         };
         if l.state() == Ok(LinkState::Active) {
+            let timeout = (self.settings.timeout * 1e9) as u64;
+            if r.last_active_ns.is_none_or(|a| received_ns > a + timeout) {
+                r.active_since_ns = Some(received_ns);
+            }
             r.last_active_ns = Some(received_ns);
             if (l.left, l.right) == (0, 0) {
                 r.last_stop_written_ns = Some(l.wire_write_ns);
@@ -128,17 +153,72 @@ impl Watch {
         if l.battery_raw != 0 {
             r.battery = Some(l.battery_raw);
         }
-        r.battery_low |= l.battery_low != 0;
+        r.battery_low = l.battery_low != 0;
     }
 
     /// An operator's request to retire robot `id`; false when no such robot escorts.
     pub fn retire(&mut self, id: u32) -> bool {
         match self.robots.get_mut(&id) {
-            Some(r) if !r.lost => {
+            Some(r) if r.lost.is_none() => {
                 r.retire_asked = true;
                 true
             }
             _ => false,
+        }
+    }
+
+    /// An operator's word that robot `id`, which an operator retired, may come back; false when
+    /// it is not such a robot.
+    pub fn allow_back(&mut self, id: u32) -> bool {
+        match self.robots.get_mut(&id) {
+            Some(r) if r.lost == Some(LossCause::Operator) => {
+                r.rejoin_asked = true;
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// The lost robots that have been back (healthy) for [`BACK_HOLD`] at monotonic `now_ns`,
+    /// with their newest pose. Call it every tick: it is what times their health.
+    pub fn back(&mut self, now_ns: u64) -> Vec<(u32, RobotPose)> {
+        let hold = (BACK_HOLD * 1e9) as u64;
+        let timeout = (self.settings.timeout * 1e9) as u64;
+        let fresh = (SEEN_GAP * 1e9) as u64;
+        let mut out = Vec::new();
+        for (&id, r) in &mut self.robots {
+            let Some(cause) = r.lost else { continue };
+            let seen = r.last_seen_ns.is_some_and(|s| now_ns <= s + fresh);
+            // A robot that never had a link (no driver reports on it) is judged by the camera.
+            let linked = r.last_active_ns.is_none_or(|a| now_ns <= a + timeout);
+            let allowed = cause != LossCause::Operator || r.rejoin_asked;
+            if !(seen && linked && !r.battery_low && allowed) {
+                r.healthy_since_ns = None;
+                continue;
+            }
+            // Healthy from the latest of: seen again, link up again, allowed back.
+            let since = *r.healthy_since_ns.get_or_insert(now_ns);
+            let since = since.max(r.seen_since_ns.unwrap_or(0)).max(
+                r.active_since_ns
+                    .filter(|_| r.last_active_ns.is_some())
+                    .unwrap_or(0),
+            );
+            if now_ns >= since + hold
+                && let Some(p) = r.last_pose
+            {
+                out.push((id, p));
+            }
+        }
+        out
+    }
+
+    /// Robot `id` escorts again: it may be lost again.
+    pub fn rejoined(&mut self, id: u32) {
+        if let Some(r) = self.robots.get_mut(&id) {
+            r.lost = None;
+            r.retire_asked = false;
+            r.rejoin_asked = false;
+            r.healthy_since_ns = None;
         }
     }
 
@@ -152,7 +232,7 @@ impl Watch {
         let timeout = self.settings.timeout;
         let mut out = Vec::new();
         for (&robot, r) in &mut self.robots {
-            if r.lost {
+            if r.lost.is_some() {
                 continue;
             }
             let unseen = now_ns.saturating_sub(r.last_seen_ns.unwrap_or(since).max(since));
@@ -188,7 +268,7 @@ impl Watch {
                 None
             };
             if let Some((cause, why)) = loss {
-                r.lost = true;
+                r.lost = Some(cause);
                 out.push(Loss { robot, cause, why });
             }
         }
@@ -411,5 +491,70 @@ mod tests {
         );
         assert!(lost[1].why.contains("2900"));
         assert!(!w.retire(0), "already lost");
+    }
+
+    /// A lost robot is back once it has been seen, its link up and its battery not low for
+    /// BACK_HOLD without a break; one an operator retired only once allowed back.
+    #[test]
+    fn a_lost_robot_is_back_after_two_healthy_seconds_and_a_retired_one_when_allowed() {
+        let mut w = Watch::new(&[0, 1], LossSettings::default(), arena(), 0);
+        // Robot 1 unseen from 0.5 s to 3 s: lost at 1.5 s.
+        let mut lost_at = None;
+        let mut back_at = None;
+        for k in 0..200u64 {
+            let t = k * 33 * MS;
+            let one = !(500 * MS..3_000 * MS).contains(&t);
+            w.frame(&frame(t, [Some(0.4), one.then_some(0.6)]));
+            for s in [0, 1] {
+                w.link(&status(s, LinkState::Active, 0, t), t);
+            }
+            if !w.losses(t).is_empty() {
+                lost_at.get_or_insert(t);
+            }
+            if back_at.is_none() && !w.back(t).is_empty() {
+                back_at = Some(t);
+            }
+        }
+        assert!(lost_at.is_some_and(|t| t <= 1_550 * MS), "{lost_at:?}");
+        // Seen again at 3 s (the first frame after), back two seconds later.
+        let back = back_at.expect("back");
+        assert!(
+            (5_000 * MS..=5_050 * MS).contains(&back),
+            "{}",
+            back as f64 * 1e-9
+        );
+        // Its link down breaks it: not back until healthy again for the hold.
+        let mut w = Watch::new(&[0, 1], LossSettings::default(), arena(), 0);
+        assert!(w.retire(1));
+        assert_eq!(w.losses(MS).len(), 1);
+        for k in 0..100u64 {
+            let t = k * 33 * MS;
+            w.frame(&frame(t, [Some(0.4), Some(0.6)]));
+            assert!(w.back(t).is_empty(), "retired, not allowed back");
+        }
+        assert!(w.allow_back(1));
+        assert!(!w.allow_back(0), "robot 0 was never retired");
+        let mut back_at = None;
+        for k in 100..250u64 {
+            let t = k * 33 * MS;
+            w.frame(&frame(t, [Some(0.4), Some(0.6)]));
+            // The battery reads low for a moment at 4 s: the hold starts over.
+            let mut s = status(1, LinkState::Active, 0, t);
+            s.battery_low = u32::from((4_000 * MS..4_100 * MS).contains(&t));
+            w.link(&s, t);
+            if back_at.is_none() && !w.back(t).is_empty() {
+                back_at = Some(t);
+            }
+        }
+        let back = back_at.expect("back");
+        assert!(
+            (6_100 * MS..=6_200 * MS).contains(&back),
+            "{}",
+            back as f64 * 1e-9
+        );
+        // Rejoined, it can be lost again.
+        w.rejoined(1);
+        assert!(w.back(8_300 * MS).is_empty());
+        assert!(w.retire(1));
     }
 }

@@ -123,6 +123,12 @@ enum Command {
         /// before every robot is stopped instead.
         #[arg(long, default_value_t = 3.0, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
         confirm_timeout: f64,
+        /// Metres: a lost robot that is back (seen again for 2 s, link up, battery not low, or
+        /// allowed back by `lab retire --rejoin`) rejoins at a largest gap once its controlled
+        /// point is within this of the boundary with a clear straight drive to it (0: never
+        /// rejoin).
+        #[arg(long, default_value_t = planner::escort::DEFAULT_REJOIN_REACH, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
+        rejoin_reach: f64,
     },
 }
 
@@ -370,6 +376,7 @@ fn main() {
             on_robot_loss,
             loss_timeout,
             confirm_timeout,
+            rejoin_reach,
         } => load_scenario(&scenario, spacing).and_then(|sc| {
             planner::live::run(
                 &sc,
@@ -384,6 +391,7 @@ fn main() {
                             timeout: loss_timeout,
                             confirm_timeout,
                         },
+                        rejoin_reach,
                     },
                 },
             )

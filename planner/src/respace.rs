@@ -86,9 +86,14 @@ pub enum RespaceError {
     },
 }
 
-/// The re-spacing of `header`'s escorting robots (its windows all over), opening
-/// [`RESPACE_LEAD`] after plan time `t_now`, that keeps every live controlled point at least
-/// `needed` from every body.
+/// Plan time a window decided at plan time `t_now` opens.
+pub fn window_start(boundary: &Boundary, t_now: f64) -> f64 {
+    t_now.max(boundary.t_start()) + RESPACE_LEAD
+}
+
+/// The re-spacing of `header`'s escorting robots (its windows all over), with robot `joining`
+/// at its offset when one rejoins, opening at [`window_start`] of plan time `t_now`, that keeps
+/// every live controlled point at least `needed` from every body.
 pub fn respace(
     boundary: &Arc<Boundary>,
     phase: &Phase,
@@ -96,12 +101,14 @@ pub fn respace(
     t_now: f64,
     bodies: &[Body],
     needed: f64,
+    joining: Option<(u32, f64)>,
 ) -> Result<Respacing, RespaceError> {
     let mut left: Vec<(u32, f64)> = header
         .assigned()
         .iter()
         .filter(|a| a.retired == 0)
         .map(|a| (a.robot_id, a.offset_to))
+        .chain(joining)
         .collect();
     let m = left.len();
     if m < 2 {
@@ -119,7 +126,7 @@ pub fn respace(
         .enumerate()
         .map(|(j, x)| x.1 - j as f64 * share)
         .fold(f64::INFINITY, f64::min);
-    let t0 = t_now.max(boundary.t_start()) + RESPACE_LEAD;
+    let t0 = window_start(boundary, t_now);
     let v = header.speed;
     let l_final = perimeter(boundary, boundary.t_end());
     let t_last = boundary.t_end().max(t0) + l_final / v;
@@ -311,7 +318,7 @@ mod tests {
         let b = drifting_circle(r, c, 30.0);
         let phase = Arc::new(Phase::new(b.clone(), 0.06));
         let h = header(4, 1);
-        let x = respace(&b, &phase, &h, 5.0, &[], 0.1).unwrap();
+        let x = respace(&b, &phase, &h, 5.0, &[], 0.1, None).unwrap();
         assert_eq!(x.t0, 5.5);
         let ids: Vec<u32> = x.offsets.iter().map(|o| o.0).collect();
         assert_eq!(ids, vec![0, 2, 3]);
@@ -356,7 +363,7 @@ mod tests {
         let b = drifting_circle(0.2, 0.0, 10.0);
         let phase = Phase::new(b.clone(), 0.06);
         assert_eq!(
-            respace(&b, &phase, &header(2, 0), 1.0, &[], 0.1),
+            respace(&b, &phase, &header(2, 0), 1.0, &[], 0.1, None),
             Err(RespaceError::TooFew(1))
         );
     }
@@ -374,13 +381,13 @@ mod tests {
             robot: 1,
             at: Vector2::new(0.0, 0.2),
         };
-        let e = respace(&b, &phase, &h, 2.0, &[on], 0.1).unwrap_err();
+        let e = respace(&b, &phase, &h, 2.0, &[on], 0.1, None).unwrap_err();
         assert!(matches!(e, RespaceError::Blocked { robot: 1, .. }), "{e}");
         let far = Body {
             robot: 1,
             at: Vector2::new(0.0, 0.5),
         };
-        let x = respace(&b, &phase, &h, 2.0, &[far], 0.1).unwrap();
+        let x = respace(&b, &phase, &h, 2.0, &[far], 0.1, None).unwrap();
         assert!(x.clearance.is_infinite(), "{}", x.clearance);
     }
 
@@ -397,7 +404,7 @@ mod tests {
             robot: 1,
             at: Vector2::new(0.6, 0.2),
         };
-        let x = respace(&b, &phase, &h, 1.0, &[body], 0.05).unwrap();
+        let x = respace(&b, &phase, &h, 1.0, &[body], 0.05, None).unwrap();
         assert!(x.clearance >= 0.05, "{}", x.clearance);
         let mut closest = f64::INFINITY;
         for &(_, from, to) in &x.offsets {

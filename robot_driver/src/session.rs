@@ -149,14 +149,21 @@ pub struct Session {
     /// The error that sent a serial link into resynchronisation, for the log.
     failed: String,
     odometry: (Unwrapper, Unwrapper),
-    /// Low-battery threshold (raw; 0: not checked) and readings below it in a row.
+    /// Low-battery threshold (raw; 0: not checked), readings below it in a row, and readings
+    /// at least [`BATTERY_GOOD_MARGIN`] above it in a row.
     battery_min: u16,
     low_reads: u32,
+    good_reads: u32,
 }
 
 /// Readings below the threshold in a row that make a battery low: one reading can be a load
-/// spike (the motors starting) or a bad sample.
+/// spike (the motors starting) or a bad sample. As many above the threshold plus
+/// [`BATTERY_GOOD_MARGIN`] make it good again (a battery swapped): the margin keeps a battery at
+/// the threshold from flickering.
 pub const BATTERY_LOW_READS: u32 = 5;
+/// Fraction of the threshold a reading must exceed it by to count as good again (2 %: about
+/// 70 mV on an e-puck2 at 2850).
+pub const BATTERY_GOOD_MARGIN: f64 = 0.02;
 
 impl Session {
     /// A disconnected link to `entry`.
@@ -180,6 +187,7 @@ impl Session {
             odometry: Default::default(),
             battery_min: entry.battery_min(),
             low_reads: 0,
+            good_reads: 0,
         }
     }
 
@@ -339,16 +347,28 @@ impl Session {
                     s.left_steps = self.odometry.0.update(sensors.steps_left);
                     s.right_steps = self.odometry.1.update(sensors.steps_right);
                     s.battery_raw = u32::from(sensors.battery_raw);
-                    if self.battery_min > 0 && sensors.battery_raw < self.battery_min {
-                        self.low_reads += 1;
+                    let raw = sensors.battery_raw;
+                    let good = f64::from(self.battery_min) * (1.0 + BATTERY_GOOD_MARGIN);
+                    let checked = self.battery_min > 0;
+                    (self.low_reads, self.good_reads) = if checked && raw < self.battery_min {
+                        (self.low_reads + 1, 0)
+                    } else if checked && f64::from(raw) >= good {
+                        (0, self.good_reads + 1)
                     } else {
-                        self.low_reads = 0;
-                    }
+                        (0, 0)
+                    };
                     if self.low_reads >= BATTERY_LOW_READS && s.battery_low == 0 {
                         s.battery_low = 1;
                         note = Some(Note::Trouble(format!(
-                            "{}: battery low: {} readings in a row below {} (last {})",
-                            self.tag, BATTERY_LOW_READS, self.battery_min, sensors.battery_raw
+                            "{}: battery low: {} readings in a row below {} (last {raw})",
+                            self.tag, BATTERY_LOW_READS, self.battery_min
+                        )));
+                    }
+                    if self.good_reads >= BATTERY_LOW_READS && s.battery_low != 0 {
+                        s.battery_low = 0;
+                        note = Some(Note::Recovered(format!(
+                            "{}: battery good again: {} readings in a row at {good:.0} or more (last {raw})",
+                            self.tag, BATTERY_LOW_READS
                         )));
                     }
                 }
@@ -485,7 +505,8 @@ mod tests {
     }
 
     /// Five readings in a row below the fleet's threshold mark the battery low (and say so
-    /// once); a single low one among good ones does not, and without a threshold nothing does.
+    /// once); a single low one among good ones does not, five well above it make it good again
+    /// (a battery swapped), and without a threshold nothing does.
     #[test]
     fn a_battery_reads_low_after_five_low_readings_in_a_row() {
         let with = |battery: u16| -> io::Result<Exchange> {
@@ -506,10 +527,12 @@ mod tests {
         s.next(0);
         s.connected(0, Ok(None));
         let mut notes = 0;
-        for (k, raw) in [3300, 2900, 3300, 2900, 2900, 2900, 2900, 2900]
-            .into_iter()
-            .enumerate()
-        {
+        // Low at the fifth low reading in a row (k = 7); 3050 is above 3000 but within the 2 %
+        // margin, so it stays low; good again at the fifth 3100 in a row (k = 18).
+        let mut readings = vec![3300, 2900, 3300, 2900, 2900, 2900, 2900, 2900];
+        readings.extend([3050; 6]);
+        readings.extend([3100; 6]);
+        for (k, raw) in readings.into_iter().enumerate() {
             s.want(Wanted {
                 order: order(100, 100, k as u64 + 1),
                 version: k as u64 + 1,
@@ -519,12 +542,18 @@ mod tests {
             let out = s.exchanged(k as u64 * MS, with(raw));
             notes += usize::from(
                 matches!(out.note, Some(Note::Trouble(ref l)) if l.contains("battery low")),
+            ) + usize::from(
+                matches!(out.note, Some(Note::Recovered(ref l)) if l.contains("battery good again")),
             );
             let st = out.status.unwrap();
             assert_eq!(st.battery_raw, u32::from(raw));
-            assert_eq!(st.battery_low, u32::from(k == 7), "reading {k}");
+            assert_eq!(
+                st.battery_low,
+                u32::from((7..18).contains(&k)),
+                "reading {k}"
+            );
         }
-        assert_eq!(notes, 1);
+        assert_eq!(notes, 2);
         // No threshold: never low.
         let mut s = up("epuck2-wifi");
         for k in 0..10u64 {

@@ -31,8 +31,10 @@ pub struct Robot {
     pub blocked_until_ns: u64,
     /// The camera does not see it before this monotonic time (ns): the `hide` fault.
     pub hidden_until_ns: u64,
-    /// Its radio answers nothing any more: the `power-off` and `link-down` faults.
+    /// Its radio answers nothing any more: the `power-off` and `link-down` faults...
     pub radio_dead: bool,
+    /// ... or until this monotonic time (ns): a `power-off` with a duration (a reboot).
+    pub radio_back_ns: Option<u64>,
     /// Battery reading, raw (the e-puck2's scale: about 819 per volt, 3300 ≈ 4.0 V).
     pub battery_raw: u16,
 }
@@ -47,6 +49,11 @@ impl Robot {
     /// Whether the camera sees it at monotonic `now`.
     pub fn visible_at(&self, now: u64) -> bool {
         now >= self.hidden_until_ns
+    }
+
+    /// Whether its radio answers at monotonic `now`.
+    pub fn answers_at(&self, now: u64) -> bool {
+        !self.radio_dead || self.radio_back_ns.is_some_and(|b| now >= b)
     }
 }
 
@@ -95,6 +102,7 @@ impl World {
                     blocked_until_ns: 0,
                     hidden_until_ns: 0,
                     radio_dead: false,
+                    radio_back_ns: None,
                     battery_raw: FULL_BATTERY,
                 })
                 .collect(),
@@ -193,11 +201,15 @@ pub fn befall(world: &Mutex<World>, id: usize, action: Action) -> bool {
         return false;
     };
     match action {
-        Action::PowerOff => {
+        Action::PowerOff(ms) => {
             (r.left, r.right) = (0, 0);
             r.radio_dead = true;
+            r.radio_back_ns = ms.map(|ms| now_ns() + ms * 1_000_000);
         }
-        Action::LinkDown => r.radio_dead = true,
+        Action::LinkDown => {
+            r.radio_dead = true;
+            r.radio_back_ns = None;
+        }
         Action::Hide(ms) => r.hidden_until_ns = now_ns() + ms * 1_000_000,
         Action::Battery(raw) => r.battery_raw = raw,
         _ => {}
@@ -206,7 +218,10 @@ pub fn befall(world: &Mutex<World>, id: usize, action: Action) -> bool {
 }
 
 fn radio_dead(world: &Mutex<World>, id: usize) -> bool {
-    lock(world).robots.get(id).is_some_and(|r| r.radio_dead)
+    lock(world)
+        .robots
+        .get(id)
+        .is_some_and(|r| !r.answers_at(now_ns()))
 }
 
 /// Physics at 200 Hz in its own thread.
@@ -285,7 +300,7 @@ fn talk(
             Action::Drop => return Ok(()),
             Action::Stall(ms) => std::thread::sleep(Duration::from_millis(ms)),
             Action::Block(ms) => block(world, id, ms),
-            a @ (Action::PowerOff | Action::LinkDown | Action::Hide(_) | Action::Battery(_)) => {
+            a @ (Action::PowerOff(_) | Action::LinkDown | Action::Hide(_) | Action::Battery(_)) => {
                 if befall(world, id, a) {
                     return Ok(());
                 }

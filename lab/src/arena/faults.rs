@@ -29,8 +29,9 @@ pub enum Action {
     /// Answer normally, but the wheels do not turn for this many ms (the robot is stuck
     /// against something): the link is fine, the robot falls behind its trajectory.
     Block(u64),
-    /// The robot dies: wheels stopped, no answer ever again.
-    PowerOff,
+    /// The robot dies: wheels stopped, no answer ever again, or for this many ms (it reboots,
+    /// wheels still, and answers again).
+    PowerOff(Option<u64>),
     /// The radio dies: no answer ever again, the wheels keep turning.
     LinkDown,
     /// Answer normally; the camera does not see the robot for this many ms.
@@ -73,7 +74,8 @@ impl Fault {
 }
 
 /// Parses `--fault` values: `1:drop-after=40`, `2:stall=30:500`, `0:corrupt=25`,
-/// `3:block=200:2000`, `1:power-off=@30`, `2:link-down=600`, `0:hide=@30:3000`,
+/// `3:block=200:2000`, `1:power-off=@30`, `1:power-off=@30:4000`, `2:link-down=600`,
+/// `0:hide=@30:3000`,
 /// `3:battery=@30:2700`.
 pub fn parse(specs: &[String], robots: usize) -> Result<Vec<Fault>, String> {
     let mut out = vec![Fault::default(); robots];
@@ -81,7 +83,7 @@ pub fn parse(specs: &[String], robots: usize) -> Result<Vec<Fault>, String> {
         let bad = || {
             format!(
                 "--fault {spec}: expected ROBOT:drop-after=WHEN, ROBOT:stall=WHEN:MS, \
-                 ROBOT:corrupt=WHEN, ROBOT:block=WHEN:MS, ROBOT:power-off=WHEN, \
+                 ROBOT:corrupt=WHEN, ROBOT:block=WHEN:MS, ROBOT:power-off=WHEN[:MS], \
                  ROBOT:link-down=WHEN, ROBOT:hide=WHEN:MS or ROBOT:battery=WHEN:RAW (WHEN: the \
                  robot's N-th command, or @S seconds after it first moved)"
             )
@@ -111,7 +113,8 @@ pub fn parse(specs: &[String], robots: usize) -> Result<Vec<Fault>, String> {
             ("stall", [ms]) => Action::Stall(*ms),
             ("corrupt", []) => Action::Corrupt,
             ("block", [ms]) => Action::Block(*ms),
-            ("power-off", []) => Action::PowerOff,
+            ("power-off", []) => Action::PowerOff(None),
+            ("power-off", [ms]) => Action::PowerOff(Some(*ms)),
             ("link-down", []) => Action::LinkDown,
             ("hide", [ms]) => Action::Hide(*ms),
             ("battery", [raw]) => Action::Battery(u16::try_from(*raw).map_err(|_| bad())?),
@@ -134,20 +137,27 @@ mod tests {
                 "1:link-down=2".into(),
                 "2:hide=1:3000".into(),
                 "3:battery=2:2700".into(),
+                "3:power-off=3:4000".into(),
             ],
             4,
         )
         .unwrap();
         let actions = |mut f: Fault| (0..4).map(|_| f.next_command(0, false)).collect::<Vec<_>>();
         use Action::*;
-        assert_eq!(actions(f[0].clone()), [None, None, PowerOff, None]);
+        assert_eq!(
+            actions(f[0].clone()),
+            [None, None, PowerOff(Option::None), None]
+        );
         assert_eq!(actions(f[1].clone()), [None, LinkDown, None, None]);
         assert_eq!(actions(f[2].clone()), [Hide(3000), None, None, None]);
-        assert_eq!(actions(f[3].clone()), [None, Battery(2700), None, None]);
+        assert_eq!(
+            actions(f[3].clone()),
+            [None, Battery(2700), PowerOff(Some(4000)), None]
+        );
         for bad in [
             "0:battery=2:70000",
             "0:hide=5",
-            "0:power-off=1:2",
+            "0:power-off=1:2:3",
             "4:link-down=1",
             "0:power-off=@-1",
             "0:power-off=@x",
@@ -167,7 +177,7 @@ mod tests {
         // First moves at 10 s; 2 s later it powers off, once.
         assert_eq!(f.next_command(10 * S, true), Action::None);
         assert_eq!(f.next_command(11 * S, true), Action::None);
-        assert_eq!(f.next_command(12 * S, true), Action::PowerOff);
+        assert_eq!(f.next_command(12 * S, true), Action::PowerOff(None));
         assert_eq!(f.next_command(13 * S, true), Action::None);
     }
 }

@@ -156,7 +156,7 @@ fn talk(
             std::thread::sleep(Duration::from_millis(5));
             continue;
         }
-        if lock(world).robots[id].radio_dead {
+        if !lock(world).robots[id].answers_at(now_ns()) {
             // Out of reach: whatever the driver sends is never heard.
             continue;
         }

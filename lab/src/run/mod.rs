@@ -37,6 +37,8 @@ pub struct RunSettings {
     pub on_robot_loss: planner::escort::OnLoss,
     /// Link down or unseen this long loses a robot (s; `--loss-timeout`).
     pub loss_timeout: f64,
+    /// A robot back rejoins within this of the boundary (m; `--rejoin-reach`).
+    pub rejoin_reach: f64,
     /// Report directory; None: a new folder under `runs/`.
     pub out: Option<PathBuf>,
     /// Bus namespace.

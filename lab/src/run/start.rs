@@ -174,6 +174,8 @@ pub(super) fn launch(
         .into(),
         "--loss-timeout".into(),
         settings.loss_timeout.to_string(),
+        "--rejoin-reach".into(),
+        settings.rejoin_reach.to_string(),
     ];
     nsarg(&mut args);
     launcher.spawn("planner", "planner", &args, false)?;

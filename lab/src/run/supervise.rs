@@ -213,6 +213,13 @@ impl Losses {
     /// Says what is new in plan header `h`.
     fn tell(&mut self, h: &bus::PlanHeader) {
         for a in h.assigned() {
+            if a.retired == 0 && self.lost.contains(&a.robot_id) {
+                self.lost.retain(|&r| r != a.robot_id);
+                eprintln!(
+                    "lab: robot {} is back and rejoins the escort at plan time {:.1} s",
+                    a.robot_id, a.rejoined_t
+                );
+            }
             if a.retired != 0 && !self.lost.contains(&a.robot_id) {
                 self.lost.push(a.robot_id);
                 eprintln!(
@@ -228,7 +235,7 @@ impl Losses {
             self.windows.push(window);
             let left = h.assigned().iter().filter(|a| a.retired == 0).count();
             eprintln!(
-                "lab: the {left} robots left re-space to 1/{left} of the boundary each, from plan time {:.1} s over {:.1} s",
+                "lab: the {left} robots escorting re-space to 1/{left} of the boundary each, from plan time {:.1} s over {:.1} s",
                 h.respace_t0, h.respace_duration
             );
         }
