@@ -212,3 +212,114 @@ fn a_video_file_replays_through_detection_and_bad_frames_are_dropped() {
     drop((sub, bus));
     let _ = bus::ports::remove_namespace(&ns);
 }
+
+/// Renders `frames` frames of the two robots at 800×600 as a PGM stream in `dir`.
+fn video(dir: &std::path::Path, frames: usize) -> std::path::PathBuf {
+    let mut scene = RenderArgs::default_values().scene(FLOOR, 5).unwrap();
+    scene.lens = lab::arena::lens::Lens::framing(800, 600, FLOOR, 2.0, 0.0, 0.0, 0.03);
+    let mut renderer = Renderer::new(scene).unwrap();
+    let bodies: Vec<Body> = ROBOTS
+        .iter()
+        .enumerate()
+        .map(|(k, p)| Body {
+            tag: k as u32,
+            pose: *p,
+            v: 0.0,
+            omega: 0.0,
+        })
+        .collect();
+    let mut pixels = vec![0u8; 800 * 600];
+    let mut file = Vec::new();
+    for _ in 0..frames {
+        renderer.render(&bodies, &mut pixels);
+        file.extend(b"P5\n800 600\n255\n");
+        file.extend(&pixels);
+    }
+    let path = dir.join("lab.pgm");
+    std::fs::write(&path, &file).unwrap();
+    path
+}
+
+/// `camera_bridge capture` on `path` with the floor tags `tags`: its poses and its log.
+fn capture(test: &str, path: &std::path::Path, tags: &str) -> (Vec<PoseFrame>, String, bool) {
+    let ns = namespace(test);
+    let bridge_bin = bin("camera_bridge");
+    let bus = Bus::new(&ns, "test").unwrap();
+    let sub = bus.subscriber::<PoseFrame>(Topic::Poses).unwrap();
+    let mut child = Command::new(bridge_bin)
+        .args(["capture", "--video", path.to_str().unwrap(), "--fps", "10"])
+        .args([
+            "--floor-tags",
+            tags,
+            "--markers",
+            "0=0,1=1",
+            "--decimate",
+            "1",
+        ])
+        .args(["--namespace", &ns])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Read while it runs: what a subscriber has not taken goes with the publisher.
+    let mut frames = Vec::new();
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() && start.elapsed() < Duration::from_secs(30) {
+        sub.all(&mut frames).unwrap();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    sub.all(&mut frames).unwrap();
+    let out = child.wait_with_output().unwrap();
+    drop((sub, bus));
+    let _ = bus::ports::remove_namespace(&ns);
+    let log = String::from_utf8_lossy(&out.stderr).into_owned();
+    (frames, log, out.status.success())
+}
+
+/// Floor tags listed wrong: one off across its edge is named and left out (the robots still on
+/// truth), two swapped are refused with no robot placed, millimetres are refused at the start.
+#[test]
+fn wrong_floor_tag_lists_are_named_and_never_place_robots_wrongly() {
+    let dir = scratch("capture-wrong-floor");
+    let path = video(&dir, 12);
+    let tags = default_floor_tags(FLOOR);
+    let item = |id: u32| {
+        tags.split(';')
+            .find(|t| t.starts_with(&format!("{id}=")))
+            .unwrap()
+            .to_string()
+    };
+    // Tag 105 listed 5 cm inwards of where it lies.
+    let (x, y) = item(105)[4..]
+        .split_once(',')
+        .map(|(x, y)| (x.to_string(), y.to_string()))
+        .unwrap();
+    let off = tags.replace(
+        &item(105),
+        &format!("105={},{y}", x.parse::<f64>().unwrap() - 0.05),
+    );
+    let (frames, log, ok) = capture("wrong", &path, &off);
+    assert!(ok, "{log}");
+    assert!(
+        log.contains("floor tag 105 does not fit the others"),
+        "{log}"
+    );
+    assert_on_truth(frames.last().expect("frames"));
+    // Tags 100 and 103 (the ends of one edge) swapped.
+    let swapped = tags
+        .replace(&item(100), "X")
+        .replace(&item(103), &item(100).replacen("100=", "103=", 1))
+        .replace("X", &item(103).replacen("103=", "100=", 1));
+    let (frames, log, _) = capture("swapped", &path, &swapped);
+    assert!(log.contains("floor calibration refused"), "{log}");
+    assert!(
+        !frames.is_empty()
+            && frames
+                .iter()
+                .all(|f| f.poses().iter().all(|p| p.visible == 0))
+    );
+    // Millimetres.
+    let mm = "100=50,50;101=1450,50;102=1450,1200;103=50,1200";
+    let (_, log, ok) = capture("mm", &path, mm);
+    assert!(!ok && log.contains("millimetres"), "{log}");
+}

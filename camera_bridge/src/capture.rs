@@ -122,7 +122,11 @@ impl Capture {
         self.counters.images += 1;
         if let Some(floor) = self.floor.as_mut() {
             match floor.observe(&sightings) {
-                Some(floor_tags::Event::Calibrated { rms_m, tags }) => {
+                Some(floor_tags::Event::Calibrated {
+                    rms_m,
+                    tags,
+                    ignored,
+                }) => {
                     if let Some(h) = floor.homography() {
                         self.bridge.set_calibration(*h);
                     }
@@ -138,9 +142,26 @@ impl Capture {
                         worst * 1e3,
                         each.join(", ")
                     ));
+                    for (id, e) in ignored {
+                        step.notes.push(format!(
+                            "warning: floor tag {id} does not fit the others ({:.1} mm off where they put it): its position in --floor-tags is wrong, or it was moved; it is ignored",
+                            e * 1e3
+                        ));
+                    }
                 }
                 Some(floor_tags::Event::Failed(why)) => {
                     step.notes.push(format!("floor calibration failed: {why}"));
+                }
+                Some(floor_tags::Event::Refused(why)) => {
+                    step.notes.push(format!(
+                        "floor calibration refused: {why}; robots are not placed until a fit passes"
+                    ));
+                }
+                Some(floor_tags::Event::TagOff { tag, error_m }) => {
+                    step.notes.push(format!(
+                        "warning: floor tag {tag} is {:.1} mm from where it belongs while the others stay put: it was moved; it is ignored from now on",
+                        error_m * 1e3
+                    ));
                 }
                 Some(floor_tags::Event::Moved { tag, error_m }) => {
                     self.bridge.clear_calibration();

@@ -2,10 +2,22 @@
 //! 100=0,0;101=1.5,0;…`) give the image → floor homography from live frames, and keep checking
 //! it. Each floor tag's image centre (where its diagonals cross, exact under perspective) is
 //! a correspondence; the first `SETTLE_FRAMES` frames that show at least four of them are
-//! averaged and fitted (the normalised DLT of `crate::homography`, faer's SVD). Afterwards every
-//! frame's floor tags are mapped through the fit: when one lands farther than the tolerance from
-//! where it is known to be, on `MOVED_FRAMES` frames running, the camera has moved; this is
-//! reported and the homography refitted from the frames that follow.
+//! averaged and fitted (the normalised DLT of `crate::homography`, faer's SVD).
+//!
+//! A fit checks itself before it is used, because a wrong floor position places every robot
+//! wrongly. It is refused when it is mirrored (the tags' corners, mapped to the floor, wind the
+//! other way round than a printed tag lying face up: two positions swapped or a layout
+//! mislabelled into its mirror image) or when its RMS reprojection error exceeds the limit.
+//! Then each tag is left out in turn: with six or more in view, a tag whose removal leaves the
+//! others within the limit is the wrong one, ignored with a warning; otherwise the tags that fit
+//! worst are named and nothing is placed. Four tags fit any layout exactly and five leave
+//! nothing to compare a removal with: only six or more can name a wrong one.
+//!
+//! Afterwards every frame's floor tags are mapped through the fit. When all the others stay put
+//! but one lands farther than the tolerance from where it is known to be, on `MOVED_FRAMES`
+//! frames running, that tag was moved (or bumped): it is ignored from then on. When more are off,
+//! the camera has moved; this is reported and the homography refitted from the frames that
+//! follow.
 
 use crate::homography::{Correspondence, Homography};
 use crate::tags::Sighting;
@@ -18,6 +30,15 @@ pub const SETTLE_FRAMES: usize = 5;
 pub const MOVED_FRAMES: usize = 3;
 /// Default distance (m) between a floor tag's mapped and known position that means "moved".
 pub const DEFAULT_TOLERANCE: f64 = 0.01;
+/// Default largest RMS reprojection error (m) of a fit that is used.
+pub const DEFAULT_MAX_ERROR: f64 = 0.003;
+/// A tag alone off: the others must stay within this fraction of the tolerance (a camera that
+/// moved shifts them all).
+const OTHERS_STILL: f64 = 0.3;
+/// Floor positions beyond this (m) are no room's: millimetres given for metres.
+const LARGEST_ROOM: f64 = 100.0;
+/// Tags in view needed to tell which one is wrong.
+const NAMEABLE: usize = 6;
 
 /// Parses `100=0,0;101=1.5,0;…` (tag=x,y in metres).
 pub fn parse(text: &str) -> Result<Vec<(u32, Vector2<f64>)>, String> {
@@ -40,6 +61,12 @@ pub fn parse(text: &str) -> Result<Vec<(u32, Vector2<f64>)>, String> {
         };
         if !(x.is_finite() && y.is_finite()) {
             return Err(format!("`{item}`: not a finite position"));
+        }
+        if x.abs().max(y.abs()) > LARGEST_ROOM {
+            return Err(format!(
+                "`{item}`: positions are in metres, and {} m is no room's size: millimetres?",
+                x.abs().max(y.abs())
+            ));
         }
         if out.iter().any(|(k, _)| *k == id) {
             return Err(format!("tag {id} is listed twice"));
@@ -65,9 +92,22 @@ pub enum Event {
         rms_m: f64,
         /// Tags used, with their error (m).
         tags: Vec<(u32, f64)>,
+        /// Tags left out because they did not fit, each with its error under the fit of the
+        /// others (m); ignored from now on.
+        ignored: Vec<(u32, f64)>,
     },
     /// A fit failed (degenerate layout): why.
     Failed(String),
+    /// A fit was refused (mirrored, or its error too large with no tag to blame alone): why,
+    /// naming the tags that fit worst. Nothing is placed; the next frames are fitted again.
+    Refused(String),
+    /// One floor tag is off while the others stay put: it was moved. Ignored from now on.
+    TagOff {
+        /// The tag.
+        tag: u32,
+        /// How far from its known position (m).
+        error_m: f64,
+    },
     /// The floor tags are no longer where the homography puts them: the worst tag and its
     /// error (m). The homography is dropped until the refit.
     Moved {
@@ -83,11 +123,16 @@ pub enum Event {
 pub struct FloorTags {
     known: Vec<(u32, Vector2<f64>)>,
     tolerance: f64,
-    /// Image centres seen per tag while settling (sum, count).
-    pending: Vec<(u32, Vector2<f64>, usize)>,
+    max_error: f64,
+    /// Each tag seen while settling: its image centre and corners summed, and the count.
+    pending: Vec<(Seen, usize)>,
     settled_frames: usize,
     fit: Option<Homography>,
+    /// Tags found wrong: neither fitted nor checked.
+    ignored: Vec<u32>,
     off_frames: usize,
+    /// The tag alone off on the frames running, if one is.
+    off_alone: Option<u32>,
     /// Times the camera was found moved.
     pub moves: u64,
     /// Fits made.
@@ -95,15 +140,19 @@ pub struct FloorTags {
 }
 
 impl FloorTags {
-    /// Tags at known floor positions; `tolerance` (m) is the "moved" distance.
-    pub fn new(known: Vec<(u32, Vector2<f64>)>, tolerance: f64) -> FloorTags {
+    /// Tags at known floor positions; `tolerance` (m) is the "moved" distance, `max_error` (m)
+    /// the largest RMS reprojection error of a fit that is used.
+    pub fn new(known: Vec<(u32, Vector2<f64>)>, tolerance: f64, max_error: f64) -> FloorTags {
         FloorTags {
             known,
             tolerance,
+            max_error,
             pending: Vec::new(),
             settled_frames: 0,
             fit: None,
+            ignored: Vec::new(),
             off_frames: 0,
+            off_alone: None,
             moves: 0,
             fits: 0,
         }
@@ -119,103 +168,257 @@ impl FloorTags {
         self.fit.as_ref()
     }
 
+    /// Tags ignored as wrong.
+    pub fn ignored(&self) -> &[u32] {
+        &self.ignored
+    }
+
     fn known(&self, id: u32) -> Option<Vector2<f64>> {
+        if self.ignored.contains(&id) {
+            return None;
+        }
         self.known.iter().find(|(k, _)| *k == id).map(|(_, p)| *p)
     }
 
     /// Takes one frame's sightings; returns what changed.
     pub fn observe(&mut self, sightings: &[Sighting]) -> Option<Event> {
-        let seen: Vec<(u32, Vector2<f64>, Vector2<f64>)> = sightings
+        let seen: Vec<Seen> = sightings
             .iter()
             .filter_map(|s| {
-                self.known(s.id)
-                    .map(|floor| (s.id, Vector2::new(s.centre[0], s.centre[1]), floor))
+                self.known(s.id).map(|floor| Seen {
+                    id: s.id,
+                    image: v(s.centre),
+                    corners: s.corners.map(v),
+                    floor,
+                })
             })
             .collect();
         match self.fit {
             None => self.settle(&seen),
-            Some(h) => {
-                let worst = seen
-                    .iter()
-                    .map(|(id, image, floor)| {
-                        let e = h
-                            .map(*image)
-                            .map(|p| (p - floor).norm())
-                            .unwrap_or(f64::INFINITY);
-                        (*id, e)
-                    })
-                    .max_by(|a, b| a.1.total_cmp(&b.1));
-                match worst {
-                    Some((tag, error_m)) if error_m > self.tolerance => {
-                        self.off_frames += 1;
-                        if self.off_frames >= MOVED_FRAMES {
-                            self.fit = None;
-                            self.off_frames = 0;
-                            self.moves += 1;
-                            self.pending.clear();
-                            self.settled_frames = 0;
-                            return Some(Event::Moved { tag, error_m });
-                        }
-                        None
-                    }
-                    _ => {
-                        self.off_frames = 0;
-                        None
-                    }
-                }
-            }
+            Some(h) => self.check(&h, &seen),
         }
     }
 
-    fn settle(&mut self, seen: &[(u32, Vector2<f64>, Vector2<f64>)]) -> Option<Event> {
+    /// A frame's floor tags against the fit in use.
+    fn check(&mut self, h: &Homography, seen: &[Seen]) -> Option<Event> {
+        let errors: Vec<(u32, f64)> = seen
+            .iter()
+            .map(|t| {
+                let e = h
+                    .map(t.image)
+                    .map(|p| (p - t.floor).norm())
+                    .unwrap_or(f64::INFINITY);
+                (t.id, e)
+            })
+            .collect();
+        let off: Vec<&(u32, f64)> = errors.iter().filter(|e| e.1 > self.tolerance).collect();
+        let Some(&&(tag, error_m)) = off.iter().max_by(|a, b| a.1.total_cmp(&b.1)) else {
+            self.off_frames = 0;
+            self.off_alone = None;
+            return None;
+        };
+        // One tag off while at least three others stay put: that tag moved, not the camera.
+        let still = errors
+            .iter()
+            .filter(|e| e.0 != tag && e.1 <= OTHERS_STILL * self.tolerance)
+            .count();
+        let alone = (off.len() == 1 && still + 1 == errors.len() && still >= 3).then_some(tag);
+        if alone != self.off_alone {
+            self.off_frames = 0;
+            self.off_alone = alone;
+        }
+        self.off_frames += 1;
+        if self.off_frames < MOVED_FRAMES {
+            return None;
+        }
+        self.off_frames = 0;
+        self.off_alone = None;
+        if alone.is_some() {
+            self.ignored.push(tag);
+            return Some(Event::TagOff { tag, error_m });
+        }
+        self.fit = None;
+        self.moves += 1;
+        self.pending.clear();
+        self.settled_frames = 0;
+        Some(Event::Moved { tag, error_m })
+    }
+
+    fn settle(&mut self, seen: &[Seen]) -> Option<Event> {
         if seen.len() < 4 {
             return None;
         }
-        for (id, image, _) in seen {
-            match self.pending.iter_mut().find(|(k, _, _)| k == id) {
-                Some(p) => {
-                    p.1 += image;
-                    p.2 += 1;
+        for t in seen {
+            match self.pending.iter_mut().find(|(p, _)| p.id == t.id) {
+                Some((sum, n)) => {
+                    sum.image += t.image;
+                    for (s, c) in sum.corners.iter_mut().zip(&t.corners) {
+                        *s += c;
+                    }
+                    *n += 1;
                 }
-                None => self.pending.push((*id, *image, 1)),
+                None => self.pending.push((*t, 1)),
             }
         }
         self.settled_frames += 1;
         if self.settled_frames < SETTLE_FRAMES {
             return None;
         }
-        let points: Vec<(u32, Correspondence)> = self
+        let tags: Vec<Seen> = self
             .pending
             .iter()
-            .filter_map(|(id, sum, n)| {
-                self.known(*id).map(|floor| {
-                    (
-                        *id,
-                        Correspondence {
-                            image: sum / *n as f64,
-                            floor,
-                        },
-                    )
+            .filter_map(|(sum, n)| {
+                let n = *n as f64;
+                self.known(sum.id).map(|floor| Seen {
+                    id: sum.id,
+                    image: sum.image / n,
+                    corners: sum.corners.map(|c| c / n),
+                    floor,
                 })
             })
             .collect();
         self.pending.clear();
         self.settled_frames = 0;
-        let correspondences: Vec<Correspondence> = points.iter().map(|(_, c)| *c).collect();
-        match Homography::fit(&correspondences) {
-            Ok(h) => {
-                let residuals = h.residuals(&correspondences);
-                let rms_m =
-                    (residuals.iter().map(|r| r * r).sum::<f64>() / residuals.len() as f64).sqrt();
-                self.fit = Some(h);
-                self.fits += 1;
-                Some(Event::Calibrated {
-                    rms_m,
-                    tags: points.iter().map(|(id, _)| *id).zip(residuals).collect(),
-                })
-            }
-            Err(e) => Some(Event::Failed(e.to_string())),
+        let fitted = match Fitted::new(&tags) {
+            Ok(f) => f,
+            Err(e) => return Some(Event::Failed(e)),
+        };
+        if let Some(why) = fitted.mirrored(&tags) {
+            return Some(Event::Refused(why));
         }
+        if fitted.rms <= self.max_error {
+            return Some(self.accept(fitted, &tags, Vec::new()));
+        }
+        // Each tag left out in turn: its error under the fit of the others.
+        let mut left_out: Vec<(u32, f64, f64)> = (0..tags.len())
+            .filter_map(|i| {
+                let others: Vec<Seen> = tags
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| *j != i)
+                    .map(|(_, t)| *t)
+                    .collect();
+                let f = Fitted::new(&others).ok()?;
+                let e =
+                    f.h.map(tags[i].image)
+                        .map_or(f64::INFINITY, |p| (p - tags[i].floor).norm());
+                Some((tags[i].id, e, f.rms))
+            })
+            .collect();
+        // The one whose removal lets the others fit, if exactly one does.
+        let mut by_rest = left_out.clone();
+        by_rest.sort_by(|a, b| a.2.total_cmp(&b.2));
+        let alone = match by_rest[..] {
+            [(id, e, rest), (_, _, next), ..]
+                if rest <= self.max_error && next > self.max_error =>
+            {
+                Some((id, e))
+            }
+            _ => None,
+        };
+        left_out.sort_by(|a, b| b.1.total_cmp(&a.1));
+        let worst: Vec<String> = left_out
+            .iter()
+            .take(3)
+            .map(|(id, e, _)| format!("tag {id} {:.1} mm off", e * 1e3))
+            .collect();
+        let limit = self.max_error * 1e3;
+        if tags.len() >= NAMEABLE
+            && let Some((id, e)) = alone
+        {
+            let without: Vec<Seen> = tags.iter().filter(|t| t.id != id).copied().collect();
+            if let Ok(f) = Fitted::new(&without)
+                && f.mirrored(&without).is_none()
+            {
+                self.ignored.push(id);
+                return Some(self.accept(f, &without, vec![(id, e)]));
+            }
+        }
+        Some(Event::Refused(format!(
+            "reprojection error rms {:.1} mm exceeds {limit:.1} mm; under the fit of the others {}: check their positions in --floor-tags{}",
+            fitted.rms * 1e3,
+            worst.join(", "),
+            if tags.len() < NAMEABLE {
+                format!(
+                    " (with {} tags in view no single one can be blamed: six or more can)",
+                    tags.len()
+                )
+            } else {
+                String::new()
+            }
+        )))
+    }
+
+    /// Puts `fitted` (of `tags`, without `ignored`) in use.
+    fn accept(&mut self, fitted: Fitted, tags: &[Seen], ignored: Vec<(u32, f64)>) -> Event {
+        self.fit = Some(fitted.h);
+        self.fits += 1;
+        Event::Calibrated {
+            rms_m: fitted.rms,
+            tags: tags.iter().map(|t| t.id).zip(fitted.residuals).collect(),
+            ignored,
+        }
+    }
+}
+
+/// A floor tag in view: its image centre and corners (px) and its known floor position (m).
+#[derive(Debug, Clone, Copy)]
+struct Seen {
+    id: u32,
+    image: Vector2<f64>,
+    corners: [Vector2<f64>; 4],
+    floor: Vector2<f64>,
+}
+
+fn v(p: [f64; 2]) -> Vector2<f64> {
+    Vector2::new(p[0], p[1])
+}
+
+/// A homography fitted to tags, with its residuals (m).
+struct Fitted {
+    h: Homography,
+    residuals: Vec<f64>,
+    rms: f64,
+}
+
+impl Fitted {
+    fn new(tags: &[Seen]) -> Result<Fitted, String> {
+        let points: Vec<Correspondence> = tags
+            .iter()
+            .map(|t| Correspondence {
+                image: t.image,
+                floor: t.floor,
+            })
+            .collect();
+        let h = Homography::fit(&points).map_err(|e| e.to_string())?;
+        let residuals = h.residuals(&points);
+        let rms = (residuals.iter().map(|r| r * r).sum::<f64>() / residuals.len() as f64).sqrt();
+        Ok(Fitted { h, residuals, rms })
+    }
+
+    /// Why the fit is a mirror image, if it is: a printed tag lying face up has its corners
+    /// (top-left, top-right, bottom-right, bottom-left) clockwise seen from above, so mapped to
+    /// the floor their signed area is negative, whatever the camera's position or the image's
+    /// orientation. A fit that maps most tags the other way round swaps left and right.
+    fn mirrored(&self, tags: &[Seen]) -> Option<String> {
+        let area = |t: &Seen| -> Option<f64> {
+            let c: Vec<Vector2<f64>> = t
+                .corners
+                .iter()
+                .map(|&c| self.h.map(c))
+                .collect::<Option<_>>()?;
+            Some((0..4).map(|i| c[i].perp(&c[(i + 1) % 4])).sum::<f64>() / 2.0)
+        };
+        let flipped: Vec<u32> = tags
+            .iter()
+            .filter(|t| area(t).is_some_and(|a| a > 0.0))
+            .map(|t| t.id)
+            .collect();
+        (2 * flipped.len() > tags.len()).then(|| {
+            format!(
+                "the fit is a mirror image of the floor (tags {flipped:?} map with their corners the wrong way round): two floor tags' positions are swapped, or the layout is mislabelled; check --floor-tags"
+            )
+        })
     }
 }
 
@@ -265,7 +468,7 @@ mod tests {
         // An affine camera: 400 px per metre, y up on the floor is up in the image.
         let to_image = |x: f64, y: f64| (100.0 + 400.0 * x, 600.0 - 400.0 * y);
         let known = parse("100=0,0;101=1.5,0;102=1.5,1.25;103=0,1.25;104=0.75,0.6").unwrap();
-        let mut floor = FloorTags::new(known.clone(), DEFAULT_TOLERANCE);
+        let mut floor = FloorTags::new(known.clone(), DEFAULT_TOLERANCE, DEFAULT_MAX_ERROR);
         let frame = |shift: f64| -> Vec<Sighting> {
             known
                 .iter()
@@ -279,7 +482,7 @@ mod tests {
         for _ in 1..SETTLE_FRAMES {
             assert_eq!(floor.observe(&frame(0.0)), None);
         }
-        let Some(Event::Calibrated { rms_m, tags }) = floor.observe(&frame(0.0)) else {
+        let Some(Event::Calibrated { rms_m, tags, .. }) = floor.observe(&frame(0.0)) else {
             panic!("no fit");
         };
         assert!(rms_m < 1e-9 && tags.len() == 5, "{rms_m} {tags:?}");
@@ -305,9 +508,175 @@ mod tests {
         ));
         assert_eq!((floor.fits, floor.moves), (2, 1));
         // Fewer than four floor tags in view: no fit at all.
-        let mut few = FloorTags::new(known.clone(), DEFAULT_TOLERANCE);
+        let mut few = FloorTags::new(known.clone(), DEFAULT_TOLERANCE, DEFAULT_MAX_ERROR);
         for _ in 0..2 * SETTLE_FRAMES {
             assert_eq!(few.observe(&frame(0.0)[..3]), None);
         }
+    }
+
+    /// A camera in perspective over the floor (y up on the floor is up in the image).
+    fn perspective(x: f64, y: f64) -> [f64; 2] {
+        let w = 1.0 + 0.05 * x + 0.02 * y;
+        [
+            (100.0 + 400.0 * x + 20.0 * y) / w,
+            (600.0 - 400.0 * y + 10.0 * x) / w,
+        ]
+    }
+
+    /// Tag `id` lying face up at floor (x, y), 6 cm wide, its top towards +y, as the camera
+    /// above sees it.
+    fn lying(id: u32, x: f64, y: f64) -> Sighting {
+        let a = 0.03;
+        Sighting {
+            id,
+            corners: [
+                perspective(x - a, y + a),
+                perspective(x + a, y + a),
+                perspective(x + a, y - a),
+                perspective(x - a, y - a),
+            ],
+            centre: perspective(x, y),
+            hamming: 0,
+            margin: 100.0,
+        }
+    }
+
+    /// The lab's layout: three tags on each short edge, the middle ones off the middle.
+    const LAYOUT: &str =
+        "100=0.05,0.05;101=1.45,0.05;102=1.45,1.2;103=0.05,1.2;104=0.05,0.5;105=1.45,0.75";
+
+    /// Settles `floor` on frames of the tags where they really are (`truth`), returning the
+    /// event of the fit.
+    fn settle_on(floor: &mut FloorTags, truth: &[(u32, Vector2<f64>)]) -> Option<Event> {
+        let frame: Vec<Sighting> = truth.iter().map(|(id, p)| lying(*id, p.x, p.y)).collect();
+        for _ in 1..SETTLE_FRAMES {
+            assert_eq!(floor.observe(&frame), None);
+        }
+        floor.observe(&frame)
+    }
+
+    fn floor_of(spec: &str) -> FloorTags {
+        FloorTags::new(parse(spec).unwrap(), DEFAULT_TOLERANCE, DEFAULT_MAX_ERROR)
+    }
+
+    /// Two tags of one edge swapped in the list, or the whole layout listed mirrored: fits that
+    /// would place every robot wrongly are refused, and nothing is calibrated. (With the middle
+    /// tags at the middle of their edges the swap would fit exactly, rotating the edge's
+    /// neighbourhood by half a turn: docs/camera.md asks for them off the middle.)
+    #[test]
+    fn swapped_and_mirrored_layouts_are_refused() {
+        let truth = parse(LAYOUT).unwrap();
+        let swapped =
+            "100=0.05,1.2;101=1.45,0.05;102=1.45,1.2;103=0.05,0.05;104=0.05,0.5;105=1.45,0.75";
+        let mirrored =
+            "100=1.45,0.05;101=0.05,0.05;102=0.05,1.2;103=1.45,1.2;104=1.45,0.5;105=0.05,0.75";
+        for (spec, says) in [(swapped, "tag 10"), (mirrored, "mirror")] {
+            let mut floor = floor_of(spec);
+            match settle_on(&mut floor, &truth) {
+                Some(Event::Refused(why)) => assert!(why.contains(says), "{why}"),
+                other => panic!("{spec}: {other:?}"),
+            }
+            assert!(floor.homography().is_none());
+        }
+        // The right list fits.
+        let mut floor = floor_of(LAYOUT);
+        let Some(Event::Calibrated { rms_m, ignored, .. }) = settle_on(&mut floor, &truth) else {
+            panic!("not calibrated");
+        };
+        assert!(rms_m < 1e-9 && ignored.is_empty());
+    }
+
+    /// One tag listed 5 cm from where it lies: with six in view it is named and left out, the
+    /// others place robots exactly; with five it cannot be told apart and the fit is refused.
+    #[test]
+    fn a_wrong_tag_is_named_and_left_out_or_the_fit_refused() {
+        let truth = parse(LAYOUT).unwrap();
+        // Off across its edge: along it, the two others of the edge could not say which of
+        // the three is wrong.
+        let wrong = LAYOUT.replace("105=1.45,0.75", "105=1.40,0.75");
+        let mut floor = floor_of(&wrong);
+        let Some(Event::Calibrated {
+            rms_m,
+            tags,
+            ignored,
+        }) = settle_on(&mut floor, &truth)
+        else {
+            panic!("not calibrated");
+        };
+        assert_eq!(ignored.len(), 1, "{ignored:?}");
+        assert_eq!(ignored[0].0, 105);
+        assert!((ignored[0].1 - 0.05).abs() < 1e-6, "{ignored:?}");
+        assert!(rms_m < 1e-9 && tags.len() == 5);
+        assert_eq!(floor.ignored(), &[105]);
+        let p = floor
+            .homography()
+            .unwrap()
+            .map(Vector2::from(perspective(0.7, 0.4)))
+            .unwrap();
+        assert!((p - Vector2::new(0.7, 0.4)).norm() < 1e-9);
+        // Five in view (tag 104 hidden): refused, nothing placed.
+        let five: Vec<(u32, Vector2<f64>)> = truth.iter().filter(|t| t.0 != 104).copied().collect();
+        let mut floor = floor_of(&wrong);
+        match settle_on(&mut floor, &five) {
+            Some(Event::Refused(why)) => {
+                assert!(
+                    why.contains("exceeds 3.0 mm") && why.contains("no single one"),
+                    "{why}"
+                )
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(floor.homography().is_none());
+    }
+
+    /// After the fit, one tag pushed 25 mm while the others stay: that tag moved, it is
+    /// ignored and the fit kept; all of them shifting: the camera moved.
+    #[test]
+    fn a_moved_tag_is_told_from_a_moved_camera() {
+        let truth = parse(LAYOUT).unwrap();
+        let mut floor = floor_of(LAYOUT);
+        assert!(matches!(
+            settle_on(&mut floor, &truth),
+            Some(Event::Calibrated { .. })
+        ));
+        let frame = |dx: f64, only: Option<u32>| -> Vec<Sighting> {
+            truth
+                .iter()
+                .map(|(id, p)| {
+                    let d = if only.is_none_or(|o| o == *id) {
+                        dx
+                    } else {
+                        0.0
+                    };
+                    lying(*id, p.x + d, p.y)
+                })
+                .collect()
+        };
+        for _ in 1..MOVED_FRAMES {
+            assert_eq!(floor.observe(&frame(0.025, Some(102))), None);
+        }
+        let Some(Event::TagOff { tag, error_m }) = floor.observe(&frame(0.025, Some(102))) else {
+            panic!("not told");
+        };
+        assert!(tag == 102 && (error_m - 0.025).abs() < 1e-6);
+        assert!(floor.homography().is_some() && floor.moves == 0);
+        // It is not checked any more; a shift of the whole view is the camera.
+        for _ in 0..5 {
+            assert_eq!(floor.observe(&frame(0.025, Some(102))), None);
+        }
+        for _ in 1..MOVED_FRAMES {
+            assert_eq!(floor.observe(&frame(0.02, None)), None);
+        }
+        assert!(matches!(
+            floor.observe(&frame(0.02, None)),
+            Some(Event::Moved { .. })
+        ));
+        assert_eq!(floor.moves, 1);
+    }
+
+    #[test]
+    fn millimetres_are_refused() {
+        let e = parse("100=50,50;101=1450,50;102=1450,1200;103=50,1200").unwrap_err();
+        assert!(e.contains("millimetres"), "{e}");
     }
 }

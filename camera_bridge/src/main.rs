@@ -155,6 +155,11 @@ struct CaptureArgs {
     /// means the camera moved (reported; robots are held until the floor is refitted).
     #[arg(long, default_value_t = floor_tags::DEFAULT_TOLERANCE, value_parser = bus::args::positive, allow_negative_numbers = true)]
     moved_tolerance: f64,
+    /// With --floor-tags: a floor fit whose RMS reprojection error exceeds this (m) is refused,
+    /// naming the tags that do not fit (with six or more in view, one that alone does not fit
+    /// is ignored instead).
+    #[arg(long, default_value_t = floor_tags::DEFAULT_MAX_ERROR, value_parser = bus::args::positive, allow_negative_numbers = true)]
+    max_floor_error: f64,
     /// A fixed floor calibration (from `calibrate`) instead of floor tags.
     #[arg(long)]
     calibration: Option<PathBuf>,
@@ -253,7 +258,7 @@ fn capture(a: CaptureArgs) -> Result<()> {
         .map(floor_tags::parse)
         .transpose()
         .map_err(|e| anyhow::anyhow!("--floor-tags: {e}"))?
-        .map(|known| FloorTags::new(known, a.moved_tolerance));
+        .map(|known| FloorTags::new(known, a.moved_tolerance, a.max_floor_error));
     let fixed = a
         .calibration
         .as_deref()

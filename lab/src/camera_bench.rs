@@ -116,7 +116,11 @@ fn one(
     let map = (0..4).map(|i| (i, i)).collect();
     let mut capture = Capture::new(
         detector,
-        Some(FloorTags::new(known, floor_tags::DEFAULT_TOLERANCE)),
+        Some(FloorTags::new(
+            known,
+            floor_tags::DEFAULT_TOLERANCE,
+            floor_tags::DEFAULT_MAX_ERROR,
+        )),
         Bridge::new(map, None, None).with_max_stamp_age(1e6),
     );
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s.seed);

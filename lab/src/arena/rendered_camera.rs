@@ -127,7 +127,7 @@ pub struct RenderArgs {
     #[arg(long, default_value_t = 0.06, value_parser = bus::args::positive, allow_negative_numbers = true)]
     pub floor_tag_size: f64,
     /// Rendered camera: floor tags TAG=X,Y;… (default: tags 100–105 in the floor's corners and
-    /// at the middle of its short edges).
+    /// on its short edges, 40 % and 60 % of the way up).
     #[arg(long)]
     pub floor_tags: Option<String>,
 }
@@ -150,7 +150,9 @@ pub fn parse_resolution(text: &str) -> Result<(usize, usize)> {
 }
 
 /// The default floor tags of a floor `[x0, y0, x1, y1]`: ids 100–105 inset 5 cm in its corners
-/// and at the middle of its short edges, as `TAG=X,Y;…`.
+/// and on its short edges, 40 % of the way up on the left and 60 % on the right, as `TAG=X,Y;…`.
+/// Off the middle, because with a middle tag at each edge's middle listing two tags of one edge
+/// swapped fits exactly (camera_bridge's floor calibration could not refuse it).
 pub fn default_floor_tags(floor: [f64; 4]) -> String {
     let inset = 0.05;
     let (x0, y0, x1, y1) = (
@@ -159,13 +161,20 @@ pub fn default_floor_tags(floor: [f64; 4]) -> String {
         floor[2] - inset,
         floor[3] - inset,
     );
-    let ym = (floor[1] + floor[3]) / 2.0;
-    [(x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, ym), (x1, ym)]
-        .iter()
-        .enumerate()
-        .map(|(k, (x, y))| format!("{}={x},{y}", 100 + k))
-        .collect::<Vec<_>>()
-        .join(";")
+    let up = |f: f64| floor[1] + f * (floor[3] - floor[1]);
+    [
+        (x0, y0),
+        (x1, y0),
+        (x1, y1),
+        (x0, y1),
+        (x0, up(0.4)),
+        (x1, up(0.6)),
+    ]
+    .iter()
+    .enumerate()
+    .map(|(k, (x, y))| format!("{}={x},{y}", 100 + k))
+    .collect::<Vec<_>>()
+    .join(";")
 }
 
 impl RenderArgs {
