@@ -323,3 +323,19 @@ fn wrong_floor_tag_lists_are_named_and_never_place_robots_wrongly() {
     let (_, log, ok) = capture("mm", &path, mm);
     assert!(!ok && log.contains("millimetres"), "{log}");
 }
+
+/// A file in which not one frame decodes is a failed capture, said so, with no pose published.
+#[test]
+fn a_video_with_no_decodable_frame_exits_non_zero() {
+    let dir = scratch("capture-garbage");
+    let path = dir.join("garbage.pgm");
+    std::fs::write(&path, b"P5\n800 600\n255\nshort").unwrap();
+    let (frames, log, ok) = capture("garbage", &path, &default_floor_tags(FLOOR));
+    assert!(!ok, "{log}");
+    assert!(log.contains("not one frame could be decoded"), "{log}");
+    assert!(
+        frames
+            .iter()
+            .all(|f| f.poses().iter().all(|p| p.visible == 0))
+    );
+}

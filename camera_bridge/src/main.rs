@@ -331,6 +331,13 @@ fn capture(a: CaptureArgs) -> Result<()> {
         Ending::End => {
             bus::say!("camera_bridge: {} ended", source.describe());
             std::thread::sleep(std::time::Duration::from_millis(200));
+            if capture.counters.images == 0 {
+                anyhow::bail!(
+                    "{}: not one frame could be decoded ({} bad)",
+                    source.describe(),
+                    capture.counters.bad_images
+                );
+            }
             Ok(())
         }
         Ending::Signal => Ok(()),

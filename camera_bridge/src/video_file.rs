@@ -2,8 +2,11 @@
 //! luma plane of every frame; any chroma layout) or a stream of binary PGM images (`P5`, one
 //! after the other in one file, 8-bit). Frames come at the file's own rate (the Y4M header's
 //! `F`, or `--fps`) on absolute deadlines, or as fast as the detector takes them; either way
-//! each is stamped when it is delivered, as a live camera's would be. A frame whose size differs
-//! from the first, or that the file cuts short, is a bad frame: counted and dropped.
+//! each is stamped when it is delivered, as a live camera's would be. A frame the file cuts
+//! short is a bad frame: counted and dropped. Damage does not lose the rest: a Y4M frame whose
+//! `FRAME` marker is broken is dropped and reading goes on at the next marker; in a PGM stream
+//! the size is the one most frames have had so far, so a first frame of another size costs
+//! one frame, not all the others.
 
 use crate::frame_source::{FrameSource, Poll};
 use crate::gray::GrayFrame;
@@ -29,7 +32,14 @@ pub struct VideoFile {
     sequence: u64,
     start_ns: Option<u64>,
     ended: bool,
+    /// Y4M: the next frame's marker line was already read while resynchronising.
+    marker_read: bool,
+    /// PGM: the sizes seen, with how many frames had each.
+    sizes: Vec<((usize, usize), u64)>,
 }
+
+/// The longest a Y4M frame marker line may be (its parameters included).
+const MARKER_LINE: usize = 1024;
 
 fn header_error(path: &Path, what: impl std::fmt::Display) -> String {
     format!("{}: {what}", path.display())
@@ -170,7 +180,31 @@ impl VideoFile {
             sequence: 0,
             start_ns: None,
             ended: false,
+            marker_read: false,
+            sizes: Vec::new(),
         })
+    }
+
+    /// Y4M: skips to just past the next `FRAME` marker line; false at the end of the file.
+    fn resync(&mut self) -> std::io::Result<bool> {
+        let mut window = [0u8; 6];
+        let mut byte = [0u8; 1];
+        loop {
+            if self.reader.read(&mut byte)? == 0 {
+                return Ok(false);
+            }
+            window.rotate_left(1);
+            window[5] = byte[0];
+            if &window[..5] == b"FRAME" && (window[5] == b'\n' || window[5] == b' ') {
+                if window[5] == b' ' {
+                    let mut rest = Vec::new();
+                    (&mut self.reader)
+                        .take(MARKER_LINE as u64)
+                        .read_until(b'\n', &mut rest)?;
+                }
+                return Ok(true);
+            }
+        }
     }
 
     /// Reads the next frame's pixels into `frame`; `Ok(false)` at the end.
@@ -178,16 +212,33 @@ impl VideoFile {
         let bad = |why: String| Poll::Bad(why);
         match self.container {
             Container::Y4m { chroma_bytes } => {
-                let mut line = Vec::new();
-                let n = self
-                    .reader
-                    .read_until(b'\n', &mut line)
-                    .map_err(|e| Poll::Gone(format!("{}: {e}", self.path.display())))?;
-                if n == 0 {
-                    return Ok(false);
-                }
-                if !line.starts_with(b"FRAME") {
-                    return Err(bad(format!("frame {}: no FRAME marker", self.sequence + 1)));
+                let path = self.path.clone();
+                let io = |e: std::io::Error| Poll::Gone(format!("{}: {e}", path.display()));
+                if !std::mem::take(&mut self.marker_read) {
+                    let mut line = Vec::new();
+                    let n = (&mut self.reader)
+                        .take(MARKER_LINE as u64)
+                        .read_until(b'\n', &mut line)
+                        .map_err(io)?;
+                    if n == 0 {
+                        return Ok(false);
+                    }
+                    if !(line.starts_with(b"FRAME") && matches!(line.get(5), Some(b'\n' | b' '))) {
+                        // Damaged: this frame is lost, the next marker starts the next one.
+                        self.sequence += 1;
+                        let found = self.resync().map_err(io)?;
+                        self.marker_read = found;
+                        self.ended = !found;
+                        return Err(bad(format!(
+                            "frame {}: no FRAME marker; {}",
+                            self.sequence,
+                            if found {
+                                "reading goes on at the next one"
+                            } else {
+                                "none follows"
+                            }
+                        )));
+                    }
                 }
                 frame.pixels.resize(self.width * self.height, 0);
                 let got = read_full(&mut self.reader, &mut frame.pixels)
@@ -232,9 +283,29 @@ impl VideoFile {
                         self.sequence + 1
                     )));
                 }
-                if self.width == 0 {
-                    (self.width, self.height) = (w, h);
+                // The stream's size is the one most frames have had (the earliest on a tie).
+                match self.sizes.iter_mut().find(|s| s.0 == (w, h)) {
+                    Some(s) => s.1 += 1,
+                    None => self.sizes.push(((w, h), 1)),
                 }
+                let most = self
+                    .sizes
+                    .iter()
+                    .rev()
+                    .max_by_key(|s| s.1)
+                    .map(|s| s.0)
+                    .unwrap_or((w, h));
+                if most != (self.width, self.height) && self.width != 0 {
+                    bus::say!(
+                        "camera_bridge: {}: most frames so far are {}×{}, not {}×{}: taking that size",
+                        self.path.display(),
+                        most.0,
+                        most.1,
+                        self.width,
+                        self.height
+                    );
+                }
+                (self.width, self.height) = most;
                 if (w, h) != (self.width, self.height) {
                     self.sequence += 1;
                     return Err(bad(format!(
@@ -386,6 +457,72 @@ mod tests {
                 .unwrap()
                 .contains("needs W and H")
         );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Damage costs the damaged frame only: a broken Y4M marker, a PGM stream whose first frame
+    /// has another size.
+    #[test]
+    fn reading_goes_on_after_damage() {
+        let dir = std::env::temp_dir().join(format!("video-damage-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let y = dir.join("d.y4m");
+        let mut b = b"YUV4MPEG2 W4 H2 F50:1 C420jpeg\n".to_vec();
+        for k in 0..5u8 {
+            // Frame 2's marker damaged; frame 4's carries a parameter.
+            b.extend_from_slice(match k {
+                1 => b"FRXME\n".as_slice(),
+                3 => b"FRAME Ixyz\n".as_slice(),
+                _ => b"FRAME\n".as_slice(),
+            });
+            b.extend([k + 1; 8]);
+            b.extend([128u8; 4]);
+        }
+        std::fs::write(&y, &b).unwrap();
+        let got = drain(&mut VideoFile::open(&y, None, true).unwrap());
+        assert_eq!(got.len(), 5, "{got:?}");
+        assert_eq!(got[0], Ok((1, 4, 2, 1)));
+        assert!(
+            got[1]
+                .as_ref()
+                .unwrap_err()
+                .contains("frame 2: no FRAME marker")
+        );
+        assert_eq!(
+            got[2..],
+            [Ok((3, 4, 2, 3)), Ok((4, 4, 2, 4)), Ok((5, 4, 2, 5))]
+        );
+        // A marker damaged with nothing after: the end.
+        let mut cut = b.clone();
+        let at = b.len() - 12 - 6;
+        cut[at] = b'X';
+        std::fs::write(&y, &cut).unwrap();
+        let got = drain(&mut VideoFile::open(&y, None, true).unwrap());
+        assert!(
+            got.last()
+                .unwrap()
+                .as_ref()
+                .unwrap_err()
+                .contains("none follows"),
+            "{got:?}"
+        );
+        // PGM: one odd first frame, then the stream's size.
+        let p = dir.join("e.pgm");
+        std::fs::write(
+            &p,
+            [pgm(2, 2, 9), pgm(4, 3, 10), pgm(4, 3, 20), pgm(4, 3, 30)].concat(),
+        )
+        .unwrap();
+        let got = drain(&mut VideoFile::open(&p, None, true).unwrap());
+        assert_eq!(got[0], Ok((1, 2, 2, 9)));
+        assert!(
+            got[1]
+                .as_ref()
+                .unwrap_err()
+                .contains("is 4×3, the stream 2×2"),
+            "{got:?}"
+        );
+        assert_eq!(got[2..], [Ok((3, 4, 3, 20)), Ok((4, 4, 3, 30))]);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
