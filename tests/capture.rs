@@ -2,6 +2,8 @@
 //! shared memory, or read from a video file, become robot poses on the bus — the floor
 //! calibrated from its floor tags, bad frames counted and dropped — and a camera that
 //! disappears is reported, its robots published as not visible, the process ending with 1.
+//! With the camera's lens (`--lens`), tags above the floor and a distorting lens are placed on
+//! truth; without it, tags are placed as if on the floor.
 
 use bus::{Bus, PoseFrame, Topic};
 use e2e::{bin, scratch, start_until, terminate};
@@ -62,6 +64,18 @@ fn rendered_frames_become_poses_and_a_vanished_camera_holds_the_robots() {
     let bus = Bus::new(&ns, "test").unwrap();
     let sub = bus.subscriber::<PoseFrame>(Topic::Poses).unwrap();
     let tags = default_floor_tags(FLOOR);
+    // The lens of the camera `lab arena` renders (its robots' tags 5 cm up), as a lens
+    // calibration would find it.
+    let mut render = RenderArgs::default_values();
+    render.resolution = "800x600".into();
+    let lens = dir.join("lens.toml");
+    render
+        .scene(FLOOR, 0)
+        .unwrap()
+        .lens
+        .intrinsics()
+        .save(&lens, "test")
+        .unwrap();
     let robots: Vec<String> = ROBOTS
         .iter()
         .map(|p| format!("{},{},{}", p[0], p[1], p[2]))
@@ -78,6 +92,8 @@ fn rendered_frames_become_poses_and_a_vanished_camera_holds_the_robots() {
         "0,0,1.5,1.25",
         "--decimate",
         "1",
+        "--lens",
+        lens.to_str().unwrap(),
         "--namespace",
         &ns,
     ]);
@@ -136,8 +152,10 @@ fn a_video_file_replays_through_detection_and_bad_frames_are_dropped() {
     let bridge_bin = bin("camera_bridge");
     let bus = Bus::new(&ns, "test").unwrap();
     let sub = bus.subscriber::<PoseFrame>(Topic::Poses).unwrap();
+    // Tags on the floor: the homography alone places them.
     let mut scene = RenderArgs::default_values().scene(FLOOR, 5).unwrap();
     scene.lens = lab::arena::lens::Lens::framing(800, 600, FLOOR, 2.0, 0.0, 0.0, 0.03);
+    scene.tag_height = 0.0;
     let mut renderer = Renderer::new(scene).unwrap();
     let bodies: Vec<Body> = ROBOTS
         .iter()
@@ -180,6 +198,8 @@ fn a_video_file_replays_through_detection_and_bad_frames_are_dropped() {
             "0=0,1=1",
             "--decimate",
             "1",
+            "--tag-height",
+            "0",
             "--namespace",
             &ns,
         ])
@@ -213,10 +233,17 @@ fn a_video_file_replays_through_detection_and_bad_frames_are_dropped() {
     let _ = bus::ports::remove_namespace(&ns);
 }
 
-/// Renders `frames` frames of the two robots at 800×600 as a PGM stream in `dir`.
-fn video(dir: &std::path::Path, frames: usize) -> std::path::PathBuf {
+/// Renders `frames` frames of the two robots at 800×600 as a PGM stream in `dir`, their tags
+/// `height` up, through `lens`.
+fn video_through(
+    dir: &std::path::Path,
+    frames: usize,
+    lens: lab::arena::lens::Lens,
+    height: f64,
+) -> std::path::PathBuf {
     let mut scene = RenderArgs::default_values().scene(FLOOR, 5).unwrap();
-    scene.lens = lab::arena::lens::Lens::framing(800, 600, FLOOR, 2.0, 0.0, 0.0, 0.03);
+    scene.lens = lens;
+    scene.tag_height = height;
     let mut renderer = Renderer::new(scene).unwrap();
     let bodies: Vec<Body> = ROBOTS
         .iter()
@@ -240,22 +267,37 @@ fn video(dir: &std::path::Path, frames: usize) -> std::path::PathBuf {
     path
 }
 
+/// Renders `frames` frames of the two robots, their tags on the floor, straight down.
+fn video(dir: &std::path::Path, frames: usize) -> std::path::PathBuf {
+    let lens = lab::arena::lens::Lens::framing(800, 600, FLOOR, 2.0, 0.0, 0.0, 0.03);
+    video_through(dir, frames, lens, 0.0)
+}
+
 /// `camera_bridge capture` on `path` with the floor tags `tags`: its poses and its log.
 fn capture(test: &str, path: &std::path::Path, tags: &str) -> (Vec<PoseFrame>, String, bool) {
+    capture_with(
+        test,
+        path,
+        tags,
+        &["--markers", "0=0,1=1", "--tag-height", "0"],
+    )
+}
+
+/// The same with other flags.
+fn capture_with(
+    test: &str,
+    path: &std::path::Path,
+    tags: &str,
+    flags: &[&str],
+) -> (Vec<PoseFrame>, String, bool) {
     let ns = namespace(test);
     let bridge_bin = bin("camera_bridge");
     let bus = Bus::new(&ns, "test").unwrap();
     let sub = bus.subscriber::<PoseFrame>(Topic::Poses).unwrap();
     let mut child = Command::new(bridge_bin)
         .args(["capture", "--video", path.to_str().unwrap(), "--fps", "10"])
-        .args([
-            "--floor-tags",
-            tags,
-            "--markers",
-            "0=0,1=1",
-            "--decimate",
-            "1",
-        ])
+        .args(["--floor-tags", tags, "--decimate", "1"])
+        .args(flags)
         .args(["--namespace", &ns])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())
@@ -333,6 +375,71 @@ fn a_video_with_no_decodable_frame_exits_non_zero() {
     let (frames, log, ok) = capture("garbage", &path, &default_floor_tags(FLOOR));
     assert!(!ok, "{log}");
     assert!(log.contains("not one frame could be decoded"), "{log}");
+    assert!(
+        frames
+            .iter()
+            .all(|f| f.poses().iter().all(|p| p.visible == 0))
+    );
+}
+
+/// Tags above the floor through a distorting, tilted lens: with `--lens` every pose is on truth
+/// (each tag at the height --markers gives it), without it the floor homography puts them
+/// centimetres off and says so; a frame of another size than the lens's is refused.
+#[test]
+fn with_the_lens_tags_above_the_floor_land_on_truth() {
+    let dir = scratch("capture-height");
+    let camera = lab::arena::lens::Lens::framing(800, 600, FLOOR, 2.0, 0.2, -0.05, 0.03);
+    let lens = dir.join("lens.toml");
+    camera.intrinsics().save(&lens, "test").unwrap();
+    let tags = default_floor_tags(FLOOR);
+    for height in [0.03, 0.08] {
+        let path = video_through(&dir, 10, camera, height);
+        let markers = format!("0=0@{height},1=1@{height}");
+        let flags = [
+            "--markers",
+            &markers,
+            "--tag-height",
+            "0.5",
+            "--lens",
+            lens.to_str().unwrap(),
+        ];
+        let (frames, log, ok) = capture_with("height", &path, &tags, &flags);
+        assert!(ok, "{log}");
+        assert!(log.contains("the camera's optical centre is 2.0"), "{log}");
+        let last = frames.last().expect("frames");
+        for (id, p) in ROBOTS.iter().enumerate() {
+            let r = last.visible(id as u32).expect("robot visible");
+            let e = (r.x - p[0]).hypot(r.y - p[1]);
+            assert!(
+                e < 0.001,
+                "height {height}: robot {id} {:.2} mm off",
+                e * 1e3
+            );
+            assert!((r.theta - p[2]).abs() < 1f64.to_radians());
+        }
+        // Without the lens: as if on the floor, warned of.
+        let (frames, log, ok) = capture_with("flat", &path, &tags, &["--markers", "0=0,1=1"]);
+        assert!(ok && log.contains("warning: no --lens"), "{log}");
+        let last = frames.last().expect("frames");
+        let worst = ROBOTS
+            .iter()
+            .enumerate()
+            .map(|(id, p)| {
+                let r = last.visible(id as u32).expect("robot visible");
+                (r.x - p[0]).hypot(r.y - p[1])
+            })
+            .fold(0.0, f64::max);
+        assert!(worst > 0.005, "height {height}: flat only {worst} m off");
+    }
+    // A lens calibrated at another resolution.
+    let other = lab::arena::lens::Lens::framing(640, 480, FLOOR, 2.0, 0.0, 0.0, 0.03);
+    other.intrinsics().save(&lens, "test").unwrap();
+    let path = video(&dir, 3);
+    let (frames, log, ok) = capture_with("size", &path, &tags, &["--lens", lens.to_str().unwrap()]);
+    assert!(
+        !ok && log.contains("the lens was calibrated at 640×480"),
+        "{log}"
+    );
     assert!(
         frames
             .iter()

@@ -7,6 +7,7 @@
 use crate::auth::{self, Key};
 use crate::datagram;
 use crate::detection::{Detection, PixelMarker};
+use crate::floor_map::FloorMap;
 use crate::homography::Homography;
 use crate::jump::{Jumps, MotionArgs};
 use crate::source::{Event, Origin, Sources};
@@ -158,7 +159,9 @@ pub const FUTURE_TOLERANCE_NS: u64 = 5_000_000;
 /// The bridge's state.
 pub struct Bridge {
     map: Vec<(u32, u32)>,
-    calibration: Option<Homography>,
+    calibration: Option<FloorMap>,
+    /// Height of every marker's tag above the floor (m), and the markers that differ.
+    tag_height: (f64, Vec<(u32, f64)>),
     arena: Option<[f64; 4]>,
     sources: Sources,
     key: Option<Key>,
@@ -178,7 +181,8 @@ impl Bridge {
     ) -> Bridge {
         Bridge {
             map,
-            calibration,
+            calibration: calibration.map(FloorMap::flat),
+            tag_height: (0.0, Vec::new()),
             arena,
             sources: Sources::default(),
             key: None,
@@ -213,9 +217,24 @@ impl Bridge {
         std::mem::take(&mut self.notes)
     }
 
+    /// Tags are `height` above the floor (m), those in `each` (marker, height) at their own:
+    /// placed there when the floor map knows where the camera is.
+    pub fn with_tag_heights(mut self, height: f64, each: Vec<(u32, f64)>) -> Bridge {
+        self.tag_height = (height, each);
+        self
+    }
+
+    fn height(&self, marker: u32) -> f64 {
+        self.tag_height
+            .1
+            .iter()
+            .find(|(m, _)| *m == marker)
+            .map_or(self.tag_height.0, |(_, h)| *h)
+    }
+
     /// Replaces the image → floor calibration (the capture path refits it from floor tags).
-    pub fn set_calibration(&mut self, h: Homography) {
-        self.calibration = Some(h);
+    pub fn set_calibration(&mut self, map: FloorMap) {
+        self.calibration = Some(map);
     }
 
     /// Drops the calibration (the camera moved): pixel detections are refused until the next.
@@ -264,31 +283,43 @@ impl Bridge {
         }
     }
 
-    fn pixel_pose(&self, h: &Homography, p: &PixelMarker) -> Option<(f64, f64, f64)> {
+    fn pixel_pose(&self, h: &FloorMap, p: &PixelMarker) -> Option<(f64, f64, f64)> {
         let given = match (p.u, p.v) {
-            (Some(u), Some(v)) => Some(Vector2::new(u, v)),
+            (Some(u), Some(v)) => Some([u, v]),
             _ => None,
         };
+        let height = self.height(p.id);
         match (p.corners, p.angle) {
-            // The corners mapped to the floor are exact points of the printed square: its
+            // The corners mapped to the tag's plane are exact points of the printed square: its
             // centre and the heading from its back edge's midpoint to its front edge's follow
             // without the bias of averaging in the image, where perspective shrinks far edges.
             (Some(c), _) => {
-                let mut floor = [Vector2::zeros(); 4];
-                for (k, [u, v]) in c.into_iter().enumerate() {
-                    floor[k] = h.map(Vector2::new(u, v))?;
+                let mut on = [[0.0; 2]; 4];
+                for (k, px) in c.into_iter().enumerate() {
+                    let q = h.map(px, height)?;
+                    on[k] = [q.x, q.y];
                 }
                 let centre = match given {
-                    Some(uv) => h.map(uv)?,
-                    None => (floor[0] + floor[1] + floor[2] + floor[3]) / 4.0,
+                    // Through a lens the given centre pixel is where the distorted diagonals
+                    // cross, not the square's centre: the mapped corners say where that is.
+                    Some(px) if !h.has_lens() => h.map(px, height)?,
+                    _ => {
+                        on.iter()
+                            .map(|&[x, y]| Vector2::new(x, y))
+                            .sum::<Vector2<f64>>()
+                            / 4.0
+                    }
                 };
-                let d = (floor[0] + floor[1]) - (floor[2] + floor[3]);
-                Some((centre.x, centre.y, d.y.atan2(d.x)))
+                let d = [
+                    on[0][0] + on[1][0] - on[2][0] - on[3][0],
+                    on[0][1] + on[1][1] - on[2][1] - on[3][1],
+                ];
+                Some((centre.x, centre.y, d[1].atan2(d[0])))
             }
             (None, Some(a)) => {
-                let uv = given?;
-                let floor = h.map(uv)?;
-                Some((floor.x, floor.y, h.map_heading(uv, a)?))
+                let px = given?;
+                let floor = h.map(px, height)?;
+                Some((floor.x, floor.y, h.map_heading(px, a)?))
             }
             (None, None) => None,
         }

@@ -2,12 +2,16 @@
 //! a grayscale frame in, tags detected, floor tags kept apart to calibrate (or a fixed
 //! calibration), robot tags turned into pixel detections for the `Bridge` (marker map,
 //! homography, arena bounds, stamp checks), a `PoseFrame` out. Bad frames are counted and
-//! dropped; a camera that is gone yields one frame with every robot not visible.
+//! dropped; a camera that is gone yields one frame with every robot not visible. With a lens
+//! model the floor tags are undistorted before they are fitted, and the fit says where the
+//! camera is, so that the bridge places each robot's tag at its own height (`floor_map`).
 
 use crate::bridge::Bridge;
 use crate::detection::{Detection, PixelMarker};
+use crate::floor_map::FloorMap;
 use crate::floor_tags::{self, FloorTags};
 use crate::gray::GrayFrame;
+use crate::lens::Lens;
 use crate::tags::{Detector, Sighting};
 use bus::{PoseFrame, StampSource};
 
@@ -47,6 +51,7 @@ pub struct Step {
 pub struct Capture {
     detector: Detector,
     floor: Option<FloorTags>,
+    lens: Option<Lens>,
     bridge: Bridge,
     /// Counters.
     pub counters: CaptureCounters,
@@ -58,9 +63,36 @@ impl Capture {
         Capture {
             detector,
             floor,
+            lens: None,
             bridge,
             counters: CaptureCounters::default(),
         }
+    }
+
+    /// Frames come through `lens` (they must have its size).
+    pub fn with_lens(mut self, lens: Lens) -> Capture {
+        self.lens = Some(lens);
+        self
+    }
+
+    /// Floor tags as the floor fit takes them: through the lens, undistorted to normalised
+    /// points with the centre where the straightened diagonals cross.
+    fn straightened(&self, sightings: &[Sighting]) -> Vec<Sighting> {
+        let Some(lens) = &self.lens else {
+            return sightings.to_vec();
+        };
+        sightings
+            .iter()
+            .map(|s| {
+                let corners = s.corners.map(|c| lens.undistort(c));
+                Sighting {
+                    corners,
+                    centre: crate::tags::diagonal_crossing(&corners)
+                        .unwrap_or_else(|| lens.undistort(s.centre)),
+                    ..*s
+                }
+            })
+            .collect()
     }
 
     /// The bridge (its counters, its calibration).
@@ -115,21 +147,27 @@ impl Capture {
         stamped_by: StampSource,
     ) -> Step {
         let mut step = Step::default();
+        if let Some(l) = &self.lens
+            && (frame.width as u32, frame.height as u32) != (l.width, l.height)
+        {
+            return self.bad_frame(&format!(
+                "the frame is {}×{}, the lens was calibrated at {}×{}",
+                frame.width, frame.height, l.width, l.height
+            ));
+        }
         let sightings = match self.detector.detect(frame) {
             Ok(s) => s,
             Err(e) => return self.bad_frame(&e),
         };
         self.counters.images += 1;
+        let straight = self.straightened(&sightings);
         if let Some(floor) = self.floor.as_mut() {
-            match floor.observe(&sightings) {
+            match floor.observe(&straight) {
                 Some(floor_tags::Event::Calibrated {
                     rms_m,
                     tags,
                     ignored,
                 }) => {
-                    if let Some(h) = floor.homography() {
-                        self.bridge.set_calibration(*h);
-                    }
                     let worst = tags.iter().map(|t| t.1).fold(0.0, f64::max);
                     let each: Vec<String> = tags
                         .iter()
@@ -142,6 +180,26 @@ impl Capture {
                         worst * 1e3,
                         each.join(", ")
                     ));
+                    match (self.lens, floor.homography().copied()) {
+                        (_, None) => {}
+                        (None, Some(h)) => self.bridge.set_calibration(FloorMap::flat(h)),
+                        (Some(lens), Some(h)) => match FloorMap::through(lens, h) {
+                            Some(map) => {
+                                if let Some([x, y, z]) = map.camera() {
+                                    step.notes.push(format!(
+                                        "the camera's optical centre is {z:.3} m above the floor point ({x:.3}, {y:.3})"
+                                    ));
+                                }
+                                self.bridge.set_calibration(map);
+                            }
+                            None => {
+                                self.bridge.clear_calibration();
+                                step.notes.push(
+                                    "floor calibration refused: the fit puts no camera above the floor; check --lens and --floor-tags".into(),
+                                );
+                            }
+                        },
+                    }
                     for (id, e) in ignored {
                         step.notes.push(format!(
                             "warning: floor tag {id} does not fit the others ({:.1} mm off where they put it): its position in --floor-tags is wrong, or it was moved; it is ignored",

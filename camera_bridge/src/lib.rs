@@ -2,7 +2,8 @@
 //! from an external detector over UDP (`udp`, `bridge`; whom it hears: `allow`, `auth`; frame
 //! order per source and session: `source`; poses that jump: `jump`) or from images the bridge sees itself
 //! (`capture`: a V4L2 device, a video file or the simulated lab's rendered camera, tags found
-//! by `tags`, the floor calibrated by `floor_tags`); recorded pose frames replay (`replay`).
+//! by `tags`, the floor calibrated by `floor_tags`, through the `lens` to each tag's height by
+//! `floor_map`); recorded pose frames replay (`replay`).
 
 pub mod allow;
 pub mod auth;
@@ -13,11 +14,13 @@ pub mod capture_loop;
 pub mod compact;
 pub mod datagram;
 pub mod detection;
+pub mod floor_map;
 pub mod floor_tags;
 pub mod frame_source;
 pub mod gray;
 pub mod homography;
 pub mod jump;
+pub mod lens;
 pub mod markers;
 pub mod pixel_format;
 pub mod recording;

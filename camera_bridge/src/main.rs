@@ -8,9 +8,11 @@ use camera_bridge::bridge::{self, Bridge};
 use camera_bridge::calibration::{self, Calibration};
 use camera_bridge::capture::Capture;
 use camera_bridge::capture_loop::{self, Ending};
+use camera_bridge::floor_map::DEFAULT_TAG_HEIGHT;
 use camera_bridge::floor_tags::{self, FloorTags};
 use camera_bridge::frame_source::FrameSource;
 use camera_bridge::jump::MotionArgs;
+use camera_bridge::lens::Lens;
 use camera_bridge::pixel_format::PixelFormat;
 use camera_bridge::tags::{Detector, Family};
 use camera_bridge::udp::TrustArgs;
@@ -163,6 +165,16 @@ struct CaptureArgs {
     /// A fixed floor calibration (from `calibrate`) instead of floor tags.
     #[arg(long)]
     calibration: Option<PathBuf>,
+    /// The camera's lens (intrinsics and distortion, OpenCV's model; see docs/camera.md): frames
+    /// are undistorted, and the floor fit says where the camera is, so each robot tag is placed
+    /// at its own height. Needs --floor-tags.
+    #[arg(long, requires = "floor_tags")]
+    lens: Option<PathBuf>,
+    /// Height of the robot tags above the floor (m; default: on an e-puck's top). A tag's own
+    /// height goes in --markers (TAG=ROBOT@HEIGHT). Only a --lens can correct it: without one,
+    /// tags are placed as if they lay on the floor.
+    #[arg(long, default_value_t = DEFAULT_TAG_HEIGHT, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
+    tag_height: f64,
     /// Tag family: tag36h11, tag25h9 or tag16h5.
     #[arg(long, default_value = "tag36h11")]
     family: String,
@@ -172,8 +184,9 @@ struct CaptureArgs {
     /// Detector threads.
     #[arg(long, default_value_t = 1)]
     threads: usize,
-    /// Tag to robot map, e.g. 0=0,1=1 (default: tag id = robot id; floor tags are never
-    /// robots). With a map, robots missing from a frame are published as not visible.
+    /// Tag to robot map, e.g. 0=0,1=1@0.048 (default: tag id = robot id; floor tags are never
+    /// robots; @HEIGHT: that tag's height above the floor, m). With a map, robots missing from
+    /// a frame are published as not visible.
     #[arg(long, default_value = "")]
     markers: String,
     /// Arena bounds x0,y0,x1,y1 (m): poses outside are dropped and counted.
@@ -244,7 +257,15 @@ fn run(a: RunArgs) -> Result<()> {
 
 /// Exit status 1 when the camera is gone (the process that started us must know).
 fn capture(a: CaptureArgs) -> Result<()> {
-    let map = markers::parse_map(&a.markers).map_err(|e| anyhow::anyhow!("--markers: {e}"))?;
+    let (map, heights) =
+        markers::parse(&a.markers).map_err(|e| anyhow::anyhow!("--markers: {e}"))?;
+    let lens = a.lens.as_deref().map(Lens::load).transpose()?;
+    if lens.is_none() && (a.tag_height > 0.0 || heights.iter().any(|(_, h)| *h > 0.0)) {
+        bus::say!(
+            "camera_bridge: warning: no --lens, so robot tags ({} m up) are placed as if they lay on the floor: off by height / (camera height − height) × their distance from the point under the camera (2.5 cm for a 5 cm tag 1 m from it, 2 m below the camera); give --lens, or --tag-height 0 for tags on the floor",
+            a.tag_height
+        );
+    }
     let arena = a
         .arena
         .as_deref()
@@ -274,14 +295,18 @@ fn capture(a: CaptureArgs) -> Result<()> {
     }
     let detector = Detector::new(family, a.threads, a.decimate)
         .map_err(|e| anyhow::anyhow!("--decimate: {e}"))?;
-    let mut bridge =
-        Bridge::new(map, fixed.map(|c| c.homography), arena).with_max_stamp_age(a.max_stamp_age);
+    let mut bridge = Bridge::new(map, fixed.map(|c| c.homography), arena)
+        .with_max_stamp_age(a.max_stamp_age)
+        .with_tag_heights(a.tag_height, heights);
     // A video played as fast as the detector goes is not on real time: robots would seem to
     // move faster than they can, so there is no jump check then.
     if !a.fast {
         bridge = bridge.with_motion(a.motion);
     }
     let mut capture = Capture::new(detector, floor, bridge);
+    if let Some(lens) = lens {
+        capture = capture.with_lens(lens);
+    }
     // A device or file is opened before joining the bus: a bad one leaves nothing behind.
     let opened: Option<Box<dyn FrameSource>> = match (&a.device, &a.video, a.shm) {
         (Some(device), None, false) => {

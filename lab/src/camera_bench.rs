@@ -1,9 +1,11 @@
 //! `lab camera-bench`: how well and how fast the capture path sees. Frames of the e-puck lab's
 //! floor are rendered (`arena::render`, the rendered camera's defaults: 2 m high, lens blur,
 //! uneven lighting, motion blur) with four robots at random poses and speeds, for each image
-//! size, sensor noise level and decimation asked; each frame goes through `camera_bridge`'s
-//! capture core exactly as `camera_bridge capture` runs it (floor calibrated from the floor
-//! tags, then tags → poses), on one detector thread. Printed per configuration: robots found,
+//! size, sensor noise level, decimation, tag height, lens distortion, camera tilt and floor
+//! model asked; each frame goes through `camera_bridge`'s capture core exactly as
+//! `camera_bridge capture` runs it (floor calibrated from the floor tags, then tags → poses;
+//! model `lens`: with the camera's lens, as `--lens`, tags placed at their height; `flat`: the
+//! homography alone), on one detector thread. Printed per configuration: robots found,
 //! position and heading error against the true poses (RMS and worst), and the time per frame of
 //! the capture core (median, p90, p99) and of the renderer (median).
 
@@ -36,6 +38,34 @@ pub struct Settings {
     /// Quad-search decimations.
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     pub decimate: Vec<usize>,
+    /// Heights of the robots' tags above the floor (m).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0.05",
+        allow_negative_numbers = true
+    )]
+    pub tag_heights: Vec<f64>,
+    /// Radial lens distortions k1.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0",
+        allow_negative_numbers = true
+    )]
+    pub distortion: Vec<f64>,
+    /// Camera tilts from straight down (degrees).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0",
+        allow_negative_numbers = true
+    )]
+    pub tilt: Vec<f64>,
+    /// Floor models: `lens` (the camera's lens given, tags at their height) or `flat` (the
+    /// homography alone, tags as if on the floor).
+    #[arg(long, value_delimiter = ',', default_value = "lens")]
+    pub models: Vec<String>,
     /// Frames per configuration.
     #[arg(long, default_value_t = 40)]
     pub frames: usize,
@@ -53,6 +83,14 @@ pub struct Row {
     pub noise: f64,
     /// Decimation.
     pub decimate: usize,
+    /// Tag height (m).
+    pub tag_height: f64,
+    /// Radial distortion k1.
+    pub k1: f64,
+    /// Camera tilt (degrees).
+    pub tilt_deg: f64,
+    /// Floor model: `lens` or `flat`.
+    pub model: String,
     /// Robots found / robots in view.
     pub found: (usize, usize),
     /// Position error RMS and worst (mm).
@@ -99,17 +137,41 @@ fn bodies(rng: &mut rand_chacha::ChaCha8Rng) -> Vec<Body> {
     out
 }
 
-fn one(
-    resolution: &str,
+/// One configuration.
+struct Config<'a> {
+    resolution: &'a str,
     noise: f64,
     decimate: usize,
-    s: &Settings,
-    defaults: &RenderArgs,
-) -> Result<Row> {
+    tag_height: f64,
+    k1: f64,
+    tilt_deg: f64,
+    lens_model: bool,
+}
+
+fn one(c: &Config, s: &Settings, defaults: &RenderArgs) -> Result<Row> {
+    let Config {
+        resolution,
+        noise,
+        decimate,
+        tag_height,
+        k1,
+        tilt_deg,
+        lens_model,
+    } = *c;
     let (w, h) = parse_resolution(resolution)?;
     let mut scene = defaults.scene(FLOOR, s.seed)?;
-    scene.lens = Lens::framing(w, h, FLOOR, defaults.camera_height, 0.0, 0.0, 0.03);
+    scene.lens = Lens::framing(
+        w,
+        h,
+        FLOOR,
+        defaults.camera_height,
+        tilt_deg.to_radians(),
+        k1,
+        0.03,
+    );
     scene.noise = noise;
+    scene.tag_height = tag_height;
+    let lens = scene.lens;
     let mut renderer = Renderer::new(scene).map_err(anyhow::Error::msg)?;
     let known = floor_tags::parse(&defaults.floor_tags_spec(FLOOR)).map_err(anyhow::Error::msg)?;
     let detector = Detector::new(Family::Tag36h11, 1, decimate).map_err(anyhow::Error::msg)?;
@@ -121,8 +183,13 @@ fn one(
             floor_tags::DEFAULT_TOLERANCE,
             floor_tags::DEFAULT_MAX_ERROR,
         )),
-        Bridge::new(map, None, None).with_max_stamp_age(1e6),
+        Bridge::new(map, None, None)
+            .with_max_stamp_age(1e6)
+            .with_tag_heights(tag_height, Vec::new()),
     );
+    if lens_model {
+        capture = capture.with_lens(lens.intrinsics());
+    }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s.seed);
     let mut frame = GrayFrame {
         sequence: 0,
@@ -171,11 +238,13 @@ fn one(
         .and_then(|f| f.homography().copied())
         .map(|hm| {
             let known = floor_tags::parse(&defaults.floor_tags_spec(FLOOR)).unwrap_or_default();
-            let lens = renderer.scene().lens;
             let errs: Vec<f64> = known
                 .iter()
                 .filter_map(|(_, p)| {
-                    let px = lens.project([p.x, p.y])?;
+                    let mut px = lens.project([p.x, p.y])?;
+                    if lens_model {
+                        px = lens.intrinsics().undistort(px);
+                    }
                     let q = hm.map(nalgebra::Vector2::new(px[0], px[1]))?;
                     Some((q - p).norm() * 1e3)
                 })
@@ -187,6 +256,10 @@ fn one(
         resolution: resolution.to_string(),
         noise,
         decimate,
+        tag_height,
+        k1,
+        tilt_deg,
+        model: if lens_model { "lens" } else { "flat" }.into(),
         found: (found, expected),
         position_mm: (rms(&pos), worst(&pos)),
         heading_deg: (rms(&head), worst(&head)),
@@ -206,16 +279,50 @@ pub fn run(s: &Settings) -> Result<Vec<Row>> {
         anyhow::bail!("--frames must be at least 1");
     }
     let defaults = RenderArgs::default_values();
+    if let Some(n) = s.noise.iter().find(|n| !(**n >= 0.0 && n.is_finite())) {
+        anyhow::bail!("--noise {n}: expected σ ≥ 0");
+    }
+    if let Some(h) = s.tag_heights.iter().find(|h| !(0.0..1.0).contains(*h)) {
+        anyhow::bail!("--tag-heights {h}: expected metres from 0 to under 1");
+    }
+    if let Some(t) = s.tilt.iter().find(|t| t.is_nan() || t.abs() >= 60.0) {
+        anyhow::bail!("--tilt {t}: expected under 60 degrees");
+    }
+    let models: Vec<bool> = s
+        .models
+        .iter()
+        .map(|m| match m.as_str() {
+            "lens" => Ok(true),
+            "flat" => Ok(false),
+            other => Err(anyhow::anyhow!("--models {other}: expected lens or flat")),
+        })
+        .collect::<Result<_>>()?;
     let mut rows = Vec::new();
     for r in &s.resolutions {
-        for &d in &s.decimate {
-            for &n in &s.noise {
-                if !(n >= 0.0 && n.is_finite()) {
-                    anyhow::bail!("--noise {n}: expected σ ≥ 0");
+        for &decimate in &s.decimate {
+            for &noise in &s.noise {
+                for &tag_height in &s.tag_heights {
+                    for &k1 in &s.distortion {
+                        for &tilt_deg in &s.tilt {
+                            for &lens_model in &models {
+                                let c = Config {
+                                    resolution: r,
+                                    noise,
+                                    decimate,
+                                    tag_height,
+                                    k1,
+                                    tilt_deg,
+                                    lens_model,
+                                };
+                                rows.push(one(&c, s, &defaults)?);
+                                eprintln!(
+                                    "lab: camera-bench {r} noise {noise} decimate {decimate} height {tag_height} k1 {k1} tilt {tilt_deg} {} done",
+                                    rows.last().map_or("", |r| r.model.as_str())
+                                );
+                            }
+                        }
+                    }
                 }
-                let row = one(r, n, d, s, &defaults)?;
-                eprintln!("lab: camera-bench {} noise {} decimate {} done", r, n, d);
-                rows.push(row);
             }
         }
     }
@@ -225,14 +332,18 @@ pub fn run(s: &Settings) -> Result<Vec<Row>> {
 /// The rows as a Markdown table.
 pub fn table(rows: &[Row]) -> String {
     let mut t = String::from(
-        "| image | noise σ | decimate | robots found | position RMS / worst (mm) | heading RMS / worst (°) | capture core p50 / p90 / p99 (ms) | render p50 (ms) | floor fit (mm) |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| image | noise σ | decimate | tag height (m) | k1 | tilt (°) | model | robots found | position RMS / worst (mm) | heading RMS / worst (°) | capture core p50 / p90 / p99 (ms) | render p50 (ms) | floor fit (mm) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         t.push_str(&format!(
-            "| {} | {} | {} | {}/{} | {:.2} / {:.2} | {:.2} / {:.2} | {:.1} / {:.1} / {:.1} | {:.1} | {:.2} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {}/{} | {:.2} / {:.2} | {:.2} / {:.2} | {:.1} / {:.1} / {:.1} | {:.1} | {:.2} |\n",
             r.resolution,
             r.noise,
             r.decimate,
+            r.tag_height,
+            r.k1,
+            r.tilt_deg,
+            r.model,
             r.found.0,
             r.found.1,
             r.position_mm.0,

@@ -83,14 +83,23 @@ impl Lens {
     }
 
     fn normalised(&self, p: [f64; 2]) -> Option<[f64; 2]> {
-        let q = self.rotation * (Vector3::new(p[0], p[1], 0.0) - self.centre);
+        self.normalised_at(p, 0.0)
+    }
+
+    fn normalised_at(&self, p: [f64; 2], z: f64) -> Option<[f64; 2]> {
+        let q = self.rotation * (Vector3::new(p[0], p[1], z) - self.centre);
         (q.z > 1e-9).then(|| [q.x / q.z, q.y / q.z])
     }
 
     /// The pixel (column, row; the centre of the top-left pixel is (0, 0)) that shows floor
     /// point `p`; `None` behind the camera.
     pub fn project(&self, p: [f64; 2]) -> Option<[f64; 2]> {
-        let [x, y] = self.normalised(p)?;
+        self.project_at(p, 0.0)
+    }
+
+    /// The pixel that shows point `p` at height `z` above the floor.
+    pub fn project_at(&self, p: [f64; 2], z: f64) -> Option<[f64; 2]> {
+        let [x, y] = self.normalised_at(p, z)?;
         let d = 1.0 + self.k1 * (x * x + y * y);
         Some([
             self.focal_px * x * d + (self.width as f64 - 1.0) / 2.0,
@@ -100,6 +109,11 @@ impl Lens {
 
     /// The floor point that pixel (u, v) shows; `None` above the horizon.
     pub fn unproject(&self, u: f64, v: f64) -> Option<[f64; 2]> {
+        self.unproject_at(u, v, 0.0)
+    }
+
+    /// Where the ray of pixel (u, v) meets the plane at height `z`; `None` if it does not.
+    pub fn unproject_at(&self, u: f64, v: f64, z: f64) -> Option<[f64; 2]> {
         let xd = (u - (self.width as f64 - 1.0) / 2.0) / self.focal_px;
         let yd = (v - (self.height as f64 - 1.0) / 2.0) / self.focal_px;
         // Undistort by fixed-point iteration (converges for the mild k1 of a real lens).
@@ -114,8 +128,22 @@ impl Lens {
         if ray.z > -1e-9 {
             return None;
         }
-        let t = -self.centre.z / ray.z;
-        Some([self.centre.x + t * ray.x, self.centre.y + t * ray.y])
+        let t = (z - self.centre.z) / ray.z;
+        (t > 0.0).then(|| [self.centre.x + t * ray.x, self.centre.y + t * ray.y])
+    }
+
+    /// The camera's optical centre (m, z up).
+    pub fn centre(&self) -> [f64; 3] {
+        [self.centre.x, self.centre.y, self.centre.z]
+    }
+
+    /// The lens as `camera_bridge` reads it (`--lens`): what a lens calibration of this camera
+    /// would find. Its distortion is radial k1 in the same normalised coordinates.
+    pub fn intrinsics(&self) -> camera_bridge::lens::Lens {
+        camera_bridge::lens::Lens {
+            k1: self.k1,
+            ..camera_bridge::lens::Lens::ideal(self.width as u32, self.height as u32, self.focal_px)
+        }
     }
 }
 

@@ -31,6 +31,8 @@ pub struct Scene {
     pub floor_tags: Vec<(u32, [f64; 2], f64)>,
     /// Size of a robot tag's black square (m).
     pub robot_tag: f64,
+    /// Height of the robots' tops, where their tags are, above the floor (m).
+    pub tag_height: f64,
     /// Radius of a robot's body (m), drawn dark around its tag.
     pub body_radius: f64,
     /// Lens blur σ (px).
@@ -245,7 +247,15 @@ impl Renderer {
                         let Some(p) = self.scene.lens.unproject(su, sv) else {
                             continue;
                         };
-                        sum += self.reflectance(robots, p);
+                        let top = if robots.is_empty() {
+                            p
+                        } else {
+                            match self.scene.lens.unproject_at(su, sv, self.scene.tag_height) {
+                                Some(q) => q,
+                                None => continue,
+                            }
+                        };
+                        sum += self.reflectance(robots, p, top);
                     }
                 }
                 self.sharp[v * w + u] = sum / (n * n) as f32 * self.lighting[v * w + u];
@@ -253,7 +263,10 @@ impl Renderer {
         }
     }
 
-    fn reflectance(&self, robots: &[Vec<Tag>], p: [f64; 2]) -> f32 {
+    /// What the sample whose ray meets the floor at `p` and the robots' top plane at `top`
+    /// shows: a robot's top (its tag, or its dark body round it), a robot's side (the ray
+    /// passes through its body on the way down: it ends on the footprint), or the floor.
+    fn reflectance(&self, robots: &[Vec<Tag>], p: [f64; 2], top: [f64; 2]) -> f32 {
         let r2 = self.scene.body_radius * self.scene.body_radius;
         let mut on_robot = false;
         let mut total = 0.0f32;
@@ -261,10 +274,10 @@ impl Renderer {
             let mut acc = 0.0f32;
             let mut hit = false;
             for t in poses {
-                let d2 = (p[0] - t.centre[0]).powi(2) + (p[1] - t.centre[1]).powi(2);
-                let here = match t.at(p) {
+                let d2 = |q: [f64; 2]| (q[0] - t.centre[0]).powi(2) + (q[1] - t.centre[1]).powi(2);
+                let here = match t.at(top) {
                     Some(x) => Some(x),
-                    None if d2 <= r2 => Some(BODY),
+                    None if d2(top) <= r2 || d2(p) <= r2 => Some(BODY),
                     None => None,
                 };
                 if let Some(x) = here {
@@ -332,11 +345,20 @@ impl Renderer {
                 .collect();
             let reach = poses[0].reach().max(self.scene.body_radius) + travel;
             let mut bbox = [usize::MAX, usize::MAX, 0, 0];
-            for (dx, dy) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
+            for (dx, dy, z) in [
+                (-1.0, -1.0, 0.0),
+                (1.0, -1.0, 0.0),
+                (1.0, 1.0, 0.0),
+                (-1.0, 1.0, 0.0),
+                (-1.0, -1.0, self.scene.tag_height),
+                (1.0, -1.0, self.scene.tag_height),
+                (1.0, 1.0, self.scene.tag_height),
+                (-1.0, 1.0, self.scene.tag_height),
+            ] {
                 if let Some([u, v]) = self
                     .scene
                     .lens
-                    .project([b.pose[0] + dx * reach, b.pose[1] + dy * reach])
+                    .project_at([b.pose[0] + dx * reach, b.pose[1] + dy * reach], z)
                 {
                     bbox[0] = bbox[0].min((u.floor() as isize - reach_px as isize).max(0) as usize);
                     bbox[1] = bbox[1].min((v.floor() as isize - reach_px as isize).max(0) as usize);
@@ -437,7 +459,7 @@ mod tests {
     use camera_bridge::tags::Detector;
 
     /// An 800 × 600 camera 2 m above the e-puck lab's floor, tilted 0.15 rad, with the scene's
-    /// imperfections on.
+    /// imperfections on; the robots' tags 5 cm up.
     pub(crate) fn scene(noise: f64) -> Scene {
         Scene {
             lens: Lens::framing(800, 600, [0.0, 0.0, 1.5, 1.25], 2.0, 0.15, 0.0, 0.04),
@@ -449,6 +471,7 @@ mod tests {
                 (103, [0.05, 1.20], 0.06),
             ],
             robot_tag: 0.05,
+            tag_height: 0.05,
             body_radius: 0.035,
             blur_px: 0.7,
             noise,
@@ -520,14 +543,18 @@ mod tests {
         let lens = r.scene().lens;
         for b in &bodies {
             let s = seen.iter().find(|s| s.id == b.tag).unwrap();
-            let truth = corners_on_floor(b.pose, 0.05).map(|p| lens.project(p).unwrap());
+            // Where the tag is: on the robot's top, 5 cm up.
+            let truth = corners_on_floor(b.pose, 0.05).map(|p| lens.project_at(p, 0.05).unwrap());
             for k in 0..4 {
                 let e = (s.corners[k][0] - truth[k][0]).hypot(s.corners[k][1] - truth[k][1]);
                 // Sub-pixel, moving robots (motion blur) included.
                 assert!(e < 0.3, "tag {} corner {k}: {e:.3} px off", b.tag);
             }
             // The heading from the corners, through the true camera: front edge minus back.
-            let back = |k: usize| lens.unproject(s.corners[k][0], s.corners[k][1]).unwrap();
+            let back = |k: usize| {
+                lens.unproject_at(s.corners[k][0], s.corners[k][1], 0.05)
+                    .unwrap()
+            };
             let (c0, c1, c2, c3) = (back(0), back(1), back(2), back(3));
             let d = [c0[0] + c1[0] - c2[0] - c3[0], c0[1] + c1[1] - c2[1] - c3[1]];
             let err = (d[1].atan2(d[0]) - b.pose[2] + std::f64::consts::PI)

@@ -123,6 +123,9 @@ pub struct RenderArgs {
     /// Rendered camera: side of a robot tag's black square (m).
     #[arg(long, default_value_t = 0.05, value_parser = bus::args::positive, allow_negative_numbers = true)]
     pub tag_size: f64,
+    /// Rendered camera: height of the robots' tops, where their tags are, above the floor (m).
+    #[arg(long, default_value_t = camera_bridge::floor_map::DEFAULT_TAG_HEIGHT, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
+    pub tag_height: f64,
     /// Rendered camera: side of a floor tag's black square (m).
     #[arg(long, default_value_t = 0.06, value_parser = bus::args::positive, allow_negative_numbers = true)]
     pub floor_tag_size: f64,
@@ -228,6 +231,7 @@ impl RenderArgs {
                 .map(|(id, p)| (*id, [p.x, p.y], self.floor_tag_size))
                 .collect(),
             robot_tag: self.tag_size,
+            tag_height: self.tag_height,
             body_radius: super::epuck::BODY_RADIUS,
             blur_px: self.blur,
             noise: self.image_noise,
@@ -279,6 +283,8 @@ impl RenderArgs {
             self.exposure.to_string(),
             "--tag-size".into(),
             self.tag_size.to_string(),
+            "--tag-height".into(),
+            self.tag_height.to_string(),
             "--floor-tag-size".into(),
             self.floor_tag_size.to_string(),
         ];

@@ -65,14 +65,27 @@ pub(super) fn launch(
             r
         });
         let mut args: Vec<String> = match &render {
-            Some(r) => vec![
-                "capture".into(),
-                "--shm".into(),
-                "--floor-tags".into(),
-                r.floor_tags.clone().unwrap_or_default(),
-                "--decimate".into(),
-                r.decimation(floor)?.to_string(),
-            ],
+            Some(r) => {
+                // The lens a lab would have calibrated: the rendered camera's own, so that the
+                // bridge places the tags at the robots' height.
+                let lens = dir.join("lens.toml");
+                r.scene(floor, 0)?.lens.intrinsics().save(
+                    &lens,
+                    "the rendered camera's lens (written by lab run --camera render)",
+                )?;
+                vec![
+                    "capture".into(),
+                    "--shm".into(),
+                    "--floor-tags".into(),
+                    r.floor_tags.clone().unwrap_or_default(),
+                    "--decimate".into(),
+                    r.decimation(floor)?.to_string(),
+                    "--lens".into(),
+                    lens.to_string_lossy().into_owned(),
+                    "--tag-height".into(),
+                    r.tag_height.to_string(),
+                ]
+            }
             None => vec!["run".into(), "--listen".into(), listen],
         };
         let trust = settings.trust.to_args();
