@@ -446,3 +446,252 @@ fn with_the_lens_tags_above_the_floor_land_on_truth() {
             .all(|f| f.poses().iter().all(|p| p.visible == 0))
     );
 }
+
+/// The printed tags read back as printed: every id of the sheet, each upright tag's front edge
+/// up the page; a board's tags sit where `calibrate-lens` expects them (a homography from their
+/// detected corners to the board's own coordinates fits them within 0.3 mm, the raster's half pixel).
+#[test]
+fn printed_tags_decode_with_their_ids_headings_and_board_places() {
+    let dir = scratch("tag-sheet");
+    let bridge_bin = bin("camera_bridge");
+    let sheet = |args: &[&str], name: &str| {
+        let out = dir.join(name);
+        let status = Command::new(&bridge_bin)
+            .args(["tags", "--size", "0.03", "--out", out.to_str().unwrap()])
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(status.status.success(), "{status:?}");
+        raster(&std::fs::read_to_string(out).unwrap(), 2.0)
+    };
+    let mut detector =
+        camera_bridge::tags::Detector::new(camera_bridge::tags::Family::Tag36h11, 1, 1).unwrap();
+    let frame = sheet(&["--ids", "0-3,100-105"], "tags.svg");
+    let mut seen = detector.detect(&frame).unwrap();
+    seen.sort_by_key(|s| s.id);
+    let ids: Vec<u32> = seen.iter().map(|s| s.id).collect();
+    assert_eq!(ids, [0, 1, 2, 3, 100, 101, 102, 103, 104, 105]);
+    for s in &seen {
+        let c = s.corners;
+        let front = [
+            c[0][0] + c[1][0] - c[2][0] - c[3][0],
+            c[0][1] + c[1][1] - c[2][1] - c[3][1],
+        ];
+        // Up the page is −v in the image.
+        assert!(
+            front[1] < 0.0 && front[0].abs() < 0.01 * front[1].abs(),
+            "tag {}: front {front:?}",
+            s.id
+        );
+    }
+    let frame = sheet(
+        &["--ids", "0-11", "--board", "4x3", "--pitch", "0.045"],
+        "board.svg",
+    );
+    let board = camera_bridge::tag_sheet::Board::new(
+        camera_bridge::tags::Family::Tag36h11,
+        "4x3",
+        (0..12).collect(),
+        0.03,
+        0.045,
+    )
+    .unwrap();
+    let seen = detector.detect(&frame).unwrap();
+    assert_eq!(seen.len(), 12);
+    let pts: Vec<camera_bridge::homography::Correspondence> = seen
+        .iter()
+        .flat_map(|s| {
+            let b = board.corners(s.id).unwrap();
+            (0..4).map(move |k| camera_bridge::homography::Correspondence {
+                image: nalgebra::Vector2::new(s.corners[k][0], s.corners[k][1]),
+                floor: nalgebra::Vector2::new(b[k][0], b[k][1]),
+            })
+        })
+        .collect();
+    let h = camera_bridge::homography::Homography::fit(&pts).unwrap();
+    let worst = h.residuals(&pts).into_iter().fold(0.0, f64::max);
+    assert!(worst < 3e-4, "{worst} m");
+}
+
+/// The black rectangles of a tag sheet, drawn at `px_per_mm`.
+fn raster(svg: &str, px_per_mm: f64) -> camera_bridge::gray::GrayFrame {
+    let attr = |line: &str, name: &str| -> f64 {
+        let at = line.find(&format!(" {name}=\"")).unwrap() + name.len() + 3;
+        line[at..].split('"').next().unwrap().parse().unwrap()
+    };
+    let first = svg.lines().next().unwrap();
+    let view: Vec<f64> = first
+        .split("viewBox=\"")
+        .nth(1)
+        .unwrap()
+        .split('"')
+        .next()
+        .unwrap()
+        .split(' ')
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let (w, h) = (
+        (view[2] * px_per_mm) as usize,
+        (view[3] * px_per_mm) as usize,
+    );
+    let mut pixels = vec![235u8; w * h];
+    for line in svg
+        .lines()
+        .filter(|l| l.starts_with("<rect") && l.contains("#000"))
+    {
+        let (x, y) = (attr(line, "x"), attr(line, "y"));
+        let (rw, rh) = (attr(line, "width"), attr(line, "height"));
+        let span =
+            |a: f64, b: f64| (a * px_per_mm).round() as usize..(b * px_per_mm).round() as usize;
+        for v in span(y, y + rh) {
+            for u in span(x, x + rw) {
+                if u < w && v < h {
+                    pixels[v * w + u] = 20;
+                }
+            }
+        }
+    }
+    camera_bridge::gray::GrayFrame {
+        sequence: 1,
+        capture_ns: 1,
+        width: w,
+        height: h,
+        pixels,
+    }
+}
+
+/// A lab's whole camera set-up: frames of a printed board from several places calibrate the
+/// lens (`calibrate-lens` finds the rendered camera's within a pixel over the whole image),
+/// and with that lens file `capture` places tags 5 cm up on truth; views that cannot say what
+/// the lens is are refused and no file is written.
+#[test]
+fn a_lens_calibrated_from_board_views_places_tags_above_the_floor_on_truth() {
+    let dir = scratch("calibrate-lens");
+    let (w, h, focal, k1) = (800, 600, 700.0, -0.08);
+    let board_ids = "0-23";
+    let (size, pitch) = (0.03, 0.04);
+    let board = camera_bridge::tag_sheet::Board::new(
+        camera_bridge::tags::Family::Tag36h11,
+        "6x4",
+        (0..24).collect(),
+        size,
+        pitch,
+    )
+    .unwrap();
+    let middle = [2.5 * pitch, 1.5 * pitch, 0.0];
+    let render_view = |eye: [f64; 3], target: [f64; 3], roll: f64, name: &str| {
+        let mut scene = RenderArgs::default_values().scene(FLOOR, 1).unwrap();
+        scene.lens = lab::arena::lens::Lens::looking_at(w, h, focal, k1, eye, target, roll);
+        scene.floor_tags = (0..24u32)
+            .map(|id| {
+                let c = board.corners(id).unwrap();
+                (
+                    id,
+                    [(c[0][0] + c[2][0]) / 2.0, (c[0][1] + c[2][1]) / 2.0],
+                    size,
+                )
+            })
+            .collect();
+        let mut renderer = Renderer::new(scene).unwrap();
+        let mut pixels = vec![0u8; w * h];
+        renderer.render(&[], &mut pixels);
+        let path = dir.join(name);
+        std::fs::write(
+            &path,
+            [format!("P5\n{w} {h}\n255\n").into_bytes(), pixels].concat(),
+        )
+        .unwrap();
+        path
+    };
+    // Twelve views: tilted 25–40° from every side, at 0.3–0.4 m, the board in different parts
+    // of the image.
+    let mut tilted = Vec::new();
+    for i in 0..12 {
+        let a = i as f64 / 12.0 * std::f64::consts::TAU;
+        let tilt = (25.0 + 15.0 * (i % 2) as f64).to_radians();
+        let d = 0.3 + 0.1 * ((i / 2) % 2) as f64;
+        let eye = [
+            middle[0] + d * tilt.sin() * a.cos(),
+            middle[1] + d * tilt.sin() * a.sin(),
+            d * tilt.cos(),
+        ];
+        let off = 0.05;
+        let target = [
+            middle[0] + off * (2.0 * a).cos(),
+            middle[1] + off * (3.0 * a).sin(),
+            0.0,
+        ];
+        tilted.push(render_view(
+            eye,
+            target,
+            0.4 * a.sin(),
+            &format!("tilted-{i}.pgm"),
+        ));
+    }
+    let lens_file = dir.join("lens.toml");
+    let calibrate = |frames: &[std::path::PathBuf]| {
+        let _ = std::fs::remove_file(&lens_file);
+        Command::new(bin("camera_bridge"))
+            .args(["calibrate-lens", "--ids", board_ids, "--size", "0.03"])
+            .args(["--board", "6x4", "--pitch", "0.04"])
+            .args(["--out", lens_file.to_str().unwrap()])
+            .args(frames)
+            .output()
+            .unwrap()
+    };
+    let out = calibrate(&tilted);
+    let said = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "{said}");
+    let got = camera_bridge::lens::Lens::load(&lens_file).unwrap();
+    let truth =
+        lab::arena::lens::Lens::looking_at(w, h, focal, k1, [0.0; 3], [0.0, 0.0, -1.0], 0.0)
+            .intrinsics();
+    for (u, v) in [
+        (5.0, 5.0),
+        (795.0, 595.0),
+        (400.0, 300.0),
+        (50.0, 550.0),
+        (700.0, 80.0),
+    ] {
+        let (a, b) = (truth.undistort([u, v]), got.undistort([u, v]));
+        let e = (a[0] - b[0]).hypot(a[1] - b[1]) * focal;
+        assert!(e < 1.0, "({u}, {v}): {e:.2} px off; {got:?}; {said}");
+    }
+    // The lens at work: robot tags 5 cm up, seen from 2 m through it.
+    let camera = lab::arena::lens::Lens::new(w, h, focal, 2.0, 0.15, k1, [0.75, 0.625]);
+    let video = video_through(&dir, 8, camera, 0.05);
+    let flags = [
+        "--markers",
+        "0=0,1=1",
+        "--lens",
+        lens_file.to_str().unwrap(),
+    ];
+    let (frames, log, ok) = capture_with("calibrated", &video, &default_floor_tags(FLOOR), &flags);
+    assert!(ok, "{log}");
+    let last = frames.last().expect("frames");
+    for (id, p) in ROBOTS.iter().enumerate() {
+        let r = last.visible(id as u32).expect("robot visible");
+        let e = (r.x - p[0]).hypot(r.y - p[1]);
+        assert!(e < 0.001, "robot {id} {:.2} mm off", e * 1e3);
+    }
+    // Face-on views only: refused, nothing written.
+    let face_on: Vec<_> = (0..4)
+        .map(|i| {
+            let x = middle[0] + 0.03 * i as f64;
+            render_view(
+                [x, middle[1], 0.35],
+                [x, middle[1], 0.0],
+                0.5 * i as f64,
+                &format!("face-{i}.pgm"),
+            )
+        })
+        .collect();
+    let out = calibrate(&face_on);
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && said.contains("tilt"), "{said}");
+    assert!(!lens_file.exists());
+}

@@ -107,9 +107,27 @@ impl FloorMap {
 /// The optical centre of the camera whose normalised image points `h` maps to the floor.
 fn camera_centre(h: &Homography) -> Option<Vector3<f64>> {
     let m = Matrix3::from_fn(|i, j| h.h[i][j]);
-    let g = m.try_inverse()?;
+    let (rot, t) = plane_pose(&m.try_inverse()?)?;
+    let c = -rot.transpose() * t;
+    // Floor coordinates may be mirrored as the camera sees them (x right, y up from above is a
+    // left-handed view from below): the mirror image of the camera through the floor is as
+    // good, and its height the same.
+    let c = Vector3::new(c.x, c.y, c.z.abs());
+    (c.iter().all(|x| x.is_finite()) && c.z > 1e-3).then_some(c)
+}
+
+/// The pose of a plane before a camera from `g`, which maps the plane's points (x, y, 1) to
+/// normalised image points up to scale: (R, t) with camera point = R (x, y, 0) + t, the plane in
+/// front of the camera (positive depth where the optical axis meets it).
+pub fn plane_pose(g: &Matrix3<f64>) -> Option<(Matrix3<f64>, Vector3<f64>)> {
     let (g1, g2, g3) = (g.column(0), g.column(1), g.column(2));
-    let scale = 2.0 / (g1.norm() + g2.norm());
+    let mut scale = 2.0 / (g1.norm() + g2.norm());
+    // The plane point on the optical axis is g⁻¹ e₃ (homogeneous); g maps it to e₃ / its w, so
+    // its depth has the sign of scale / w.
+    let w = (g.try_inverse()? * Vector3::z()).z;
+    if scale / w < 0.0 {
+        scale = -scale;
+    }
     if !scale.is_finite() {
         return None;
     }
@@ -118,27 +136,7 @@ fn camera_centre(h: &Homography) -> Option<Vector3<f64>> {
     // The nearest rotation: U Vᵀ of the SVD (its determinant is +1 since r3 = r1 × r2).
     let svd = r.svd(true, true);
     let rot = svd.u? * svd.v_t?;
-    let mut t = g3 * scale;
-    // The floor is in front of the camera: the floor point on the optical axis (normalised
-    // (0, 0), in view of any camera that looks at the floor) has a positive depth.
-    let centre_floor = h.map(Vector2::zeros())?;
-    let depth = rot
-        .row(2)
-        .dot(&Vector3::new(centre_floor.x, centre_floor.y, 0.0).transpose())
-        + t.z;
-    let sign = if depth < 0.0 { -1.0 } else { 1.0 };
-    t *= sign;
-    let rot = Matrix3::from_columns(&[
-        rot.column(0) * sign,
-        rot.column(1) * sign,
-        rot.column(2).into_owned(),
-    ]);
-    let c = -rot.transpose() * t;
-    // Floor coordinates may be mirrored as the camera sees them (x right, y up from above is a
-    // left-handed view from below): the mirror image of the camera through the floor is as
-    // good, and its height the same.
-    let c = Vector3::new(c.x, c.y, c.z.abs());
-    (c.iter().all(|x| x.is_finite()) && c.z > 1e-3).then_some(c)
+    Some((rot, g3 * scale))
 }
 
 #[cfg(test)]

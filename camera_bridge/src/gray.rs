@@ -2,7 +2,7 @@
 //! detector, whatever pixel format it arrived in.
 
 /// A grayscale frame with its stamp.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct GrayFrame {
     /// Frame number of the source.
     pub sequence: u64,

@@ -1,6 +1,6 @@
 //! `camera_bridge`: robot poses on the bus from an overhead camera (see the library).
 
-use anyhow::Result;
+use anyhow::{Context as _, Result};
 use bus::rt::Realtime;
 use bus::{Bus, PoseFrame, Topic};
 use camera_bridge::auth::Key;
@@ -10,12 +10,16 @@ use camera_bridge::capture::Capture;
 use camera_bridge::capture_loop::{self, Ending};
 use camera_bridge::floor_map::DEFAULT_TAG_HEIGHT;
 use camera_bridge::floor_tags::{self, FloorTags};
-use camera_bridge::frame_source::FrameSource;
+use camera_bridge::frame_source::{FrameSource, Poll};
+use camera_bridge::gray::GrayFrame;
 use camera_bridge::jump::MotionArgs;
 use camera_bridge::lens::Lens;
+use camera_bridge::lens_calibration;
 use camera_bridge::pixel_format::PixelFormat;
+use camera_bridge::tag_sheet::{self, Board};
 use camera_bridge::tags::{Detector, Family};
 use camera_bridge::udp::TrustArgs;
+use camera_bridge::video_file::VideoFile;
 use camera_bridge::{markers, shm_images, v4l2, video_file};
 use clap::{Args, Parser, Subcommand};
 use std::io::Write as _;
@@ -115,6 +119,68 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Calibrate the camera's lens (intrinsics and distortion) from frames of a printed board of
+    /// tags (`tags --board`), and write the lens file `capture --lens` reads.
+    ///
+    /// Show the board flat, tilted 20–45° in different directions, near and far, filling the
+    /// image's corners, in 10–20 frames (Y4M or PGM files, any number of frames each). Views
+    /// with fewer than 4 of the board's tags are skipped. Refused, with the reason, when the
+    /// reprojection error exceeds --max-error or the views do not determine the lens.
+    CalibrateLens(CalibrateLensArgs),
+    /// Write printable tags: an SVG sheet at true size (mm), each tag upright with its top edge
+    /// (the robot's front) marked, its id and size, and a 100 mm scale bar; or, with --board, a
+    /// calibration board for `calibrate-lens`.
+    Tags(TagsArgs),
+}
+
+/// The board of tags, as `tags --board` prints it and `calibrate-lens` sees it.
+#[derive(Args)]
+struct BoardArgs {
+    /// Tag ids, e.g. 0-3,100-105 (a board's in rows from its top-left).
+    #[arg(long)]
+    ids: String,
+    /// Side of each tag's black square (m).
+    #[arg(long, value_parser = bus::args::positive, allow_negative_numbers = true)]
+    size: f64,
+    /// Tag family: tag36h11, tag25h9 or tag16h5.
+    #[arg(long, default_value = "tag36h11")]
+    family: String,
+}
+
+#[derive(Args)]
+struct TagsArgs {
+    #[command(flatten)]
+    tags: BoardArgs,
+    /// Lay the tags out as a calibration board of COLSxROWS (e.g. 6x4).
+    #[arg(long, requires = "pitch")]
+    board: Option<String>,
+    /// With --board: centre-to-centre distance of neighbouring tags (m).
+    #[arg(long, value_parser = bus::args::positive, allow_negative_numbers = true)]
+    pitch: Option<f64>,
+    /// SVG file to write.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Args)]
+struct CalibrateLensArgs {
+    /// Frames of the board: Y4M or PGM files.
+    #[arg(required = true)]
+    frames: Vec<PathBuf>,
+    #[command(flatten)]
+    tags: BoardArgs,
+    /// The board's grid, COLSxROWS, as printed.
+    #[arg(long)]
+    board: String,
+    /// Centre-to-centre distance of neighbouring tags (m), as measured on the print.
+    #[arg(long, value_parser = bus::args::positive, allow_negative_numbers = true)]
+    pitch: f64,
+    /// Largest RMS reprojection error (px) of a lens that is written.
+    #[arg(long, default_value_t = 1.0, value_parser = bus::args::positive, allow_negative_numbers = true)]
+    max_error: f64,
+    /// Lens file to write (TOML).
+    #[arg(long)]
+    out: PathBuf,
 }
 
 /// `camera_bridge capture`.
@@ -369,9 +435,142 @@ fn capture(a: CaptureArgs) -> Result<()> {
     }
 }
 
+fn board(tags: &BoardArgs, grid: &str, pitch: f64) -> Result<(Family, Board)> {
+    let family = Family::parse(&tags.family).map_err(|e| anyhow::anyhow!("--family: {e}"))?;
+    let ids = tag_sheet::parse_ids(&tags.ids).map_err(anyhow::Error::msg)?;
+    let board = Board::new(family, grid, ids, tags.size, pitch).map_err(anyhow::Error::msg)?;
+    Ok((family, board))
+}
+
+/// `camera_bridge tags`.
+fn tags(a: TagsArgs) -> Result<()> {
+    let family = Family::parse(&a.tags.family).map_err(|e| anyhow::anyhow!("--family: {e}"))?;
+    let ids = tag_sheet::parse_ids(&a.tags.ids).map_err(anyhow::Error::msg)?;
+    let board = match (&a.board, a.pitch) {
+        (Some(grid), Some(pitch)) => Some(board(&a.tags, grid, pitch)?.1),
+        _ => None,
+    };
+    let svg =
+        tag_sheet::svg(family, &ids, a.tags.size, board.as_ref()).map_err(anyhow::Error::msg)?;
+    std::fs::write(&a.out, &svg).with_context(|| format!("cannot write {}", a.out.display()))?;
+    println!(
+        "wrote {} ({} tags of {family:?}, {:.1} mm black squares): print at 100 %, check the 100 mm bar",
+        a.out.display(),
+        ids.len(),
+        a.tags.size * 1000.0
+    );
+    if let Some((w, h)) = tag_sheet::page_mm(&svg)
+        && !((w <= 210.5 && h <= 297.5) || (w <= 297.5 && h <= 210.5))
+    {
+        println!(
+            "the sheet is {w:.0} × {h:.0} mm, larger than A4: print it on a larger page or in parts, never scaled"
+        );
+    }
+    Ok(())
+}
+
+/// `camera_bridge calibrate-lens`.
+fn calibrate_lens(a: CalibrateLensArgs) -> Result<()> {
+    let (family, board) = board(&a.tags, &a.board, a.pitch)?;
+    let mut detector = Detector::new(family, 1, 1).map_err(anyhow::Error::msg)?;
+    let mut views = Vec::new();
+    let mut size: Option<(usize, usize)> = None;
+    for path in &a.frames {
+        let mut file = VideoFile::open(path, Some(1.0), true).map_err(anyhow::Error::msg)?;
+        let mut frame = GrayFrame::default();
+        let mut k = 0;
+        loop {
+            match file.poll(&mut frame) {
+                Poll::Frame => {}
+                Poll::Bad(why) => {
+                    println!("{} frame {}: skipped ({why})", path.display(), k + 1);
+                    k += 1;
+                    continue;
+                }
+                Poll::Idle => continue,
+                Poll::End | Poll::Gone(_) => break,
+            }
+            k += 1;
+            if *size.get_or_insert((frame.width, frame.height)) != (frame.width, frame.height) {
+                anyhow::bail!(
+                    "{} frame {k}: {}×{}, the first frame was {}×{}: one camera, one resolution",
+                    path.display(),
+                    frame.width,
+                    frame.height,
+                    size.map_or(0, |s| s.0),
+                    size.map_or(0, |s| s.1)
+                );
+            }
+            let sightings = detector.detect(&frame).map_err(anyhow::Error::msg)?;
+            let view: lens_calibration::View = sightings
+                .iter()
+                .filter_map(|s| Some((board.corners(s.id)?, s.corners)))
+                .flat_map(|(b, px)| b.into_iter().zip(px))
+                .collect();
+            let tags = view.len() / 4;
+            if tags < 4 {
+                println!("{} frame {k}: {tags} board tags: skipped", path.display());
+            } else {
+                println!("{} frame {k}: {tags} board tags", path.display());
+                views.push(view);
+            }
+        }
+    }
+    let (w, h) = size.context("no frame could be read")?;
+    let fit = lens_calibration::calibrate(&views, w as u32, h as u32, a.max_error)
+        .map_err(|e| anyhow::anyhow!("lens calibration refused: {e}"))?;
+    let l = &fit.lens;
+    let s = &fit.sigma;
+    println!(
+        "lens {w}×{h} from {} views: fx {:.2} ± {:.2}, fy {:.2} ± {:.2}, cx {:.2} ± {:.2}, cy {:.2} ± {:.2} px; k1 {:.5} ± {:.5}, k2 {:.5} ± {:.5}, p1 {:.6} ± {:.6}, p2 {:.6} ± {:.6}",
+        views.len(),
+        l.fx,
+        s[0],
+        l.fy,
+        s[1],
+        l.cx,
+        s[2],
+        l.cy,
+        s[3],
+        l.k1,
+        s[4],
+        l.k2,
+        s[5],
+        l.p1,
+        s[6],
+        l.p2,
+        s[7]
+    );
+    let per_view: Vec<String> = fit.per_view_px.iter().map(|e| format!("{e:.2}")).collect();
+    println!(
+        "reprojection error rms {:.3} px (per view: {})",
+        fit.rms_px,
+        per_view.join(", ")
+    );
+    if fit.coverage < 0.5 {
+        println!(
+            "warning: the board reached only {:.0} % of the image: the distortion is extrapolated beyond it; add views with the board in the image's corners",
+            fit.coverage * 100.0
+        );
+    }
+    l.save(
+        &a.out,
+        &format!(
+            "written by camera_bridge calibrate-lens from {} views, reprojection error rms {:.3} px",
+            views.len(),
+            fit.rms_px
+        ),
+    )?;
+    println!("wrote {}", a.out.display());
+    Ok(())
+}
+
 fn main() {
     let cli = Cli::parse();
-    if matches!(cli.command, Command::Calibrate { .. }) {
+    if matches!(
+        cli.command,
+        Command::Calibrate { .. } | Command::CalibrateLens(_) | Command::Tags(_)
+    ) {
         bus::sigpipe::exit_quietly_on_broken_pipe();
     }
     let result = match cli.command {
@@ -398,6 +597,8 @@ fn main() {
         }),
         Command::Capture(args) => capture(args),
         Command::Calibrate { points, out } => calibration::calibrate(&points, &out),
+        Command::CalibrateLens(args) => calibrate_lens(args),
+        Command::Tags(args) => tags(args),
         Command::Replay {
             file,
             rate,

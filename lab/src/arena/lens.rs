@@ -52,6 +52,41 @@ impl Lens {
         }
     }
 
+    /// A camera at `eye` (m, z up) looking at `target`, turned by `roll` (rad) about its axis,
+    /// with focal length `focal_px` and distortion `k1`: any view of the floor, e.g. of a
+    /// calibration board lying on it.
+    pub fn looking_at(
+        width: usize,
+        height: usize,
+        focal_px: f64,
+        k1: f64,
+        eye: [f64; 3],
+        target: [f64; 3],
+        roll: f64,
+    ) -> Lens {
+        let centre = Vector3::from(eye);
+        let axis = (Vector3::from(target) - centre).normalize();
+        // Image right: horizontal where possible (a camera looking straight down takes +x).
+        let side = axis.cross(&Vector3::z());
+        let right0 = if side.norm() > 1e-9 {
+            side.normalize()
+        } else {
+            Vector3::x()
+        };
+        let down0 = axis.cross(&right0);
+        let (s, c) = roll.sin_cos();
+        let right = right0 * c + down0 * s;
+        let down = axis.cross(&right);
+        Lens {
+            width,
+            height,
+            focal_px,
+            k1,
+            rotation: Matrix3::from_rows(&[right.transpose(), down.transpose(), axis.transpose()]),
+            centre,
+        }
+    }
+
     /// The camera that sees the floor rectangle `[x0, y0, x1, y1]` with `margin` (a fraction of
     /// the frame) to spare: the focal length is the largest that keeps all four corners in.
     pub fn framing(
@@ -116,13 +151,20 @@ impl Lens {
     pub fn unproject_at(&self, u: f64, v: f64, z: f64) -> Option<[f64; 2]> {
         let xd = (u - (self.width as f64 - 1.0) / 2.0) / self.focal_px;
         let yd = (v - (self.height as f64 - 1.0) / 2.0) / self.focal_px;
-        // Undistort by fixed-point iteration (converges for the mild k1 of a real lens).
+        // Undistort: the radius r with r (1 + k1 r²) = r_d, by Newton's method from r_d (a few
+        // steps to 1e-12 for a real lens; the renderer does this for every sample).
         let (mut x, mut y) = (xd, yd);
-        if self.k1 != 0.0 {
-            for _ in 0..20 {
-                let d = 1.0 + self.k1 * (x * x + y * y);
-                (x, y) = (xd / d, yd / d);
+        let rd = xd.hypot(yd);
+        if self.k1 != 0.0 && rd > 0.0 {
+            let mut r = rd;
+            for _ in 0..8 {
+                let step = (r + self.k1 * r * r * r - rd) / (1.0 + 3.0 * self.k1 * r * r);
+                r -= step;
+                if step.abs() < 1e-13 {
+                    break;
+                }
             }
+            (x, y) = (xd * r / rd, yd * r / rd);
         }
         let ray = self.rotation.transpose() * Vector3::new(x, y, 1.0);
         if ray.z > -1e-9 {
