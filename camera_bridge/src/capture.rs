@@ -15,6 +15,12 @@ use crate::lens::Lens;
 use crate::tags::{Detector, Sighting};
 use bus::{PoseFrame, StampSource};
 
+/// Corrected bits a read may have by default: none. A bit that needed correcting was sampled
+/// on the wrong side of the threshold, so the quad it was read through is off — its corners,
+/// and the pose from them, are doubtful (measured: 4 mm and 7° off from a one-bit read that
+/// the reference detector placed within 0.5 mm). The next frame comes 33 ms later.
+pub const DEFAULT_MAX_CORRECTED_BITS: u8 = 0;
+
 /// What the capture path counted, beyond the bridge's counters.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct CaptureCounters {
@@ -26,14 +32,16 @@ pub struct CaptureCounters {
     pub uncalibrated: u64,
     /// Robot tags seen, over all frames.
     pub robot_tags: u64,
+    /// Tags read with more corrected bits than allowed: left out.
+    pub doubtful_reads: u64,
 }
 
 impl CaptureCounters {
     /// `key=value` pairs for the status line.
     pub fn status(&self) -> String {
         format!(
-            "images={} bad_images={} uncalibrated_images={} robot_tags={}",
-            self.images, self.bad_images, self.uncalibrated, self.robot_tags
+            "images={} bad_images={} uncalibrated_images={} robot_tags={} doubtful_reads={}",
+            self.images, self.bad_images, self.uncalibrated, self.robot_tags, self.doubtful_reads
         )
     }
 }
@@ -52,6 +60,7 @@ pub struct Capture {
     detector: Detector,
     floor: Option<FloorTags>,
     lens: Option<Lens>,
+    max_corrected_bits: u8,
     bridge: Bridge,
     /// Counters.
     pub counters: CaptureCounters,
@@ -64,9 +73,16 @@ impl Capture {
             detector,
             floor,
             lens: None,
+            max_corrected_bits: DEFAULT_MAX_CORRECTED_BITS,
             bridge,
             counters: CaptureCounters::default(),
         }
+    }
+
+    /// Tags read with more than `bits` corrected bits are left out.
+    pub fn with_max_corrected_bits(mut self, bits: u8) -> Capture {
+        self.max_corrected_bits = bits;
+        self
     }
 
     /// Frames come through `lens` (they must have its size).
@@ -155,11 +171,14 @@ impl Capture {
                 frame.width, frame.height, l.width, l.height
             ));
         }
-        let sightings = match self.detector.detect(frame) {
+        let mut sightings = match self.detector.detect(frame) {
             Ok(s) => s,
             Err(e) => return self.bad_frame(&e),
         };
         self.counters.images += 1;
+        let read = sightings.len();
+        sightings.retain(|s| s.hamming <= self.max_corrected_bits);
+        self.counters.doubtful_reads += (read - sightings.len()) as u64;
         let straight = self.straightened(&sightings);
         if let Some(floor) = self.floor.as_mut() {
             match floor.observe(&straight) {

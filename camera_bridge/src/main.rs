@@ -250,6 +250,10 @@ struct CaptureArgs {
     /// Detector threads.
     #[arg(long, default_value_t = 1)]
     threads: usize,
+    /// Tags read with more corrected bits than this are left out (counted in doubtful_reads):
+    /// a corrected bit means the tag was seen through a misfitted quad.
+    #[arg(long, default_value_t = camera_bridge::capture::DEFAULT_MAX_CORRECTED_BITS, value_parser = clap::value_parser!(u8).range(0..=2))]
+    max_corrected_bits: u8,
     /// Tag to robot map, e.g. 0=0,1=1@0.048 (default: tag id = robot id; floor tags are never
     /// robots; @HEIGHT: that tag's height above the floor, m). With a map, robots missing from
     /// a frame are published as not visible.
@@ -369,7 +373,8 @@ fn capture(a: CaptureArgs) -> Result<()> {
     if !a.fast {
         bridge = bridge.with_motion(a.motion);
     }
-    let mut capture = Capture::new(detector, floor, bridge);
+    let mut capture =
+        Capture::new(detector, floor, bridge).with_max_corrected_bits(a.max_corrected_bits);
     if let Some(lens) = lens {
         capture = capture.with_lens(lens);
     }

@@ -66,6 +66,10 @@ pub struct Settings {
     /// homography alone, tags as if on the floor).
     #[arg(long, value_delimiter = ',', default_value = "lens")]
     pub models: Vec<String>,
+    /// Reads with more corrected bits are left out (`camera_bridge capture
+    /// --max-corrected-bits`).
+    #[arg(long, default_value_t = camera_bridge::capture::DEFAULT_MAX_CORRECTED_BITS)]
+    pub max_corrected_bits: u8,
     /// Frames per configuration.
     #[arg(long, default_value_t = 40)]
     pub frames: usize,
@@ -187,6 +191,7 @@ fn one(c: &Config, s: &Settings, defaults: &RenderArgs) -> Result<Row> {
             .with_max_stamp_age(1e6)
             .with_tag_heights(tag_height, Vec::new()),
     );
+    capture = capture.with_max_corrected_bits(s.max_corrected_bits);
     if lens_model {
         capture = capture.with_lens(lens.intrinsics());
     }
