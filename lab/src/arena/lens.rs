@@ -149,12 +149,18 @@ impl Lens {
 
     /// Where the ray of pixel (u, v) meets the plane at height `z`; `None` if it does not.
     pub fn unproject_at(&self, u: f64, v: f64, z: f64) -> Option<[f64; 2]> {
+        self.meets(&self.ray(u, v)?, z)
+    }
+
+    /// The direction (floor coordinates, pointing down) of the ray pixel (u, v) shows; `None`
+    /// above the horizon.
+    pub fn ray(&self, u: f64, v: f64) -> Option<Vector3<f64>> {
         let xd = (u - (self.width as f64 - 1.0) / 2.0) / self.focal_px;
         let yd = (v - (self.height as f64 - 1.0) / 2.0) / self.focal_px;
         // Undistort: the radius r with r (1 + k1 r²) = r_d, by Newton's method from r_d (a few
         // steps to 1e-12 for a real lens; the renderer does this for every sample).
         let (mut x, mut y) = (xd, yd);
-        let rd = xd.hypot(yd);
+        let rd = (xd * xd + yd * yd).sqrt();
         if self.k1 != 0.0 && rd > 0.0 {
             let mut r = rd;
             for _ in 0..8 {
@@ -167,9 +173,11 @@ impl Lens {
             (x, y) = (xd * r / rd, yd * r / rd);
         }
         let ray = self.rotation.transpose() * Vector3::new(x, y, 1.0);
-        if ray.z > -1e-9 {
-            return None;
-        }
+        (ray.z < -1e-9).then_some(ray)
+    }
+
+    /// Where `ray` (from `ray`) meets the plane at height `z`.
+    pub fn meets(&self, ray: &Vector3<f64>, z: f64) -> Option<[f64; 2]> {
         let t = (z - self.centre.z) / ray.z;
         (t > 0.0).then(|| [self.centre.x + t * ray.x, self.centre.y + t * ray.y])
     }

@@ -66,16 +66,27 @@ pub struct Body {
 
 struct Tag {
     centre: [f64; 2],
-    theta: f64,
+    /// Sine and cosine of its heading (the top edge's direction), computed once: `at` runs for
+    /// every sample of every pixel near it.
+    sin_cos: (f64, f64),
     size: f64,
     pattern: Pattern,
 }
 
 impl Tag {
+    fn new(centre: [f64; 2], theta: f64, size: f64, pattern: Pattern) -> Tag {
+        Tag {
+            centre,
+            sin_cos: theta.sin_cos(),
+            size,
+            pattern,
+        }
+    }
+
     /// Reflectance at floor point p, if p is on the tag (quiet zone included).
     fn at(&self, p: [f64; 2]) -> Option<f32> {
         let (dx, dy) = (p[0] - self.centre[0], p[1] - self.centre[1]);
-        let (s, c) = self.theta.sin_cos();
+        let (s, c) = self.sin_cos;
         // Tag axes on the floor: up (its top edge) along θ, right (its columns) at θ − 90°.
         let up = dx * c + dy * s;
         let right = dx * s - dy * c;
@@ -175,14 +186,14 @@ impl Renderer {
             .floor_tags
             .iter()
             .map(|&(id, centre, size)| {
-                Ok(Tag {
+                Ok(Tag::new(
                     centre,
-                    theta: std::f64::consts::FRAC_PI_2,
+                    std::f64::consts::FRAC_PI_2,
                     size,
-                    pattern: pattern(scene.family, id).ok_or_else(|| {
+                    pattern(scene.family, id).ok_or_else(|| {
                         format!("floor tag {id} is not a tag of {:?}", scene.family)
                     })?,
-                })
+                ))
             })
             .collect::<Result<Vec<_>, String>>()?;
         let mut lighting = vec![0f32; w * h];
@@ -244,13 +255,17 @@ impl Renderer {
                     for i in 0..n {
                         let su = u as f64 + (i as f64 + 0.5) / n as f64 - 0.5;
                         let sv = v as f64 + (j as f64 + 0.5) / n as f64 - 0.5;
-                        let Some(p) = self.scene.lens.unproject(su, sv) else {
+                        let lens = &self.scene.lens;
+                        let Some(ray) = lens.ray(su, sv) else {
+                            continue;
+                        };
+                        let Some(p) = lens.meets(&ray, 0.0) else {
                             continue;
                         };
                         let top = if robots.is_empty() {
                             p
                         } else {
-                            match self.scene.lens.unproject_at(su, sv, self.scene.tag_height) {
+                            match lens.meets(&ray, self.scene.tag_height) {
                                 Some(q) => q,
                                 None => continue,
                             }
@@ -270,6 +285,9 @@ impl Renderer {
         let r2 = self.scene.body_radius * self.scene.body_radius;
         let mut on_robot = false;
         let mut total = 0.0f32;
+        // The floor under the sample, looked up once: a moving robot's sub-exposure poses that
+        // miss the sample all show it.
+        let mut floor: Option<f32> = None;
         for poses in robots {
             let mut acc = 0.0f32;
             let mut hit = false;
@@ -284,7 +302,7 @@ impl Renderer {
                     acc += x;
                     hit = true;
                 } else {
-                    acc += self.static_at(p);
+                    acc += *floor.get_or_insert_with(|| self.static_at(p));
                 }
             }
             if hit {
@@ -293,7 +311,11 @@ impl Renderer {
                 break;
             }
         }
-        if on_robot { total } else { self.static_at(p) }
+        if on_robot {
+            total
+        } else {
+            floor.unwrap_or_else(|| self.static_at(p))
+        }
     }
 
     fn pattern(&mut self, id: u32) -> Option<Pattern> {
@@ -332,15 +354,15 @@ impl Renderer {
                     };
                     let theta = b.pose[2] + b.omega * tau;
                     let mid = b.pose[2] + b.omega * tau / 2.0;
-                    Tag {
-                        centre: [
+                    Tag::new(
+                        [
                             b.pose[0] + b.v * tau * mid.cos(),
                             b.pose[1] + b.v * tau * mid.sin(),
                         ],
                         theta,
-                        size: self.scene.robot_tag,
-                        pattern: p.clone(),
-                    }
+                        self.scene.robot_tag,
+                        p.clone(),
+                    )
                 })
                 .collect();
             let reach = poses[0].reach().max(self.scene.body_radius) + travel;
@@ -421,7 +443,9 @@ impl Renderer {
             } else {
                 0.0
             };
-            *o = (x * gain + n).round().clamp(0.0, 255.0) as u8;
+            // Rounded by adding a half and truncating (the value is clamped non-negative first):
+            // `round` is a library call, this is one instruction, for every pixel of every frame.
+            *o = ((x * gain + n).clamp(0.0, 255.0) + 0.5) as u8;
         }
         self.composite = frame;
     }
