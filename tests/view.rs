@@ -250,25 +250,34 @@ fn the_run_is_seen_live_in_the_recording_and_in_the_report() {
         );
     }
 
-    // `lab view` attaches to the same running pipeline.
-    let mut view = Command::new(bin("lab"))
-        .args([
-            "view",
-            "--namespace",
-            &ns,
-            "--scenario",
-            "tests/data/short_lab.toml",
-        ])
-        .args(["--listen", "127.0.0.1:0", "--duration", "8"])
-        .current_dir(workspace())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("start lab view");
-    let mut first = String::new();
-    BufReader::new(view.stdout.take().unwrap())
-        .read_line(&mut first)
-        .unwrap();
+    // `lab view` attaches to the same running pipeline, once its processes have joined the bus
+    // (the live view's line can come before they have: `lab view` refuses an empty namespace).
+    let started = std::time::Instant::now();
+    let (mut view, first) = loop {
+        let mut view = Command::new(bin("lab"))
+            .args([
+                "view",
+                "--namespace",
+                &ns,
+                "--scenario",
+                "tests/data/short_lab.toml",
+            ])
+            .args(["--listen", "127.0.0.1:0", "--duration", "8"])
+            .current_dir(workspace())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start lab view");
+        let mut first = String::new();
+        BufReader::new(view.stdout.take().unwrap())
+            .read_line(&mut first)
+            .unwrap();
+        if !first.is_empty() || started.elapsed() > std::time::Duration::from_secs(15) {
+            break (view, first);
+        }
+        let _ = view.wait();
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    };
     let view_addr = first
         .trim()
         .strip_prefix("listening http://")

@@ -34,8 +34,10 @@ pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
 const QUEUE: usize = 512;
 /// How long a client thread waits for the client before it sends what is queued.
 const POLL: Duration = Duration::from_millis(20);
-/// How long a write to a client may block before the client is dropped.
-const WRITE_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long a client may leave what was sent to it unread before it is given up.
+const GIVE_UP: Duration = Duration::from_secs(10);
+/// How long the server, when it stops, waits for its clients to be told.
+const CLOSE_WAIT: Duration = Duration::from_millis(500);
 /// Largest HTTP request head accepted.
 const MAX_REQUEST: usize = 16 * 1024;
 
@@ -99,6 +101,7 @@ impl Server {
                     }
                     let Ok(conn) = conn else { continue };
                     let site = Site {
+                        stop: s.clone(),
                         clients: c.clone(),
                         advertise: advertise.clone(),
                         page: page.clone(),
@@ -181,10 +184,16 @@ impl Server {
 }
 
 impl Drop for Server {
+    /// Every client is sent a close frame 1001 (going away) by its thread; the server waits a
+    /// little for them, so that they see a clean end, not a dropped connection.
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
         // Wakes the accept loop so that it sees the flag.
         let _ = TcpStream::connect(self.addr);
+        let start = std::time::Instant::now();
+        while self.clients() > 0 && start.elapsed() < CLOSE_WAIT {
+            std::thread::sleep(Duration::from_millis(5));
+        }
     }
 }
 
@@ -295,6 +304,7 @@ fn respond(s: &mut TcpStream, status: &str, kind: &str, body: &str) -> Result<()
 
 /// What a connection thread serves.
 struct Site {
+    stop: Arc<AtomicBool>,
     clients: Arc<Mutex<Vec<Client>>>,
     advertise: Arc<String>,
     page: Arc<String>,
@@ -304,6 +314,7 @@ struct Site {
 
 fn serve(conn: TcpStream, site: &Site) -> Result<()> {
     let Site {
+        stop,
         clients,
         advertise,
         page,
@@ -353,8 +364,12 @@ fn serve(conn: TcpStream, site: &Site) -> Result<()> {
     // A client speaks only after the handshake's answer: nothing of it is left in the reader.
     drop(reader);
     conn.set_read_timeout(Some(POLL))?;
-    // A client that takes nothing for this long is given up (its queue drops meanwhile).
-    conn.set_write_timeout(Some(WRITE_TIMEOUT))?;
+    // Writes wait no longer than reads: a client that does not take what it is sent holds up
+    // only its own thread, which keeps reading, and is given up after GIVE_UP.
+    conn.set_write_timeout(Some(POLL))?;
+    let peer = conn
+        .peer_addr()
+        .map_or_else(|_| "?".into(), |a| a.to_string());
     let mut ws = WebSocket::from_raw_socket(conn, Role::Server, None);
     ws.send(Message::text(server_info()))?;
     ws.send(Message::text(advertise.as_str()))?;
@@ -369,9 +384,16 @@ fn serve(conn: TcpStream, site: &Site) -> Result<()> {
             closed: closed.clone(),
             subscriptions: subscriptions.clone(),
         });
-    let result = run_client(&mut ws, &rx, &subscriptions, *channels);
+    let result = run_client(&mut ws, &rx, &subscriptions, *channels, stop);
     closed.store(true, Ordering::Relaxed);
-    result
+    result.with_context(|| format!("client {peer}"))
+}
+
+fn would_block(e: &tungstenite::Error) -> bool {
+    matches!(e, tungstenite::Error::Io(e) if matches!(
+        e.kind(),
+        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+    ))
 }
 
 fn run_client(
@@ -379,70 +401,164 @@ fn run_client(
     rx: &Receiver<Vec<u8>>,
     subscriptions: &Mutex<HashMap<usize, u32>>,
     channels: usize,
+    stop: &AtomicBool,
 ) -> Result<()> {
+    // When everything handed to the socket last went out: a client that leaves it unread for
+    // GIVE_UP is given up. Nothing new is taken from the queue while something is unsent, so
+    // what waits for a slow client is bounded by the queue (which drops, counted).
+    let mut sent_all = std::time::Instant::now();
+    let mut unsent = false;
     loop {
+        if stop.load(Ordering::Relaxed) {
+            let close = tungstenite::protocol::CloseFrame {
+                code: tungstenite::protocol::frame::coding::CloseCode::Away,
+                reason: "the run ended".into(),
+            };
+            let _ = ws.close(Some(close));
+            let _ = ws.flush();
+            return Ok(());
+        }
         match ws.read() {
             Ok(Message::Text(t)) => {
-                if let Some(answer) = handle(&t, subscriptions, channels) {
-                    ws.send(Message::text(answer))?;
+                for answer in handle(&t, subscriptions, channels) {
+                    ws.write(Message::text(answer))?;
                 }
             }
+            Ok(Message::Binary(b)) => ws.write(Message::text(binary_status(&b)))?,
             Ok(Message::Close(_)) => return Ok(()),
             Ok(_) => {}
-            Err(tungstenite::Error::Io(e))
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) => {}
+            Err(e) if would_block(&e) => {}
             Err(tungstenite::Error::ConnectionClosed | tungstenite::Error::AlreadyClosed) => {
                 return Ok(());
             }
             Err(e) => return Err(e.into()),
         }
-        for m in rx.try_iter() {
-            ws.write(Message::Binary(m.into()))?;
+        if !unsent {
+            for m in rx.try_iter() {
+                ws.write(Message::Binary(m.into()))?;
+            }
         }
-        ws.flush()?;
+        match ws.flush() {
+            Ok(()) => {
+                unsent = false;
+                sent_all = std::time::Instant::now();
+            }
+            Err(e) if would_block(&e) => {
+                unsent = true;
+                if sent_all.elapsed() > GIVE_UP {
+                    anyhow::bail!(
+                        "it has left what it was sent unread for {} s: given up",
+                        GIVE_UP.as_secs()
+                    );
+                }
+            }
+            Err(e) => return Err(e.into()),
+        }
     }
 }
 
-/// A client's text message: updates the subscriptions; Some(status message) for a request
-/// that cannot be honoured (the protocol's `status` op, level 2 = error).
+/// The status answering a client's binary message: this server takes none (client publishing
+/// and service calls, opcodes 0x01 and 0x02, are capabilities it does not offer).
+fn binary_status(b: &[u8]) -> String {
+    let m = match b.first() {
+        None => "an empty binary message".to_string(),
+        Some(0x01) => {
+            "binary opcode 0x01 (client message data): client publishing is not offered".into()
+        }
+        Some(0x02) => "binary opcode 0x02 (service call request): services are not offered".into(),
+        Some(op) => format!("unknown binary opcode 0x{op:02x}"),
+    };
+    status(2, m)
+}
+
+fn status(level: u8, message: String) -> String {
+    json!({"op": "status", "level": level, "message": message}).to_string()
+}
+
+/// A client's text message: updates the subscriptions; the status messages answering what
+/// cannot be honoured (the protocol's `status` op, level 2 = error, 1 = warning). Each
+/// subscription of a `subscribe` is taken or refused on its own, as Foxglove's own servers do.
 fn handle(
     text: &Utf8Bytes,
     subscriptions: &Mutex<HashMap<usize, u32>>,
     channels: usize,
-) -> Option<String> {
-    let error = |m: String| Some(json!({"op": "status", "level": 2, "message": m}).to_string());
+) -> Vec<String> {
+    let error = |m: String| vec![status(2, m)];
     let Ok(v) = serde_json::from_str::<Value>(text.as_str()) else {
         return error("not a JSON message".into());
     };
     let Ok(mut subs) = subscriptions.lock() else {
-        return None;
+        return Vec::new();
     };
     match v["op"].as_str() {
         Some("subscribe") => {
-            for s in v["subscriptions"].as_array().into_iter().flatten() {
+            let Some(list) = v["subscriptions"].as_array() else {
+                return error(format!(
+                    "subscribe: expected `subscriptions`, an array, got {}",
+                    v["subscriptions"]
+                ));
+            };
+            let mut out = Vec::new();
+            for s in list {
                 let (Some(id), Some(ch)) = (s["id"].as_u64(), s["channelId"].as_u64()) else {
-                    return error(format!("subscribe: expected id and channelId, got {s}"));
+                    out.push(status(
+                        2,
+                        format!("subscribe: expected numeric id and channelId, got {s}"),
+                    ));
+                    continue;
+                };
+                let Ok(id) = u32::try_from(id) else {
+                    out.push(status(
+                        2,
+                        format!("subscribe: subscription id {id} is out of range (0 to 2^32 - 1)"),
+                    ));
+                    continue;
                 };
                 let index = (ch as usize).wrapping_sub(1);
                 if index >= channels {
-                    return error(format!("subscribe: no channel {ch}"));
+                    out.push(status(2, format!("subscribe: no channel {ch}")));
+                } else if subs.values().any(|i| *i == id) {
+                    out.push(status(
+                        2,
+                        format!("subscribe: subscription id {id} is already in use"),
+                    ));
+                } else if let Some(old) = subs.get(&index) {
+                    out.push(status(
+                        2,
+                        format!(
+                            "subscribe: channel {ch} is already subscribed as {old}; unsubscribe it first"
+                        ),
+                    ));
+                } else {
+                    subs.insert(index, id);
                 }
-                subs.insert(index, id as u32);
             }
-            None
+            out
         }
         Some("unsubscribe") => {
-            let ids: Vec<u64> = v["subscriptionIds"]
-                .as_array()
-                .into_iter()
-                .flatten()
-                .filter_map(Value::as_u64)
-                .collect();
-            subs.retain(|_, id| !ids.contains(&u64::from(*id)));
-            None
+            let Some(list) = v["subscriptionIds"].as_array() else {
+                return error(format!(
+                    "unsubscribe: expected `subscriptionIds`, an array, got {}",
+                    v["subscriptionIds"]
+                ));
+            };
+            let mut out = Vec::new();
+            for id in list {
+                match id.as_u64() {
+                    Some(id) if subs.values().any(|s| u64::from(*s) == id) => {
+                        subs.retain(|_, s| u64::from(*s) != id);
+                    }
+                    Some(id) => out.push(status(
+                        1,
+                        format!("unsubscribe: no subscription {id}; ignored"),
+                    )),
+                    None => out.push(status(
+                        2,
+                        format!("unsubscribe: expected numeric subscription ids, got {id}"),
+                    )),
+                }
+            }
+            out
         }
         other => error(format!("operation {other:?} is not supported")),
     }
@@ -457,8 +573,8 @@ mod tests {
         let subs = Mutex::new(HashMap::new());
         for op in ["clientAdvertise", "publish", "callService", "setParameters"] {
             let text = Utf8Bytes::from(json!({"op": op, "channels": []}).to_string());
-            let answer = handle(&text, &subs, 3).unwrap();
-            assert!(answer.contains("is not supported"), "{op}: {answer}");
+            let answer = handle(&text, &subs, 3);
+            assert!(answer[0].contains("is not supported"), "{op}: {answer:?}");
         }
         assert!(server_info().contains(r#""capabilities":[]"#));
         for quiet in ["127.0.0.1:8765", "[::1]:8765"] {
@@ -491,37 +607,122 @@ mod tests {
     fn subscriptions_follow_the_clients_requests() {
         let subs = Mutex::new(HashMap::new());
         let t = |s: &str| Utf8Bytes::from(s.to_string());
-        assert_eq!(
-            handle(
-                &t(
-                    r#"{"op":"subscribe","subscriptions":[{"id":4,"channelId":1},{"id":5,"channelId":3}]}"#
-                ),
-                &subs,
-                3
-            ),
-            None
+        let ask = |s: &str| handle(&t(s), &subs, 3);
+        assert!(
+            ask(r#"{"op":"subscribe","subscriptions":[{"id":4,"channelId":1},{"id":5,"channelId":3}]}"#)
+                .is_empty()
         );
         assert_eq!(*subs.lock().unwrap(), HashMap::from([(0, 4), (2, 5)]));
-        assert_eq!(
-            handle(
-                &t(r#"{"op":"unsubscribe","subscriptionIds":[4]}"#),
-                &subs,
-                3
-            ),
-            None
-        );
+        assert!(ask(r#"{"op":"unsubscribe","subscriptionIds":[4]}"#).is_empty());
         assert_eq!(*subs.lock().unwrap(), HashMap::from([(2, 5)]));
-        let bad = handle(
-            &t(r#"{"op":"subscribe","subscriptions":[{"id":1,"channelId":9}]}"#),
-            &subs,
-            3,
+        // Every bad request gets its status, level 2 unless it is harmless; nothing changes.
+        let errors = [
+            (
+                r#"{"op":"subscribe","subscriptions":[{"id":1,"channelId":9}]}"#,
+                "no channel 9",
+            ),
+            (
+                r#"{"op":"subscribe"}"#,
+                "expected `subscriptions`, an array",
+            ),
+            (r#"{"op":"subscribe","subscriptions":{"id":1}}"#, "an array"),
+            (
+                r#"{"op":"subscribe","subscriptions":[{"id":"1","channelId":1}]}"#,
+                "numeric",
+            ),
+            (
+                r#"{"op":"subscribe","subscriptions":[{"id":4294967301,"channelId":1}]}"#,
+                "out of range",
+            ),
+            (
+                r#"{"op":"subscribe","subscriptions":[{"id":5,"channelId":1}]}"#,
+                "id 5 is already in use",
+            ),
+            (
+                r#"{"op":"subscribe","subscriptions":[{"id":6,"channelId":3}]}"#,
+                "already subscribed as 5",
+            ),
+            (r#"{"op":"unsubscribe","subscriptionIds":["x"]}"#, "numeric"),
+            (r#"{"op":"unsubscribe"}"#, "an array"),
+            ("nonsense", "not a JSON"),
+        ];
+        for (ask_for, says) in errors {
+            let answer = ask(ask_for);
+            assert!(
+                answer.len() == 1 && answer[0].contains(says) && answer[0].contains(r#""level":2"#),
+                "{ask_for}: {answer:?}"
+            );
+        }
+        assert_eq!(*subs.lock().unwrap(), HashMap::from([(2, 5)]));
+        let warned = ask(r#"{"op":"unsubscribe","subscriptionIds":[77]}"#);
+        assert!(warned[0].contains(r#""level":1"#), "{warned:?}");
+        // One good and one bad subscription: the good one is taken.
+        let mixed = ask(
+            r#"{"op":"subscribe","subscriptions":[{"id":8,"channelId":2},{"id":9,"channelId":7}]}"#,
         );
-        assert!(bad.unwrap().contains("no channel 9"));
-        assert!(
-            handle(&t("nonsense"), &subs, 3)
-                .unwrap()
-                .contains("not a JSON")
-        );
+        assert_eq!(mixed.len(), 1);
+        assert_eq!(*subs.lock().unwrap(), HashMap::from([(2, 5), (1, 8)]));
+        // Binary messages: none is taken.
+        for (b, says) in [
+            (&b""[..], "empty"),
+            (&[1u8, 0, 0][..], "client publishing is not offered"),
+            (&[2u8][..], "services are not offered"),
+            (&[0x7fu8][..], "unknown binary opcode 0x7f"),
+        ] {
+            let answer = binary_status(b);
+            assert!(
+                answer.contains(says) && answer.contains(r#""level":2"#),
+                "{answer}"
+            );
+        }
+    }
+
+    /// A server that stops tells its clients: a close frame with code 1001 (going away).
+    #[test]
+    fn clients_are_told_when_the_run_ends() {
+        let server = Server::start("127.0.0.1:0", Vec::new()).unwrap();
+        let mut s = TcpStream::connect(server.addr()).unwrap();
+        write!(
+            s,
+            "GET / HTTP/1.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: {SUBPROTOCOL}\r\n\r\n"
+        )
+        .unwrap();
+        let mut byte = [0u8; 1];
+        let mut head = Vec::new();
+        while !head.ends_with(b"\r\n\r\n") {
+            s.read_exact(&mut byte).unwrap();
+            head.push(byte[0]);
+        }
+        while server.clients() == 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        drop(server);
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        // Frames as they come (the server's are unmasked): serverInfo, advertise, then close.
+        loop {
+            let mut h = [0u8; 2];
+            s.read_exact(&mut h).unwrap();
+            let len = match h[1] & 0x7f {
+                126 => {
+                    let mut l = [0u8; 2];
+                    s.read_exact(&mut l).unwrap();
+                    u64::from(u16::from_be_bytes(l))
+                }
+                127 => {
+                    let mut l = [0u8; 8];
+                    s.read_exact(&mut l).unwrap();
+                    u64::from_be_bytes(l)
+                }
+                n => u64::from(n),
+            };
+            let mut payload = vec![0u8; len as usize];
+            s.read_exact(&mut payload).unwrap();
+            if h[0] & 0x0f == 0x8 {
+                assert_eq!(u16::from_be_bytes([payload[0], payload[1]]), 1001);
+                assert_eq!(&payload[2..], b"the run ended");
+                break;
+            }
+        }
     }
 
     /// A client that subscribes and then reads nothing: publishing goes on without waiting,
