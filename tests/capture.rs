@@ -454,7 +454,7 @@ fn with_the_lens_tags_above_the_floor_land_on_truth() {
 fn printed_tags_decode_with_their_ids_headings_and_board_places() {
     let dir = scratch("tag-sheet");
     let bridge_bin = bin("camera_bridge");
-    let sheet = |args: &[&str], name: &str| {
+    let sheet = |args: &[&str], name: &str, px_per_mm: f64| {
         let out = dir.join(name);
         let status = Command::new(&bridge_bin)
             .args(["tags", "--size", "0.03", "--out", out.to_str().unwrap()])
@@ -462,15 +462,24 @@ fn printed_tags_decode_with_their_ids_headings_and_board_places() {
             .output()
             .unwrap();
         assert!(status.status.success(), "{status:?}");
-        raster(&std::fs::read_to_string(out).unwrap(), 2.0)
+        raster(&std::fs::read_to_string(out).unwrap(), px_per_mm)
     };
     let mut detector =
         camera_bridge::tags::Detector::new(camera_bridge::tags::Family::Tag36h11, 1, 1).unwrap();
-    let frame = sheet(&["--ids", "0-3,100-105"], "tags.svg");
-    let mut seen = detector.detect(&frame).unwrap();
-    seen.sort_by_key(|s| s.id);
-    let ids: Vec<u32> = seen.iter().map(|s| s.id).collect();
-    assert_eq!(ids, [0, 1, 2, 3, 100, 101, 102, 103, 104, 105]);
+    // At 2 px/mm the tags are 75 px, at 6 px/mm 225 px wide: large tags far from the image's
+    // origin are found too (the detector's line fits are taken about each tag's centre).
+    let mut seen = Vec::new();
+    for px_per_mm in [2.0, 4.0, 6.0] {
+        let frame = sheet(&["--ids", "0-3,100-105"], "tags.svg", px_per_mm);
+        seen = detector.detect(&frame).unwrap();
+        seen.sort_by_key(|s| s.id);
+        let ids: Vec<u32> = seen.iter().map(|s| s.id).collect();
+        assert_eq!(
+            ids,
+            [0, 1, 2, 3, 100, 101, 102, 103, 104, 105],
+            "{px_per_mm} px/mm"
+        );
+    }
     for s in &seen {
         let c = s.corners;
         let front = [
@@ -487,6 +496,7 @@ fn printed_tags_decode_with_their_ids_headings_and_board_places() {
     let frame = sheet(
         &["--ids", "0-11", "--board", "4x3", "--pitch", "0.045"],
         "board.svg",
+        2.0,
     );
     let board = camera_bridge::tag_sheet::Board::new(
         camera_bridge::tags::Family::Tag36h11,

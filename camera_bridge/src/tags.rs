@@ -117,9 +117,9 @@ impl Sighting {
 }
 
 /// The decimation that finds tags whose bits appear `bit_px` pixels wide: 2 (three to four
-/// times faster) from 3 px a bit, else 1. Measured with `lab camera-bench`: 3.5 px bits
-/// (1280 × 720 over a 1.5 m floor) are all found at decimation 2, 2.3 px bits (640 × 480) lose
-/// nine tags in ten.
+/// to three times faster) from 3 px a bit, else 1. Measured with `lab camera-bench`: 3.5 px
+/// bits (1280 × 720 over a 1.5 m floor) are all found at decimation 2, 2.3 px bits (640 × 480)
+/// lose one tag in eight there, none at decimation 1.
 pub fn decimation_for(bit_px: f64) -> usize {
     if bit_px >= 3.0 { 2 } else { 1 }
 }
@@ -136,11 +136,41 @@ pub fn diagonal_crossing(c: &[[f64; 2]; 4]) -> Option<[f64; 2]> {
     Some([p[0] + t * r[0], p[1] + t * r[1]])
 }
 
-/// The detector, sized for one image size (it is rebuilt when the size changes).
+/// The sensor noise σ of a frame (grey levels), from the median absolute difference of
+/// horizontal neighbours on a sparse grid: edges are few, so the median sees the noise alone
+/// (σ = 1.4826 · median |d| / √2 for Gaussian noise).
+pub fn sensor_noise(frame: &GrayFrame) -> f64 {
+    let (w, h) = (frame.width, frame.height);
+    let mut d: Vec<u8> = Vec::with_capacity((w / 7 + 1) * (h / 7 + 1));
+    for y in (0..h).step_by(7) {
+        let row = &frame.pixels[y * w..(y + 1) * w];
+        for x in (0..w.saturating_sub(1)).step_by(7) {
+            d.push(row[x].abs_diff(row[x + 1]));
+        }
+    }
+    if d.is_empty() {
+        return 0.0;
+    }
+    let mid = d.len() / 2;
+    let median = *d.select_nth_unstable(mid).1;
+    1.4826 * f64::from(median) / std::f64::consts::SQRT_2
+}
+
+/// The smallest black–white difference a neighbourhood of the threshold map must span to be
+/// binarised: 6 σ of the sensor noise (a flat patch of 144 pixels spans about 5 σ by noise
+/// alone), at least the reference's 5. Below it a patch is left out, so that a noisy floor is
+/// not cut into thousands of speckles that the quad search then has to reject — with σ 2 that
+/// made a 1280 × 720 frame take 10 ms instead of 1 ms.
+fn min_contrast(noise: f64) -> u8 {
+    (6.0 * noise).round().clamp(5.0, 80.0) as u8
+}
+
+/// The detector, sized for one image size and noise level (rebuilt when either changes).
 pub struct Detector {
     family: Family,
     decimate: usize,
-    decoder: Option<(usize, usize, AprilTagDecoder)>,
+    /// Width, height, the minimum contrast it was built with, the decoder.
+    decoder: Option<(usize, usize, u8, AprilTagDecoder)>,
     pool: rayon::ThreadPool,
 }
 
@@ -177,22 +207,31 @@ impl Detector {
         if frame.pixels.len() != w * h {
             return Err(format!("{} pixels for a {w}×{h} frame", frame.pixels.len()));
         }
-        if !matches!(&self.decoder, Some((dw, dh, _)) if (*dw, *dh) == (w, h)) {
+        let contrast = min_contrast(sensor_noise(frame));
+        // Rebuilt only when the noise has changed for good, not for a frame's jitter.
+        if !matches!(&self.decoder, Some((dw, dh, c, _))
+            if (*dw, *dh) == (w, h) && c.abs_diff(contrast) <= 4)
+        {
             let mut config = DecodeTagsConfig::new(vec![self.family.kind()])
                 .map_err(|e| format!("detector: {e}"))?;
             // The smallest quad side searched scales with the decimation, as `new` sets it.
             config.min_tag_width =
                 (config.min_tag_width * config.downscale_factor / self.decimate).max(3);
             config.downscale_factor = self.decimate;
+            // The reference's midpoint between each tile's darkest and brightest pixel: the
+            // crate's 0.33 leans to white and loses blurred small tags (196 → 228 of 234 30 px
+            // tags found with 0.5, measured on blurred renders).
+            config.threshold_split = 0.5;
+            config.min_white_black_difference = contrast;
             let size = ImageSize {
                 width: w,
                 height: h,
             };
             let decoder = AprilTagDecoder::new(config, size)
                 .map_err(|e| format!("detector for {w}×{h}: {e}"))?;
-            self.decoder = Some((w, h, decoder));
+            self.decoder = Some((w, h, contrast, decoder));
         }
-        let Some((_, _, decoder)) = self.decoder.as_mut() else {
+        let Some((_, _, _, decoder)) = self.decoder.as_mut() else {
             return Err("no detector".into());
         };
         let image = Image::<u8, 1>::new(
@@ -255,6 +294,45 @@ impl Detector {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The noise estimate against the σ the noise was drawn with (Box–Muller), on a frame with
+    /// edges in it (a chequerboard of 40 px squares, 40 and 200 grey).
+    #[test]
+    fn the_sensor_noise_is_measured_through_the_edges() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        for sigma in [0.0, 2.0, 6.0, 10.0] {
+            let (w, h) = (640, 480);
+            let pixels = (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    let base = if (x / 40 + y / 40) % 2 == 0 {
+                        40.0
+                    } else {
+                        200.0
+                    };
+                    let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-12), rng.random());
+                    let n = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                    (base + sigma * n).round().clamp(0.0, 255.0) as u8
+                })
+                .collect();
+            let frame = GrayFrame {
+                sequence: 1,
+                capture_ns: 1,
+                width: w,
+                height: h,
+                pixels,
+            };
+            let got = sensor_noise(&frame);
+            // The median of quantised differences moves in steps of 1.05 σ-units.
+            assert!(
+                (got - sigma).abs() <= 0.15 * sigma + 1.1,
+                "σ {sigma}: {got}"
+            );
+        }
+        assert_eq!(min_contrast(0.0), 5);
+        assert_eq!(min_contrast(6.0), 36);
+    }
 
     /// Code words of tag36h11 as the published table (AprilRobotics' tag36h11.c) lists them,
     /// read back from the pattern this module draws.
