@@ -524,7 +524,21 @@ fn retire(robot: u32, rejoin: bool, namespace: &str, timeout: f64) -> Result<()>
             header = Some(h);
         }
         if let Some(h) = &header {
-            if h.state() != Ok(bus::PlanState::Running) {
+            let running = h.state() == Ok(bus::PlanState::Running);
+            // Retired, and then the planner stopped the escort (e.g. the robot's body is in
+            // the others' way): the request was carried out, the run was not saved by it.
+            if !running
+                && !rejoin
+                && last_sent.is_some()
+                && h.assigned()
+                    .iter()
+                    .any(|a| a.robot_id == robot && a.retired != 0)
+            {
+                anyhow::bail!(
+                    "robot {robot} was retired, and then the planner stopped every robot (its log says why: e.g. the robot's body lies in the others' way)"
+                );
+            }
+            if !running {
                 anyhow::bail!(
                     "no plan is running in namespace {namespace}: nothing to retire from"
                 );

@@ -269,23 +269,49 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             w.bytes as f64 / 1048576.0
         );
         eprintln!("lab: camera: {}", m.camera);
+        // A run that never got going has no samples: its figures say so instead of NaN or inf.
+        let shown = |v: f64, scale: f64, unit: &str, digits: usize| {
+            if v.is_finite() {
+                format!("{:.*} {unit}", digits, v * scale)
+            } else {
+                "no data".to_string()
+            }
+        };
+        let tracked = m.mean_tracking_error_m.is_finite();
+        let end = &m.latency.hops[crate::latency::END_TO_END];
         eprintln!(
-            "lab: tracking error mean {:.2} cm, max {:.2} cm; closest obstacle {:.1} cm; latency capture→wire p50 {:.2} ms, p99 {:.2} ms",
-            m.mean_tracking_error_m * 100.0,
-            m.max_tracking_error_m * 100.0,
-            m.min_obstacle_distance_m * 100.0,
-            m.latency.hops[crate::latency::END_TO_END].p50_us * 1e-3,
-            m.latency.hops[crate::latency::END_TO_END].p99_us * 1e-3
+            "lab: tracking error mean {}, max {}; closest obstacle {}; latency capture→wire p50 {}, p99 {}",
+            shown(m.mean_tracking_error_m, 100.0, "cm", 2),
+            shown(
+                if tracked {
+                    m.max_tracking_error_m
+                } else {
+                    f64::NAN
+                },
+                100.0,
+                "cm",
+                2
+            ),
+            shown(m.min_obstacle_distance_m, 100.0, "cm", 1),
+            shown(end.p50_us, 1e-3, "ms", 2),
+            shown(end.p99_us, 1e-3, "ms", 2)
         );
-        eprintln!(
-            "lab: guarding ({} spacing): neighbour gaps {:.2} .. {:.2} × L/N; longest wait of a boundary point {:.2} s, {:.2} × its ideal L̄/(N v) (L̄/(N v) = {:.2} s over the escort)",
-            m.spacing,
-            m.smallest_gap,
-            m.largest_gap,
-            m.guard.revisit_time_s,
-            m.guard.revisit_ratio,
-            m.guard.ideal_revisit_s
-        );
+        if !m.guard.gap_range.is_empty() {
+            eprintln!(
+                "lab: guarding ({} spacing): neighbour gaps {:.2} .. {:.2} × L/N; longest wait of a boundary point {:.2} s, {:.2} × its ideal L̄/(N v) (L̄/(N v) = {:.2} s over the escort)",
+                m.spacing,
+                m.smallest_gap,
+                m.largest_gap,
+                m.guard.revisit_time_s,
+                m.guard.revisit_ratio,
+                m.guard.ideal_revisit_s
+            );
+        } else {
+            eprintln!(
+                "lab: guarding ({} spacing): no data (the escort never ran)",
+                m.spacing
+            );
+        }
         crate::verdict::print(&m);
         Ok(crate::verdict::conclude(&m, ending, ok))
     })();
