@@ -3,8 +3,12 @@
 //! analysis read it back, recovering what is intact from a damaged or unfinished file.
 //!
 //! Channels: `/poses`, `/plan`, `/robots/ID/command`, `/link`, `/estop`. Log time = the capture
-//! stamp the message answers (publish stamp for the plan and the e-stop). The lab adds its
-//! view channels in Foxglove's schemas through [`Writer::message`]; reading ignores them.
+//! stamp the message answers (publish stamp for the plan and the e-stop), never earlier than the
+//! channel's previous message's: on a channel several robots share (`/link`, the view's
+//! `/latency`), an answer to an older frame can come after one to a newer, and a player must
+//! see each channel's log times in order; such a message is logged at its predecessor's time,
+//! its own stamps in its payload. The lab adds its view channels in Foxglove's schemas through
+//! [`Writer::message`]; reading ignores them.
 //!
 //! Writing is incremental: records go into chunks held in memory, and a chunk is written out
 //! whole when it fills or when [`Writer::flush`] is called (the lab does so every second). The
@@ -126,7 +130,8 @@ type Sink = mcap::write::NoSeek<BufWriter<std::fs::File>>;
 pub struct Writer {
     path: PathBuf,
     w: mcap::Writer<Sink>,
-    channels: BTreeMap<String, u16>,
+    /// Topic → channel id and the last log time written on it.
+    channels: BTreeMap<String, (u16, u64)>,
     sequence: u32,
     messages: u64,
     frames: u64,
@@ -206,18 +211,22 @@ impl Writer {
         publish_time: u64,
         data: &[u8],
     ) -> Result<()> {
-        let id = match self.channels.get(topic) {
-            Some(id) => *id,
+        let id = match self.channels.get_mut(topic) {
+            Some((id, last)) => {
+                *last = (*last).max(log_time);
+                *id
+            }
             None => {
                 let (title, schema) = schema();
                 let schema_id = self.w.add_schema(&title, "jsonschema", &schema)?;
                 let id = self
                     .w
                     .add_channel(schema_id, topic, "json", &BTreeMap::new())?;
-                self.channels.insert(topic.to_string(), id);
+                self.channels.insert(topic.to_string(), (id, log_time));
                 id
             }
         };
+        let log_time = self.channels[topic].1;
         self.sequence = self.sequence.wrapping_add(1);
         self.messages += 1;
         self.w

@@ -118,16 +118,6 @@ impl Chart<'_> {
             TOP + ph / 2.0,
             self.y_label
         );
-        if let Some((r, text)) = self.reference {
-            let _ = write!(
-                s,
-                r##"<line x1="{LEFT}" x2="{}" y1="{yy:.1}" y2="{yy:.1}" stroke="#444" stroke-dasharray="5,3"/><text x="{}" y="{:.1}" text-anchor="end" fill="#444">{text}</text>"##,
-                LEFT + pw,
-                LEFT + pw - 4.0,
-                py(r) - 4.0,
-                yy = py(r)
-            );
-        }
         for (id, pts) in &self.series {
             let d: Vec<String> = pts
                 .iter()
@@ -139,6 +129,18 @@ impl Chart<'_> {
                 r#"<polyline points="{}" fill="none" stroke="{}" stroke-width="1.2"/>"#,
                 d.join(" "),
                 crate::palette::hex(*id)
+            );
+        }
+        // The reference over the data, not under it (a flat series would hide it), its label
+        // on a white halo.
+        if let Some((r, text)) = self.reference {
+            let _ = write!(
+                s,
+                r##"<line x1="{LEFT}" x2="{}" y1="{yy:.1}" y2="{yy:.1}" stroke="#444" stroke-width="1.5" stroke-dasharray="5,3"/><text x="{}" y="{:.1}" text-anchor="end" fill="#444" stroke="#fff" stroke-width="3" paint-order="stroke">{text}</text>"##,
+                LEFT + pw,
+                LEFT + pw - 4.0,
+                py(r) - 4.0,
+                yy = py(r)
             );
         }
         if self.names.is_empty() {

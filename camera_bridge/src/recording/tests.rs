@@ -434,3 +434,49 @@ fn commands_and_link_statuses_read_back_with_every_stamp() {
     assert_eq!(got, (Some(c), Some(l)));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Log times never go backwards on a channel: two robots' link statuses written out of their
+/// capture order are logged in order, each keeping its own stamps in its payload.
+#[test]
+fn each_channels_log_times_are_in_order() {
+    let dir = scratch("order");
+    let path = dir.join("order.mcap");
+    let mut w = Writer::create(&path).unwrap();
+    let link = |robot: u32, capture_ns: u64| LinkStatus {
+        robot_id: robot,
+        stamps: bus::Stamps {
+            capture_ns,
+            ..Default::default()
+        },
+        wire_write_ns: capture_ns + 1,
+        ..Default::default()
+    };
+    // Robot 1 answers a newer frame before robot 0 answers an older one.
+    for (robot, t) in [(0, 100), (1, 300), (0, 200), (1, 400)] {
+        w.link(&link(robot, t)).unwrap();
+    }
+    w.frame(&frame(2)).unwrap();
+    w.frame(&frame(1)).unwrap();
+    w.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let (stored, _) = read_all(&bytes);
+    let times = |topic: &str| -> Vec<u64> {
+        stored
+            .iter()
+            .filter(|m| m.1 == topic)
+            .map(|m| m.2)
+            .collect()
+    };
+    assert_eq!(times("/link"), [100, 300, 300, 400]);
+    let f2 = frame(2).capture_ns;
+    assert_eq!(times("/poses"), [f2, f2]);
+    // The stamps themselves are as they were.
+    let mut captured = Vec::new();
+    read_messages(&path, |m| {
+        if let Message::Link(l) = m {
+            captured.push(l.stamps.capture_ns);
+        }
+    })
+    .unwrap();
+    assert_eq!(captured, [100, 300, 200, 400]);
+}

@@ -61,7 +61,9 @@ pub fn histograms(h: &HopHistograms) -> String {
                 continue;
             }
             let (xa, xb) = (x(edge(b) * 1e-3), x(edge(b + 1) * 1e-3));
-            let bh = c as f64 / peak * (PANEL - 50.0);
+            // The tallest bar ends below the two label lines (top + 24 and + 36), so no label
+            // is drawn over a bar.
+            let bh = c as f64 / peak * (PANEL - 72.0);
             let _ = write!(
                 svg,
                 r##"<rect x="{xa:.1}" y="{:.1}" width="{:.1}" height="{bh:.1}" fill="#4878a8"><title>{c}</title></rect>"##,
@@ -96,7 +98,7 @@ pub fn histograms(h: &HopHistograms) -> String {
                 let xv = x(v);
                 let _ = write!(
                     svg,
-                    r#"<line x1="{xv:.1}" y1="{}" x2="{xv:.1}" y2="{base}" stroke="{color}" stroke-dasharray="3,2"/><text x="{:.1}" y="{}" fill="{color}">{label} {v:.1} µs</text>"#,
+                    r##"<line x1="{xv:.1}" y1="{}" x2="{xv:.1}" y2="{base}" stroke="{color}" stroke-dasharray="3,2"/><text x="{:.1}" y="{}" fill="{color}" stroke="#fff" stroke-width="3" paint-order="stroke">{label} {v:.1} µs</text>"##,
                     top + 16.0,
                     xv + 3.0,
                     top + 24.0 + line

@@ -233,5 +233,11 @@ pub fn run(
         "lab view: stopped ({} messages dropped for slow clients)",
         server.dropped()
     );
+    // The pipeline gone, `lab run` has removed the namespace's files under this process's
+    // ports: closing them, iceoryx2 would warn once per port that its storage was already
+    // removed. That is expected here, and nothing is left behind to clean up.
+    if pipeline_nodes(ns).map_or(true, |n| n.is_empty()) {
+        iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
+    }
     Ok(())
 }
