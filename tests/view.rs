@@ -515,3 +515,23 @@ fn the_run_is_seen_live_in_the_recording_and_in_the_report() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The page's own script, run in Node with a stand-in canvas and WebSocket
+/// (`tests/live/page_check.js`): it follows the run — the plan time from the robots' figures,
+/// a robot gone after its lifetime when nothing more comes, "the run ended" on close 1001.
+#[test]
+fn the_page_script_follows_the_run() {
+    let node = Command::new("node")
+        .arg(workspace().join("tests/live/page_check.js"))
+        .arg(workspace().join("lab/src/view/page.html"))
+        .output();
+    match node {
+        Ok(out) => assert!(
+            out.status.success() && String::from_utf8_lossy(&out.stdout).contains("page ok"),
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        ),
+        Err(_) => eprintln!("SKIPPED: the page's script (no node)"),
+    }
+}
