@@ -153,20 +153,8 @@ fn a_video_file_replays_through_detection_and_bad_frames_are_dropped() {
     let bus = Bus::new(&ns, "test").unwrap();
     let sub = bus.subscriber::<PoseFrame>(Topic::Poses).unwrap();
     // Tags on the floor: the homography alone places them.
-    let mut scene = RenderArgs::default_values().scene(FLOOR, 5).unwrap();
-    scene.lens = lab::arena::lens::Lens::framing(800, 600, FLOOR, 2.0, 0.0, 0.0, 0.03);
-    scene.tag_height = 0.0;
-    let mut renderer = Renderer::new(scene).unwrap();
-    let bodies: Vec<Body> = ROBOTS
-        .iter()
-        .enumerate()
-        .map(|(k, p)| Body {
-            tag: k as u32,
-            pose: *p,
-            v: 0.0,
-            omega: 0.0,
-        })
-        .collect();
+    let lens = lab::arena::lens::Lens::framing(800, 600, FLOOR, 2.0, 0.0, 0.0, 0.03);
+    let (mut renderer, bodies) = still_robots(lens, 0.0);
     let mut pixels = vec![0u8; 800 * 600];
     let mut file = Vec::new();
     let pgm = |w: usize, h: usize, px: &[u8]| {
@@ -233,19 +221,12 @@ fn a_video_file_replays_through_detection_and_bad_frames_are_dropped() {
     let _ = bus::ports::remove_namespace(&ns);
 }
 
-/// Renders `frames` frames of the two robots at 800×600 as a PGM stream in `dir`, their tags
-/// `height` up, through `lens`.
-fn video_through(
-    dir: &std::path::Path,
-    frames: usize,
-    lens: lab::arena::lens::Lens,
-    height: f64,
-) -> std::path::PathBuf {
+/// The two robots standing still, their tags `height` up, and a renderer of them through `lens`.
+fn still_robots(lens: lab::arena::lens::Lens, height: f64) -> (Renderer, Vec<Body>) {
     let mut scene = RenderArgs::default_values().scene(FLOOR, 5).unwrap();
     scene.lens = lens;
     scene.tag_height = height;
-    let mut renderer = Renderer::new(scene).unwrap();
-    let bodies: Vec<Body> = ROBOTS
+    let bodies = ROBOTS
         .iter()
         .enumerate()
         .map(|(k, p)| Body {
@@ -255,6 +236,18 @@ fn video_through(
             omega: 0.0,
         })
         .collect();
+    (Renderer::new(scene).unwrap(), bodies)
+}
+
+/// Renders `frames` frames of the two robots at 800×600 as a PGM stream in `dir`, their tags
+/// `height` up, through `lens`.
+fn video_through(
+    dir: &std::path::Path,
+    frames: usize,
+    lens: lab::arena::lens::Lens,
+    height: f64,
+) -> std::path::PathBuf {
+    let (mut renderer, bodies) = still_robots(lens, height);
     let mut pixels = vec![0u8; 800 * 600];
     let mut file = Vec::new();
     for _ in 0..frames {

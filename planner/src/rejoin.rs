@@ -148,7 +148,7 @@ mod tests {
     use super::*;
     use crate::scenario::Scenario;
     use bus::{Assignment, SpacingKind};
-    use region::{Segment, ShapeModel};
+    use region::ShapeModel;
     use std::path::Path;
     use std::sync::Arc;
 
@@ -186,19 +186,7 @@ speed = 0.06
 
     /// A still circle of radius 0.3 m about (1, 1); three robots at thirds of the perimeter.
     fn setup() -> (Arc<Boundary>, Phase, PlanHeader) {
-        let b = Arc::new(
-            Boundary::new(
-                ShapeModel::Ellipse,
-                vec![Segment {
-                    t0: 0.0,
-                    duration: 10.0,
-                    q: [0.3, 0.3, 1.0, 1.0],
-                    qd: [0.0; 4],
-                    u: [0.0; 4],
-                }],
-            )
-            .unwrap(),
-        );
+        let b = Arc::new(Boundary::still(ShapeModel::Ellipse, [0.3, 0.3, 1.0, 1.0], 10.0).unwrap());
         let phase = Phase::new(b.clone(), 0.06);
         let mut h = PlanHeader {
             speed: 0.06,
@@ -272,19 +260,7 @@ speed = 0.06
         let map = map();
         // A circle about (2.2, 1.0) of radius 0.1: a robot at (1.85, 1.0) facing +x is 0.25 m
         // from it with the post in between.
-        let b = Arc::new(
-            Boundary::new(
-                ShapeModel::Ellipse,
-                vec![Segment {
-                    t0: 0.0,
-                    duration: 10.0,
-                    q: [0.1, 0.1, 2.2, 1.0],
-                    qd: [0.0; 4],
-                    u: [0.0; 4],
-                }],
-            )
-            .unwrap(),
-        );
+        let b = Arc::new(Boundary::still(ShapeModel::Ellipse, [0.1, 0.1, 2.2, 1.0], 10.0).unwrap());
         let phase = Phase::new(b.clone(), 0.06);
         let pose = RobotPose {
             id: 3,

@@ -178,17 +178,7 @@ mod tests {
     use std::f64::consts::PI;
 
     fn still(model: ShapeModel, q: [f64; 4]) -> Boundary {
-        Boundary::new(
-            model,
-            vec![Segment {
-                t0: 0.0,
-                duration: 1.0,
-                q,
-                qd: [0.0; 4],
-                u: [0.0; 4],
-            }],
-        )
-        .unwrap()
+        Boundary::still(model, q, 1.0).unwrap()
     }
 
     #[test]

@@ -108,6 +108,21 @@ pub struct Boundary {
 const KNOT_TOLERANCE: f64 = 1e-9;
 
 impl Boundary {
+    /// The shape `q` held still from t = 0 for `duration` s (a region at rest, as a start or a
+    /// goal is).
+    pub fn still(model: ShapeModel, q: [f64; 4], duration: f64) -> Result<Self, BoundaryError> {
+        Boundary::new(
+            model,
+            vec![Segment {
+                t0: 0.0,
+                duration,
+                q,
+                qd: [0.0; 4],
+                u: [0.0; 4],
+            }],
+        )
+    }
+
     /// Checks the segments (finite, positive durations, contiguous, C¹ at every knot, τ inside
     /// the shape's domain throughout) and builds the boundary.
     pub fn new(model: ShapeModel, segments: Vec<Segment>) -> Result<Self, BoundaryError> {

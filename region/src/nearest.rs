@@ -40,23 +40,13 @@ pub fn nearest(boundary: &Boundary, t: f64, p: Vector2<f64>) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{Segment, ShapeModel};
+    use crate::ShapeModel;
 
     /// On an ellipse, the nearest point found is no farther than any of a dense sampling, and
     /// on a circle it is the radial projection (closed form).
     #[test]
     fn the_nearest_point_beats_dense_sampling_and_is_radial_on_a_circle() {
-        let ellipse = Boundary::new(
-            ShapeModel::Ellipse,
-            vec![Segment {
-                t0: 0.0,
-                duration: 1.0,
-                q: [0.3, 0.5, 1.0, 2.0],
-                qd: [0.0; 4],
-                u: [0.0; 4],
-            }],
-        )
-        .unwrap();
+        let ellipse = Boundary::still(ShapeModel::Ellipse, [0.3, 0.5, 1.0, 2.0], 1.0).unwrap();
         for (x, y) in [(1.9, 2.1), (1.0, 2.0), (0.1, 1.2), (1.3, 2.05), (3.0, 3.0)] {
             let p = Vector2::new(x, y);
             let (_, d) = nearest(&ellipse, 0.5, p);
@@ -65,17 +55,7 @@ mod tests {
                 .fold(f64::INFINITY, f64::min);
             assert!(d <= dense + 1e-9, "({x}, {y}): {d} > {dense}");
         }
-        let circle = Boundary::new(
-            ShapeModel::Ellipse,
-            vec![Segment {
-                t0: 0.0,
-                duration: 1.0,
-                q: [0.4, 0.4, 0.0, 0.0],
-                qd: [0.0; 4],
-                u: [0.0; 4],
-            }],
-        )
-        .unwrap();
+        let circle = Boundary::still(ShapeModel::Ellipse, [0.4, 0.4, 0.0, 0.0], 1.0).unwrap();
         let r = 0.4;
         for k in 0..12 {
             let a = k as f64 * 0.5;
