@@ -294,3 +294,110 @@ impl Capture {
         step
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::homography::{Correspondence, Homography};
+    use crate::tags::{Family, pattern};
+    use nalgebra::Vector2;
+
+    /// Cells of `PX` pixels: robot tags 0 and 1 side by side, tag 1 with one data square
+    /// flipped, on white.
+    const PX: usize = 12;
+
+    fn frame_with_one_bad_bit() -> GrayFrame {
+        let (w, h) = (400, 200);
+        let mut pixels = vec![230u8; w * h];
+        for (id, left, flip) in [(0u32, 40usize, false), (1, 240, true)] {
+            let mut p = pattern(Family::Tag36h11, id).unwrap();
+            if flip {
+                // A square of the 6 × 6 data field, inside the border.
+                let k = 4 * p.cells + 3;
+                p.black[k] = !p.black[k];
+            }
+            for cy in 0..p.cells {
+                for cx in 0..p.cells {
+                    let v = if p.black[cy * p.cells + cx] { 25 } else { 230 };
+                    for y in 0..PX {
+                        for x in 0..PX {
+                            pixels[(40 + cy * PX + y) * w + left + cx * PX + x] = v;
+                        }
+                    }
+                }
+            }
+        }
+        GrayFrame {
+            sequence: 1,
+            capture_ns: 1,
+            width: w,
+            height: h,
+            pixels,
+        }
+    }
+
+    fn capture(bits: Option<u8>) -> Capture {
+        // 1 px = 1 mm on the floor.
+        let points: Vec<Correspondence> = [(0.0, 0.0), (400.0, 0.0), (400.0, 200.0), (0.0, 200.0)]
+            .iter()
+            .map(|&(x, y)| Correspondence {
+                image: Vector2::new(x, y),
+                floor: Vector2::new(x / 1000.0, y / 1000.0),
+            })
+            .collect();
+        let bridge = Bridge::new(
+            vec![(0, 0), (1, 1)],
+            Some(Homography::fit(&points).unwrap()),
+            None,
+        );
+        let detector = Detector::new(Family::Tag36h11, 1, 1).unwrap();
+        let c = Capture::new(detector, None, bridge);
+        match bits {
+            Some(b) => c.with_max_corrected_bits(b),
+            None => c,
+        }
+    }
+
+    fn visible(step: &Step) -> Vec<u32> {
+        let f = step.poses.as_ref().expect("a pose frame");
+        f.robots[..f.count as usize]
+            .iter()
+            .filter(|r| r.visible == 1)
+            .map(|r| r.id)
+            .collect()
+    }
+
+    #[test]
+    fn a_read_with_a_corrected_bit_is_left_out_unless_allowed() {
+        let frame = frame_with_one_bad_bit();
+        let mut c = capture(None);
+        let read = c.detect(&frame).unwrap();
+        let hamming = |id: u32| read.iter().find(|s| s.id == id).map(|s| s.hamming);
+        assert_eq!((hamming(0), hamming(1)), (Some(0), Some(1)), "{read:?}");
+
+        // By default the one-bit read is doubtful: robot 1 is not seen, and it is counted.
+        let step = c.frame(&frame, 10, 10, StampSource::Receive);
+        assert_eq!(visible(&step), vec![0]);
+        assert_eq!((c.counters.images, c.counters.doubtful_reads), (1, 1));
+
+        // Allowed one corrected bit, both robots are seen, where they were drawn.
+        let mut c = capture(Some(1));
+        let step = c.frame(&frame, 10, 10, StampSource::Receive);
+        assert_eq!(visible(&step), vec![0, 1]);
+        assert_eq!(c.counters.doubtful_reads, 0);
+        let f = step.poses.unwrap();
+        let one = f.robots[..f.count as usize]
+            .iter()
+            .find(|r| r.id == 1)
+            .unwrap();
+        // Tag 1's centre: 240 + 5 cells across, 40 + 5 cells down, less half a pixel.
+        let (x, y) = (
+            (240.0 + 5.0 * PX as f64 - 0.5) / 1e3,
+            (40.0 + 5.0 * PX as f64 - 0.5) / 1e3,
+        );
+        assert!(
+            (one.x - x).abs() < 1e-3 && (one.y - y).abs() < 1e-3,
+            "{one:?}"
+        );
+    }
+}

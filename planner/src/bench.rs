@@ -161,7 +161,7 @@ fn group_of(path: &Path) -> String {
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
     match stem.split_once('-') {
-        Some((family, rest)) if ["gaps", "maze", "clutter", "long"].contains(&family) => {
+        Some((family, rest)) if planner::suite::Family::parse(family).is_some() => {
             // Family and shape: "gaps / crooked-egg".
             let model = [
                 "rotated-ellipse",

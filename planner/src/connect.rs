@@ -19,6 +19,7 @@
 //! follows from the region's size, so the same settings work from 1 m to 20 m rooms.
 
 use crate::heuristic::Heuristic;
+use crate::nearest::NearestIndex;
 use crate::rrt::{Budget, Progress, SearchResult, SearchSettings, Termination, Vertex};
 use crate::scenario::Scenario;
 use crate::steer::{self, State};
@@ -42,6 +43,28 @@ struct Tree {
     parent: Vec<Option<usize>>,
     /// The goal tree is flown from child to parent, so its moves are checked that way.
     towards_root: bool,
+    index: NearestIndex,
+}
+
+impl Tree {
+    fn new(space: &Space, towards_root: bool) -> Tree {
+        let (ci, cj) = space.model.centre_indices();
+        let weight = space.weight[ci].min(space.weight[cj]);
+        Tree {
+            q: Vec::new(),
+            parent: Vec::new(),
+            towards_root,
+            index: NearestIndex::new((ci, cj), &space.lo, &space.hi, space.step / weight, weight),
+        }
+    }
+
+    fn push(&mut self, q: Config, parent: Option<usize>) -> usize {
+        self.q.push(q);
+        self.parent.push(parent);
+        let id = self.q.len() - 1;
+        self.index.insert(id, &q);
+        id
+    }
 }
 
 enum Extend {
@@ -135,9 +158,16 @@ impl<'a> Space<'a> {
         };
         match self.model {
             ShapeModel::RotatedEllipse { .. } => {
-                q[0] = pick(rng, round.clamp(self.lo[0], self.hi[0]), self.hi[0]);
-                // The long axis along t, turned by half turns into the bounds.
-                let base = t.y.atan2(t.x) + rng.random_range(-0.15..0.15);
+                // Half the samples at the thinnest: a corridor just wider than it leaves
+                // no room for anything rounder.
+                q[0] = if rng.random_bool(0.5) {
+                    self.hi[0]
+                } else {
+                    pick(rng, round.clamp(self.lo[0], self.hi[0]), self.hi[0])
+                };
+                // The long axis along t, turned by half turns into the bounds; the jitter is
+                // mostly small, for the same reason.
+                let base = t.y.atan2(t.x) + 0.15 * rng.random_range(-1.0f64..1.0).powi(3);
                 let options: Vec<f64> = (-4..=4)
                     .map(|k| base + k as f64 * PI)
                     .filter(|p| *p >= self.lo[3] && *p <= self.hi[3])
@@ -184,14 +214,15 @@ impl<'a> Space<'a> {
         q
     }
 
-    fn sample(&self, rng: &mut ChaCha8Rng) -> Config {
+    /// A sample, and whether it lies on the guide.
+    fn sample(&self, rng: &mut ChaCha8Rng) -> (Config, bool) {
         if self.guide.is_empty() || !rng.random_bool(GUIDED) {
-            return self.uniform(rng);
+            return (self.uniform(rng), false);
         }
         let (p, t) = self.guide[rng.random_range(0..self.guide.len())];
         let jitter = Vector2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
             * (0.5 * self.step);
-        self.aligned(rng, p + jitter, t)
+        (self.aligned(rng, p + jitter, t), true)
     }
 
     /// A goal candidate: the full goal configuration when every coordinate has one; else a
@@ -241,14 +272,18 @@ impl<'a> Space<'a> {
         checker.check_path(&segs).then_some(segs)
     }
 
-    /// One step of at most `step` from the tree's nearest vertex towards `target`.
-    fn extend(&self, checker: &mut Checker, tree: &mut Tree, target: &Config) -> Extend {
+    /// One step of at most `step` from the tree's nearest vertex towards `target`; with `slide`,
+    /// a blocked step may move the centre alone instead.
+    fn extend(
+        &self,
+        checker: &mut Checker,
+        tree: &mut Tree,
+        target: &Config,
+        slide: bool,
+    ) -> Extend {
         let (near, d) = tree
-            .q
-            .iter()
-            .enumerate()
-            .map(|(i, q)| (i, self.distance(q, target)))
-            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .index
+            .nearest(&tree.q, target, |a, b| self.distance(a, b))
             .expect("trees are never empty");
         let from = tree.q[near];
         let (to, reached) = if d <= self.step {
@@ -261,22 +296,57 @@ impl<'a> Space<'a> {
             }
             (q, false)
         };
-        let (a, b) = if tree.towards_root {
-            (&to, &from)
-        } else {
-            (&from, &to)
+        let (to, reached) = match self.step_valid(checker, tree, &from, &to) {
+            true => (to, reached),
+            false if !slide => return Extend::Trapped,
+            false => {
+                // A form that fits a corridor rarely fits halfway to a random one: carry the
+                // form along and move its centre alone towards the target's. (Not in the greedy
+                // connect: a slide never reaches its target, so it would run on to the wall.)
+                let Some(slid) = self.slide(&from, target, d) else {
+                    return Extend::Trapped;
+                };
+                if !self.step_valid(checker, tree, &from, &slid) {
+                    return Extend::Trapped;
+                }
+                (slid, false)
+            }
         };
-        if self.motion(checker, a, b).is_none() {
-            return Extend::Trapped;
-        }
-        tree.q.push(to);
-        tree.parent.push(Some(near));
-        let id = tree.q.len() - 1;
+        let id = tree.push(to, Some(near));
         if reached {
             Extend::Reached(id)
         } else {
             Extend::Advanced(id)
         }
+    }
+}
+
+impl Space<'_> {
+    /// Whether the move between `from` (in the tree) and `to` is valid in the direction the
+    /// tree's moves are flown.
+    fn step_valid(&self, checker: &mut Checker, tree: &Tree, from: &Config, to: &Config) -> bool {
+        let (a, b) = if tree.towards_root {
+            (to, from)
+        } else {
+            (from, to)
+        };
+        self.motion(checker, a, b).is_some()
+    }
+
+    /// `from` with its form kept and its centroid moved by up to one step towards `target`'s
+    /// (`d`: the metric distance between the two); None when the centroids coincide.
+    fn slide(&self, from: &Config, target: &Config, d: f64) -> Option<Config> {
+        let (a, b) = (self.model.centroid(from), self.model.centroid(target));
+        let gap = b - a;
+        let (ci, cj) = self.model.centre_indices();
+        let weight = self.weight[ci].max(self.weight[cj]);
+        let len = gap.norm() * weight;
+        if len <= 1e-12 || d <= 0.0 {
+            return None;
+        }
+        let c = a + gap * (self.step / len).min(1.0);
+        let q = self.place(*from, c);
+        (q != *from).then_some(q)
     }
 }
 
@@ -391,16 +461,9 @@ pub fn search(
     let space = Space::new(scenario, heuristic);
     let model = space.model;
     let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
-    let mut start = Tree {
-        q: vec![scenario.start],
-        parent: vec![None],
-        towards_root: false,
-    };
-    let mut goal = Tree {
-        q: Vec::new(),
-        parent: Vec::new(),
-        towards_root: true,
-    };
+    let mut start = Tree::new(&space, false);
+    start.push(scenario.start, None);
+    let mut goal = Tree::new(&space, true);
     let mut budget = Budget::new(settings);
     let mut iterations = 0;
     let mut best = (scenario.goal.distance(&model, &scenario.start), 0usize);
@@ -423,8 +486,7 @@ pub fn search(
                 && scenario.goal.contains(&model, &q)
                 && checker.check_config(&q).is_ok()
             {
-                goal.q.push(q);
-                goal.parent.push(None);
+                goal.push(q, None);
             }
             if goal.q.is_empty() {
                 continue;
@@ -436,8 +498,11 @@ pub fn search(
         } else {
             (&mut goal, &mut start)
         };
-        let target = space.sample(&mut rng);
-        let new = match space.extend(checker, a, &target) {
+        // Only guided samples slide: they lie along the corridors, and slides towards uniform
+        // ones flood the tree with copies of one form (a cluttered egg room with a turn-radius
+        // limit grew 30 000 vertices in 2 s and never connected, against 53 without).
+        let (target, guided) = space.sample(&mut rng);
+        let new = match space.extend(checker, a, &target, guided) {
             Extend::Reached(i) | Extend::Advanced(i) => i,
             Extend::Trapped => continue,
         };
@@ -451,7 +516,7 @@ pub fn search(
         // The greedy connect can take many steps across a large room: the clock is read before
         // each, so the time budget holds within an iteration too.
         while !budget.out_of_time() {
-            match space.extend(checker, b, &towards) {
+            match space.extend(checker, b, &towards, false) {
                 Extend::Advanced(_) => continue,
                 Extend::Trapped => break,
                 Extend::Reached(j) => {

@@ -15,7 +15,7 @@ use crate::inscribed;
 use crate::map::Map;
 use crate::scenario::Scenario;
 use nalgebra::Vector2;
-use region::shapes::{ShapeModel, crooked_egg};
+use region::shapes::ShapeModel;
 use std::collections::BinaryHeap;
 
 /// Chebyshev radius (in cells) of one step of the geodesic's graph: a larger one loses less to
@@ -30,7 +30,8 @@ pub struct DurationBound {
     /// Lower bound on the length of the centre point's path to the goal set (m).
     pub distance: f64,
     /// Which limit gives the bound: "path" (the centre's path at its speed and acceleration
-    /// limits) or the name of one coordinate's own limits.
+    /// limits), "centroid" (the egg's centroid path at its speed limit) or the name of one
+    /// coordinate's own limits.
     pub limit: &'static str,
 }
 
@@ -54,18 +55,14 @@ pub fn duration_bound(scenario: &Scenario, map: &Map) -> DurationBound {
     let goal = &scenario.goal;
     let [gx, gy] = goal.point(&model);
     let target = Vector2::new(gx, gy);
-    // How far the centre point may end from `target`.
-    let radius = match goal.centroid {
-        Some(_) => match model {
-            // The egg's centroid lies in the region, within max r(θ) = √2 k of its pole.
-            ShapeModel::CrookedEgg { area } => {
-                goal.tolerance + 2f64.sqrt() * crooked_egg::scale(area)
-            }
-            _ => goal.tolerance,
-        },
-        None => {
+    // Where the centre point may end: discs (centre, radius) whose union holds every admissible
+    // end.
+    let ends: Vec<(Vector2<f64>, f64)> = match (goal.centroid, model) {
+        (Some(_), ShapeModel::CrookedEgg { .. }) => egg_pole_ends(scenario, target),
+        (Some(_), _) => vec![(target, goal.tolerance)],
+        (None, _) => {
             let tol = |j: usize| goal.coordinates[j].map_or(f64::INFINITY, |(_, t)| t);
-            tol(ci).hypot(tol(cj))
+            vec![(target, tol(ci).hypot(tol(cj)))]
         }
     };
     // The clearance the centre point keeps from obstacles and walls: a boundary point keeps the
@@ -84,8 +81,14 @@ pub fn duration_bound(scenario: &Scenario, map: &Map) -> DurationBound {
         .planner
         .grid_cell
         .unwrap_or((arena.max[0] - arena.min[0]).max(arena.max[1] - arena.min[1]) / 200.0);
-    let euclid = ((start - target).norm() - radius).max(0.0);
-    let distance = geodesic(map, start, target, radius, clearance, cell).max(euclid);
+    let nearest = |gap: &dyn Fn(Vector2<f64>) -> f64| {
+        ends.iter()
+            .map(|&(c, r)| gap(c) - r)
+            .fold(f64::INFINITY, f64::min)
+            .max(0.0)
+    };
+    let euclid = nearest(&|c| (start - c).norm());
+    let distance = geodesic(map, start, &ends, clearance, cell).max(euclid);
 
     let (u, v) = (&scenario.u_max, &scenario.v_max);
     let speed = scenario.speed_limit().min(v[ci].hypot(v[cj]));
@@ -94,13 +97,22 @@ pub fn duration_bound(scenario: &Scenario, map: &Map) -> DurationBound {
         distance,
         limit: "path",
     };
+    if let (Some(_), ShapeModel::CrookedEgg { .. }) = (goal.centroid, model) {
+        // The pole may end anywhere within √2 k of the goal, which in a narrow room can lie
+        // across a wall: the centroid's own path is the better bound there.
+        if let Some(c) = egg_centroid_bound(scenario, map, target, cell)
+            && c.seconds > best.seconds
+        {
+            best = c;
+        }
+    }
     let names = model.parameter_names();
     for j in 0..model.dof() {
         // Each centre coordinate on its own: it must cover its share of the way to the goal set.
         let axis = if j == ci {
-            Some((start.x - target.x).abs() - radius)
+            Some(nearest(&|c| (start.x - c.x).abs()))
         } else if j == cj {
-            Some((start.y - target.y).abs() - radius)
+            Some(nearest(&|c| (start.y - c.y).abs()))
         } else {
             None
         };
@@ -122,7 +134,91 @@ pub fn duration_bound(scenario: &Scenario, map: &Map) -> DurationBound {
     best
 }
 
-/// A lower bound on the length of any path from `from` to the disc of `radius` around `to`
+/// Egg forms scanned for where the pole ends and how fast the centroid moves against it.
+const EGG_FORMS: usize = 801;
+
+/// The centroid's offset from the pole, o(q0) = centroid − pole, over the form's bounds, and
+/// the scan's step in q0.
+fn egg_offsets(scenario: &Scenario) -> (Vec<Vector2<f64>>, f64) {
+    let model = scenario.shape.model;
+    let (lo, hi) = (scenario.shape.lower[0], scenario.shape.upper[0]);
+    let h = (hi - lo) / (EGG_FORMS - 1) as f64;
+    let offsets = (0..EGG_FORMS)
+        .map(|i| model.centroid(&[lo + h * i as f64, 0.0, 0.0, 0.0]))
+        .collect();
+    (offsets, h)
+}
+
+/// Where the egg's pole may end when its centroid must end within the tolerance of `target`:
+/// for each admissible form q0 the pole lies at target − o(q0), give or take the tolerance.
+/// Scanned over the form's bounds, each disc grown by the largest chord between neighbouring
+/// offsets, so that the union also holds the forms between the scanned ones (no point of an arc
+/// this short is farther from its nearer end than a chord). Much tighter than the disc of
+/// √2 k (the largest |o|) around the goal, which a narrow room's wall may cross.
+fn egg_pole_ends(scenario: &Scenario, target: Vector2<f64>) -> Vec<(Vector2<f64>, f64)> {
+    let (offsets, _) = egg_offsets(scenario);
+    let chord = offsets
+        .windows(2)
+        .map(|w| (w[1] - w[0]).norm())
+        .fold(0.0, f64::max);
+    let radius = scenario.goal.tolerance + chord;
+    // Every fourth form is enough once the discs are grown by four chords.
+    offsets
+        .iter()
+        .step_by(4)
+        .chain(offsets.last())
+        .map(|o| (target - o, radius + 3.0 * chord))
+        .collect()
+}
+
+/// The egg's centroid path at the centroid's own speed limit, when every admissible form holds
+/// a disc of radius ρ > 0 around its centroid (else the centroid may lie outside the region, or
+/// even in an obstacle, and nothing bounds its path). The centroid then keeps the margin plus ρ
+/// from obstacles and walls and must end within the tolerance of the goal; it moves at
+/// ċ = ṗ + o'(q0) q̇0, with o = centroid − pole, so |ċ| ≤ S + L v_q0 where L bounds |o'| (the
+/// largest chord over a scan of the form's bounds, times 1.1 for the arcs between). The time is
+/// at least D / (S + L v_q0), with no acceleration term (o' need not be smooth).
+fn egg_centroid_bound(
+    scenario: &Scenario,
+    map: &Map,
+    target: Vector2<f64>,
+    cell: f64,
+) -> Option<DurationBound> {
+    let model = scenario.shape.model;
+    let (lo, hi) = (&scenario.shape.lower, &scenario.shape.upper);
+    let rho = inscribed::min_radius(&model, lo, hi);
+    if rho <= 0.0 {
+        return None;
+    }
+    let (offsets, h) = egg_offsets(scenario);
+    let lipschitz = if h > 0.0 {
+        1.1 * offsets
+            .windows(2)
+            .map(|w| (w[1] - w[0]).norm() / h)
+            .fold(0.0, f64::max)
+    } else {
+        0.0
+    };
+    let speed = scenario.speed_limit() + lipschitz * scenario.v_max[0];
+    let from = model.centroid(&scenario.start);
+    let tolerance = scenario.goal.tolerance;
+    let euclid = ((from - target).norm() - tolerance).max(0.0);
+    let distance = geodesic(
+        map,
+        from,
+        &[(target, tolerance)],
+        scenario.margin() + rho,
+        cell,
+    )
+    .max(euclid);
+    (speed > 0.0).then(|| DurationBound {
+        seconds: distance / speed,
+        distance,
+        limit: "centroid",
+    })
+}
+
+/// A lower bound on the length of any path from `from` to the union of the discs `ends`
 /// through the points at least `clearance` from every obstacle and wall (the set F).
 ///
 /// Why it is never above the true length: clearance is 1-Lipschitz, so a cell whose centre has
@@ -137,8 +233,7 @@ pub fn duration_bound(scenario: &Scenario, map: &Map) -> DurationBound {
 pub fn geodesic(
     map: &Map,
     from: Vector2<f64>,
-    to: Vector2<f64>,
-    radius: f64,
+    ends: &[(Vector2<f64>, f64)],
     clearance: f64,
     cell: f64,
 ) -> f64 {
@@ -164,7 +259,7 @@ pub fn geodesic(
         j * nx + i
     };
     // Distance from `to` to the square of the cells within Chebyshev distance `reach` of k.
-    let away = |k: usize, reach: f64| {
+    let away = |k: usize, reach: f64, to: Vector2<f64>| {
         let (i, j) = ((k % nx) as f64, (k / nx) as f64);
         let lo = origin + Vector2::new((i - reach) * cell, (j - reach) * cell);
         let size = (2.0 * reach + 1.0) * cell;
@@ -172,14 +267,13 @@ pub fn geodesic(
         (nearest - to).norm()
     };
     // The rest of the way from the last x_m, in cell k: it stays nearer than RING to k, so it can
-    // end there only if the disc meets that box, and it is at least the distance from k's square
-    // to the disc.
+    // end in a disc only if the disc meets that box, and it is at least the distance from k's
+    // square to the disc.
     let tail = |k: usize| {
-        if away(k, (RING - 1) as f64) > radius {
-            f64::INFINITY
-        } else {
-            (away(k, 0.0) - radius).max(0.0)
-        }
+        ends.iter()
+            .filter(|&&(to, radius)| away(k, (RING - 1) as f64, to) <= radius)
+            .map(|&(to, radius)| (away(k, 0.0, to) - radius).max(0.0))
+            .fold(f64::INFINITY, f64::min)
     };
     let source = index(from);
     if !open[source] {
@@ -291,7 +385,7 @@ mod tests {
         let map = room("");
         let (from, to) = (Vector2::new(1.0, 1.0), Vector2::new(8.0, 6.0));
         for radius in [0.0, 0.5] {
-            let d = geodesic(&map, from, to, radius, 0.1, 0.05);
+            let d = geodesic(&map, from, &[(to, radius)], 0.1, 0.05);
             let straight = (to - from).norm() - radius;
             assert!(d <= straight && d > 0.85 * straight, "{d} for {straight}");
         }
@@ -306,8 +400,7 @@ mod tests {
         let d = geodesic(
             &map,
             Vector2::new(1.0, 1.0),
-            Vector2::new(9.0, 1.0),
-            0.0,
+            &[(Vector2::new(9.0, 1.0), 0.0)],
             0.1,
             0.05,
         );

@@ -18,6 +18,7 @@ pub mod live;
 pub mod loss;
 pub mod map;
 pub mod motion;
+pub mod nearest;
 pub mod outline;
 pub mod planning;
 pub mod plot;

@@ -83,7 +83,7 @@ enum Command {
     },
     /// Plan one scenario or a suite directory over many seeds and report OMPL-style metrics.
     Bench(bench::BenchArgs),
-    /// Write the generated benchmark suite (walls with gaps, mazes, clutter, long rooms at
+    /// Write the generated benchmark suite (walls with gaps, mazes, clutter, long rooms, hairpins at
     /// 1–20 m, every shape model), each scenario with a verified witness motion.
     Suite(suite_cli::SuiteArgs),
     /// Run as the pipeline's planner: wait until the camera sees every robot, plan, assign start

@@ -21,7 +21,7 @@ pub struct SuiteArgs {
     /// Arena scales (longer side, m), comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = suite::SCALES)]
     scales: Vec<f64>,
-    /// Families, comma-separated (gaps, maze, clutter, long).
+    /// Families, comma-separated (gaps, maze, clutter, long, hairpin).
     #[arg(long, value_delimiter = ',', default_values_t = Family::ALL.map(|f| f.name().to_string()))]
     families: Vec<String>,
     /// Shape models, comma-separated.
@@ -38,7 +38,7 @@ pub fn run(args: SuiteArgs) -> Result<()> {
     let mut families = Vec::new();
     for f in &args.families {
         families.push(Family::parse(f).with_context(|| {
-            format!("unknown family `{f}`, expected gaps, maze, clutter or long")
+            format!("unknown family `{f}`, expected gaps, maze, clutter, long or hairpin")
         })?);
     }
     let mut models = Vec::new();

@@ -187,3 +187,89 @@ impl ShapeKit {
         (v, u)
     }
 }
+
+/// A room laid in local (along, across) coordinates and turned into the arena by one of the
+/// eight axis-aligned orientations: `ea` along, `ec` across, each possibly reversed.
+pub struct Frame {
+    /// The local along axis in the world.
+    pub ea: Vector2<f64>,
+    /// The local across axis in the world.
+    pub ec: Vector2<f64>,
+    along_x: bool,
+    origin: Vector2<f64>,
+    /// Arena size (min is the origin).
+    pub size: [f64; 2],
+}
+
+impl Frame {
+    /// Draws an orientation (three coin flips, in this order: along x, along sign, across sign).
+    pub fn draw(rng: &mut rand_chacha::ChaCha8Rng) -> Frame {
+        use rand::RngExt;
+        let along_x = rng.random_bool(0.5);
+        let (sa, sc) = (
+            if rng.random_bool(0.5) { 1.0 } else { -1.0 },
+            if rng.random_bool(0.5) { 1.0 } else { -1.0 },
+        );
+        let (ea, ec) = if along_x {
+            (Vector2::x() * sa, Vector2::y() * sc)
+        } else {
+            (Vector2::y() * sa, Vector2::x() * sc)
+        };
+        Frame {
+            ea,
+            ec,
+            along_x,
+            origin: Vector2::zeros(),
+            size: [0.0; 2],
+        }
+    }
+
+    /// Fixes the room's extent: `length` along, `width` across; the room lies in [0, size].
+    pub fn room(&mut self, length: f64, width: f64) {
+        let (lx, ly) = if self.along_x {
+            (length, width)
+        } else {
+            (width, length)
+        };
+        let flipped = |a: f64, c: f64| a < 0.0 || c < 0.0;
+        self.origin = Vector2::new(
+            if flipped(self.ea.x, self.ec.x) {
+                lx
+            } else {
+                0.0
+            },
+            if flipped(self.ea.y, self.ec.y) {
+                ly
+            } else {
+                0.0
+            },
+        );
+        self.size = [lx, ly];
+    }
+
+    /// The world point at local (a, b).
+    pub fn world(&self, a: f64, b: f64) -> Vector2<f64> {
+        self.origin + self.ea * a + self.ec * b
+    }
+
+    /// The axis-aligned rectangle [a0, a1] × [b0, b1] in local coordinates.
+    pub fn rect(&self, a: [f64; 2], b: [f64; 2]) -> crate::scenario::ObstacleShape {
+        let centre = self.world((a[0] + a[1]) / 2.0, (b[0] + b[1]) / 2.0);
+        let extent = self.ea * (a[1] - a[0]) + self.ec * (b[1] - b[0]);
+        crate::scenario::ObstacleShape::Rectangle {
+            center: [centre.x, centre.y],
+            size: [extent.x.abs(), extent.y.abs()],
+            angle_deg: 0.0,
+        }
+    }
+
+    /// The configuration of form `f` whose bounding box is centred on local (a, b).
+    pub fn place(&self, kit: &ShapeKit, f: &Form, a: f64, b: f64) -> Config {
+        let (a_lo, a_hi) = kit.extent(f, self.ea);
+        let (b_lo, b_hi) = kit.extent(f, self.ec);
+        kit.config(
+            f,
+            self.world(a - (a_lo + a_hi) / 2.0, b - (b_lo + b_hi) / 2.0),
+        )
+    }
+}

@@ -6,29 +6,16 @@
 //! turned into the room by one of the eight axis-aligned orientations.
 
 use super::{Common, Room};
-use crate::scenario::ObstacleShape;
-use nalgebra::Vector2;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
-
-type V = Vector2<f64>;
 
 pub(super) fn lay(c: &Common, rng: &mut ChaCha8Rng) -> Result<(Room, String), String> {
     let kit = &c.kit;
     let m = c.margin;
     let walls_n = rng.random_range(1..=3usize);
     let lanes = walls_n + 1;
-    // Local axes in the world: `ea` along the lanes, `ec` across, each possibly reversed.
-    let along_x = rng.random_bool(0.5);
-    let (sa, sc) = (
-        if rng.random_bool(0.5) { 1.0 } else { -1.0 },
-        if rng.random_bool(0.5) { 1.0 } else { -1.0 },
-    );
-    let (ea, ec) = if along_x {
-        (V::x() * sa, V::y() * sc)
-    } else {
-        (V::y() * sa, V::x() * sc)
-    };
+    let mut frame = super::geometry::Frame::draw(rng);
+    let (ea, ec) = (frame.ea, frame.ec);
     let round = kit.round();
     let (a_lo, a_hi) = kit.extent(&round, ea);
     let (c_lo, c_hi) = kit.extent(&round, ec);
@@ -42,25 +29,9 @@ pub(super) fn lay(c: &Common, rng: &mut ChaCha8Rng) -> Result<(Room, String), St
     if width > 1.5 * length || length < 3.0 * opening {
         return Err("the maze does not fit the room".into());
     }
-    // Local (along, across) → world, with the room at [0, size].
-    let (ox, oy) = (
-        if ea.x < 0.0 || ec.x < 0.0 {
-            if along_x { length } else { width }
-        } else {
-            0.0
-        },
-        if ea.y < 0.0 || ec.y < 0.0 {
-            if along_x { width } else { length }
-        } else {
-            0.0
-        },
-    );
-    let world = |a: f64, b: f64| V::new(ox, oy) + ea * a + ec * b;
-    let size = if along_x {
-        [length, width]
-    } else {
-        [width, length]
-    };
+    frame.room(length, width);
+    let world = |a: f64, b: f64| frame.world(a, b);
+    let size = frame.size;
 
     // Reference-point coordinates that centre the round shape's extents on a lane and an
     // opening.
@@ -79,16 +50,10 @@ pub(super) fn lay(c: &Common, rng: &mut ChaCha8Rng) -> Result<(Room, String), St
         } else {
             (opening, length)
         };
-        let b = (k + 1) as f64 * lane + k as f64 * thickness + thickness / 2.0;
-        let centre = world((a0 + a1) / 2.0, b);
-        let extent = ea * (a1 - a0) + ec * thickness;
+        let b0 = (k + 1) as f64 * lane + k as f64 * thickness;
         obstacles.push((
             format!("maze wall {}", k + 1),
-            ObstacleShape::Rectangle {
-                center: [centre.x, centre.y],
-                size: [extent.x.abs(), extent.y.abs()],
-                angle_deg: 0.0,
-            },
+            frame.rect([a0, a1], [b0, b0 + thickness]),
         ));
         let at = if far_open { far } else { near };
         waypoints.push(kit.config(&round, world(at, lane_centre(k))));

@@ -1,7 +1,7 @@
 //! The generated benchmark suite: rooms nobody tuned the planner for.
 //!
 //! Every scenario is drawn from a seed (ChaCha8, so the same seed gives the same files on every
-//! machine) in one of four families — walls with gaps, corridor mazes, clutter, long rooms — at an
+//! machine) in one of five families — walls with gaps, corridor mazes, clutter, long rooms, hairpins — at an
 //! arena scale from 1 m to 20 m, for one shape model. Sizes, speeds and margins are drawn
 //! relative to the scale, so a 20 m room is not a stretched 1 m one but a room of the same kind.
 //!
@@ -16,6 +16,7 @@
 mod clutter;
 mod gaps;
 mod geometry;
+mod hairpin;
 mod maze;
 
 use crate::scenario::{ObstacleShape, Scenario};
@@ -40,11 +41,19 @@ pub enum Family {
     Clutter,
     /// A long room (aspect 3–6) with 2–4 gap walls between start and goal.
     Long,
+    /// 180° turns: single and double hairpins, a dead-end bay to back out of, an inward spiral.
+    Hairpin,
 }
 
 impl Family {
     /// Every family.
-    pub const ALL: [Family; 4] = [Family::Gaps, Family::Maze, Family::Clutter, Family::Long];
+    pub const ALL: [Family; 5] = [
+        Family::Gaps,
+        Family::Maze,
+        Family::Clutter,
+        Family::Long,
+        Family::Hairpin,
+    ];
 
     /// Name used in file names and tables.
     pub fn name(self) -> &'static str {
@@ -53,6 +62,7 @@ impl Family {
             Family::Maze => "maze",
             Family::Clutter => "clutter",
             Family::Long => "long",
+            Family::Hairpin => "hairpin",
         }
     }
 
@@ -309,16 +319,21 @@ pub fn generate(
     index: usize,
 ) -> Result<Generated, GenError> {
     // One stream per (family, model, scale, index), independent of which others are generated.
-    let mut key = seed ^ 0x5355_4954_4500_0000;
-    for b in family
-        .name()
-        .bytes()
-        .chain(model.bytes())
-        .chain(scale.to_bits().to_le_bytes())
-        .chain((index as u64).to_le_bytes())
-    {
-        key = (key ^ b as u64).wrapping_mul(0x0100_0000_01b3);
-    }
+    let fold = |key: u64, bytes: &mut dyn Iterator<Item = u8>| {
+        bytes.fold(key, |k, b| (k ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+    };
+    let kind = fold(
+        seed ^ 0x5355_4954_4500_0000,
+        &mut family
+            .name()
+            .bytes()
+            .chain(model.bytes())
+            .chain(scale.to_bits().to_le_bytes()),
+    );
+    let key = fold(kind, &mut (index as u64).to_le_bytes().into_iter());
+    // Families with several layouts take them in turn by index, from a start that differs by
+    // model and scale, so that any `--per-family` draws them evenly.
+    let variant = index.wrapping_add((kind >> 32) as usize);
     let mut rng = ChaCha8Rng::seed_from_u64(key);
     let name = format!("{}-{model}-{}m-{index}", family.name(), fmt_scale(scale));
     const ATTEMPTS: usize = 200;
@@ -336,6 +351,7 @@ pub fn generate(
             Family::Long => gaps::lay(&common, &mut rng, true),
             Family::Maze => maze::lay(&common, &mut rng),
             Family::Clutter => clutter::lay(&common, &mut rng),
+            Family::Hairpin => hairpin::lay(&common, &mut rng, variant),
         };
         let (room, description) = match laid {
             Ok(r) => r,
