@@ -7,8 +7,8 @@
 
 use bus::{Bus, PoseFrame, Topic};
 use e2e::{bin, scratch, start_until, terminate};
-use lab::arena::render::{Body, Renderer};
-use lab::arena::rendered_camera::{RenderArgs, default_floor_tags};
+use sim::render::{Body, Renderer};
+use sim::rendered_camera::{RenderArgs, default_floor_tags};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -153,7 +153,7 @@ fn a_video_file_replays_through_detection_and_bad_frames_are_dropped() {
     let bus = Bus::new(&ns, "test").unwrap();
     let sub = bus.subscriber::<PoseFrame>(Topic::Poses).unwrap();
     // Tags on the floor: the homography alone places them.
-    let lens = lab::arena::lens::Lens::framing(800, 600, FLOOR, 2.0, 0.0, 0.0, 0.03);
+    let lens = sim::lens::Lens::framing(800, 600, FLOOR, 2.0, 0.0, 0.0, 0.03);
     let (mut renderer, bodies) = still_robots(lens, 0.0);
     let mut pixels = vec![0u8; 800 * 600];
     let mut file = Vec::new();
@@ -222,7 +222,7 @@ fn a_video_file_replays_through_detection_and_bad_frames_are_dropped() {
 }
 
 /// The two robots standing still, their tags `height` up, and a renderer of them through `lens`.
-fn still_robots(lens: lab::arena::lens::Lens, height: f64) -> (Renderer, Vec<Body>) {
+fn still_robots(lens: sim::lens::Lens, height: f64) -> (Renderer, Vec<Body>) {
     let mut scene = RenderArgs::default_values().scene(FLOOR, 5).unwrap();
     scene.lens = lens;
     scene.tag_height = height;
@@ -244,7 +244,7 @@ fn still_robots(lens: lab::arena::lens::Lens, height: f64) -> (Renderer, Vec<Bod
 fn video_through(
     dir: &std::path::Path,
     frames: usize,
-    lens: lab::arena::lens::Lens,
+    lens: sim::lens::Lens,
     height: f64,
 ) -> std::path::PathBuf {
     let (mut renderer, bodies) = still_robots(lens, height);
@@ -262,7 +262,7 @@ fn video_through(
 
 /// Renders `frames` frames of the two robots, their tags on the floor, straight down.
 fn video(dir: &std::path::Path, frames: usize) -> std::path::PathBuf {
-    let lens = lab::arena::lens::Lens::framing(800, 600, FLOOR, 2.0, 0.0, 0.0, 0.03);
+    let lens = sim::lens::Lens::framing(800, 600, FLOOR, 2.0, 0.0, 0.0, 0.03);
     video_through(dir, frames, lens, 0.0)
 }
 
@@ -381,7 +381,7 @@ fn a_video_with_no_decodable_frame_exits_non_zero() {
 #[test]
 fn with_the_lens_tags_above_the_floor_land_on_truth() {
     let dir = scratch("capture-height");
-    let camera = lab::arena::lens::Lens::framing(800, 600, FLOOR, 2.0, 0.2, -0.05, 0.03);
+    let camera = sim::lens::Lens::framing(800, 600, FLOOR, 2.0, 0.2, -0.05, 0.03);
     let lens = dir.join("lens.toml");
     camera.intrinsics().save(&lens, "test").unwrap();
     let tags = default_floor_tags(FLOOR);
@@ -425,7 +425,7 @@ fn with_the_lens_tags_above_the_floor_land_on_truth() {
         assert!(worst > 0.005, "height {height}: flat only {worst} m off");
     }
     // A lens calibrated at another resolution.
-    let other = lab::arena::lens::Lens::framing(640, 480, FLOOR, 2.0, 0.0, 0.0, 0.03);
+    let other = sim::lens::Lens::framing(640, 480, FLOOR, 2.0, 0.0, 0.0, 0.03);
     other.intrinsics().save(&lens, "test").unwrap();
     let path = video(&dir, 3);
     let (frames, log, ok) = capture_with("size", &path, &tags, &["--lens", lens.to_str().unwrap()]);
@@ -584,7 +584,7 @@ fn a_lens_calibrated_from_board_views_places_tags_above_the_floor_on_truth() {
     let middle = [2.5 * pitch, 1.5 * pitch, 0.0];
     let render_view = |eye: [f64; 3], target: [f64; 3], roll: f64, name: &str| {
         let mut scene = RenderArgs::default_values().scene(FLOOR, 1).unwrap();
-        scene.lens = lab::arena::lens::Lens::looking_at(w, h, focal, k1, eye, target, roll);
+        scene.lens = sim::lens::Lens::looking_at(w, h, focal, k1, eye, target, roll);
         scene.floor_tags = (0..24u32)
             .map(|id| {
                 let c = board.corners(id).unwrap();
@@ -651,8 +651,7 @@ fn a_lens_calibrated_from_board_views_places_tags_above_the_floor_on_truth() {
     assert!(out.status.success(), "{said}");
     let got = camera_bridge::lens::Lens::load(&lens_file).unwrap();
     let truth =
-        lab::arena::lens::Lens::looking_at(w, h, focal, k1, [0.0; 3], [0.0, 0.0, -1.0], 0.0)
-            .intrinsics();
+        sim::lens::Lens::looking_at(w, h, focal, k1, [0.0; 3], [0.0, 0.0, -1.0], 0.0).intrinsics();
     for (u, v) in [
         (5.0, 5.0),
         (795.0, 595.0),
@@ -665,7 +664,7 @@ fn a_lens_calibrated_from_board_views_places_tags_above_the_floor_on_truth() {
         assert!(e < 1.0, "({u}, {v}): {e:.2} px off; {got:?}; {said}");
     }
     // The lens at work: robot tags 5 cm up, seen from 2 m through it.
-    let camera = lab::arena::lens::Lens::new(w, h, focal, 2.0, 0.15, k1, [0.75, 0.625]);
+    let camera = sim::lens::Lens::new(w, h, focal, 2.0, 0.15, k1, [0.75, 0.625]);
     let video = video_through(&dir, 8, camera, 0.05);
     let flags = [
         "--markers",

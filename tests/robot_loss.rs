@@ -1,5 +1,6 @@
 //! A robot lost mid-run, end to end on the default scenario (every process real, the arena
-//! injecting the cause about 28 s into the 36.6 s plan): a robot that powers off or whose
+//! injecting the cause about 17 s into the 27.6 s plan, where the region has moved on and the
+//! lost body is in nobody's way: later its side robots stand on the final shape's boundary): a robot that powers off or whose
 //! battery runs low, one the camera loses and one an operator retires are stopped, the others
 //! re-space and the run goes on to a passing verdict that records the loss; a robot whose radio
 //! dies while its wheels turn, and a fleet of two losing one, stop everything. A robot that comes
@@ -101,14 +102,14 @@ fn respaced(test: &str, out: &Output, dir: &Path, robot: u64, cause: &str) {
 
 #[test]
 fn a_robot_that_powers_off_is_stopped_and_the_others_respace() {
-    let (out, dir) = lab_run("power_off", &["--fault", "1:power-off=@30"]);
+    let (out, dir) = lab_run("power_off", &["--fault", "1:power-off=@18"]);
     respaced("power_off", &out, &dir, 1, "link");
 }
 
 #[test]
 fn a_robot_whose_battery_runs_low_is_retired_and_the_others_respace() {
-    let (out, dir) = lab_run("battery", &["--fault", "3:battery=@20:2700"]);
-    respaced("battery", &out, &dir, 3, "battery");
+    let (out, dir) = lab_run("battery", &["--fault", "1:battery=@18:2700"]);
+    respaced("battery", &out, &dir, 1, "battery");
 }
 
 /// Seen again near the end of the run: rejoining is off, so the test does not depend on whether
@@ -117,7 +118,7 @@ fn a_robot_whose_battery_runs_low_is_retired_and_the_others_respace() {
 fn a_robot_the_camera_loses_is_held_and_the_others_respace() {
     let (out, dir) = lab_run(
         "hide",
-        &["--fault", "1:hide=@30:10000", "--rejoin-reach", "0"],
+        &["--fault", "1:hide=@18:10000", "--rejoin-reach", "0"],
     );
     respaced("hide", &out, &dir, 1, "camera");
 }
@@ -168,7 +169,7 @@ fn rejoined(test: &str, out: &Output, dir: &Path, robot: u64, cause: &str) {
 
 #[test]
 fn a_robot_back_from_a_reboot_rejoins_at_a_largest_gap() {
-    let (out, dir) = lab_run("reboot", &["--fault", "1:power-off=@20:3000"]);
+    let (out, dir) = lab_run("reboot", &["--fault", "1:power-off=@14:3000"]);
     rejoined("reboot", &out, &dir, 1, "link");
 }
 
@@ -213,14 +214,14 @@ fn an_operator_retires_a_robot_and_lets_it_back() {
             .output()
             .unwrap()
     };
-    until_plan_time(&mut stderr, &mut log, 16.0);
+    until_plan_time(&mut stderr, &mut log, 14.0);
     // Not retired by an operator yet: nothing to let back.
     let early = lab(&["retire", "--rejoin"]);
     assert!(!early.status.success());
     assert!(String::from_utf8_lossy(&early.stderr).contains("escorts: nothing to rejoin"));
     let retire = lab(&["retire"]);
     assert!(retire.status.success(), "{retire:?}");
-    until_plan_time(&mut stderr, &mut log, 21.0);
+    until_plan_time(&mut stderr, &mut log, 19.0);
     let back = lab(&["retire", "--rejoin", "--timeout", "15"]);
     let said = String::from_utf8_lossy(&back.stdout);
     assert!(
@@ -295,7 +296,7 @@ fn an_operator_retires_a_robot_and_the_others_respace() {
 /// so the planner stops every other robot and the run fails, saying why.
 #[test]
 fn a_robot_still_moving_after_its_link_died_stops_everyone() {
-    let (out, dir) = lab_run("link_down", &["--fault", "0:link-down=@30"]);
+    let (out, dir) = lab_run("link_down", &["--fault", "0:link-down=@18"]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(

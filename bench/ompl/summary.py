@@ -7,7 +7,7 @@ import os
 import sys
 from collections import defaultdict
 
-FAMILIES = ("gaps", "maze", "clutter", "long")
+FAMILIES = ("gaps", "maze", "clutter", "long", "hairpin")
 MODELS = ("rotated-ellipse", "crooked-egg", "constant-area-ellipse", "ellipse")
 
 

@@ -11,6 +11,7 @@ pub mod payload;
 pub mod ports;
 pub mod root;
 pub mod rt;
+pub mod signals;
 pub mod sigpipe;
 pub mod topics;
 pub mod waiter;

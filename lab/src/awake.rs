@@ -11,8 +11,8 @@
 //! SCHED_IDLE needs no privilege. Use it with the real-time setup: a normal-priority pipeline
 //! still shares time with the spinners (measured: its p99 grows to milliseconds).
 
-use crate::signals;
 use anyhow::{Result, bail};
+use bus::signals;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 

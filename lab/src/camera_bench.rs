@@ -9,9 +9,6 @@
 //! position and heading error against the true poses (RMS and worst), and the time per frame of
 //! the capture core (median, p90, p99) and of the renderer (median).
 
-use crate::arena::lens::Lens;
-use crate::arena::render::{Body, Renderer};
-use crate::arena::rendered_camera::{RenderArgs, parse_resolution};
 use anyhow::Result;
 use bus::StampSource;
 use camera_bridge::bridge::Bridge;
@@ -20,6 +17,9 @@ use camera_bridge::floor_tags::{self, FloorTags};
 use camera_bridge::gray::GrayFrame;
 use camera_bridge::tags::{Detector, Family};
 use rand::{RngExt, SeedableRng};
+use sim::lens::Lens;
+use sim::render::{Body, Renderer};
+use sim::rendered_camera::{RenderArgs, parse_resolution};
 use std::time::Instant;
 
 /// The benchmark's settings.

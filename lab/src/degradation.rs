@@ -7,12 +7,16 @@
 //! Only a robot's latest loss and rejoin are kept in the plan header.
 
 use crate::followed::Followed;
+use crate::metrics::Metrics;
 use crate::record::Recording;
-use crate::report::Metrics;
 use bus::{LossCause, PlanHeader};
 use region::Boundary;
 use serde::Serialize;
 use std::sync::Arc;
+
+/// Seconds after the plan clock starts (and after a re-spacing window ends) before the spacing
+/// limit applies: four time constants of the k = 2/s feedback.
+pub const SPACING_SETTLE_S: f64 = 2.0;
 
 /// Gaps count as even again within these (× L/M), as the measure asks.
 pub const EVEN_AGAIN: (f64, f64) = (0.9, 1.1);
@@ -67,13 +71,7 @@ pub fn degradations(
     tracking_limit: f64,
 ) -> Vec<Degradation> {
     let followed = Followed::new(rec, header, boundary);
-    let excused = excused(
-        rec,
-        header,
-        boundary,
-        lead_s,
-        crate::verdict::SPACING_SETTLE_S,
-    );
+    let excused = excused(rec, header, boundary, lead_s, SPACING_SETTLE_S);
     let mut lost: Vec<_> = header.assigned().iter().filter(|a| a.was_lost()).collect();
     lost.sort_by(|a, b| a.lost_t.total_cmp(&b.lost_t));
     lost.iter()

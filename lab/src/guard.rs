@@ -9,7 +9,7 @@
 //! for ideal guarding whatever the shape does. Only robots that escort count: a robot the plan
 //! retired leaves its share to the others from its retirement on.
 
-use crate::report::{arc_position, offset_point, plan_time};
+use crate::placement::{arc_position, offset_point, plan_time};
 use bus::{PlanHeader, PoseFrame};
 use region::Boundary;
 use region::arclength::ArcLength;

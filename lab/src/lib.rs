@@ -1,10 +1,16 @@
-//! `lab`: the operator's tool — the simulated arena, launching and supervising the pipeline,
-//! recording every channel and the end-of-run report.
+//! `lab`: the operator's tool — launching and supervising the pipeline (over the simulated lab
+//! of the `sim` crate or a real one), recording every channel, and the end-of-run figures,
+//! verdict and report.
+//!
+//! Data flows one way: a run is recorded (`record`, `mcap_file`), the recording is analysed
+//! (`metrics`, `guard`, `followed`, `degradation`, `latency`), the figures are judged
+//! (`verdict`) and reported (`report`); `run` drives it all, and nothing downstream is imported
+//! upstream. `view` shows the recording live; `operator` holds the commands on a running
+//! pipeline.
 
 // Math over parallel per-robot arrays reads better with one index.
 #![allow(clippy::needless_range_loop)]
 
-pub mod arena;
 pub mod awake;
 pub mod camera_bench;
 pub mod chart;
@@ -14,11 +20,13 @@ pub mod guard;
 pub mod latency;
 pub mod launch;
 pub mod mcap_file;
+pub mod metrics;
+pub mod operator;
 pub mod palette;
+pub mod placement;
 pub mod record;
 pub mod report;
 pub mod run;
-pub mod signals;
 pub mod timing;
 pub mod verdict;
 pub mod view;

@@ -138,6 +138,51 @@ pub fn write(path: &Path, rec: &Recording) -> Result<Written> {
     Live::create(path)?.finish(rec)
 }
 
+/// `lab record`: every channel of namespace `namespace` into `out` until SIGINT/SIGTERM or
+/// `duration` seconds, written as it arrives (a killed recorder leaves a readable file).
+pub fn record(
+    namespace: &str,
+    sc: &planner::scenario::Scenario,
+    out: &std::path::Path,
+    robots: u32,
+    duration: Option<f64>,
+) -> Result<()> {
+    use iceoryx2::prelude::*;
+    let bus = bus::Bus::new(namespace, "lab-record")?;
+    let recorder = crate::record::Recorder::new(&bus, robots)?;
+    let mut rec = crate::record::Recording::default();
+    let waiter = bus::Waiter::new()?;
+    let _poses = waiter.on_event(recorder.poses.listener())?;
+    let _tick = waiter.every(std::time::Duration::from_millis(50))?;
+    // Written as it arrives, so that a killed recorder leaves a readable file.
+    let mut live = Live::create(out)?.with_view(sc, robots);
+    let start = std::time::Instant::now();
+    let mut failure: Option<anyhow::Error> = None;
+    let _ = waiter.run(|_| {
+        if let Err(e) = live.take(&recorder, &mut rec) {
+            failure = Some(e);
+            return CallbackProgression::Stop;
+        }
+        if duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    let w = live.finish(&rec)?;
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    println!(
+        "recorded {} messages, {} pose frames ({} sequence gaps), {} bytes in {}",
+        w.messages,
+        w.frames,
+        w.frame_gaps,
+        w.bytes,
+        out.display()
+    );
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

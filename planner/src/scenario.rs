@@ -282,6 +282,10 @@ impl std::str::FromStr for Spacing {
     }
 }
 
+/// The built-in scenario: the e-puck lab (`scenarios/epuck_lab.toml`), which `lab run` plans
+/// without a `--scenario`.
+pub const EPUCK_LAB: &str = include_str!("../../scenarios/epuck_lab.toml");
+
 /// The e-puck's top speed: 1000 steps/s, 1000 steps a turn of a 41 mm wheel (docs/epuck.md).
 pub const EPUCK_TOP_SPEED: f64 = std::f64::consts::PI * 0.041;
 

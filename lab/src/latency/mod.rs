@@ -9,9 +9,9 @@ pub mod trace;
 pub use analysis::{Analysis, Chain, RobotCounts, Summary};
 pub use hops::{END_TO_END, HOPS, HopHistograms, HopSummary};
 
-use crate::mcap_file::{self, Message};
 use anyhow::Result;
 use bus::{Bus, LinkStatus, PoseFrame, Topic, WheelCommand};
+use camera_bridge::recording::{self as mcap_file, Message};
 use std::fmt::Write;
 use std::path::Path;
 use std::time::{Duration, Instant};

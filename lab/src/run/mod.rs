@@ -18,7 +18,7 @@ use planner::scenario::Scenario;
 use std::path::PathBuf;
 
 /// The built-in default scenario (the e-puck lab).
-pub const DEFAULT_SCENARIO: &str = include_str!("../../../scenarios/epuck_lab.toml");
+pub use planner::scenario::EPUCK_LAB as DEFAULT_SCENARIO;
 
 /// Settings of `lab run`.
 #[derive(Debug, Clone, Default)]
@@ -49,7 +49,7 @@ pub struct RunSettings {
     pub camera: (f64, f64, f64, f64),
     /// The simulated camera renders frames (these settings) for `camera_bridge capture`
     /// instead of sending metric detections.
-    pub render: Option<crate::arena::rendered_camera::RenderArgs>,
+    pub render: Option<sim::rendered_camera::RenderArgs>,
     /// Simulated robots' protocols, `lab arena --protocols` syntax.
     pub protocols: String,
     /// How the robots share the boundary, instead of the scenario's (`planner run --spacing`).
@@ -200,7 +200,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
     if settings.fleet.is_none() && settings.replay.is_none() {
         let (rate, noise, latency, drop) = settings.camera;
         crate::timing::check_camera(rate, noise, latency, drop)?;
-        crate::arena::faults::parse(&settings.faults, n).map_err(anyhow::Error::msg)?;
+        sim::faults::parse(&settings.faults, n).map_err(anyhow::Error::msg)?;
     }
     let ns = settings.namespace.clone();
     bus::ports::check_namespace(&ns)?;
@@ -216,7 +216,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
 
     // Listening before anything starts (a taken port fails the run here), in a thread of its
     // own with its own bus subscriptions: the supervision never waits for it.
-    let live_view = crate::view::start_for_run(&settings, &ns, &sc, n as u32)?;
+    let live_view = crate::view::start_for_run(settings.live.as_deref(), &ns, &sc, n as u32)?;
     let mut launcher = Launcher::new(launch::binaries()?, dir.clone());
     // The fleet the driver drives, for stopping its robots directly if it dies.
     let mut driven_fleet: Option<PathBuf> = None;
@@ -246,7 +246,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             driven_fleet.as_ref(),
             &mut stopped_directly,
         )?;
-        let mut m = report::metrics(&sc, &rec, &ph, &ending);
+        let mut m = crate::metrics::metrics(&sc, &rec, &ph, &ending);
         m.camera = match (&settings.replay, &settings.fleet, &settings.render) {
             (Some(f), _, _) => format!("replay of {}", f.display()),
             (_, Some(_), _) => "a real camera's detections (camera_bridge run)".into(),
@@ -257,8 +257,8 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             _ => "metric detections (true poses + noise)".into(),
         };
         m.spacing = sc.robots.spacing.name().into();
-        watch.judge(&mut m, &sc, &rec, &launcher);
-        report::write(&dir, &sc, &rec, &m)?;
+        let verdict = watch.judge(&mut m, &sc, &rec, &launcher);
+        report::write(&dir, &sc, &rec, &m, Some(&verdict))?;
         let w = written?;
         eprintln!(
             "lab: recorded {} messages ({} pose frames, {} sequence gaps) in {} ({:.1} MiB)",
@@ -312,8 +312,8 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                 m.spacing
             );
         }
-        crate::verdict::print(&m);
-        Ok(crate::verdict::conclude(&m, ending, ok))
+        crate::verdict::print(&m, Some(&verdict));
+        Ok(crate::verdict::conclude(Some(&verdict), ending, ok))
     })();
     shutdown::finish(&mut launcher, driven_fleet.as_ref(), stopped_directly);
     drop(live_view);

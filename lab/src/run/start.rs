@@ -3,10 +3,10 @@
 //! tracker per robot, the planner.
 
 use super::{RunSettings, realtime};
-use crate::arena::rendered_camera::RenderArgs;
 use crate::launch::Launcher;
 use anyhow::{Context, Result, bail};
 use planner::scenario::Scenario;
+use sim::rendered_camera::RenderArgs;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -280,7 +280,7 @@ fn start_arena(
         + &crate::timing::driver_table(rate)
         + &format!(
             "# about 3.48 V on the e-puck2's raw scale (`lab run --fault ROBOT:battery=N:RAW`)\nbattery_min_raw = {}\n",
-            crate::arena::epuck::LOW_BATTERY
+            sim::epuck::LOW_BATTERY
         );
     for r in json["robots"].as_array().context("arena robots")? {
         let (key, value) = match r["device"].as_str() {

@@ -59,7 +59,12 @@ pub(super) fn supervise(
     }
     let tick = waiter.every(Duration::from_millis(100))?;
     let started = Instant::now();
-    let mut watch = crate::verdict::Watch::new(n, dir, limits, settings);
+    let facts = crate::verdict::RunFacts {
+        replay: settings.replay.is_some(),
+        fleet: settings.fleet.clone(),
+        loss_timeout: settings.loss_timeout,
+    };
+    let mut watch = crate::verdict::Watch::new(n, dir, limits, &facts);
     let mut last_print = Instant::now();
     let mut ending = String::from("interrupted");
     let mut ok = false;

@@ -164,12 +164,12 @@ impl Drop for Live {
 
 /// `lab run --live ADDR`: the live view of the run, if asked for; it stops when dropped.
 pub fn start_for_run(
-    settings: &crate::run::RunSettings,
+    live: Option<&str>,
     ns: &str,
     scenario: &Scenario,
     robots: u32,
 ) -> Result<Option<Live>> {
-    let Some(addr) = &settings.live else {
+    let Some(addr) = live else {
         return Ok(None);
     };
     let live = Live::start(ns, scenario, robots, addr)?;

@@ -6,7 +6,7 @@
 use super::schemas;
 use crate::latency::{Analysis, Chain};
 use crate::palette;
-use crate::report::{arc_position, offset_point, plan_time};
+use crate::placement::{arc_position, offset_point, plan_time};
 use bus::{LinkStatus, PlanHeader, PlanSegment, PlanState, PoseFrame, WheelCommand};
 use nalgebra::Vector2;
 use planner::map::{Map, Outline};
@@ -436,7 +436,7 @@ mod tests {
 
     fn lab() -> Scenario {
         Scenario::parse(
-            crate::run::DEFAULT_SCENARIO,
+            planner::scenario::EPUCK_LAB,
             std::path::Path::new("lab.toml"),
         )
         .unwrap()

@@ -13,6 +13,9 @@
 //! and every other client message is answered with an error status, so a viewer can move no
 //! robot. It shows the run to whoever reaches the port: hence loopback by default, and a
 //! warning when bound elsewhere (docs/pipeline.md "What each listener trusts").
+//!
+//! Longer than most files here because of its tests (a third of it): every request the protocol
+//! allows, and every abuse a client tried, answered as the protocol says.
 
 use super::scene::Channel;
 use anyhow::{Context, Result};

@@ -414,10 +414,7 @@ fn fmt_scale(scale: f64) -> String {
 
 /// The fixed members: the repository's own scenarios (which include the paper's two).
 pub const FIXED: [(&str, &str); 3] = [
-    (
-        "epuck_lab",
-        include_str!("../../../scenarios/epuck_lab.toml"),
-    ),
+    ("epuck_lab", crate::scenario::EPUCK_LAB),
     (
         "paper_ellipse",
         include_str!("../../../scenarios/paper_ellipse.toml"),

@@ -22,7 +22,7 @@ pub fn run(
 ) -> Result<()> {
     let (w, h) = (scene.lens.width, scene.lens.height);
     let mut renderer = Renderer::new(scene).map_err(anyhow::Error::msg)?;
-    // The arena stops on its own SIGINT/SIGTERM flag (crate::signals).
+    // The arena stops on its own SIGINT/SIGTERM flag (bus::signals).
     let bus = bus::Bus::with_own_signals(namespace, "arena-camera")?;
     let publisher = bus.image_publisher()?;
     let mut truth = std::io::BufWriter::new(
@@ -32,7 +32,7 @@ pub fn run(
     let period = (1e9 / rate) as u64;
     let mut next = now_ns();
     let (mut frame, mut late) = (0u64, 0u64);
-    while !crate::signals::requested() {
+    while !bus::signals::requested() {
         bus::clock::sleep_until(next);
         let now = now_ns();
         // A frame that could not be rendered in time is skipped, as a camera that cannot keep

@@ -228,7 +228,7 @@ fn radio_dead(world: &Mutex<World>, id: usize) -> bool {
 pub fn spawn_physics(world: Arc<Mutex<World>>) -> std::thread::JoinHandle<()> {
     std::thread::spawn(move || {
         let mut last = now_ns();
-        while !crate::signals::requested() {
+        while !bus::signals::requested() {
             std::thread::sleep(Duration::from_millis(5));
             let now = now_ns();
             lock(&world).step((now - last) as f64 * 1e-9, now);

@@ -36,7 +36,7 @@ pub fn run(settings: &ArenaSettings, to: &str, world: &Mutex<World>) -> Result<(
     let mut pending: VecDeque<(u64, Vec<u8>)> = VecDeque::new();
     let mut frame = 0u64;
     let mut next = now_ns();
-    while !crate::signals::requested() {
+    while !bus::signals::requested() {
         let now = now_ns();
         if now >= next {
             next += period.as_nanos() as u64;

@@ -1,4 +1,9 @@
-//! `lab arena`: the simulated lab. Simulated e-puck2s are TCP servers on loopback speaking the
+//! The simulated lab, run by `lab arena`: what a real lab replaces with robots and a camera. Its
+//! boundary is the pipeline's own: the robots' radio links (WiFi over loopback TCP, serial over a
+//! pseudo-terminal) and the camera's output (detection datagrams, or frames on the bus's image
+//! channel); nothing in it reaches into the pipeline's processes.
+//!
+//! Simulated e-puck2s are TCP servers on loopback speaking the
 //! WiFi protocol byte for byte (`robot_driver::wifi`), moving with differential-drive kinematics
 //! and the e-puck's speed limit; like the real firmware they keep executing the last speed
 //! forever. The overhead camera is either an emulator that sends detection datagrams
@@ -11,6 +16,9 @@
 //! reports can check what really reached the robots. Bodies are rigid discs: robots that run
 //! into each other are pushed apart, and the contacts are counted in `contacts.json`
 //! (`{"events": N, "deepest_m": overlap}`).
+
+// Math over parallel per-robot arrays reads better with one index.
+#![allow(clippy::needless_range_loop)]
 
 pub mod camera;
 pub mod epuck;
@@ -104,7 +112,7 @@ pub fn parse_protocols(text: &str, robots: usize) -> Result<Vec<Protocol>> {
 
 /// Runs the arena until SIGINT/SIGTERM. Prints one JSON line with the robots' addresses first.
 pub fn run(settings: ArenaSettings) -> Result<()> {
-    crate::signals::install();
+    bus::signals::install();
     std::fs::create_dir_all(&settings.log_dir)
         .with_context(|| format!("cannot create {}", settings.log_dir.display()))?;
     let wire = Arc::new(Mutex::new(std::io::BufWriter::new(
