@@ -343,3 +343,135 @@ fn reference_detector_datagrams_parse_as_documented() {
         "{err}"
     );
 }
+
+/// The pixel where a camera 2 m above (0.75, 0.6), looking straight down (1280 × 720, f = 700 px,
+/// radial distortion k1 = −0.05), shows the point (x, y, z): written out here, not taken from
+/// the bridge's lens model.
+fn lens_pixel(x: f64, y: f64, z: f64) -> (f64, f64) {
+    let (nx, ny) = ((x - 0.75) / (2.0 - z), -(y - 0.6) / (2.0 - z));
+    let radial = 1.0 - 0.05 * (nx * nx + ny * ny);
+    (700.0 * nx * radial + 639.5, 700.0 * ny * radial + 359.5)
+}
+
+#[test]
+fn a_calibration_through_the_lens_places_pixel_detections_at_their_tags_height() {
+    let dir = scratch("camera-lens");
+    let lens = dir.join("lens.toml");
+    std::fs::write(
+        &lens,
+        "width = 1280\nheight = 720\nfx = 700.0\nfy = 700.0\ncx = 639.5\ncy = 359.5\nk1 = -0.05\n",
+    )
+    .unwrap();
+    let mut points = String::from("u,v,x,y\n");
+    for (x, y) in [
+        (0.05, 0.05),
+        (1.45, 0.05),
+        (1.45, 1.2),
+        (0.05, 1.2),
+        (0.75, 0.1),
+        (0.1, 0.7),
+    ] {
+        let (u, v) = lens_pixel(x, y, 0.0);
+        points.push_str(&format!("{u}, {v}, {x}, {y}\n"));
+    }
+    std::fs::write(dir.join("points.csv"), &points).unwrap();
+    let cal = dir.join("cal.toml");
+    let points_file = dir.join("points.csv");
+    let o = run(
+        "camera_bridge",
+        &[
+            "calibrate",
+            "--points",
+            points_file.to_str().unwrap(),
+            "--out",
+            cal.to_str().unwrap(),
+            "--lens",
+            lens.to_str().unwrap(),
+        ],
+    );
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success()
+            && said.contains("optical centre 2.000 m above the floor point (0.750, 0.600)"),
+        "{said}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // Without the lens the calibration is refused, saying why; nothing listens.
+    let refused = run(
+        "camera_bridge",
+        &[
+            "run",
+            "--listen",
+            "127.0.0.1:0",
+            "--calibration",
+            cal.to_str().unwrap(),
+        ],
+    );
+    assert!(
+        !refused.status.success()
+            && String::from_utf8_lossy(&refused.stderr).contains("give the same --lens"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+
+    let ns = format!("e2e-{}-camera-lens", std::process::id());
+    let mut bridge = Command::new(bin("camera_bridge"))
+        .args([
+            "run",
+            "--listen",
+            "127.0.0.1:0",
+            "--calibration",
+            cal.to_str().unwrap(),
+            "--lens",
+            lens.to_str().unwrap(),
+            "--markers",
+            "17=0,18=1@0.1",
+            "--top-speed",
+            "1000",
+            "--namespace",
+            &ns,
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(bridge.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line.trim().strip_prefix("listening ").unwrap().to_string();
+    let bus = Bus::new(&ns, "test-camera-lens").unwrap();
+    let poses = bus.subscriber::<PoseFrame>(Topic::Poses).unwrap();
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    // Robot 0's tag at the default 5 cm, robot 1's at 10 cm, both far from under the camera.
+    let (u0, v0) = lens_pixel(1.4, 0.4, 0.05);
+    let (u1, v1) = lens_pixel(0.1, 1.1, 0.1);
+    let d = format!(
+        r#"{{"frame": 1, "pixels": [{{"id": 17, "u": {u0}, "v": {v0}, "angle": 0.0}}, {{"id": 18, "u": {u1}, "v": {v1}, "angle": 0.0}}]}}"#
+    );
+    socket.send_to(d.as_bytes(), &addr).unwrap();
+    let end = Instant::now() + Duration::from_secs(5);
+    let f = loop {
+        if let Some(f) = poses.latest().unwrap()
+            && f.sequence == 1
+        {
+            break f;
+        }
+        assert!(Instant::now() < end, "no pose frame");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    for (id, (x, y)) in [(0, (1.4, 0.4)), (1, (0.1, 1.1))] {
+        let p = f
+            .visible(id)
+            .unwrap_or_else(|| panic!("robot {id} visible"));
+        assert!(
+            (p.x - x).abs() < 0.001 && (p.y - y).abs() < 0.001,
+            "robot {id}: ({}, {}) against ({x}, {y})",
+            p.x,
+            p.y
+        );
+    }
+    bridge.kill().unwrap();
+    let _ = bridge.wait();
+}

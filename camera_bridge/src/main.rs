@@ -57,6 +57,16 @@ enum Command {
         /// Floor calibration (from `calibrate`) for pixel detections.
         #[arg(long)]
         calibration: Option<PathBuf>,
+        /// The detector's camera lens (see docs/camera.md): pixel detections are undistorted,
+        /// and with a calibration fitted through the same lens (`calibrate --lens`) each robot
+        /// tag is placed at its own height. Needs --calibration.
+        #[arg(long, requires = "calibration")]
+        lens: Option<PathBuf>,
+        /// Height of the robot tags above the floor (m; default: on an e-puck's top), for pixel
+        /// detections through a --lens; a tag's own height goes in --markers
+        /// (MARKER=ROBOT@HEIGHT). Without a lens, tags are placed as if they lay on the floor.
+        #[arg(long, default_value_t = DEFAULT_TAG_HEIGHT, value_parser = bus::args::non_negative, allow_negative_numbers = true)]
+        tag_height: f64,
         /// Arena bounds x0,y0,x1,y1 (m): poses outside are dropped and counted.
         #[arg(long)]
         arena: Option<String>,
@@ -118,6 +128,10 @@ enum Command {
         /// Calibration file to write (TOML).
         #[arg(long)]
         out: PathBuf,
+        /// The camera's lens (from `calibrate-lens`): the points' pixels are undistorted
+        /// before the fit, and `run --lens` with the same lens then places tags at their height.
+        #[arg(long)]
+        lens: Option<PathBuf>,
     },
     /// Calibrate the camera's lens (intrinsics and distortion) from frames of a printed board of
     /// tags (`tags --board`), and write the lens file `capture --lens` reads.
@@ -280,6 +294,8 @@ struct RunArgs {
     listen: String,
     marker_map: String,
     calibration: Option<PathBuf>,
+    lens: Option<PathBuf>,
+    tag_height: f64,
     arena: Option<String>,
     max_stamp_age: f64,
     trust: TrustArgs,
@@ -293,6 +309,8 @@ fn run(a: RunArgs) -> Result<()> {
         listen,
         marker_map,
         calibration,
+        lens,
+        tag_height,
         arena,
         max_stamp_age,
         trust,
@@ -303,8 +321,25 @@ fn run(a: RunArgs) -> Result<()> {
     if !(max_stamp_age.is_finite() && max_stamp_age > 0.0) {
         anyhow::bail!("--max-stamp-age must be a positive number of seconds");
     }
-    let map = markers::parse_map(&marker_map).map_err(|e| anyhow::anyhow!("--markers: {e}"))?;
-    let calibration = calibration.map(|p| Calibration::load(&p)).transpose()?;
+    let (map, heights) =
+        markers::parse(&marker_map).map_err(|e| anyhow::anyhow!("--markers: {e}"))?;
+    let lens = lens.as_deref().map(Lens::load).transpose()?;
+    if calibration.is_some()
+        && lens.is_none()
+        && (tag_height > 0.0 || heights.iter().any(|(_, h)| *h > 0.0))
+    {
+        bus::say!(
+            "camera_bridge: warning: no --lens, so the robot tags of pixel detections ({tag_height} m up) are placed as if they lay on the floor; give --lens with a calibration fitted through it, or --tag-height 0 for tags on the floor"
+        );
+    }
+    let floor = match &calibration {
+        Some(path) => Some(
+            Calibration::load(path)?
+                .floor_map(lens.as_ref())
+                .with_context(|| format!("{}", path.display()))?,
+        ),
+        None => None,
+    };
     let arena = arena
         .map(|a| bridge::parse_arena(&a))
         .transpose()
@@ -315,9 +350,13 @@ fn run(a: RunArgs) -> Result<()> {
         .map(Key::load)
         .transpose()
         .map_err(|e| anyhow::anyhow!("--key-file {e}"))?;
-    let mut bridge = Bridge::new(map, calibration.map(|c| c.homography), arena)
+    let mut bridge = Bridge::new(map, None, arena)
         .with_max_stamp_age(max_stamp_age)
-        .with_motion(motion);
+        .with_motion(motion)
+        .with_tag_heights(tag_height, heights);
+    if let Some(floor) = floor {
+        bridge.set_calibration(floor);
+    }
     if let Some(key) = key {
         bridge = bridge.with_key(key);
     }
@@ -583,6 +622,8 @@ fn main() {
             listen,
             markers,
             calibration,
+            lens,
+            tag_height,
             arena,
             max_stamp_age,
             trust,
@@ -593,6 +634,8 @@ fn main() {
             listen,
             marker_map: markers,
             calibration,
+            lens,
+            tag_height,
             arena,
             max_stamp_age,
             trust,
@@ -601,7 +644,11 @@ fn main() {
             rt: realtime,
         }),
         Command::Capture(args) => capture(args),
-        Command::Calibrate { points, out } => calibration::calibrate(&points, &out),
+        Command::Calibrate { points, out, lens } => lens
+            .as_deref()
+            .map(Lens::load)
+            .transpose()
+            .and_then(|l| calibration::calibrate(&points, &out, l.as_ref())),
         Command::CalibrateLens(args) => calibrate_lens(args),
         Command::Tags(args) => tags(args),
         Command::Replay {

@@ -43,11 +43,6 @@ pub fn parse(text: &str) -> Result<(Map, Heights), String> {
     Ok((map, heights))
 }
 
-/// The map alone.
-pub fn parse_map(text: &str) -> Result<Map, String> {
-    parse(text).map(|(map, _)| map)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
