@@ -55,9 +55,24 @@ pub struct Step {
     pub notes: Vec<String>,
 }
 
+/// Frames between two probes at full resolution while `--decimate auto` searches at 2 (about
+/// 5 s at 30 Hz): a tag too small for decimation 2 is not found there, so only a search at 1
+/// can tell that one came into view.
+pub const PROBE_EVERY: u32 = 150;
+
+/// `--decimate auto`: the decimation follows the smallest tag in view.
+#[derive(Debug, Default)]
+struct AutoDecimation {
+    /// Frames since the last probe at full resolution.
+    since_probe: u32,
+    /// Tags read in the last frame searched at decimation 2.
+    last_ids: Vec<u32>,
+}
+
 /// The capture path's state.
 pub struct Capture {
     detector: Detector,
+    auto: Option<AutoDecimation>,
     floor: Option<FloorTags>,
     lens: Option<Lens>,
     max_corrected_bits: u8,
@@ -71,6 +86,7 @@ impl Capture {
     pub fn new(detector: Detector, floor: Option<FloorTags>, bridge: Bridge) -> Capture {
         Capture {
             detector,
+            auto: None,
             floor,
             lens: None,
             max_corrected_bits: DEFAULT_MAX_CORRECTED_BITS,
@@ -83,6 +99,20 @@ impl Capture {
     pub fn with_max_corrected_bits(mut self, bits: u8) -> Capture {
         self.max_corrected_bits = bits;
         self
+    }
+
+    /// The decimation follows the tags (`--decimate auto`): it starts at 1 and goes to 2 while
+    /// the smallest tag's bits are wide enough ([`tags::auto_decimation`]), with a probe at 1
+    /// every [`PROBE_EVERY`] frames for tags decimation 2 cannot see.
+    pub fn with_auto_decimation(mut self) -> Capture {
+        self.detector.set_decimate(1);
+        self.auto = Some(AutoDecimation::default());
+        self
+    }
+
+    /// The decimation the next frame is searched at.
+    pub fn decimation(&self) -> usize {
+        self.detector.decimate()
     }
 
     /// Frames come through `lens` (they must have its size).
@@ -143,6 +173,54 @@ impl Capture {
         }
     }
 
+    /// `--decimate auto` after a frame: the next frame's decimation, and a note when it changes
+    /// for good.
+    fn follow_tags(&mut self, sightings: &[Sighting], probe: bool) -> Option<String> {
+        let auto = self.auto.as_mut()?;
+        let mut ids: Vec<u32> = sightings.iter().map(|s| s.id).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        if probe {
+            auto.since_probe = 0;
+            let missed: Vec<u32> = ids
+                .iter()
+                .copied()
+                .filter(|id| !auto.last_ids.contains(id))
+                .collect();
+            if missed.is_empty() {
+                self.detector.set_decimate(2);
+                return None;
+            }
+            // Stays at 1 until the smallest tag is wide enough again.
+            return Some(format!(
+                "decimation 1: a search at full resolution found tag(s) {missed:?} that decimation 2 missed"
+            ));
+        }
+        let before = self.detector.decimate();
+        if before == 2 {
+            auto.last_ids = ids;
+        }
+        let smallest = sightings
+            .iter()
+            .map(|s| self.detector.bit_px(s))
+            .fold(f64::INFINITY, f64::min);
+        if !smallest.is_finite() {
+            return None;
+        }
+        let after = crate::tags::auto_decimation(before, smallest);
+        if after == before {
+            return None;
+        }
+        self.detector.set_decimate(after);
+        if let Some(a) = self.auto.as_mut() {
+            a.since_probe = 0;
+            a.last_ids.clear();
+        }
+        Some(format!(
+            "decimation {after}: the smallest tag's bits are {smallest:.1} px wide"
+        ))
+    }
+
     /// The camera is gone: every robot not visible, stamped `now_ns`.
     pub fn camera_gone(&mut self, now_ns: u64) -> PoseFrame {
         self.bridge.nobody_visible(now_ns)
@@ -171,10 +249,20 @@ impl Capture {
                 frame.width, frame.height, l.width, l.height
             ));
         }
+        let probe = self.auto.as_mut().is_some_and(|a| {
+            a.since_probe += 1;
+            a.since_probe >= PROBE_EVERY
+        }) && self.detector.decimate() == 2;
+        if probe {
+            self.detector.set_decimate(1);
+        }
         let mut sightings = match self.detector.detect(frame) {
             Ok(s) => s,
             Err(e) => return self.bad_frame(&e),
         };
+        if let Some(note) = self.follow_tags(&sightings, probe) {
+            step.notes.push(note);
+        }
         self.counters.images += 1;
         let read = sightings.len();
         sightings.retain(|s| s.hamming <= self.max_corrected_bits);
@@ -307,9 +395,15 @@ mod tests {
     const PX: usize = 12;
 
     fn frame_with_one_bad_bit() -> GrayFrame {
+        frame_of(PX, &[(0, 40, false), (1, 240, true)])
+    }
+
+    /// Tags (id, left edge px, one data square flipped) drawn with cells of `px` pixels, 40 px
+    /// from the top of a 400 × 200 frame.
+    fn frame_of(px: usize, tags: &[(u32, usize, bool)]) -> GrayFrame {
         let (w, h) = (400, 200);
         let mut pixels = vec![230u8; w * h];
-        for (id, left, flip) in [(0u32, 40usize, false), (1, 240, true)] {
+        for &(id, left, flip) in tags {
             let mut p = pattern(Family::Tag36h11, id).unwrap();
             if flip {
                 // A square of the 6 × 6 data field, inside the border.
@@ -319,9 +413,9 @@ mod tests {
             for cy in 0..p.cells {
                 for cx in 0..p.cells {
                     let v = if p.black[cy * p.cells + cx] { 25 } else { 230 };
-                    for y in 0..PX {
-                        for x in 0..PX {
-                            pixels[(40 + cy * PX + y) * w + left + cx * PX + x] = v;
+                    for y in 0..px {
+                        for x in 0..px {
+                            pixels[(40 + cy * px + y) * w + left + cx * px + x] = v;
                         }
                     }
                 }
@@ -358,13 +452,55 @@ mod tests {
         }
     }
 
+    /// The robots a step's pose frame shows, by id.
     fn visible(step: &Step) -> Vec<u32> {
         let f = step.poses.as_ref().expect("a pose frame");
-        f.robots[..f.count as usize]
+        let mut ids: Vec<u32> = f.robots[..f.count as usize]
             .iter()
             .filter(|r| r.visible == 1)
             .map(|r| r.id)
-            .collect()
+            .collect();
+        ids.sort_unstable();
+        ids
+    }
+
+    #[test]
+    fn auto_decimation_follows_the_smallest_tag_and_probes_at_full_resolution() {
+        // Bits 12 px wide: up to 2 after the first frame, saying why.
+        let big = frame_of(12, &[(0, 40, false), (1, 240, false)]);
+        let mut c = capture(None).with_auto_decimation();
+        assert_eq!(c.decimation(), 1);
+        let step = c.frame(&big, 10, 10, StampSource::Receive);
+        assert_eq!(visible(&step), vec![0, 1]);
+        assert_eq!(c.decimation(), 2);
+        assert!(
+            step.notes
+                .iter()
+                .any(|n| n.contains("decimation 2: the smallest tag's bits are 12.0 px")),
+            "{:?}",
+            step.notes
+        );
+        // Every PROBE_EVERY frames one is searched at 1; finding nothing new, back to 2.
+        let numbered = |k: u64| GrayFrame {
+            sequence: 1 + k,
+            ..big.clone()
+        };
+        for k in 1..PROBE_EVERY as u64 {
+            c.frame(&numbered(k), 10 + k, 10 + k, StampSource::Receive);
+            assert_eq!(c.decimation(), 2, "frame {k}");
+        }
+        let k = PROBE_EVERY as u64;
+        let step = c.frame(&numbered(k), 10 + k, 10 + k, StampSource::Receive);
+        assert_eq!(visible(&step), vec![0, 1]);
+        assert_eq!(c.decimation(), 2);
+        assert_eq!(c.counters.images, PROBE_EVERY as u64 + 1);
+
+        // Bits 3 px wide: it stays at 1 and finds them.
+        let small = frame_of(3, &[(0, 40, false), (1, 240, false)]);
+        let mut c = capture(None).with_auto_decimation();
+        let step = c.frame(&small, 10, 10, StampSource::Receive);
+        assert_eq!(visible(&step), vec![0, 1]);
+        assert_eq!(c.decimation(), 1);
     }
 
     #[test]

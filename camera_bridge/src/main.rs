@@ -258,9 +258,12 @@ struct CaptureArgs {
     /// Tag family: tag36h11, tag25h9 or tag16h5.
     #[arg(long, default_value = "tag36h11")]
     family: String,
-    /// Quad search on the image decimated by this factor (1 finds smaller tags; 2 is faster).
-    #[arg(long, default_value_t = 2)]
-    decimate: usize,
+    /// Quad search on the image decimated by this factor (1 finds smaller tags; 2 is three to
+    /// four times faster), or `auto`: from 1, to 2 while the smallest tag in view has bits of
+    /// 3.5 px or more (back below 3 px), with a search at 1 every 150 frames for a tag too
+    /// small for 2.
+    #[arg(long, default_value = "auto", value_parser = parse_decimate)]
+    decimate: Decimate,
     /// Detector threads.
     #[arg(long, default_value_t = 1)]
     threads: usize,
@@ -364,6 +367,24 @@ fn run(a: RunArgs) -> Result<()> {
     camera_bridge::udp::run(bridge, &listen, trust.allow_from, &bus, &rt)
 }
 
+/// `--decimate`: follow the tags, or a fixed factor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Decimate {
+    Auto,
+    Fixed(usize),
+}
+
+/// `--decimate`: `auto` or a factor from 1 to 4.
+fn parse_decimate(text: &str) -> Result<Decimate, String> {
+    if text == "auto" {
+        return Ok(Decimate::Auto);
+    }
+    match text.parse::<usize>() {
+        Ok(d) if (1..=4).contains(&d) => Ok(Decimate::Fixed(d)),
+        _ => Err(format!("expected auto or 1 to 4, got `{text}`")),
+    }
+}
+
 /// Exit status 1 when the camera is gone (the process that started us must know).
 fn capture(a: CaptureArgs) -> Result<()> {
     let (map, heights) =
@@ -402,7 +423,11 @@ fn capture(a: CaptureArgs) -> Result<()> {
     if a.threads == 0 {
         anyhow::bail!("--threads must be at least 1");
     }
-    let detector = Detector::new(family, a.threads, a.decimate)
+    let fixed_decimation = match a.decimate {
+        Decimate::Fixed(d) => d,
+        Decimate::Auto => 1,
+    };
+    let detector = Detector::new(family, a.threads, fixed_decimation)
         .map_err(|e| anyhow::anyhow!("--decimate: {e}"))?;
     let mut bridge = Bridge::new(map, fixed.map(|c| c.homography), arena)
         .with_max_stamp_age(a.max_stamp_age)
@@ -414,6 +439,9 @@ fn capture(a: CaptureArgs) -> Result<()> {
     }
     let mut capture =
         Capture::new(detector, floor, bridge).with_max_corrected_bits(a.max_corrected_bits);
+    if a.decimate == Decimate::Auto {
+        capture = capture.with_auto_decimation();
+    }
     if let Some(lens) = lens {
         capture = capture.with_lens(lens);
     }

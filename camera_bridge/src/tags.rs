@@ -124,6 +124,17 @@ pub fn decimation_for(bit_px: f64) -> usize {
     if bit_px >= 3.0 { 2 } else { 1 }
 }
 
+/// `--decimate auto`: the decimation for tags whose smallest bits appear `bit_px` wide, from the
+/// `current` one. Up to 2 only from 3.5 px, back to 1 below 3 px ([`decimation_for`]'s limit):
+/// a tag near the limit does not make the detector flip every frame.
+pub fn auto_decimation(current: usize, bit_px: f64) -> usize {
+    match current {
+        1 if bit_px >= 3.5 => 2,
+        2 if bit_px < 3.0 => 1,
+        d => d,
+    }
+}
+
 /// Where the lines p0–p2 and p1–p3 cross (the quad's diagonals).
 pub fn diagonal_crossing(c: &[[f64; 2]; 4]) -> Option<[f64; 2]> {
     let (p, r) = (c[0], [c[2][0] - c[0][0], c[2][1] - c[0][1]]);
@@ -194,6 +205,34 @@ impl Detector {
             decoder: None,
             pool,
         })
+    }
+
+    /// The decimation of the quad search.
+    pub fn decimate(&self) -> usize {
+        self.decimate
+    }
+
+    /// Searches quads at decimation `decimate` (1 to 4) from the next frame on.
+    pub fn set_decimate(&mut self, decimate: usize) {
+        let decimate = decimate.clamp(1, 4);
+        if decimate != self.decimate {
+            self.decimate = decimate;
+            self.decoder = None;
+        }
+    }
+
+    /// How wide the bits of `s` appear (px): its border's mean side over the border's squares.
+    pub fn bit_px(&self, s: &Sighting) -> f64 {
+        let c = &s.corners;
+        let side: f64 = (0..4)
+            .map(|k| {
+                let (a, b) = (c[k], c[(k + 1) % 4]);
+                (a[0] - b[0]).hypot(a[1] - b[1])
+            })
+            .sum::<f64>()
+            / 4.0;
+        let squares = pattern(self.family, s.id).map_or(8, |p| p.border_cells);
+        side / squares as f64
     }
 
     /// The family it decodes.
@@ -385,6 +424,11 @@ mod tests {
     fn decimation_follows_the_bits_size() {
         assert_eq!(decimation_for(3.5), 2);
         assert_eq!(decimation_for(2.3), 1);
+        // Auto: up at 3.5 px, down below 3, in between it stays.
+        assert_eq!(auto_decimation(1, 3.6), 2);
+        assert_eq!(auto_decimation(1, 3.2), 1);
+        assert_eq!(auto_decimation(2, 3.2), 2);
+        assert_eq!(auto_decimation(2, 2.9), 1);
     }
 
     #[test]
