@@ -62,6 +62,11 @@ pub struct Settings {
         allow_negative_numbers = true
     )]
     pub tilt: Vec<f64>,
+    /// JPEG qualities the frames go through, as an MJPEG camera sends them (encoded at that
+    /// quality, decoded by the capture path's MJPEG decoder, its time counted in the capture
+    /// core's); 0: raw frames.
+    #[arg(long, value_delimiter = ',', default_value = "0", value_parser = clap::value_parser!(u8).range(0..=100))]
+    pub jpeg: Vec<u8>,
     /// Floor models: `lens` (the camera's lens given, tags at their height) or `flat` (the
     /// homography alone, tags as if on the floor).
     #[arg(long, value_delimiter = ',', default_value = "lens")]
@@ -93,6 +98,8 @@ pub struct Row {
     pub k1: f64,
     /// Camera tilt (degrees).
     pub tilt_deg: f64,
+    /// JPEG quality (0: raw frames).
+    pub jpeg: u8,
     /// Floor model: `lens` or `flat`.
     pub model: String,
     /// Robots found / robots in view.
@@ -149,7 +156,25 @@ struct Config<'a> {
     tag_height: f64,
     k1: f64,
     tilt_deg: f64,
+    jpeg: u8,
     lens_model: bool,
+}
+
+/// `pixels` (`w` × `h`) as an MJPEG camera at `quality` delivers them: encoded, then decoded by
+/// the capture path's decoder.
+fn through_jpeg(pixels: &mut Vec<u8>, w: usize, h: usize, quality: u8) -> Result<()> {
+    let mut encoded = Vec::new();
+    jpeg_encoder::Encoder::new(&mut encoded, quality)
+        .encode(pixels, w as u16, h as u16, jpeg_encoder::ColorType::Luma)
+        .map_err(|e| anyhow::anyhow!("JPEG encoding: {e}"))?;
+    camera_bridge::pixel_format::to_gray(
+        camera_bridge::pixel_format::PixelFormat::Mjpeg,
+        w,
+        h,
+        &encoded,
+        pixels,
+    )
+    .map_err(anyhow::Error::msg)
 }
 
 fn one(c: &Config, s: &Settings, defaults: &RenderArgs) -> Result<Row> {
@@ -160,9 +185,13 @@ fn one(c: &Config, s: &Settings, defaults: &RenderArgs) -> Result<Row> {
         tag_height,
         k1,
         tilt_deg,
+        jpeg,
         lens_model,
     } = *c;
     let (w, h) = parse_resolution(resolution)?;
+    if jpeg > 0 && (w > u16::MAX as usize || h > u16::MAX as usize) {
+        anyhow::bail!("{resolution}: too large for JPEG");
+    }
     let mut scene = defaults.scene(FLOOR, s.seed)?;
     scene.lens = Lens::framing(
         w,
@@ -215,6 +244,9 @@ fn one(c: &Config, s: &Settings, defaults: &RenderArgs) -> Result<Row> {
         frame.sequence = k as u64 + 1;
         frame.capture_ns = frame.sequence;
         let t = Instant::now();
+        if jpeg > 0 {
+            through_jpeg(&mut frame.pixels, w, h, jpeg)?;
+        }
         let step = capture.frame(&frame, frame.sequence, frame.sequence, StampSource::Camera);
         let dt = t.elapsed().as_secs_f64() * 1e3;
         if k < floor_tags::SETTLE_FRAMES {
@@ -264,6 +296,7 @@ fn one(c: &Config, s: &Settings, defaults: &RenderArgs) -> Result<Row> {
         tag_height,
         k1,
         tilt_deg,
+        jpeg,
         model: if lens_model { "lens" } else { "flat" }.into(),
         found: (found, expected),
         position_mm: (rms(&pos), worst(&pos)),
@@ -309,7 +342,11 @@ pub fn run(s: &Settings) -> Result<Vec<Row>> {
                 for &tag_height in &s.tag_heights {
                     for &k1 in &s.distortion {
                         for &tilt_deg in &s.tilt {
-                            for &lens_model in &models {
+                            for (&jpeg, &lens_model) in s
+                                .jpeg
+                                .iter()
+                                .flat_map(|j| models.iter().map(move |m| (j, m)))
+                            {
                                 let c = Config {
                                     resolution: r,
                                     noise,
@@ -317,11 +354,12 @@ pub fn run(s: &Settings) -> Result<Vec<Row>> {
                                     tag_height,
                                     k1,
                                     tilt_deg,
+                                    jpeg,
                                     lens_model,
                                 };
                                 rows.push(one(&c, s, &defaults)?);
                                 eprintln!(
-                                    "lab: camera-bench {r} noise {noise} decimate {decimate} height {tag_height} k1 {k1} tilt {tilt_deg} {} done",
+                                    "lab: camera-bench {r} noise {noise} decimate {decimate} height {tag_height} k1 {k1} tilt {tilt_deg} jpeg {jpeg} {} done",
                                     rows.last().map_or("", |r| r.model.as_str())
                                 );
                             }
@@ -337,17 +375,22 @@ pub fn run(s: &Settings) -> Result<Vec<Row>> {
 /// The rows as a Markdown table.
 pub fn table(rows: &[Row]) -> String {
     let mut t = String::from(
-        "| image | noise σ | decimate | tag height (m) | k1 | tilt (°) | model | robots found | position RMS / worst (mm) | heading RMS / worst (°) | capture core p50 / p90 / p99 (ms) | render p50 (ms) | floor fit (mm) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| image | noise σ | decimate | tag height (m) | k1 | tilt (°) | JPEG | model | robots found | position RMS / worst (mm) | heading RMS / worst (°) | capture core p50 / p90 / p99 (ms) | render p50 (ms) | floor fit (mm) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         t.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {}/{} | {:.2} / {:.2} | {:.2} / {:.2} | {:.1} / {:.1} / {:.1} | {:.1} | {:.2} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {}/{} | {:.2} / {:.2} | {:.2} / {:.2} | {:.1} / {:.1} / {:.1} | {:.1} | {:.2} |\n",
             r.resolution,
             r.noise,
             r.decimate,
             r.tag_height,
             r.k1,
             r.tilt_deg,
+            if r.jpeg == 0 {
+                "raw".to_string()
+            } else {
+                format!("q{}", r.jpeg)
+            },
             r.model,
             r.found.0,
             r.found.1,
@@ -363,4 +406,39 @@ pub fn table(rows: &[Row]) -> String {
         ));
     }
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A frame through JPEG comes back the same size, close to what went in (a dark square on
+    /// a light floor), and further at a lower quality.
+    #[test]
+    fn frames_through_jpeg_come_back_close_and_worse_at_lower_quality() {
+        let (w, h) = (64, 48);
+        let original: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                if (16..40).contains(&x) && (12..36).contains(&y) {
+                    30
+                } else {
+                    220
+                }
+            })
+            .collect();
+        let error = |q: u8| {
+            let mut p = original.clone();
+            through_jpeg(&mut p, w, h, q).unwrap();
+            assert_eq!(p.len(), w * h);
+            p.iter()
+                .zip(&original)
+                .map(|(a, b)| (*a as f64 - *b as f64).abs())
+                .sum::<f64>()
+                / (w * h) as f64
+        };
+        let (fine, coarse) = (error(95), error(20));
+        assert!(fine < 2.0, "{fine}");
+        assert!(coarse > fine, "{coarse} vs {fine}");
+    }
 }
