@@ -22,6 +22,24 @@ fn truth(u: f64, v: f64) -> (f64, f64) {
     )
 }
 
+/// `camera_bridge run` on a free loopback port with `args`: the process and the address it
+/// listens on.
+fn start_bridge(args: &[&str]) -> (std::process::Child, String) {
+    let mut bridge = Command::new(bin("camera_bridge"))
+        .args(["run", "--listen", "127.0.0.1:0"])
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(bridge.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line.trim().strip_prefix("listening ").unwrap().to_string();
+    (bridge, addr)
+}
+
 #[test]
 fn calibrated_pixel_detections_become_floor_poses() {
     let dir = scratch("camera");
@@ -79,33 +97,20 @@ fn calibrated_pixel_detections_become_floor_poses() {
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("at least 4"));
 
     let ns = format!("e2e-{}-camera", std::process::id());
-    let mut bridge = Command::new(bin("camera_bridge"))
-        .args([
-            "run",
-            "--listen",
-            "127.0.0.1:0",
-            "--calibration",
-            cal.to_str().unwrap(),
-            "--markers",
-            "17=0,18=1",
-            "--arena",
-            "0,0,1.5,1.25",
-            // This test places the marker wherever it checks the mapping next, faster than any
-            // robot could move: no pose may be held as a jump (tests/camera_inputs.rs has those).
-            "--top-speed",
-            "1000",
-            "--namespace",
-            &ns,
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(bridge.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line.trim().strip_prefix("listening ").unwrap().to_string();
+    let (mut bridge, addr) = start_bridge(&[
+        "--calibration",
+        cal.to_str().unwrap(),
+        "--markers",
+        "17=0,18=1",
+        "--arena",
+        "0,0,1.5,1.25",
+        // This test places the marker wherever it checks the mapping next, faster than any
+        // robot could move: no pose may be held as a jump (tests/camera_inputs.rs has those).
+        "--top-speed",
+        "1000",
+        "--namespace",
+        &ns,
+    ]);
     let bus = Bus::new(&ns, "test-camera").unwrap();
     let poses = bus.subscriber::<PoseFrame>(Topic::Poses).unwrap();
     let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -415,31 +420,18 @@ fn a_calibration_through_the_lens_places_pixel_detections_at_their_tags_height()
     );
 
     let ns = format!("e2e-{}-camera-lens", std::process::id());
-    let mut bridge = Command::new(bin("camera_bridge"))
-        .args([
-            "run",
-            "--listen",
-            "127.0.0.1:0",
-            "--calibration",
-            cal.to_str().unwrap(),
-            "--lens",
-            lens.to_str().unwrap(),
-            "--markers",
-            "17=0,18=1@0.1",
-            "--top-speed",
-            "1000",
-            "--namespace",
-            &ns,
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(bridge.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line.trim().strip_prefix("listening ").unwrap().to_string();
+    let (mut bridge, addr) = start_bridge(&[
+        "--calibration",
+        cal.to_str().unwrap(),
+        "--lens",
+        lens.to_str().unwrap(),
+        "--markers",
+        "17=0,18=1@0.1",
+        "--top-speed",
+        "1000",
+        "--namespace",
+        &ns,
+    ]);
     let bus = Bus::new(&ns, "test-camera-lens").unwrap();
     let poses = bus.subscriber::<PoseFrame>(Topic::Poses).unwrap();
     let socket = UdpSocket::bind("127.0.0.1:0").unwrap();

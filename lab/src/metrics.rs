@@ -214,14 +214,7 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
 
     let written: std::collections::HashSet<(u32, u64)> =
         rec.links.iter().map(|l| (l.robot_id, l.sequence)).collect();
-    let mut lat = crate::latency::Analysis::default();
-    rec.frames.iter().for_each(|f| lat.frame(f));
-    rec.commands.iter().for_each(|c| {
-        lat.command(c);
-    });
-    rec.links.iter().for_each(|l| {
-        lat.link(l);
-    });
+    let lat = latency_of(rec);
     let mut dropped = 0;
     for w in rec.frames.windows(2) {
         dropped += w[1].sequence.saturating_sub(w[0].sequence + 1);
@@ -278,4 +271,17 @@ pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) 
         spacing: String::new(),
         camera_bridge: None,
     }
+}
+
+/// The latency analysis of everything recorded: pose frames, commands, link statuses.
+pub fn latency_of(rec: &Recording) -> crate::latency::Analysis {
+    let mut lat = crate::latency::Analysis::default();
+    rec.frames.iter().for_each(|f| lat.frame(f));
+    rec.commands.iter().for_each(|c| {
+        lat.command(c);
+    });
+    rec.links.iter().for_each(|l| {
+        lat.link(l);
+    });
+    lat
 }

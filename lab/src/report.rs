@@ -268,14 +268,7 @@ fn series_svg(rec: &Recording, m: &Metrics, verdict: Option<&Verdict>) -> String
 }
 
 fn latency_svg(rec: &Recording) -> String {
-    let mut lat = crate::latency::Analysis::default();
-    rec.frames.iter().for_each(|f| lat.frame(f));
-    rec.commands.iter().for_each(|c| {
-        lat.command(c);
-    });
-    rec.links.iter().for_each(|l| {
-        lat.link(l);
-    });
+    let lat = crate::metrics::latency_of(rec);
     crate::latency::svg::histograms(lat.histograms())
 }
 
