@@ -265,7 +265,7 @@ fn pose_frame_to_wire_allocates_nothing() {
 #[test]
 fn recording_latency_samples_allocates_nothing() {
     use bus::LinkStatus;
-    let mut analysis = lab::latency::Analysis::default();
+    let mut analysis = latency::Analysis::default();
     let mut allocations = 0;
     for k in 1..20_000u64 {
         let capture = 1_000_000_000 + k * 10_000_000;
@@ -310,7 +310,7 @@ fn recording_latency_samples_allocates_nothing() {
     }
     assert_eq!(allocations, 0, "recording latency samples allocated");
     let s = analysis.summary();
-    assert_eq!(s.hops[lab::latency::END_TO_END].count, 19_999);
+    assert_eq!(s.hops[latency::END_TO_END].count, 19_999);
     // 4 robots, each answering every 4th frame: the other 3 of each 4 were overtaken.
     assert_eq!(s.robots.len(), 4);
     assert!(s.robots.iter().all(|r| r.frames_superseded > 0));

@@ -393,7 +393,7 @@ fn the_run_is_seen_live_in_the_recording_and_in_the_report() {
             || topic.ends_with("/figures")
         {
             let v: Value = serde_json::from_slice(&m.data).unwrap();
-            lab::view::validate::check(&parsed, &v).unwrap_or_else(|e| panic!("{topic}: {e}"));
+            view::validate::check(&parsed, &v).unwrap_or_else(|e| panic!("{topic}: {e}"));
         }
         schemas.insert(topic.clone(), (schema.name.clone(), parsed));
     }
@@ -442,7 +442,7 @@ fn the_run_is_seen_live_in_the_recording_and_in_the_report() {
             for id in 0..4u32 {
                 let found = pixels_of(
                     &shot,
-                    lab::palette::rgb(id),
+                    view::palette::rgb(id),
                     (x0 + 3, y0 + 3, x1 - 2, y1 - 2),
                 );
                 assert!(
@@ -504,7 +504,7 @@ fn the_run_is_seen_live_in_the_recording_and_in_the_report() {
                 &dir,
             );
             for id in 0..4u32 {
-                let n = pixels_of(&shot, lab::palette::rgb(id), (0, 0, shot.0, shot.1)).len();
+                let n = pixels_of(&shot, view::palette::rgb(id), (0, 0, shot.0, shot.1)).len();
                 assert!(
                     n > 500,
                     "robot {id}'s colour: {n} pixels in the rendered report"
@@ -523,7 +523,7 @@ fn the_run_is_seen_live_in_the_recording_and_in_the_report() {
 fn the_page_script_follows_the_run() {
     let node = Command::new("node")
         .arg(workspace().join("tests/live/page_check.js"))
-        .arg(workspace().join("lab/src/view/page.html"))
+        .arg(workspace().join("view/src/page.html"))
         .output();
     match node {
         Ok(out) => assert!(

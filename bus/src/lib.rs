@@ -13,6 +13,7 @@ pub mod root;
 pub mod rt;
 pub mod signals;
 pub mod sigpipe;
+pub mod tap;
 pub mod topics;
 pub mod waiter;
 

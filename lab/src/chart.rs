@@ -128,7 +128,7 @@ impl Chart<'_> {
                 s,
                 r#"<polyline points="{}" fill="none" stroke="{}" stroke-width="1.2"/>"#,
                 d.join(" "),
-                crate::palette::hex(*id)
+                view::palette::hex(*id)
             );
         }
         // The reference over the data, not under it (a flat series would hide it), its label
@@ -156,7 +156,7 @@ impl Chart<'_> {
                     s,
                     r#"<rect x="{xk}" y="{}" width="12" height="12" fill="{}"/><text x="{}" y="{}" font-size="11">{name}</text>"#,
                     H + 4.0,
-                    crate::palette::hex(*id),
+                    view::palette::hex(*id),
                     xk + 16.0,
                     H + 14.0
                 );
@@ -176,7 +176,7 @@ pub fn legend(ids: impl Iterator<Item = u32>, x: f64, y: f64) -> String {
             s,
             r#"<rect x="{xk}" y="{}" width="12" height="12" fill="{}"/><text x="{}" y="{y}" font-size="11">robot {id}</text>"#,
             y - 10.0,
-            crate::palette::hex(id),
+            view::palette::hex(id),
             xk + 16.0
         );
     }
@@ -219,6 +219,6 @@ mod tests {
         ] {
             assert!(c.contains(text), "{text} missing");
         }
-        assert!(c.contains(crate::palette::hex(3)));
+        assert!(c.contains(view::palette::hex(3)));
     }
 }

@@ -7,7 +7,7 @@
 //! Only a robot's latest loss and rejoin are kept in the plan header.
 
 use crate::followed::Followed;
-use crate::metrics::Metrics;
+use crate::metrics::Sample;
 use crate::record::Recording;
 use bus::{LossCause, PlanHeader};
 use region::Boundary;
@@ -59,19 +59,15 @@ pub struct Degradation {
     pub on_place_after_s: Option<f64>,
 }
 
-/// The losses of the running plan `header` (the latest) on `boundary`, with the run's metrics
-/// `m`; a loss shows `lead_s` before it is declared; a robot back is on its place once its
-/// tracking error is within `tracking_limit`.
+/// The losses of the running plan `header` (the latest) on `boundary`, with what `tally`
+/// gathered of the samples.
 pub fn degradations(
     rec: &Recording,
     header: &PlanHeader,
     boundary: &Arc<Boundary>,
-    m: &Metrics,
-    lead_s: f64,
-    tracking_limit: f64,
+    tally: &Tally,
 ) -> Vec<Degradation> {
     let followed = Followed::new(rec, header, boundary);
-    let excused = excused(rec, header, boundary, lead_s, SPACING_SETTLE_S);
     let mut lost: Vec<_> = header.assigned().iter().filter(|a| a.was_lost()).collect();
     lost.sort_by(|a, b| a.lost_t.total_cmp(&b.lost_t));
     lost.iter()
@@ -100,19 +96,7 @@ pub fn degradations(
                 fastest
             });
             let lost_ns = ns_at(header, boundary, a.lost_t);
-            let (from, to) = excused
-                .iter()
-                .find(|x| x.0 == ns_at(header, boundary, a.lost_t - lead_s))
-                .copied()
-                .unwrap_or((lost_ns, lost_ns));
-            let worst = m
-                .robots
-                .iter()
-                .filter(|r| r.robot != a.robot_id)
-                .flat_map(|r| r.tracking_errors.iter())
-                .filter(|e| e.0 >= from && e.0 <= to)
-                .map(|e| e.1)
-                .fold(0.0, f64::max);
+            let worst = tally.worst_while_lost(a.robot_id, a.lost_t);
             Degradation {
                 robot: a.robot_id,
                 // Back, its entry says it escorts: the cause is in the headers from its loss.
@@ -131,19 +115,17 @@ pub fn degradations(
                 robots_left: left,
                 respace_t0_s: window.map(|w| w.0 - boundary.t_start()),
                 respace_duration_s: window.map(|w| w.1),
-                even_again_after_s: even_again(&m.guard.gap_range, lost_ns),
+                even_again_after_s: tally.even_again(lost_ns),
                 max_speed_asked_mps: max_speed,
                 max_tracking_error_m: worst,
                 rejoined_t_s: a.rejoined().then(|| a.rejoined_t - boundary.t_start()),
                 even_after_rejoin_s: a
                     .rejoined()
-                    .then(|| even_again(&m.guard.gap_range, ns_at(header, boundary, a.rejoined_t)))
+                    .then(|| tally.even_again(ns_at(header, boundary, a.rejoined_t)))
                     .flatten(),
-                on_place_after_s: on_place(header, boundary, m, a.robot_id, tracking_limit)
-                    .flatten()
-                    .map(|ns| {
-                        ns.saturating_sub(ns_at(header, boundary, a.rejoined_t)) as f64 * 1e-9
-                    }),
+                on_place_after_s: tally.on_place(header, a.robot_id).flatten().map(|ns| {
+                    ns.saturating_sub(ns_at(header, boundary, a.rejoined_t)) as f64 * 1e-9
+                }),
             }
         })
         .collect()
@@ -207,62 +189,179 @@ pub fn failing_from(header: &PlanHeader, boundary: &Boundary, id: u32, lead_s: f
     Some(ns_at(header, boundary, a.lost_t - lead_s))
 }
 
-/// When robot `id`, lost and back, was on its place again: the first sample of its tracking
-/// error at or after its rejoin within `limit` (monotonic ns). None: it did not rejoin; Some(None):
-/// it rejoined but never got there.
-pub fn on_place(
-    header: &PlanHeader,
-    boundary: &Boundary,
-    m: &Metrics,
-    id: u32,
-    limit: f64,
-) -> Option<Option<u64>> {
-    let a = header
-        .assigned()
-        .iter()
-        .find(|a| a.robot_id == id && a.rejoined())?;
-    let from = ns_at(header, boundary, a.rejoined_t);
-    Some(
-        m.robots
-            .iter()
-            .find(|r| r.robot == id)
-            .and_then(|r| {
-                r.tracking_errors
-                    .iter()
-                    .find(|e| e.0 >= from && e.1 <= limit)
-            })
-            .map(|e| e.0),
-    )
-}
-
 /// Monotonic ns of plan time `t`.
 fn ns_at(header: &PlanHeader, boundary: &Boundary, t: f64) -> u64 {
     let ns = header.start_ns as f64 + (t - boundary.t_start()) * 1e9;
     ns.max(0.0) as u64
 }
 
-/// Seconds from `from_ns` to the first gap sample after which every gap stays within
-/// [`EVEN_AGAIN`] for [`EVEN_FOR_S`].
-fn even_again(gap_range: &[(u64, f64, f64)], from_ns: u64) -> Option<f64> {
-    let after: Vec<&(u64, f64, f64)> = gap_range.iter().filter(|g| g.0 >= from_ns).collect();
-    let hold = (EVEN_FOR_S * 1e9) as u64;
-    let even = |g: &(u64, f64, f64)| g.1 >= EVEN_AGAIN.0 && g.2 <= EVEN_AGAIN.1;
-    for (i, g) in after.iter().enumerate() {
-        if !even(g) {
-            continue;
-        }
-        let rest = &after[i..];
-        let spans = rest.last().is_some_and(|l| l.0 >= g.0 + hold);
-        if spans
-            && rest
-                .iter()
-                .take_while(|x| x.0 <= g.0 + hold)
-                .all(|x| even(x))
-        {
-            return Some((g.0 - from_ns) as f64 * 1e-9);
+/// What the degradations need of the samples, gathered as they stream by against the plan
+/// headers known then (a loss is declared before its lead's samples come through the delay;
+/// see `record::Delay`): per loss, the worst tracking error of the others while it was handled;
+/// per loss and rejoin, when the gaps were even again; per rejoin, when the robot was on its
+/// place.
+pub struct Tally {
+    lead_s: f64,
+    limit: f64,
+    /// ((robot, lost_t bits), worst error of the others).
+    worst: Vec<((u32, u64), f64)>,
+    /// Per loss and rejoin (monotonic ns): when the gaps were even again.
+    even: Vec<EvenAgain>,
+    /// (robot, rejoined_t bits, the first sample on its place).
+    on_place: Vec<(u32, u64, Option<u64>)>,
+}
+
+impl Tally {
+    /// A loss shows `lead_s` before it is declared; a robot back is on its place once its
+    /// tracking error is within `tracking_limit`.
+    pub fn new(lead_s: f64, tracking_limit: f64) -> Tally {
+        Tally {
+            lead_s,
+            limit: tracking_limit,
+            worst: Vec::new(),
+            even: Vec::new(),
+            on_place: Vec::new(),
         }
     }
-    None
+
+    /// One frame's sample under the running plan `header` on `boundary`.
+    pub fn sample(
+        &mut self,
+        s: &Sample,
+        rec: &Recording,
+        header: &PlanHeader,
+        boundary: &Boundary,
+    ) {
+        for a in header.assigned().iter().filter(|a| a.was_lost()) {
+            let from = ns_at(header, boundary, a.lost_t - self.lead_s);
+            let to = settled(rec, header, boundary, a.lost_t, SPACING_SETTLE_S);
+            if (from..=to).contains(&s.ns) {
+                let key = (a.robot_id, a.lost_t.to_bits());
+                let e = s
+                    .errors
+                    .iter()
+                    .filter(|e| e.0 != a.robot_id)
+                    .map(|e| e.1)
+                    .fold(0.0, f64::max);
+                match self.worst.iter_mut().find(|w| w.0 == key) {
+                    Some(w) => w.1 = w.1.max(e),
+                    None => self.worst.push((key, e)),
+                }
+            }
+            let mut events = vec![ns_at(header, boundary, a.lost_t)];
+            if a.rejoined() {
+                let back = ns_at(header, boundary, a.rejoined_t);
+                events.push(back);
+                let bits = a.rejoined_t.to_bits();
+                let i = match self.on_place.iter().position(|p| p.0 == a.robot_id) {
+                    Some(i) => i,
+                    None => {
+                        self.on_place.push((a.robot_id, bits, None));
+                        self.on_place.len() - 1
+                    }
+                };
+                let p = &mut self.on_place[i];
+                if p.1 != bits {
+                    *p = (a.robot_id, bits, None);
+                }
+                if p.2.is_none()
+                    && s.ns >= back
+                    && s.errors
+                        .iter()
+                        .any(|e| e.0 == a.robot_id && e.1 <= self.limit)
+                {
+                    p.2 = Some(s.ns);
+                }
+            }
+            if let Some(g) = &s.gaps {
+                for from in events {
+                    let i = match self.even.iter().position(|e| e.from == from) {
+                        Some(i) => i,
+                        None => {
+                            self.even.push(EvenAgain::new(from));
+                            self.even.len() - 1
+                        }
+                    };
+                    self.even[i].gap(g.ns, g.range);
+                }
+            }
+        }
+    }
+
+    /// The worst tracking error of the others while robot `id`'s loss at plan time `lost_t`
+    /// was handled (m).
+    pub fn worst_while_lost(&self, id: u32, lost_t: f64) -> f64 {
+        self.worst
+            .iter()
+            .find(|w| w.0 == (id, lost_t.to_bits()))
+            .map_or(0.0, |w| w.1)
+    }
+
+    /// Seconds from `from_ns` until the gaps were even again for good, if they were.
+    pub fn even_again(&self, from_ns: u64) -> Option<f64> {
+        self.even
+            .iter()
+            .find(|e| e.from == from_ns)
+            .and_then(|e| e.found)
+            .map(|ns| (ns - from_ns) as f64 * 1e-9)
+    }
+
+    /// When robot `id`, lost and back under `header`, was on its place again: the first sample
+    /// of its tracking error at or after its rejoin within the limit (monotonic ns). None: it
+    /// did not rejoin; Some(None): it rejoined but never got there.
+    pub fn on_place(&self, header: &PlanHeader, id: u32) -> Option<Option<u64>> {
+        let a = header
+            .assigned()
+            .iter()
+            .find(|a| a.robot_id == id && a.rejoined())?;
+        Some(
+            self.on_place
+                .iter()
+                .find(|p| p.0 == id && p.1 == a.rejoined_t.to_bits())
+                .and_then(|p| p.2),
+        )
+    }
+}
+
+/// The first gap sample from `from` on after which every gap stays within [`EVEN_AGAIN`] for
+/// [`EVEN_FOR_S`], found as the samples come.
+struct EvenAgain {
+    from: u64,
+    /// The first sample of the current even stretch.
+    candidate: Option<u64>,
+    found: Option<u64>,
+}
+
+impl EvenAgain {
+    fn new(from: u64) -> EvenAgain {
+        EvenAgain {
+            from,
+            candidate: None,
+            found: None,
+        }
+    }
+
+    /// A gap sample at `ns` with its (smallest, largest) gap.
+    fn gap(&mut self, ns: u64, (small, large): (f64, f64)) {
+        if self.found.is_some() || ns < self.from {
+            return;
+        }
+        let hold = (EVEN_FOR_S * 1e9) as u64;
+        if let Some(c) = self.candidate
+            && ns > c + hold
+        {
+            self.found = Some(c);
+            return;
+        }
+        if small >= EVEN_AGAIN.0 && large <= EVEN_AGAIN.1 {
+            let c = *self.candidate.get_or_insert(ns);
+            if ns >= c + hold {
+                self.found = Some(c);
+            }
+        } else {
+            self.candidate = None;
+        }
+    }
 }
 
 #[cfg(test)]
@@ -285,8 +384,13 @@ mod tests {
                 )
             })
             .collect();
-        assert_eq!(even_again(&g, 10 * S), Some(4.0));
+        let even_again = |g: &[(u64, f64, f64)]| {
+            let mut e = EvenAgain::new(10 * S);
+            g.iter().for_each(|x| e.gap(x.0, (x.1, x.2)));
+            e.found.map(|ns| (ns - 10 * S) as f64 * 1e-9)
+        };
+        assert_eq!(even_again(&g), Some(4.0));
         // Never for two seconds before the run ends.
-        assert_eq!(even_again(&g[..45], 10 * S), None);
+        assert_eq!(even_again(&g[..45]), None);
     }
 }

@@ -9,11 +9,12 @@
 //! for ideal guarding whatever the shape does. Only robots that escort count: a robot the plan
 //! retired leaves its share to the others from its retirement on.
 
-use crate::placement::{arc_position, offset_point, plan_time};
+use crate::series::{self, Series};
 use bus::{PlanHeader, PoseFrame};
 use region::Boundary;
 use region::arclength::ArcLength;
 use serde::Serialize;
+use tracker::placement::{arc_position, offset_point, plan_time};
 
 /// Perimeter points whose waits are measured.
 const POINTS: usize = 256;
@@ -21,14 +22,11 @@ const POINTS: usize = 256;
 const EVERY: usize = 5;
 
 /// What was measured.
-#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Guard {
     /// (capture stamp, smallest gap, largest gap) at each sample while the plan ran, as
     /// fractions of L(t)/N (N the robots escorting then).
-    pub gap_range: Vec<(u64, f64, f64)>,
-    /// Per robot: (capture stamp, gap to the next robot ahead, fraction of L(t)/N).
-    #[serde(skip)]
-    pub gaps: Vec<(u32, u64, f64)>,
+    pub gap_range: Series<(u64, f64, f64)>,
     /// The longest wait of any boundary point between two robots (s); 0 before any.
     pub revisit_time_s: f64,
     /// The largest wait divided by its ideal L̄/(N v).
@@ -37,7 +35,29 @@ pub struct Guard {
     pub ideal_revisit_s: f64,
     /// (capture stamp at the end of the wait, wait in s, wait / ideal): the longest wait
     /// ending in each second.
-    pub revisits: Vec<(u64, f64, f64)>,
+    pub revisits: Series<(u64, f64, f64)>,
+}
+
+impl Default for Guard {
+    fn default() -> Self {
+        Guard {
+            gap_range: Series::new(series::widest),
+            revisit_time_s: 0.0,
+            revisit_ratio: 0.0,
+            ideal_revisit_s: 0.0,
+            revisits: Series::new(series::longer),
+        }
+    }
+}
+
+/// One sample of the gaps.
+pub struct GapSample {
+    /// Capture stamp.
+    pub ns: u64,
+    /// Smallest and largest gap (× L(t)/N).
+    pub range: (f64, f64),
+    /// Per robot: the gap to the next robot ahead (× L(t)/N).
+    pub gaps: Vec<(u32, f64)>,
 }
 
 /// Whether robot `id` escorts at plan time t under `header` (a lost one until it was lost).
@@ -48,17 +68,41 @@ fn escorts(header: &PlanHeader, id: u32, t: f64) -> bool {
         .any(|a| a.robot_id == id && a.escorts_at(t))
 }
 
-/// Measures the frames taken after the plan started; `d` is the controlled point's offset.
-pub fn measure(frames: &[PoseFrame], header: &PlanHeader, boundary: &Boundary, d: f64) -> Guard {
-    let mut g = Guard::default();
-    // (capture stamp, L, robots escorting) per sample, and per robot its (stamp, λ) track.
-    let mut lengths: Vec<(u64, f64, usize)> = Vec::new();
-    let mut tracks: Vec<(u32, Vec<(u64, f64)>)> = Vec::new();
-    for f in frames
-        .iter()
-        .filter(|f| header.start_ns > 0 && f.capture_ns >= header.start_ns)
-        .step_by(EVERY)
-    {
+/// The measure as the frames come, taken after the plan started; `d` is the controlled
+/// point's offset. Its state does not grow with the run.
+pub struct Measure {
+    d: f64,
+    /// Frames taken so far (every [`EVERY`]th is sampled).
+    taken: usize,
+    waits: Waits,
+    g: Guard,
+}
+
+impl Measure {
+    /// A measure for controlled points `d` ahead of the robots' centres.
+    pub fn new(d: f64) -> Measure {
+        Measure {
+            d,
+            taken: 0,
+            waits: Waits::default(),
+            g: Guard::default(),
+        }
+    }
+
+    /// Takes a frame captured before the plan stopped; a gap sample when it was one.
+    pub fn frame(
+        &mut self,
+        f: &PoseFrame,
+        header: &PlanHeader,
+        boundary: &Boundary,
+    ) -> Option<GapSample> {
+        if header.start_ns == 0 || f.capture_ns < header.start_ns {
+            return None;
+        }
+        self.taken += 1;
+        if !(self.taken - 1).is_multiple_of(EVERY) {
+            return None;
+        }
         let t = plan_time(header, boundary, f.capture_ns);
         let ids: Vec<u32> = header
             .assigned()
@@ -68,29 +112,22 @@ pub fn measure(frames: &[PoseFrame], header: &PlanHeader, boundary: &Boundary, d
             .collect();
         let pts: Option<Vec<_>> = ids
             .iter()
-            .map(|&id| f.visible(id).map(|p| offset_point(p, d)))
+            .map(|&id| f.visible(id).map(|p| offset_point(p, self.d)))
             .collect();
-        let Some(pts) = pts else { continue };
-        if pts.is_empty() {
-            continue;
-        }
+        let pts = pts.filter(|p| !p.is_empty())?;
         let arc = ArcLength::new(boundary, t);
         let len = arc.length();
-        lengths.push((f.capture_ns, len, ids.len()));
         let mut pos: Vec<(f64, u32)> = pts
             .iter()
             .zip(&ids)
             .map(|(&p, &id)| (arc_position(boundary, &arc, t, p) / len, id))
             .collect();
-        for &(lam, id) in &pos {
-            match tracks.iter_mut().find(|(r, _)| *r == id) {
-                Some((_, track)) => track.push((f.capture_ns, lam)),
-                None => tracks.push((id, vec![(f.capture_ns, lam)])),
-            }
-        }
+        self.waits
+            .step(&mut self.g, f.capture_ns, len, &pos, header.speed);
         pos.sort_by(|a, b| a.0.total_cmp(&b.0));
         let n = pos.len();
         let (mut small, mut large) = (f64::INFINITY, 0.0f64);
+        let mut gaps = Vec::with_capacity(n);
         for i in 0..n {
             let gap = if i + 1 < n {
                 pos[i + 1].0 - pos[i].0
@@ -100,27 +137,57 @@ pub fn measure(frames: &[PoseFrame], header: &PlanHeader, boundary: &Boundary, d
             let ratio = gap * n as f64;
             small = small.min(ratio);
             large = large.max(ratio);
-            g.gaps.push((pos[i].1, f.capture_ns, ratio));
+            gaps.push((pos[i].1, ratio));
         }
-        g.gap_range.push((f.capture_ns, small, large));
+        self.g.gap_range.push((f.capture_ns, small, large));
+        Some(GapSample {
+            ns: f.capture_ns,
+            range: (small, large),
+            gaps,
+        })
     }
-    revisits(&mut g, &tracks, &lengths, header.speed);
-    g
+
+    /// What was measured.
+    pub fn finish(mut self) -> Guard {
+        self.waits.finish(&mut self.g);
+        self.g
+    }
 }
 
-/// The waits of every perimeter point between robots' passes.
-/// Each wait's ideal is a share of the mean perimeter at v among the robots escorting when it
-/// ends (fewer after a robot is lost).
-fn revisits(
-    g: &mut Guard,
-    tracks: &[(u32, Vec<(u64, f64)>)],
-    lengths: &[(u64, f64, usize)],
-    v: f64,
-) {
-    let mut passes: Vec<Vec<u64>> = vec![Vec::new(); POINTS];
-    for (_, track) in tracks {
-        for w in track.windows(2) {
-            let ((ta, la), (tb, lb)) = (w[0], w[1]);
+/// The waits of every perimeter point between robots' passes, as the samples come. A pass is
+/// where a robot's perimeter fraction crossed a point between two samples (forward motion,
+/// interpolated in time); each wait's ideal is a share of the mean perimeter over the wait at
+/// v among the robots escorting when it ends (fewer after a robot is lost). A robot's motion
+/// is followed from one sample to the next it escorted in: none across a stretch it did not.
+#[derive(Default)]
+struct Waits {
+    /// Each robot's perimeter fraction at the previous sample.
+    last: Vec<(u32, u64, f64)>,
+    /// Per point: (time of its latest pass, cumulative perimeter sum and count then).
+    passes: Vec<Option<(u64, f64, u64)>>,
+    /// Cumulative perimeter over the samples, and their count.
+    sum_len: f64,
+    samples: u64,
+    /// The most robots escorting at once.
+    most: usize,
+    /// The longest wait ending in the second being filled.
+    second: Option<(u64, f64, f64)>,
+}
+
+impl Waits {
+    /// A sample at `ns`: the perimeter `len` and the escorting robots' perimeter fractions.
+    fn step(&mut self, g: &mut Guard, ns: u64, len: f64, pos: &[(f64, u32)], v: f64) {
+        if self.passes.is_empty() {
+            self.passes = vec![None; POINTS];
+        }
+        self.sum_len += len;
+        self.samples += 1;
+        self.most = self.most.max(pos.len());
+        let mut crossed: Vec<(u64, usize)> = Vec::new();
+        for &(lb, id) in pos {
+            let Some(&(_, ta, la)) = self.last.iter().find(|l| l.0 == id) else {
+                continue;
+            };
             // Forward motion along the perimeter, unwrapped across λ = 0.
             let step = (lb - la) - (lb - la + 0.5).floor();
             if step <= 0.0 {
@@ -130,60 +197,52 @@ fn revisits(
             let last = ((la + step) * POINTS as f64).floor() as i64;
             for k in first..=last {
                 let x = (k as f64 / POINTS as f64 - la) / step;
-                let t = ta as f64 + x * (tb - ta) as f64;
-                passes[k.rem_euclid(POINTS as i64) as usize].push(t as u64);
+                let t = ta as f64 + x * (ns - ta) as f64;
+                crossed.push((t as u64, k.rem_euclid(POINTS as i64) as usize));
             }
         }
-    }
-    let robots_at = |t: u64| {
-        lengths
-            .iter()
-            .min_by_key(|x| x.0.abs_diff(t))
-            .map_or(1, |x| x.2.max(1)) as f64
-    };
-    let mean_length = |a: u64, b: u64| {
-        let inside: Vec<f64> = lengths
-            .iter()
-            .filter(|(t, _, _)| *t >= a && *t <= b)
-            .map(|x| x.1)
-            .collect();
-        if inside.is_empty() {
-            lengths
-                .iter()
-                .min_by_key(|(t, _, _)| t.abs_diff(a))
-                .map_or(f64::NAN, |x| x.1)
-        } else {
-            inside.iter().sum::<f64>() / inside.len() as f64
+        self.last = pos.iter().map(|&(lam, id)| (id, ns, lam)).collect();
+        crossed.sort_unstable();
+        let robots = pos.len().max(1) as f64;
+        let mut ended = Vec::new();
+        for (t, k) in crossed {
+            if let Some((t0, sum0, n0)) = self.passes[k] {
+                let mean = if self.samples > n0 {
+                    (self.sum_len - sum0) / (self.samples - n0) as f64
+                } else {
+                    len
+                };
+                let wait = t.saturating_sub(t0) as f64 * 1e-9;
+                ended.push((t, wait, wait / (mean / (robots * v))));
+            }
+            self.passes[k] = Some((t, self.sum_len, self.samples));
         }
-    };
-    let mut waits: Vec<(u64, f64, f64)> = Vec::new();
-    for p in &mut passes {
-        p.sort_unstable();
-        for w in p.windows(2) {
-            let wait = (w[1] - w[0]) as f64 * 1e-9;
-            let ideal = mean_length(w[0], w[1]) / (robots_at(w[1]) * v);
-            waits.push((w[1], wait, wait / ideal));
+        ended.sort_by_key(|w| w.0);
+        for w in ended {
+            g.revisit_time_s = g.revisit_time_s.max(w.1);
+            g.revisit_ratio = g.revisit_ratio.max(w.2);
+            match &mut self.second {
+                Some(s) if s.0 / 1_000_000_000 == w.0 / 1_000_000_000 => {
+                    if w.1 > s.1 {
+                        *s = w;
+                    }
+                }
+                Some(s) => {
+                    g.revisits.push(*s);
+                    *s = w;
+                }
+                None => self.second = Some(w),
+            }
         }
-    }
-    for &(end, wait, ratio) in &waits {
-        g.revisit_time_s = g.revisit_time_s.max(wait);
-        g.revisit_ratio = g.revisit_ratio.max(ratio);
-        let second = end / 1_000_000_000;
-        match g
-            .revisits
-            .iter_mut()
-            .find(|r| r.0 / 1_000_000_000 == second)
-        {
-            Some(r) if r.1 < wait => *r = (end, wait, ratio),
-            Some(_) => {}
-            None => g.revisits.push((end, wait, ratio)),
+        if self.samples > 0 {
+            g.ideal_revisit_s = self.sum_len / self.samples as f64 / (self.most.max(1) as f64 * v);
         }
     }
-    g.revisits.sort_by_key(|r| r.0);
-    if !lengths.is_empty() {
-        let mean = lengths.iter().map(|x| x.1).sum::<f64>() / lengths.len() as f64;
-        let robots = lengths.iter().map(|x| x.2).max().unwrap_or(1).max(1) as f64;
-        g.ideal_revisit_s = mean / (robots * v);
+
+    fn finish(&mut self, g: &mut Guard) {
+        if let Some(s) = self.second.take() {
+            g.revisits.push(s);
+        }
     }
 }
 
@@ -191,28 +250,33 @@ fn revisits(
 mod tests {
     use super::*;
 
-    /// N robots circulating evenly at v on a fixed circle: every point waits exactly L/(N v).
+    /// N robots circulating evenly at v on a fixed circle, fed as samples 0.1 s apart, with
+    /// robots `from..` seen (the others gone).
+    fn circulate(n: usize, from: usize) -> Guard {
+        let (v, r) = (0.05, 0.2);
+        let length = 2.0 * std::f64::consts::PI * r;
+        let mut g = Guard::default();
+        let mut w = Waits::default();
+        for k in 0..600u64 {
+            let t = k as f64 * 0.1;
+            let pos: Vec<(f64, u32)> = (from..n)
+                .map(|i| {
+                    let lam = i as f64 / n as f64 + v * t / length;
+                    (lam - lam.floor(), i as u32)
+                })
+                .collect();
+            w.step(&mut g, k * 100_000_000, length, &pos, v);
+        }
+        w.finish(&mut g);
+        g
+    }
+
     #[test]
     fn even_circulation_on_a_circle_waits_its_share() {
         let (n, v, r) = (4usize, 0.05, 0.2);
         let length = 2.0 * std::f64::consts::PI * r;
-        let lengths: Vec<(u64, f64, usize)> =
-            (0..600).map(|k| (k * 100_000_000, length, n)).collect();
-        let tracks: Vec<(u32, Vec<(u64, f64)>)> = (0..n as u32)
-            .map(|i| {
-                let track = (0..600u64)
-                    .map(|k| {
-                        let t = k as f64 * 0.1;
-                        let lam = i as f64 / n as f64 + v * t / length;
-                        (k * 100_000_000, lam - lam.floor())
-                    })
-                    .collect();
-                (i, track)
-            })
-            .collect();
-        let mut g = Guard::default();
-        revisits(&mut g, &tracks, &lengths, v);
         let ideal = length / (n as f64 * v);
+        let g = circulate(n, 0);
         assert!((g.ideal_revisit_s - ideal).abs() < 1e-9);
         assert!(
             (g.revisit_time_s - ideal).abs() < 0.01,
@@ -220,15 +284,17 @@ mod tests {
             g.revisit_time_s
         );
         assert!((g.revisit_ratio - 1.0).abs() < 0.01);
-        // One robot missing: the point behind its place waits twice as long.
-        let mut g = Guard::default();
-        revisits(&mut g, &tracks[1..], &lengths, v);
+        // One robot gone: the point behind its place waits twice as long, and against the
+        // three escorting that is 1.5 × their share.
+        let g = circulate(n, 1);
         assert!((g.revisit_time_s - 2.0 * ideal).abs() < 0.01);
-        assert!((g.revisit_ratio - 2.0).abs() < 0.02);
-        // Judged against three robots' share, as after a loss, the same wait is 1.5 × ideal.
-        let three: Vec<(u64, f64, usize)> = lengths.iter().map(|x| (x.0, x.1, 3)).collect();
-        let mut g = Guard::default();
-        revisits(&mut g, &tracks[1..], &three, v);
         assert!((g.revisit_ratio - 1.5).abs() < 0.02, "{}", g.revisit_ratio);
+        // One entry per second of waits, in order.
+        assert!(
+            g.revisits
+                .iter()
+                .zip(g.revisits.iter().skip(1))
+                .all(|(a, b)| a.0 / 1_000_000_000 < b.0 / 1_000_000_000)
+        );
     }
 }

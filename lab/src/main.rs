@@ -17,6 +17,8 @@ struct Cli {
     command: Command,
 }
 
+// Parsed once at start: the size of the largest variant (`run`'s flags) costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Command {
     /// Launch and supervise the whole pipeline, then write DIR/report.html and DIR/metrics.json.
@@ -122,6 +124,12 @@ enum Command {
         /// for a pipeline already running. See docs/viewing.md.
         #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = "127.0.0.1:8765", value_name = "ADDR")]
         live: Option<String>,
+        /// View channels in the recording (/scene, /robots/poses, /robots/K/figures, /latency)
+        /// at most HZ messages a second each, to bound the file on long runs (all by default:
+        /// about 14 MiB a minute with 4 robots, half of it view channels; 0: none). The raw
+        /// channels are always complete.
+        #[arg(long, value_name = "HZ", value_parser = bus::args::non_negative, allow_negative_numbers = true)]
+        view_rate: Option<f64>,
         /// Verdict: largest tracking error allowed (m; default the scenario's tracking allowance
         /// + 0.03, the planner's gather tolerance).
         #[arg(long)]
@@ -143,7 +151,6 @@ enum Command {
         /// Verdict, even spacing: largest neighbour gap allowed (fraction of L(t)/N; default 1.15).
         #[arg(long)]
         max_gap: Option<f64>,
-        // Boxed: `Run` is by far the largest command already.
         #[command(flatten)]
         trust: Box<camera_bridge::udp::TrustArgs>,
         #[command(flatten)]
@@ -169,6 +176,12 @@ enum Command {
         /// Stop after this many seconds.
         #[arg(long, value_parser = bus::args::seconds, allow_negative_numbers = true)]
         duration: Option<f64>,
+        /// View channels in the recording (/scene, /robots/poses, /robots/K/figures, /latency)
+        /// at most HZ messages a second each, to bound the file on long runs (all by default:
+        /// about 14 MiB a minute with 4 robots, half of it view channels; 0: none). The raw
+        /// channels are always complete.
+        #[arg(long, value_name = "HZ", value_parser = bus::args::non_negative, allow_negative_numbers = true)]
+        view_rate: Option<f64>,
     },
     /// Serve a running pipeline live: the Foxglove WebSocket protocol (foxglove.websocket.v1;
     /// connect Foxglove to ws://ADDR) and a built-in page that draws the arena, the region and
@@ -375,7 +388,7 @@ fn view(
     let sc = scenario_or_default(scenario)?;
     let robots = robots.unwrap_or(sc.robots.count as u32);
     check_robots(robots)?;
-    lab::view::run(namespace, &sc, robots, listen, duration)
+    view::run(namespace, &sc, robots, listen, duration)
 }
 
 /// Writes a report to stdout; a reader that went away (`| head`) is not an error.
@@ -416,7 +429,6 @@ struct LatencyArgs {
 }
 
 fn latency(a: LatencyArgs) -> Result<()> {
-    use lab::latency;
     if !(a.every > 0.0 && a.every.is_finite()) {
         anyhow::bail!("--every must be a positive number of seconds");
     }
@@ -489,6 +501,7 @@ fn main() {
             min_gap,
             max_gap,
             live,
+            view_rate,
             trust,
             motion,
         } => robot_poses
@@ -522,6 +535,7 @@ fn main() {
                     faults: fault,
                     camera_no_stamps,
                     live,
+                    view_rate,
                     trust: *trust,
                     motion: *motion,
                     limits: lab::verdict::LimitFlags {
@@ -564,9 +578,12 @@ fn main() {
             out,
             robots,
             duration,
+            view_rate,
         } => check_robots(robots)
             .and_then(|_| scenario_or_default(scenario.as_deref()))
-            .and_then(|sc| lab::mcap_file::record(&namespace, &sc, &out, robots, duration)),
+            .and_then(|sc| {
+                lab::mcap_file::record(&namespace, &sc, &out, robots, duration, view_rate)
+            }),
         Command::View {
             namespace,
             listen,

@@ -3,13 +3,13 @@
 //! `camera_bridge::recording`, the one place the recorder, the replay and the latency analysis
 //! share.
 
-use crate::record::Recording;
-use crate::view::scene::View;
+use crate::record::{Batch, Recorder, Recording};
 use anyhow::Result;
 use bus::PlanHeader;
 use camera_bridge::recording::Writer;
 use std::path::Path;
 use std::time::{Duration, Instant};
+use view::scene::View;
 
 pub use camera_bridge::recording::{Damage, Message, Outcome, Written, read_messages};
 
@@ -17,19 +17,17 @@ pub use camera_bridge::recording::{Damage, Message, Outcome, Written, read_messa
 /// outright loses at most this much of its recording.
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 
-/// A view channel as the file names it: topic, schema name, JSON schema.
-type ViewChannel = (String, String, Vec<u8>);
+/// A view channel as the file names it: topic, schema name, JSON schema; and the log time of
+/// the last message written on it.
+type ViewChannel = (String, String, Vec<u8>, Option<u64>);
 
-/// A recording written as the run goes: [`Live::append`] after every drain writes the messages
-/// the recording gained since the last call.
+/// A recording written as the run goes: [`Live::append`] after every drain writes its batch.
 pub struct Live {
     w: Writer,
     /// The view channels (Foxglove's scene and poses, figures, latency), when written.
     view: Option<(View, Vec<ViewChannel>)>,
-    frames: usize,
-    commands: usize,
-    links: usize,
-    estops: usize,
+    /// Least time between two messages of one view channel (ns); 0: every message.
+    view_step_ns: u64,
     /// The plan header last written: a plan is written when first seen and again whenever its
     /// header changes (armed → running → stopped), since the file cannot be patched later.
     plan: Option<PlanHeader>,
@@ -42,39 +40,50 @@ impl Live {
         Ok(Live {
             w: Writer::create(path)?,
             view: None,
-            frames: 0,
-            commands: 0,
-            links: 0,
-            estops: 0,
+            view_step_ns: 0,
             plan: None,
             last_flush: Instant::now(),
         })
     }
 
     /// Also writes the view channels of robots `0..robots` in `scenario`'s room (Foxglove's
-    /// `foxglove.SceneUpdate` and `foxglove.PosesInFrame`, figures, latency per hop).
-    pub fn with_view(mut self, scenario: &planner::scenario::Scenario, robots: u32) -> Live {
-        let channels = crate::view::scene::channels(robots)
+    /// `foxglove.SceneUpdate` and `foxglove.PosesInFrame`, figures, latency per hop), each at
+    /// most `rate` messages a second of capture time (None: every message; 0: no view
+    /// channel). The raw channels are always complete: the replay and the latency analysis
+    /// read them.
+    pub fn with_view(
+        mut self,
+        scenario: &planner::scenario::Scenario,
+        robots: u32,
+        rate: Option<f64>,
+    ) -> Live {
+        if rate == Some(0.0) {
+            return self;
+        }
+        let channels = view::scene::channels(robots)
             .into_iter()
             .map(|c| {
                 let schema = serde_json::to_vec(&c.schema).unwrap_or_default();
-                (c.topic, c.schema_name, schema)
+                (c.topic, c.schema_name, schema, None)
             })
             .collect();
         self.view = Some((View::new(scenario, robots), channels));
+        self.view_step_ns = rate.map_or(0, |r| (1e9 / r) as u64);
         self
     }
 
-    /// Takes what the recorder's subscriptions hold into `rec` and writes it: the step of every
-    /// recording loop (`lab run`, `lab record`).
-    pub fn take(&mut self, recorder: &crate::record::Recorder, rec: &mut Recording) -> Result<()> {
-        recorder.drain(rec)?;
-        self.append(rec)
+    /// Takes what the recorder's subscriptions hold (the plan into `rec`) and writes it: the
+    /// step of every recording loop (`lab run`, `lab record`). Returns the batch taken.
+    pub fn take(&mut self, recorder: &Recorder, rec: &mut Recording) -> Result<Batch> {
+        let mut batch = Batch::default();
+        recorder.drain(rec, &mut batch)?;
+        self.append(rec, &batch)?;
+        Ok(batch)
     }
 
-    /// Writes what `rec` gained since the last call (it only ever grows), and hands the file
-    /// to the kernel if the last flush is [`FLUSH_EVERY`] ago.
-    pub fn append(&mut self, rec: &Recording) -> Result<()> {
+    /// Writes a batch (with `rec`'s plan when its header changed), and hands the file to the
+    /// kernel if the last flush is [`FLUSH_EVERY`] ago.
+    pub fn append(&mut self, rec: &Recording, batch: &Batch) -> Result<()> {
         let mut shown = Vec::new();
         let mut show = |c: usize, ns: u64, data: Vec<u8>| shown.push((c, ns, data));
         // The view draws a frame with the plan it was captured under.
@@ -82,43 +91,44 @@ impl Live {
             view.plan(h, segments);
         }
         // Per kind in causal order: a command answers a frame, a link status a command.
-        for f in rec.frames.get(self.frames..).unwrap_or_default() {
+        for f in &batch.frames {
             self.w.frame(f)?;
             if let Some((view, _)) = &mut self.view {
                 view.frame(f, &mut show);
             }
         }
-        self.frames = rec.frames.len();
         if let Some((h, segments)) = &rec.plan
             && self.plan.as_ref() != Some(h)
         {
             self.w.plan(h, segments)?;
             self.plan = Some(*h);
         }
-        for c in rec.commands.get(self.commands..).unwrap_or_default() {
+        for c in &batch.commands {
             self.w.command(c)?;
             if let Some((view, _)) = &mut self.view {
                 view.command(c);
             }
         }
-        self.commands = rec.commands.len();
-        for l in rec.links.get(self.links..).unwrap_or_default() {
+        for l in &batch.links {
             self.w.link(l)?;
             if let Some((view, _)) = &mut self.view {
                 view.link(l, &mut show);
             }
         }
-        self.links = rec.links.len();
-        if let Some((_, channels)) = &self.view {
+        if let Some((_, channels)) = &mut self.view {
             for (c, ns, data) in shown {
-                let (topic, name, schema) = &channels[c];
+                let (topic, name, schema, last) = &mut channels[c];
+                let step = self.view_step_ns;
+                if step > 0 && last.is_some_and(|t| ns < t.saturating_add(step)) {
+                    continue;
+                }
+                *last = Some(ns);
                 self.w.message(topic, name, schema, ns, &data)?;
             }
         }
-        for e in rec.estops.get(self.estops..).unwrap_or_default() {
+        for e in &batch.estops {
             self.w.estop(e)?;
         }
-        self.estops = rec.estops.len();
         if self.last_flush.elapsed() >= FLUSH_EVERY {
             self.w.flush()?;
             self.last_flush = Instant::now();
@@ -126,16 +136,10 @@ impl Live {
         Ok(())
     }
 
-    /// Writes what is left of `rec`, then the summary and footer.
-    pub fn finish(mut self, rec: &Recording) -> Result<Written> {
-        self.append(rec)?;
+    /// Writes the summary and footer.
+    pub fn finish(self) -> Result<Written> {
         self.w.finish()
     }
-}
-
-/// Writes a whole recording to `path` at once.
-pub fn write(path: &Path, rec: &Recording) -> Result<Written> {
-    Live::create(path)?.finish(rec)
 }
 
 /// `lab record`: every channel of namespace `namespace` into `out` until SIGINT/SIGTERM or
@@ -146,16 +150,17 @@ pub fn record(
     out: &std::path::Path,
     robots: u32,
     duration: Option<f64>,
+    view_rate: Option<f64>,
 ) -> Result<()> {
     use iceoryx2::prelude::*;
     let bus = bus::Bus::new(namespace, "lab-record")?;
-    let recorder = crate::record::Recorder::new(&bus, robots)?;
-    let mut rec = crate::record::Recording::default();
+    let recorder = Recorder::new(&bus, robots)?;
+    let mut rec = Recording::default();
     let waiter = bus::Waiter::new()?;
-    let _poses = waiter.on_event(recorder.poses.listener())?;
+    let _poses = waiter.on_event(recorder.tap().poses.listener())?;
     let _tick = waiter.every(std::time::Duration::from_millis(50))?;
     // Written as it arrives, so that a killed recorder leaves a readable file.
-    let mut live = Live::create(out)?.with_view(sc, robots);
+    let mut live = Live::create(out)?.with_view(sc, robots, view_rate);
     let start = std::time::Instant::now();
     let mut failure: Option<anyhow::Error> = None;
     let _ = waiter.run(|_| {
@@ -168,7 +173,7 @@ pub fn record(
         }
         CallbackProgression::Continue
     });
-    let w = live.finish(&rec)?;
+    let w = live.finish()?;
     if let Some(e) = failure {
         return Err(e);
     }
@@ -194,20 +199,23 @@ mod tests {
         let mut rec = Recording::default();
         let mut live = Live::create(&path).unwrap();
         for k in 0..30u64 {
-            rec.frames.push(PoseFrame {
-                sequence: k,
-                capture_ns: 1 + k,
-                ..Default::default()
-            });
-            rec.commands.push(WheelCommand {
-                sequence: k,
-                stamps: bus::Stamps {
+            let batch = Batch {
+                frames: vec![PoseFrame {
+                    sequence: k,
                     capture_ns: 1 + k,
-                    tracker_receive_ns: 2 + k,
                     ..Default::default()
-                },
+                }],
+                commands: vec![WheelCommand {
+                    sequence: k,
+                    stamps: bus::Stamps {
+                        capture_ns: 1 + k,
+                        tracker_receive_ns: 2 + k,
+                        ..Default::default()
+                    },
+                    ..Default::default()
+                }],
                 ..Default::default()
-            });
+            };
             let state = if k < 10 { 0 } else { 1 };
             rec.plan = Some((
                 PlanHeader {
@@ -217,9 +225,9 @@ mod tests {
                 },
                 Vec::new(),
             ));
-            live.append(&rec).unwrap();
+            live.append(&rec, &batch).unwrap();
         }
-        let w = live.finish(&rec).unwrap();
+        let w = live.finish().unwrap();
         // 30 frames, 30 commands, the plan armed and then running.
         assert_eq!((w.messages, w.frames, w.frame_gaps), (62, 30, 0));
         let (mut frames, mut commands) = (0, 0);

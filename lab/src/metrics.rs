@@ -1,15 +1,22 @@
 //! What a run's recording says, in figures: tracking error, speeds, clearances, how evenly the
-//! robots guarded the boundary, latency and what was lost. Computed from the recording alone;
-//! the verdict judges them and the report draws them.
+//! robots guarded the boundary, latency and what was lost. Computed as the messages stream by
+//! ([`Figures`]), from state that does not grow with the run's length; the verdict judges them
+//! and the report draws them.
 
-use crate::placement::{offset_point, plan_time};
+use crate::followed::Followed;
+use crate::guard::{GapSample, Measure};
 use crate::record::Recording;
-use bus::{PlanState, PoseFrame};
+use crate::series::{self, Series};
+use bus::{LinkStatus, PlanHeader, PlanState, PoseFrame, WheelCommand};
+use latency::Analysis;
 use nalgebra::Vector2;
 use planner::map::Map;
 use planner::scenario::Scenario;
+use region::Boundary;
 use serde::Serialize;
+use std::collections::{HashSet, VecDeque};
 use std::sync::Arc;
+use tracker::placement::{offset_point, plan_time};
 
 /// One robot's figures.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -38,16 +45,19 @@ pub struct RobotMetrics {
     pub stale_stops: u64,
     /// Last wheel speeds written (steps/s).
     pub last_wheels: [i16; 2],
-    /// (capture stamp, tracking error in m) of every sample, for the verdict.
+    /// (capture stamp, tracking error in m), for the report's plot.
     #[serde(skip)]
-    pub tracking_errors: Vec<(u64, f64)>,
+    pub tracking_errors: Series<(u64, f64)>,
     /// (capture stamp, speed in m/s over the 0.2 s from it), for the report's plot.
     #[serde(skip)]
-    pub speeds: Vec<(u64, f64)>,
+    pub speeds: Series<(u64, f64)>,
     /// (capture stamp, gap to the next robot along the boundary as a fraction of L(t)/N) while
     /// the plan ran, for the report's plot.
     #[serde(skip)]
-    pub gaps: Vec<(u64, f64)>,
+    pub gaps: Series<(u64, f64)>,
+    /// (capture stamp, x, y) of its centre, for the report's picture.
+    #[serde(skip)]
+    pub track: Series<(u64, f64, f64)>,
 }
 
 /// The whole run.
@@ -82,7 +92,7 @@ pub struct Metrics {
     /// Robot body radius (m).
     pub body_radius_m: f64,
     /// Latency per hop, capture to wire (as `lab latency` reports it).
-    pub latency: crate::latency::Summary,
+    pub latency: latency::Summary,
     /// The camera the run used (metric detections, rendered frames, a replay, a real one).
     pub camera: String,
     /// How the robots shared the boundary: `even` or `constant-speed`.
@@ -100,188 +110,353 @@ pub struct Metrics {
     pub camera_bridge: Option<camera_bridge::bridge::Counters>,
 }
 
-/// Computes the metrics of a run.
-pub fn metrics(scenario: &Scenario, rec: &Recording, phase: &str, ending: &str) -> Metrics {
-    let n = scenario.robots.count as u32;
-    let map = Map::new(scenario);
-    let d = scenario.robots.d;
-    let mut robots = Vec::new();
-    let plan = rec.plan.as_ref().and_then(|(h, segs)| {
-        region::wire::from_wire(h.model, h.area, segs)
-            .ok()
-            .map(|b| (*h, Arc::new(b)))
-    });
-    let running = plan
-        .as_ref()
-        .filter(|(h, _)| h.start_ns > 0 && h.state() != Ok(PlanState::Armed));
-    // What the trackers followed: each header's spacing and window, the same computation; a
-    // lost robot is not judged against a trajectory once lost.
-    let followed = running.map(|(h, b)| crate::followed::Followed::new(rec, h, b));
-    let (mut all_sum, mut all_n, mut all_max) = (0.0, 0usize, 0.0f64);
-    for id in 0..n {
-        let mut errs = Vec::new();
-        let mut stamped = Vec::new();
-        let mut track: Vec<(u64, Vector2<f64>)> = Vec::new();
-        let mut min_obstacle = f64::INFINITY;
-        for f in &rec.frames {
-            let Some(p) = f.visible(id) else { continue };
-            let c = Vector2::new(p.x, p.y);
-            min_obstacle = min_obstacle.min(map.point_distance(c));
-            track.push((f.capture_ns, c));
-            if let (Some((h, b)), Some(followed)) = (running, &followed) {
-                let t = plan_time(h, b, f.capture_ns);
-                if let Some(traj) = followed.at(id, t)
-                    && f.capture_ns < rec.stopped_ns.unwrap_or(u64::MAX)
-                    && f.capture_ns >= h.start_ns
-                    && t >= b.t_start()
-                {
-                    let e = (traj.sample(t).position - offset_point(p, d)).norm();
-                    errs.push(e);
-                    stamped.push((f.capture_ns, e));
-                }
-            }
+/// What one frame gave the figures, for the checks downstream.
+pub struct Sample {
+    /// Capture stamp.
+    pub ns: u64,
+    /// (robot, tracking error in m) of the robots judged against a trajectory.
+    pub errors: Vec<(u32, f64)>,
+    /// The gaps, when the frame was a gap sample.
+    pub gaps: Option<GapSample>,
+}
+
+/// The running plan as the figures use it: its latest header, boundary and what every robot
+/// follows, rebuilt when a header changes.
+struct Plan {
+    key: (u64, usize),
+    header: PlanHeader,
+    boundary: Arc<Boundary>,
+    followed: Followed,
+}
+
+/// A robot's figures as they accumulate.
+struct Robot {
+    m: RobotMetrics,
+    errors_sum: f64,
+    /// Positions of the last 0.2 s, waiting for the one that closes their speed window.
+    window: VecDeque<(u64, Vector2<f64>)>,
+    speeds_sum: f64,
+    speeds_n: usize,
+    last_link: Option<LinkStatus>,
+}
+
+/// How long a command may wait for the link status that says it was written (s of stamps).
+const WRITTEN_WITHIN_NS: u64 = 2_000_000_000;
+
+/// The figures of a run, computed as its messages come: feed every frame, command and link
+/// status in arrival order, then [`Figures::finish`].
+pub struct Figures {
+    name: String,
+    map: Map,
+    d: f64,
+    radius: f64,
+    plan: Option<Plan>,
+    robots: Vec<Robot>,
+    min_obstacle: f64,
+    frames: usize,
+    last_sequence: Option<u64>,
+    dropped: u64,
+    last_capture: Option<u64>,
+    commands: usize,
+    /// Commands waiting for their write: (robot, sequence, publish stamp).
+    waiting: VecDeque<(u32, u64, u64)>,
+    /// (robot, sequence) written lately, with the stamps to forget them by.
+    written: HashSet<(u32, u64)>,
+    written_order: VecDeque<(u64, (u32, u64))>,
+    newest_ns: u64,
+    not_written: usize,
+    latency: Analysis,
+    guard: Measure,
+}
+
+impl Figures {
+    /// Figures for a run of `scenario`.
+    pub fn new(scenario: &Scenario) -> Figures {
+        let n = scenario.robots.count as u32;
+        Figures {
+            name: scenario.name.clone(),
+            map: Map::new(scenario),
+            d: scenario.robots.d,
+            radius: scenario.robots.radius,
+            plan: None,
+            robots: (0..n)
+                .map(|id| Robot {
+                    m: RobotMetrics {
+                        robot: id,
+                        samples: 0,
+                        mean_tracking_error_m: f64::NAN,
+                        max_tracking_error_m: 0.0,
+                        mean_speed: 0.0,
+                        max_speed: 0.0,
+                        min_obstacle_distance_m: f64::INFINITY,
+                        commands: 0,
+                        packets_sent: 0,
+                        link_errors: 0,
+                        stale_stops: 0,
+                        last_wheels: [0, 0],
+                        tracking_errors: Series::new(series::larger),
+                        speeds: Series::new(series::larger),
+                        gaps: Series::new(series::farther_from_one),
+                        track: Series::new(series::later),
+                    },
+                    errors_sum: 0.0,
+                    window: VecDeque::new(),
+                    speeds_sum: 0.0,
+                    speeds_n: 0,
+                    last_link: None,
+                })
+                .collect(),
+            min_obstacle: f64::INFINITY,
+            frames: 0,
+            last_sequence: None,
+            dropped: 0,
+            last_capture: None,
+            commands: 0,
+            waiting: VecDeque::new(),
+            written: HashSet::new(),
+            written_order: VecDeque::new(),
+            newest_ns: 0,
+            not_written: 0,
+            latency: Analysis::default(),
+            guard: Measure::new(scenario.robots.d),
         }
-        // Speed over 0.2 s windows (camera noise makes frame-to-frame differences meaningless).
-        let mut speeds = Vec::new();
-        let mut j = 0;
-        for i in 0..track.len() {
-            while j < track.len() && track[j].0 < track[i].0 + 200_000_000 {
-                j += 1;
-            }
-            if j < track.len() {
-                let dt = (track[j].0 - track[i].0) as f64 * 1e-9;
-                speeds.push((track[i].0, (track[j].1 - track[i].1).norm() / dt));
-            }
-        }
-        let links: Vec<_> = rec.links.iter().filter(|l| l.robot_id == id).collect();
-        let last = links.last();
-        let mean = if errs.is_empty() {
-            f64::NAN
-        } else {
-            errs.iter().sum::<f64>() / errs.len() as f64
+    }
+
+    /// The running plan of `rec` (started, not armed), rebuilt when its headers changed.
+    fn refresh(&mut self, rec: &Recording) {
+        let Some((h, segs)) = rec
+            .plan
+            .as_ref()
+            .filter(|(h, _)| h.start_ns > 0 && h.state() != Ok(PlanState::Armed))
+        else {
+            self.plan = None;
+            return;
         };
-        let max = errs.iter().copied().fold(0.0, f64::max);
-        all_sum += errs.iter().sum::<f64>();
-        all_n += errs.len();
-        all_max = all_max.max(max);
-        robots.push(RobotMetrics {
-            robot: id,
-            samples: errs.len(),
-            mean_tracking_error_m: mean,
-            max_tracking_error_m: max,
-            mean_speed: if speeds.is_empty() {
-                0.0
-            } else {
-                speeds.iter().map(|s| s.1).sum::<f64>() / speeds.len() as f64
-            },
-            max_speed: speeds.iter().map(|s| s.1).fold(0.0, f64::max),
-            min_obstacle_distance_m: min_obstacle,
-            commands: rec.commands.iter().filter(|c| c.robot_id == id).count(),
-            packets_sent: last.map(|l| l.sent).unwrap_or(0),
-            link_errors: last.map(|l| l.errors).unwrap_or(0),
-            stale_stops: last.map(|l| l.stale_stops).unwrap_or(0),
-            last_wheels: last.map(|l| [l.left, l.right]).unwrap_or([0, 0]),
-            tracking_errors: stamped,
-            speeds,
-            gaps: Vec::new(),
+        let key = (h.plan_id, rec.headers.len());
+        if self.plan.as_ref().is_some_and(|p| p.key == key) {
+            return;
+        }
+        let boundary = match self.plan.take() {
+            Some(p) if p.key.0 == h.plan_id => Some(p.boundary),
+            _ => region::wire::from_wire(h.model, h.area, segs)
+                .ok()
+                .map(Arc::new),
+        };
+        self.plan = boundary.map(|b| Plan {
+            key,
+            header: *h,
+            followed: Followed::new(rec, h, &b),
+            boundary: b,
         });
     }
 
-    // How evenly they guarded the boundary.
-    let guard = running
-        .map(|(h, b)| {
-            let until = rec.stopped_ns.unwrap_or(u64::MAX);
-            let frames: Vec<PoseFrame> = rec
-                .frames
-                .iter()
-                .filter(|f| f.capture_ns < until)
-                .copied()
-                .collect();
-            crate::guard::measure(&frames, h, b, d)
-        })
-        .unwrap_or_default();
-    for &(id, ns, ratio) in &guard.gaps {
-        if let Some(r) = robots.iter_mut().find(|r| r.robot == id) {
-            r.gaps.push((ns, ratio));
+    /// The running plan's latest header and boundary, as of the last message.
+    pub fn running(&self) -> Option<(&PlanHeader, &Boundary)> {
+        self.plan.as_ref().map(|p| (&p.header, &*p.boundary))
+    }
+
+    /// A pose frame.
+    pub fn frame(&mut self, f: &PoseFrame, rec: &Recording) -> Sample {
+        self.refresh(rec);
+        self.frames += 1;
+        if let Some(last) = self.last_sequence {
+            self.dropped += f.sequence.saturating_sub(last + 1);
+        }
+        self.last_sequence = Some(f.sequence);
+        self.last_capture = Some(f.capture_ns);
+        self.latency.frame(f);
+        for p in f.poses().iter().filter(|p| p.visible != 0) {
+            self.min_obstacle = self
+                .min_obstacle
+                .min(self.map.point_distance(Vector2::new(p.x, p.y)));
+        }
+        let before_stop = f.capture_ns < rec.stopped_ns.unwrap_or(u64::MAX);
+        let mut sample = Sample {
+            ns: f.capture_ns,
+            errors: Vec::new(),
+            gaps: None,
+        };
+        for r in &mut self.robots {
+            let id = r.m.robot;
+            let Some(p) = f.visible(id) else { continue };
+            let c = Vector2::new(p.x, p.y);
+            r.m.min_obstacle_distance_m =
+                r.m.min_obstacle_distance_m.min(self.map.point_distance(c));
+            r.m.track.push((f.capture_ns, c.x, c.y));
+            // Speed over 0.2 s windows (camera noise makes frame-to-frame differences
+            // meaningless): each position's window closes at the first one 0.2 s later.
+            while let Some(&(t0, c0)) = r.window.front() {
+                if f.capture_ns < t0 + 200_000_000 {
+                    break;
+                }
+                let v = (c - c0).norm() / ((f.capture_ns - t0) as f64 * 1e-9);
+                r.m.speeds.push((t0, v));
+                r.m.max_speed = r.m.max_speed.max(v);
+                r.speeds_sum += v;
+                r.speeds_n += 1;
+                r.window.pop_front();
+            }
+            r.window.push_back((f.capture_ns, c));
+            if let Some(plan) = &self.plan {
+                let (h, b) = (&plan.header, &plan.boundary);
+                let t = plan_time(h, b, f.capture_ns);
+                if let Some(traj) = plan.followed.at(id, t)
+                    && before_stop
+                    && f.capture_ns >= h.start_ns
+                    && t >= b.t_start()
+                {
+                    let e = (traj.sample(t).position - offset_point(p, self.d)).norm();
+                    r.m.samples += 1;
+                    r.errors_sum += e;
+                    r.m.max_tracking_error_m = r.m.max_tracking_error_m.max(e);
+                    r.m.tracking_errors.push((f.capture_ns, e));
+                    sample.errors.push((id, e));
+                }
+            }
+        }
+        // How evenly they guarded the boundary.
+        if let Some(plan) = &self.plan
+            && before_stop
+            && let Some(g) = self.guard.frame(f, &plan.header, &plan.boundary)
+        {
+            for &(id, ratio) in &g.gaps {
+                if let Some(r) = self.robots.iter_mut().find(|r| r.m.robot == id) {
+                    r.m.gaps.push((g.ns, ratio));
+                }
+            }
+            sample.gaps = Some(g);
+        }
+        sample
+    }
+
+    /// A wheel command.
+    pub fn command(&mut self, c: &WheelCommand) {
+        self.commands += 1;
+        self.latency.command(c);
+        if let Some(r) = self.robots.iter_mut().find(|r| r.m.robot == c.robot_id) {
+            r.m.commands += 1;
+        }
+        self.waiting
+            .push_back((c.robot_id, c.sequence, c.stamps.tracker_publish_ns));
+        self.newest_ns = self.newest_ns.max(c.stamps.tracker_publish_ns);
+        self.settle_writes(false);
+    }
+
+    /// A link status.
+    pub fn link(&mut self, l: &LinkStatus) {
+        self.latency.link(l);
+        if let Some(r) = self.robots.iter_mut().find(|r| r.m.robot == l.robot_id) {
+            r.last_link = Some(*l);
+        }
+        if self.written.insert((l.robot_id, l.sequence)) {
+            self.written_order
+                .push_back((l.wire_write_ns, (l.robot_id, l.sequence)));
+        }
+        self.newest_ns = self.newest_ns.max(l.wire_write_ns);
+        self.settle_writes(false);
+    }
+
+    /// Counts the commands whose write did not come in time (all waiting ones at the end), and
+    /// forgets old writes.
+    fn settle_writes(&mut self, all: bool) {
+        while let Some(&(robot, seq, ns)) = self.waiting.front() {
+            if !all && ns + WRITTEN_WITHIN_NS > self.newest_ns {
+                break;
+            }
+            if !self.written.contains(&(robot, seq)) {
+                self.not_written += 1;
+            }
+            self.waiting.pop_front();
+        }
+        while let Some(&(ns, key)) = self.written_order.front() {
+            if all || ns + 2 * WRITTEN_WITHIN_NS > self.newest_ns {
+                break;
+            }
+            self.written.remove(&key);
+            self.written_order.pop_front();
         }
     }
-    let largest = guard.gap_range.iter().map(|g| g.2).fold(0.0, f64::max);
-    let smallest = guard
-        .gap_range
-        .iter()
-        .map(|g| g.1)
-        .fold(f64::INFINITY, f64::min);
 
-    let written: std::collections::HashSet<(u32, u64)> =
-        rec.links.iter().map(|l| (l.robot_id, l.sequence)).collect();
-    let lat = latency_of(rec);
-    let mut dropped = 0;
-    for w in rec.frames.windows(2) {
-        dropped += w[1].sequence.saturating_sub(w[0].sequence + 1);
-    }
-    Metrics {
-        scenario: scenario.name.clone(),
-        phase: phase.to_string(),
-        ending: ending.to_string(),
-        plan_duration_s: plan
-            .as_ref()
-            .map(|(_, b)| b.t_end() - b.t_start())
-            .unwrap_or(0.0),
-        gather_time_s: running
-            .map(|(h, _)| (h.start_ns as f64 - h.plan_id as f64) * 1e-9)
-            .unwrap_or(0.0),
-        plan_time_covered_s: running
-            .and_then(|(h, b)| {
-                rec.frames
-                    .last()
-                    .map(|f| (plan_time(h, b, f.capture_ns) - b.t_start()).max(0.0))
-            })
-            .unwrap_or(0.0),
-        mean_tracking_error_m: if all_n > 0 {
-            all_sum / all_n as f64
-        } else {
-            f64::NAN
-        },
-        max_tracking_error_m: all_max,
-        robots,
-        largest_gap: largest,
-        smallest_gap: if smallest.is_finite() { smallest } else { 0.0 },
-        guard,
-        min_obstacle_distance_m: rec
-            .frames
+    /// The figures, with the latency analysis for the report's histograms; `phase` and
+    /// `ending` say how the run ended.
+    pub fn finish(mut self, rec: &Recording, phase: &str, ending: &str) -> (Metrics, Analysis) {
+        self.refresh(rec);
+        self.settle_writes(true);
+        let guard = self.guard.finish();
+        let largest = guard.gap_range.iter().map(|g| g.2).fold(0.0, f64::max);
+        let smallest = guard
+            .gap_range
             .iter()
-            .flat_map(|f| {
-                f.poses()
-                    .iter()
-                    .filter(|p| p.visible != 0)
-                    .map(|p| map.point_distance(Vector2::new(p.x, p.y)))
+            .map(|g| g.1)
+            .fold(f64::INFINITY, f64::min);
+        let (mut all_sum, mut all_n, mut all_max) = (0.0, 0usize, 0.0f64);
+        let robots: Vec<RobotMetrics> = self
+            .robots
+            .into_iter()
+            .map(|r| {
+                let mut m = r.m;
+                all_sum += r.errors_sum;
+                all_n += m.samples;
+                all_max = all_max.max(m.max_tracking_error_m);
+                if m.samples > 0 {
+                    m.mean_tracking_error_m = r.errors_sum / m.samples as f64;
+                }
+                if r.speeds_n > 0 {
+                    m.mean_speed = r.speeds_sum / r.speeds_n as f64;
+                }
+                if let Some(l) = r.last_link {
+                    m.packets_sent = l.sent;
+                    m.link_errors = l.errors;
+                    m.stale_stops = l.stale_stops;
+                    m.last_wheels = [l.left, l.right];
+                }
+                m
             })
-            .fold(f64::INFINITY, f64::min),
-        body_radius_m: scenario.robots.radius,
-        latency: lat.summary(),
-        frames_received: rec.frames.len(),
-        frames_dropped: dropped,
-        commands_published: rec.commands.len(),
-        commands_not_written: rec
-            .commands
-            .iter()
-            .filter(|c| !written.contains(&(c.robot_id, c.sequence)))
-            .count(),
-        camera: String::new(),
-        spacing: String::new(),
-        camera_bridge: None,
+            .collect();
+        let plan = rec.plan.as_ref().and_then(|(h, segs)| {
+            region::wire::from_wire(h.model, h.area, segs)
+                .ok()
+                .map(|b| (*h, b))
+        });
+        let running = self.plan.as_ref().map(|p| (&p.header, &p.boundary));
+        let metrics = Metrics {
+            scenario: self.name,
+            phase: phase.to_string(),
+            ending: ending.to_string(),
+            plan_duration_s: plan
+                .as_ref()
+                .map(|(_, b)| b.t_end() - b.t_start())
+                .unwrap_or(0.0),
+            gather_time_s: running
+                .map(|(h, _)| (h.start_ns as f64 - h.plan_id as f64) * 1e-9)
+                .unwrap_or(0.0),
+            plan_time_covered_s: running
+                .and_then(|(h, b)| {
+                    self.last_capture
+                        .map(|ns| (plan_time(h, b, ns) - b.t_start()).max(0.0))
+                })
+                .unwrap_or(0.0),
+            mean_tracking_error_m: if all_n > 0 {
+                all_sum / all_n as f64
+            } else {
+                f64::NAN
+            },
+            max_tracking_error_m: all_max,
+            robots,
+            largest_gap: largest,
+            smallest_gap: if smallest.is_finite() { smallest } else { 0.0 },
+            guard,
+            min_obstacle_distance_m: self.min_obstacle,
+            body_radius_m: self.radius,
+            latency: self.latency.summary(),
+            frames_received: self.frames,
+            frames_dropped: self.dropped,
+            commands_published: self.commands,
+            commands_not_written: self.not_written,
+            camera: String::new(),
+            spacing: String::new(),
+            camera_bridge: None,
+        };
+        (metrics, self.latency)
     }
-}
-
-/// The latency analysis of everything recorded: pose frames, commands, link statuses.
-pub fn latency_of(rec: &Recording) -> crate::latency::Analysis {
-    let mut lat = crate::latency::Analysis::default();
-    rec.frames.iter().for_each(|f| lat.frame(f));
-    rec.commands.iter().for_each(|c| {
-        lat.command(c);
-    });
-    rec.links.iter().for_each(|l| {
-        lat.link(l);
-    });
-    lat
 }

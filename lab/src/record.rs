@@ -1,15 +1,16 @@
-//! Everything the lab hears on the bus during a run, kept in memory for the report.
+//! What the lab hears on the bus during a run. The messages pass through in batches (written to
+//! `run.mcap`, shown, analysed) and are not kept: the recording holds the plan, its headers and
+//! what the progress line needs, so that its size does not grow with the run's length.
 
-use bus::{
-    Bus, BusError, EStop, LinkStatus, PlanHeader, PlanSegment, PoseFrame, Subscriber, Topic,
-    WheelCommand,
-};
+pub use bus::tap::Batch;
+use bus::tap::Tap;
+use bus::{Bus, BusError, LinkStatus, MAX_ROBOTS, PlanHeader, PlanSegment, PoseFrame};
+use hdrhistogram::Histogram;
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
 
-/// The recorded channels.
-#[derive(Default)]
+/// The plan as published and what has been seen of the messages so far.
 pub struct Recording {
-    /// Every pose frame, in arrival order.
-    pub frames: Vec<PoseFrame>,
     /// The plan as first published (armed) and its latest header.
     pub plan: Option<(PlanHeader, Vec<PlanSegment>)>,
     /// Every header the plan had, in order (armed, running, robots lost, re-spacing windows,
@@ -19,12 +20,36 @@ pub struct Recording {
     /// When the lab first saw the plan stopped (monotonic ns): the robots stand still from
     /// then on, by decision, and are not judged against their trajectories.
     pub stopped_ns: Option<u64>,
-    /// Every link status.
-    pub links: Vec<LinkStatus>,
-    /// Every wheel command.
-    pub commands: Vec<WheelCommand>,
-    /// Every e-stop message.
-    pub estops: Vec<EStop>,
+    /// Pose frames received.
+    pub frames: u64,
+    /// The first pose frame.
+    pub first_frame: Option<PoseFrame>,
+    /// The latest pose frame.
+    pub last_frame: Option<PoseFrame>,
+    /// Per robot id: the capture stamp of the latest frame that showed it.
+    pub last_seen: [Option<u64>; MAX_ROBOTS],
+    /// The latest link status of each robot.
+    pub last_links: Vec<LinkStatus>,
+    /// Intervals between consecutive frames' capture stamps (µs).
+    intervals: Histogram<u64>,
+}
+
+impl Default for Recording {
+    fn default() -> Self {
+        Recording {
+            plan: None,
+            headers: Vec::new(),
+            stopped_ns: None,
+            frames: 0,
+            first_frame: None,
+            last_frame: None,
+            last_seen: [None; MAX_ROBOTS],
+            last_links: Vec::new(),
+            // 1 µs to 100 s at three significant digits.
+            intervals: Histogram::new_with_bounds(1, 100_000_000, 3)
+                .expect("constant histogram bounds"),
+        }
+    }
 }
 
 impl Recording {
@@ -46,6 +71,48 @@ impl Recording {
         }
     }
 
+    /// Notes what a batch showed: frame counts and stamps, who was seen, the latest links.
+    pub fn saw(&mut self, batch: &Batch) {
+        for f in &batch.frames {
+            if let Some(last) = &self.last_frame {
+                let us = f.capture_ns.saturating_sub(last.capture_ns) / 1000;
+                let _ = self.intervals.record(us.clamp(1, 100_000_000));
+            }
+            self.frames += 1;
+            self.first_frame.get_or_insert(*f);
+            self.last_frame = Some(*f);
+            for p in f.poses().iter().filter(|p| p.visible != 0) {
+                if let Some(seen) = self.last_seen.get_mut(p.id as usize) {
+                    *seen = Some(f.capture_ns);
+                }
+            }
+        }
+        for l in &batch.links {
+            match self
+                .last_links
+                .iter()
+                .position(|x| x.robot_id == l.robot_id)
+            {
+                Some(i) => self.last_links[i] = *l,
+                None if self.last_links.len() < MAX_ROBOTS => self.last_links.push(*l),
+                None => {}
+            }
+        }
+    }
+
+    /// The median interval between frames (s); 1/30 s before two frames came.
+    pub fn frame_period(&self) -> f64 {
+        if self.intervals.is_empty() {
+            return 1.0 / 30.0;
+        }
+        self.intervals.value_at_quantile(0.5) as f64 * 1e-6
+    }
+
+    /// The latest link status of robot `id`.
+    pub fn last_link(&self, id: u32) -> Option<&LinkStatus> {
+        self.last_links.iter().find(|l| l.robot_id == id)
+    }
+
     /// The header whose re-spacing offsets hold at plan time `t`: the one with the latest
     /// window published at or before `t`, a lead before it opens (the first header before any
     /// window). Only its offsets
@@ -61,45 +128,74 @@ impl Recording {
     }
 }
 
-/// The lab's subscriptions.
+/// The lab's subscriptions: every channel, and the plan into the recording.
 pub struct Recorder {
-    /// Poses.
-    pub poses: Subscriber<PoseFrame>,
-    /// Plan.
-    pub plan: bus::PlanSubscriber,
-    /// Link status.
-    pub links: Subscriber<LinkStatus>,
-    /// Commands, one per robot.
-    pub commands: Vec<Subscriber<WheelCommand>>,
-    /// E-stop.
-    pub estop: Subscriber<EStop>,
+    tap: Tap,
 }
 
 impl Recorder {
     /// Subscribes to everything for `robots` robots.
     pub fn new(bus: &Bus, robots: u32) -> Result<Recorder, BusError> {
         Ok(Recorder {
-            poses: bus.subscriber(Topic::Poses)?,
-            plan: bus.plan_subscriber()?,
-            links: bus.subscriber(Topic::Link)?,
-            commands: (0..robots)
-                .map(|id| bus.subscriber(Topic::Command(id)))
-                .collect::<Result<_, _>>()?,
-            estop: bus.subscriber(Topic::EStop)?,
+            tap: Tap::new(bus, robots)?,
         })
     }
 
-    /// Moves every pending sample into the recording.
-    pub fn drain(&self, rec: &mut Recording) -> Result<(), BusError> {
-        self.poses.all(&mut rec.frames)?;
-        if let Some((header, segments)) = self.plan.latest()? {
+    /// The subscriptions, for their listeners.
+    pub fn tap(&self) -> &Tap {
+        &self.tap
+    }
+
+    /// Takes every pending sample: the plan into `rec`, the messages into `batch` (appended),
+    /// and what they showed into `rec` too.
+    pub fn drain(&self, rec: &mut Recording, batch: &mut Batch) -> Result<(), BusError> {
+        let mut new = Batch::default();
+        if let Some((header, segments)) = self.tap.drain(&mut new)? {
             rec.take_plan(header, segments);
         }
-        self.links.all(&mut rec.links)?;
-        for c in &self.commands {
-            c.all(&mut rec.commands)?;
-        }
-        self.estop.all(&mut rec.estops)?;
+        rec.saw(&new);
+        batch.frames.append(&mut new.frames);
+        batch.commands.append(&mut new.commands);
+        batch.links.append(&mut new.links);
+        batch.estops.append(&mut new.estops);
         Ok(())
+    }
+}
+
+/// Batches held back for a while before they are analysed, so that the plan headers that
+/// decide how their messages are judged (a loss is declared after it began to show, a window
+/// is announced before it opens) have come first.
+pub struct Delay {
+    hold: Duration,
+    batches: VecDeque<(Instant, Batch)>,
+}
+
+impl Delay {
+    /// Holds batches for `hold`.
+    pub fn new(hold: Duration) -> Delay {
+        Delay {
+            hold,
+            batches: VecDeque::new(),
+        }
+    }
+
+    /// Holds a batch that arrived now.
+    pub fn push(&mut self, batch: Batch) {
+        if !batch.is_empty() {
+            self.batches.push_back((Instant::now(), batch));
+        }
+    }
+
+    /// The oldest batch held for its time, if any.
+    pub fn due(&mut self) -> Option<Batch> {
+        if self.batches.front()?.0.elapsed() < self.hold {
+            return None;
+        }
+        self.batches.pop_front().map(|b| b.1)
+    }
+
+    /// Every batch still held, oldest first (at the end of the run).
+    pub fn rest(&mut self) -> impl Iterator<Item = Batch> + '_ {
+        self.batches.drain(..).map(|b| b.1)
     }
 }

@@ -17,7 +17,7 @@ use std::path::Path;
 const AXIS_LEFT: f64 = 48.0;
 const AXIS_BOTTOM: f64 = 60.0;
 
-fn arena_svg(scenario: &Scenario, rec: &Recording) -> String {
+fn arena_svg(scenario: &Scenario, rec: &Recording, m: &Metrics) -> String {
     let a = scenario.arena;
     let (w, h) = (a.max[0] - a.min[0], a.max[1] - a.min[1]);
     let px = 700.0 / w.max(h);
@@ -104,36 +104,33 @@ fn arena_svg(scenario: &Scenario, rec: &Recording) -> String {
         }
     }
     let n = scenario.robots.count as u32;
-    for id in 0..n {
-        let d: Vec<String> = rec
-            .frames
+    for r in &m.robots {
+        let id = r.robot;
+        let d: Vec<String> = r
+            .track
             .iter()
-            .filter_map(|f| f.visible(id))
             .step_by(3)
-            .map(|p| {
-                format!(
-                    "{:.1},{:.1}",
-                    x(Vector2::new(p.x, p.y)),
-                    y(Vector2::new(p.x, p.y))
-                )
+            .map(|&(_, px, py)| {
+                let p = Vector2::new(px, py);
+                format!("{:.1},{:.1}", x(p), y(p))
             })
             .collect();
         let _ = write!(
             s,
             r##"<polyline points="{}" fill="none" stroke="{}" stroke-width="1.5"/>"##,
             d.join(" "),
-            crate::palette::hex(id)
+            view::palette::hex(id)
         );
         // Where the robot ended, with its id.
-        if let Some(p) = rec.frames.iter().rev().find_map(|f| f.visible(id)) {
-            let c = Vector2::new(p.x, p.y);
+        if let Some(&(_, px, py)) = r.track.iter().last() {
+            let c = Vector2::new(px, py);
             let _ = write!(
                 s,
                 r##"<circle cx="{:.1}" cy="{:.1}" r="{:.1}" fill="{}"/><text x="{:.1}" y="{:.1}" font-weight="bold">{id}</text>"##,
                 x(c),
                 y(c),
                 (scenario.robots.radius * px).max(3.0),
-                crate::palette::hex(id),
+                view::palette::hex(id),
                 x(c) + scenario.robots.radius * px + 2.0,
                 y(c) - scenario.robots.radius * px
             );
@@ -267,9 +264,8 @@ fn series_svg(rec: &Recording, m: &Metrics, verdict: Option<&Verdict>) -> String
     [errors.svg(), speeds.svg(), gaps.svg(), guarding.svg()].join("<br>")
 }
 
-fn latency_svg(rec: &Recording) -> String {
-    let lat = crate::metrics::latency_of(rec);
-    crate::latency::svg::histograms(lat.histograms())
+fn latency_svg(lat: &latency::Analysis) -> String {
+    latency::svg::histograms(lat.histograms())
 }
 
 /// `metrics.json`: the figures and, last, the verdict on them.
@@ -286,6 +282,7 @@ pub fn write(
     scenario: &Scenario,
     rec: &Recording,
     m: &Metrics,
+    lat: &latency::Analysis,
     verdict: Option<&Verdict>,
 ) -> Result<()> {
     let file = MetricsFile {
@@ -302,7 +299,7 @@ pub fn write(
         let _ = write!(
             rows,
             "<tr><td style=\"color:{}\">&#9632; {}</td><td>{:.1}</td><td>{:.1}</td><td>{:.1}</td><td>{:.1}</td><td>{:.1}</td><td>{}</td><td>{}</td><td>{}</td><td>{:?}</td></tr>",
-            crate::palette::hex(r.robot),
+            view::palette::hex(r.robot),
             r.robot,
             r.mean_tracking_error_m * 100.0,
             r.max_tracking_error_m * 100.0,
@@ -360,10 +357,10 @@ Closest approach to an obstacle or wall: {obs:.1} cm (body radius {radius:.1} cm
         dur = m.plan_duration_s,
         gather = m.gather_time_s,
         covered = m.plan_time_covered_s,
-        arena = arena_svg(scenario, rec),
+        arena = arena_svg(scenario, rec, m),
         series = series_svg(rec, m, verdict),
         plan = plan_svg(dir, scenario, rec),
-        histograms = latency_svg(rec),
+        histograms = latency_svg(lat),
         mean = m.mean_tracking_error_m * 100.0,
         max = m.max_tracking_error_m * 100.0,
         lg = m.largest_gap,

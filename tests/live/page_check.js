@@ -1,4 +1,4 @@
-// The live page's script (lab/src/view/page.html) run in Node with a stand-in canvas and
+// The live page's script (view/src/page.html) run in Node with a stand-in canvas and
 // WebSocket: it subscribes to the scene and the robots' figures, shows the plan time, drops a
 // robot that is not renewed after its lifetime even when nothing more comes, and says when the
 // run ended (close code 1001). Prints "page ok" or exits non-zero.

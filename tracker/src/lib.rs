@@ -7,6 +7,7 @@ pub mod even;
 pub mod export;
 pub mod follow;
 pub mod ode;
+pub mod placement;
 pub mod run;
 pub mod spacing;
 pub mod trajectory;

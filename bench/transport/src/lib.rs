@@ -17,9 +17,9 @@ pub use usage::Usage;
 
 use anyhow::{Context, Result, bail};
 use bus::rt::Realtime;
-use lab::latency::{END_TO_END, HopSummary};
 use lab::launch::Launcher;
 use lab::run::realtime;
+use latency::{END_TO_END, HopSummary};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::PathBuf;

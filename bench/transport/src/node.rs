@@ -15,7 +15,7 @@ use bus::clock::sleep_until;
 use bus::{Bus, PoseFrame, Topic, WheelCommand, now_ns};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-use lab::latency::{HopHistograms, HopSummary};
+use latency::{HopHistograms, HopSummary};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::os::unix::net::UnixDatagram;
@@ -559,7 +559,7 @@ impl Wire {
         h.record(2, c.tracker_receive_ns, c.tracker_publish_ns);
         h.record(3, c.tracker_publish_ns, received);
         h.record(4, received, wire);
-        h.record(lab::latency::END_TO_END, c.capture_ns, wire);
+        h.record(latency::END_TO_END, c.capture_ns, wire);
     }
 }
 
@@ -664,7 +664,7 @@ pub(crate) fn sink(a: &NodeArgs) -> Result<NodeReport> {
         }
     }
     meter.finish(&mut report);
-    report.hops = (0..lab::latency::HOPS.len())
+    report.hops = (0..latency::HOPS.len())
         .map(|h| wire.hops.summary(h, 0, 0))
         .collect();
     Ok(report)

@@ -8,7 +8,7 @@ use crate::uds;
 use anyhow::{Context, Result};
 use bus::{Bus, PlanHeader, PlanSegment, now_ns};
 use iceoryx2::prelude::*;
-use lab::latency::{END_TO_END, HOPS, HopHistograms};
+use latency::{END_TO_END, HOPS, HopHistograms};
 use std::io::{ErrorKind, Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::time::Duration;

@@ -9,6 +9,7 @@
 
 mod shutdown;
 mod start;
+mod stream;
 mod supervise;
 
 use crate::launch::{self, Launcher};
@@ -66,6 +67,9 @@ pub struct RunSettings {
     pub camera_no_stamps: bool,
     /// Serve the live view on this address (`lab run --live`).
     pub live: Option<String>,
+    /// View channels in `run.mcap` at most this many messages a second each (None: all; 0:
+    /// none).
+    pub view_rate: Option<f64>,
     /// Overrides of the verdict's safety limits.
     pub limits: crate::verdict::LimitFlags,
     /// Whom the camera bridge hears (`camera_bridge run --allow-from`, `--key-file`); real
@@ -216,7 +220,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
 
     // Listening before anything starts (a taken port fails the run here), in a thread of its
     // own with its own bus subscriptions: the supervision never waits for it.
-    let live_view = crate::view::start_for_run(settings.live.as_deref(), &ns, &sc, n as u32)?;
+    let live_view = view::start_for_run(settings.live.as_deref(), &ns, &sc, n as u32)?;
     let mut launcher = Launcher::new(launch::binaries()?, dir.clone());
     // The fleet the driver drives, for stopping its robots directly if it dies.
     let mut driven_fleet: Option<PathBuf> = None;
@@ -232,6 +236,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         )?;
         let supervise::Supervised {
             rec,
+            analysis,
             phase: ph,
             ending,
             ok,
@@ -246,7 +251,8 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             driven_fleet.as_ref(),
             &mut stopped_directly,
         )?;
-        let mut m = crate::metrics::metrics(&sc, &rec, &ph, &ending);
+        let analysed = analysis.finish(&rec, watch.stop_ns(), &ph, &ending);
+        let mut m = analysed.metrics;
         m.camera = match (&settings.replay, &settings.fleet, &settings.render) {
             (Some(f), _, _) => format!("replay of {}", f.display()),
             (_, Some(_), _) => "a real camera's detections (camera_bridge run)".into(),
@@ -257,8 +263,15 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             _ => "metric detections (true poses + noise)".into(),
         };
         m.spacing = sc.robots.spacing.name().into();
-        let verdict = watch.judge(&mut m, &sc, &rec, &launcher);
-        report::write(&dir, &sc, &rec, &m, Some(&verdict))?;
+        let verdict = watch.judge(
+            &mut m,
+            &sc,
+            &rec,
+            &analysed.tally,
+            &analysed.losses,
+            &launcher,
+        );
+        report::write(&dir, &sc, &rec, &m, &analysed.latency, Some(&verdict))?;
         let w = written?;
         eprintln!(
             "lab: recorded {} messages ({} pose frames, {} sequence gaps) in {} ({:.1} MiB)",
@@ -278,7 +291,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             }
         };
         let tracked = m.mean_tracking_error_m.is_finite();
-        let end = &m.latency.hops[crate::latency::END_TO_END];
+        let end = &m.latency.hops[latency::END_TO_END];
         eprintln!(
             "lab: tracking error mean {}, max {}; closest obstacle {}; latency capture→wire p50 {}, p99 {}",
             shown(m.mean_tracking_error_m, 100.0, "cm", 2),

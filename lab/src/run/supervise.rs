@@ -1,5 +1,5 @@
-//! Supervision: the lab records every channel (into memory for the report, and into
-//! `run.mcap` as the run goes), watches the safety limits, prints the phase and progress, and
+//! Supervision: the lab records every channel (into `run.mcap` and through the analysis as the
+//! run goes; the messages are not kept), watches the safety limits, prints the phase and progress, and
 //! ends the run when the plan and the patrol are done, at `--duration`, on a signal or when a
 //! process dies — stopping the robots itself at once when the driver is the one that died.
 
@@ -17,8 +17,10 @@ use std::time::{Duration, Instant};
 
 /// What a supervised run leaves for the report.
 pub(super) struct Supervised {
-    /// Everything heard on the bus.
+    /// The plan and what was seen of the messages.
     pub rec: Recording,
+    /// The analysis, still holding the last batches.
+    pub analysis: super::stream::Analysis,
     /// The phase the run ended in.
     pub phase: String,
     /// Why it ended.
@@ -47,14 +49,18 @@ pub(super) fn supervise(
     let recorder = Recorder::new(&bus, n as u32)?;
     let mut rec = Recording::default();
     // Written as the run goes (a chunk at least every second), so a killed lab leaves it.
-    let mut live = crate::mcap_file::Live::create(&dir.join("run.mcap"))?.with_view(sc, n as u32);
+    let mut live = crate::mcap_file::Live::create(&dir.join("run.mcap"))?.with_view(
+        sc,
+        n as u32,
+        settings.view_rate,
+    );
     let waiter = bus::Waiter::new()?;
     let mut guards = vec![
-        waiter.on_event(recorder.poses.listener())?,
-        waiter.on_event(recorder.plan.listener())?,
-        waiter.on_event(recorder.links.listener())?,
+        waiter.on_event(recorder.tap().poses.listener())?,
+        waiter.on_event(recorder.tap().plan.listener())?,
+        waiter.on_event(recorder.tap().links.listener())?,
     ];
-    for c in &recorder.commands {
+    for c in &recorder.tap().commands {
         guards.push(waiter.on_event(c.listener())?);
     }
     let tick = waiter.every(Duration::from_millis(100))?;
@@ -65,15 +71,19 @@ pub(super) fn supervise(
         loss_timeout: settings.loss_timeout,
     };
     let mut watch = crate::verdict::Watch::new(n, dir, limits, &facts);
+    let mut analysis = super::stream::Analysis::new(sc, &watch);
     let mut last_print = Instant::now();
     let mut ending = String::from("interrupted");
     let mut ok = false;
     let mut failure: Option<anyhow::Error> = None;
     let mut losses = Losses::default();
     let result = waiter.run(|_| {
-        if let Err(e) = live.take(&recorder, &mut rec) {
-            failure = Some(e);
-            return CallbackProgression::Stop;
+        match live.take(&recorder, &mut rec) {
+            Ok(batch) => analysis.push(batch, &rec),
+            Err(e) => {
+                failure = Some(e);
+                return CallbackProgression::Stop;
+            }
         }
         watch.observe(&rec);
         if let Some((name, status)) = launcher.poll() {
@@ -120,13 +130,13 @@ pub(super) fn supervise(
             match progress {
                 Some((t, total)) => eprintln!(
                     "lab: [{ph}] plan time {t:.1} / {total:.1} s, {} frames{}",
-                    rec.frames.len(),
+                    rec.frames,
                     watch.note(&rec)
                 ),
                 None => eprintln!(
                     "lab: [{ph}] {:.0} s, {} frames{}",
                     started.elapsed().as_secs_f64(),
-                    rec.frames.len(),
+                    rec.frames,
                     watch.note(&rec)
                 ),
             }
@@ -158,8 +168,13 @@ pub(super) fn supervise(
     shutdown::stop_command_sources(launcher);
     // The last commands and link statuses are still on their way.
     std::thread::sleep(Duration::from_millis(100));
-    let _ = recorder.drain(&mut rec);
-    let written = live.finish(&rec);
+    let written = match live.take(&recorder, &mut rec) {
+        Ok(batch) => {
+            analysis.push(batch, &rec);
+            live.finish()
+        }
+        Err(e) => Err(e),
+    };
     launcher.stop(&[], Duration::from_secs(3));
     drop(tick);
     drop(guards);
@@ -171,6 +186,7 @@ pub(super) fn supervise(
     }
     Ok(Supervised {
         rec,
+        analysis,
         phase: ph,
         ending,
         ok,

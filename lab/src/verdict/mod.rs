@@ -7,8 +7,10 @@
 //! numbers and times (seconds since `lab run` began supervising the pipeline).
 
 mod checks;
+mod tally;
 mod watch;
 
+pub use tally::Tally;
 pub use watch::{RunFacts, Watch};
 
 use crate::degradation::SPACING_SETTLE_S;

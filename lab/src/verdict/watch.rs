@@ -1,7 +1,8 @@
 //! Watching a run as it goes: the progress line's explanation of a stall, the processes that
 //! died, and, once every process was stopped, the verdict from the checks.
 
-use super::checks::{self, Run, frame_period};
+use super::checks::{self, Run};
+use super::tally::Tally;
 use super::{Limits, Measured, Verdict, bridge_counters, drops};
 use crate::launch::Launcher;
 use crate::metrics::Metrics;
@@ -86,11 +87,11 @@ impl Watch {
     /// camera's rate is known only once it runs).
     pub fn observe(&mut self, rec: &Recording) {
         if !self.rate_checked
-            && rec.frames.len() >= 30
+            && rec.frames >= 30
             && let Some(timeout) = self.cmd_timeout_ms
         {
             self.rate_checked = true;
-            let period_ms = frame_period(rec) * 1e3;
+            let period_ms = rec.frame_period() * 1e3;
             // Below two periods a single late frame stops every robot; lab run's own fleets
             // get three.
             if (timeout as f64) < 2.0 * period_ms {
@@ -106,7 +107,7 @@ impl Watch {
         if self.stamps_checked {
             return;
         }
-        if let Some(f) = rec.frames.first() {
+        if let Some(f) = &rec.first_frame {
             self.stamps_checked = true;
             if f.stamp_source() == Ok(StampSource::Receive) {
                 eprintln!(
@@ -134,7 +135,7 @@ impl Watch {
         let now = now_ns();
         let age = |ns: u64| now.saturating_sub(ns) as f64 * 1e-9;
         let mut why = Vec::new();
-        match rec.frames.last() {
+        match &rec.last_frame {
             None => {
                 if age(self.start_ns) >= 1.0 {
                     why.push(format!(
@@ -151,7 +152,7 @@ impl Watch {
             )),
             Some(last) => {
                 for id in 0..self.robots {
-                    let link = rec.links.iter().rev().find(|l| l.robot_id == id);
+                    let link = rec.last_link(id);
                     let driver = match link.map(|l| l.state()) {
                         Some(Ok(LinkState::StaleStop)) => ", driver holding",
                         Some(Ok(LinkState::Disconnected)) => ", link down",
@@ -162,12 +163,9 @@ impl Watch {
                     };
                     let pose_age = last.publish_ns.saturating_sub(last.capture_ns) as f64 * 1e-9;
                     if last.visible(id).is_none() {
-                        let seen = rec.frames.iter().rev().find(|f| f.visible(id).is_some());
+                        let seen = rec.last_seen.get(id as usize).copied().flatten();
                         why.push(match seen {
-                            Some(f) => format!(
-                                "robot {id} not seen for {:.1} s{driver}",
-                                age(f.capture_ns)
-                            ),
+                            Some(ns) => format!("robot {id} not seen for {:.1} s{driver}", age(ns)),
                             None => format!("robot {id} never seen{driver}"),
                         });
                     } else if pose_age > MAX_POSE_AGE {
@@ -188,13 +186,35 @@ impl Watch {
         }
     }
 
-    /// Checks every limit over the run and fills in `m.camera_bridge`. Call after every process
-    /// was stopped.
+    /// What the checks and the degradations count as the run's messages stream by.
+    pub fn tallies(&self, sc: &Scenario) -> (Tally, crate::degradation::Tally) {
+        (
+            Tally::new(
+                sc,
+                self.limits,
+                self.robots,
+                self.loss_lead_s,
+                self.start_ns,
+            ),
+            crate::degradation::Tally::new(self.loss_lead_s, self.limits.max_tracking_error_m),
+        )
+    }
+
+    /// When supervision stopped (now if it has not).
+    pub fn stop_ns(&self) -> u64 {
+        self.stop_ns.unwrap_or_else(now_ns)
+    }
+
+    /// Checks every limit over the run from what `tally` and `losses` counted, and fills in
+    /// `m.camera_bridge`. Call after every process was stopped.
+    #[allow(clippy::too_many_arguments)]
     pub fn judge(
         &self,
         m: &mut Metrics,
         sc: &Scenario,
         rec: &Recording,
+        tally: &Tally,
+        losses: &crate::degradation::Tally,
         launcher: &Launcher,
     ) -> Verdict {
         let stop_ns = self.stop_ns.unwrap_or_else(now_ns);
@@ -205,7 +225,7 @@ impl Watch {
         };
         m.camera_bridge = bridge;
         let m = &*m;
-        let r = Run::new(self, sc, rec, m, stop_ns, bridge);
+        let r = Run::new(self, sc, rec, m, tally, losses, stop_ns, bridge);
         let mut v = checks::rejoin(&r);
         v.extend(checks::tracking(&r));
         let (judged_gaps, spacing) = checks::spacing(&r);
@@ -220,16 +240,7 @@ impl Watch {
         let degradations = r
             .running
             .as_ref()
-            .map(|(h, b)| {
-                crate::degradation::degradations(
-                    rec,
-                    h,
-                    b,
-                    m,
-                    self.loss_lead_s,
-                    self.limits.max_tracking_error_m,
-                )
-            })
+            .map(|(h, b)| crate::degradation::degradations(rec, h, b, losses))
             .unwrap_or_default();
         Verdict {
             passed: v.is_empty(),
@@ -275,7 +286,8 @@ impl Watch {
         self.escort_stopped.as_ref()
     }
 
-    pub(super) fn loss_lead_s(&self) -> f64 {
+    /// A lost robot was already failing this long before it was declared lost (s).
+    pub fn loss_lead_s(&self) -> f64 {
         self.loss_lead_s
     }
 }
@@ -333,10 +345,13 @@ mod tests {
             visible: 0,
             ..Default::default()
         };
-        rec.frames.push(f);
-        rec.links.push(bus::LinkStatus {
-            robot_id: 0,
-            state: LinkState::StaleStop.code(),
+        rec.saw(&crate::record::Batch {
+            frames: vec![f],
+            links: vec![bus::LinkStatus {
+                robot_id: 0,
+                state: LinkState::StaleStop.code(),
+                ..Default::default()
+            }],
             ..Default::default()
         });
         let note = w.note(&rec);

@@ -1,6 +1,6 @@
 //! Where a robot is on the plan: the plan time of a capture stamp, the controlled point the
-//! tracker steers, and a point's position along the boundary. Shared by the figures, the guard
-//! measure and the live view.
+//! tracker steers, and a point's position along the boundary. Shared by the lab's figures and
+//! guard measure and the live view.
 
 use bus::{PlanHeader, RobotPose};
 use nalgebra::Vector2;

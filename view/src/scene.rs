@@ -3,11 +3,10 @@
 //! desired point S_i(t)), the robots' poses, per-robot figures and per-hop latency. The same
 //! producer feeds the recording (`run.mcap`) and the live server, so both show the same thing.
 
-use super::schemas;
-use crate::latency::{Analysis, Chain};
 use crate::palette;
-use crate::placement::{arc_position, offset_point, plan_time};
+use crate::schemas;
 use bus::{LinkStatus, PlanHeader, PlanSegment, PlanState, PoseFrame, WheelCommand};
+use latency::{Analysis, Chain};
 use nalgebra::Vector2;
 use planner::map::{Map, Outline};
 use planner::polygon::ear_clip;
@@ -18,6 +17,7 @@ use serde_json::{Value, json};
 use std::collections::VecDeque;
 use std::sync::Arc;
 use tracker::Desired;
+use tracker::placement::{arc_position, offset_point, plan_time};
 
 /// The scene and the figures are published at most this often (capture time): the 3D panel
 /// and the page redraw at that rate, and a recording stays small.
@@ -429,7 +429,7 @@ fn hop_json(c: &Chain) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::view::validate::check;
+    use crate::validate::check;
     use bus::{Assignment, RobotPose};
     use region::Segment;
     use region::ShapeModel;

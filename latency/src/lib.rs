@@ -1,5 +1,6 @@
-//! `lab latency`: where the time goes between a camera capture and the bytes on a robot link,
-//! per hop and end to end, live from the bus or offline from a recording.
+//! Where the time goes between a camera capture and the bytes on a robot link, per hop and end
+//! to end, live from the bus or offline from a recording (`lab latency`, the report, the live
+//! view).
 
 mod analysis;
 mod hops;

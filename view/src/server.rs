@@ -17,7 +17,7 @@
 //! Longer than most files here because of its tests (a third of it): every request the protocol
 //! allows, and every abuse a client tried, answered as the protocol says.
 
-use super::scene::Channel;
+use crate::scene::Channel;
 use anyhow::{Context, Result};
 use serde_json::{Value, json};
 use std::collections::HashMap;

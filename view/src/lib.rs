@@ -1,18 +1,22 @@
-//! Seeing the run: the view channels in Foxglove's schemas (written into `run.mcap`, served
+//! Seeing a run: the view channels in Foxglove's schemas (written into `run.mcap`, served
 //! live) and the live server with its built-in page (`lab view`, `lab run --live`).
 //!
 //! The live server reads the bus as the recorder does, with its own subscriptions, in its own
 //! thread (`lab run --live`) or process (`lab view`): the hot path neither knows nor waits for
 //! it, and a slow viewer only loses messages of its own (counted).
 
+// Math over parallel per-robot arrays reads better with one index.
+#![allow(clippy::needless_range_loop)]
+
+pub mod palette;
 pub mod scene;
 pub mod schemas;
 pub mod server;
 pub mod validate;
 
-use crate::record::{Recorder, Recording};
 use anyhow::Result;
 use bus::Bus;
+use bus::tap::{Batch, Tap};
 use camera_bridge::recording::{command_json, link_json, pose_json};
 use planner::scenario::Scenario;
 use scene::{Channel, View};
@@ -64,8 +68,7 @@ pub fn live_channels(robots: u32) -> Vec<Channel> {
 
 /// Reads the bus and publishes to the server until `go_on` says no.
 struct Feed {
-    recorder: Recorder,
-    rec: Recording,
+    tap: Tap,
     view: View,
     /// Index of the first raw channel.
     raw: usize,
@@ -75,8 +78,7 @@ struct Feed {
 impl Feed {
     fn new(bus: &Bus, scenario: &Scenario, robots: u32) -> Result<Feed> {
         Ok(Feed {
-            recorder: Recorder::new(bus, robots)?,
-            rec: Recording::default(),
+            tap: Tap::new(bus, robots)?,
             view: View::new(scenario, robots).arena_in_every_scene(),
             raw: scene::channels(robots).len(),
             robots,
@@ -85,28 +87,27 @@ impl Feed {
 
     /// Moves what arrived since the last call to the server's clients.
     fn step(&mut self, server: &Server) -> Result<()> {
-        self.recorder.drain(&mut self.rec)?;
-        let mut show = |c: usize, ns: u64, data: Vec<u8>| server.publish(c, ns, &data);
-        if let Some((h, segments)) = &self.rec.plan {
-            self.view.plan(h, segments);
+        let mut batch = Batch::default();
+        if let Some((h, segments)) = self.tap.drain(&mut batch)? {
+            self.view.plan(&h, &segments);
         }
+        let mut show = |c: usize, ns: u64, data: Vec<u8>| server.publish(c, ns, &data);
         let json = |v: serde_json::Value| serde_json::to_vec(&v).unwrap_or_default();
-        for f in self.rec.frames.drain(..) {
+        for f in batch.frames {
             server.publish(self.raw, f.capture_ns, &json(pose_json(&f)));
             self.view.frame(&f, &mut show);
         }
-        for c in self.rec.commands.drain(..) {
+        for c in batch.commands {
             if c.robot_id < self.robots {
                 let ch = self.raw + 2 + c.robot_id as usize;
                 server.publish(ch, c.stamps.capture_ns, &json(command_json(&c)));
             }
             self.view.command(&c);
         }
-        for l in self.rec.links.drain(..) {
+        for l in batch.links {
             server.publish(self.raw + 1, l.stamps.capture_ns, &json(link_json(&l)));
             self.view.link(&l, &mut show);
         }
-        self.rec.estops.clear();
         Ok(())
     }
 }
