@@ -63,7 +63,7 @@ fn rendered_frames_become_poses_and_a_vanished_camera_holds_the_robots() {
     let (lab_bin, bridge_bin) = (bin("lab"), bin("camera_bridge"));
     let bus = Bus::new(&ns, "test").unwrap();
     let sub = bus.subscriber::<PoseFrame>(Topic::Poses).unwrap();
-    let tags = default_floor_tags(FLOOR);
+    let tags = default_floor_tags(FLOOR, RenderArgs::default_values().floor_tag_size);
     // The lens of the camera `lab arena` renders (its robots' tags 5 cm up), as a lens
     // calibration would find it.
     let mut render = RenderArgs::default_values();
@@ -172,7 +172,7 @@ fn a_video_file_replays_through_detection_and_bad_frames_are_dropped() {
     file.extend(pgm(800, 600, &pixels[..1000]));
     let path = dir.join("lab.pgm");
     std::fs::write(&path, &file).unwrap();
-    let tags = default_floor_tags(FLOOR);
+    let tags = default_floor_tags(FLOOR, RenderArgs::default_values().floor_tag_size);
     let bridge = Command::new(bridge_bin)
         .args([
             "capture",
@@ -317,7 +317,7 @@ fn capture_with(
 fn wrong_floor_tag_lists_are_named_and_never_place_robots_wrongly() {
     let dir = scratch("capture-wrong-floor");
     let path = video(&dir, 12);
-    let tags = default_floor_tags(FLOOR);
+    let tags = default_floor_tags(FLOOR, RenderArgs::default_values().floor_tag_size);
     let item = |id: u32| {
         tags.split(';')
             .find(|t| t.starts_with(&format!("{id}=")))
@@ -365,7 +365,11 @@ fn a_video_with_no_decodable_frame_exits_non_zero() {
     let dir = scratch("capture-garbage");
     let path = dir.join("garbage.pgm");
     std::fs::write(&path, b"P5\n800 600\n255\nshort").unwrap();
-    let (frames, log, ok) = capture("garbage", &path, &default_floor_tags(FLOOR));
+    let (frames, log, ok) = capture(
+        "garbage",
+        &path,
+        &default_floor_tags(FLOOR, RenderArgs::default_values().floor_tag_size),
+    );
     assert!(!ok, "{log}");
     assert!(log.contains("not one frame could be decoded"), "{log}");
     assert!(
@@ -384,7 +388,7 @@ fn with_the_lens_tags_above_the_floor_land_on_truth() {
     let camera = sim::lens::Lens::framing(800, 600, FLOOR, 2.0, 0.2, -0.05, 0.03);
     let lens = dir.join("lens.toml");
     camera.intrinsics().save(&lens, "test").unwrap();
-    let tags = default_floor_tags(FLOOR);
+    let tags = default_floor_tags(FLOOR, RenderArgs::default_values().floor_tag_size);
     for height in [0.03, 0.08] {
         let path = video_through(&dir, 10, camera, height);
         let markers = format!("0=0@{height},1=1@{height}");
@@ -592,6 +596,7 @@ fn a_lens_calibrated_from_board_views_places_tags_above_the_floor_on_truth() {
                     id,
                     [(c[0][0] + c[2][0]) / 2.0, (c[0][1] + c[2][1]) / 2.0],
                     size,
+                    std::f64::consts::FRAC_PI_2,
                 )
             })
             .collect();
@@ -672,7 +677,12 @@ fn a_lens_calibrated_from_board_views_places_tags_above_the_floor_on_truth() {
         "--lens",
         lens_file.to_str().unwrap(),
     ];
-    let (frames, log, ok) = capture_with("calibrated", &video, &default_floor_tags(FLOOR), &flags);
+    let (frames, log, ok) = capture_with(
+        "calibrated",
+        &video,
+        &default_floor_tags(FLOOR, RenderArgs::default_values().floor_tag_size),
+        &flags,
+    );
     assert!(ok, "{log}");
     let last = frames.last().expect("frames");
     for (id, p) in ROBOTS.iter().enumerate() {

@@ -1,8 +1,11 @@
 //! Floor calibration from tags: fixed tags at known floor positions (`--floor-tags
-//! 100=0,0;101=1.5,0;…`) give the image → floor homography from live frames, and keep checking
-//! it. Each floor tag's image centre (where its diagonals cross, exact under perspective) is
-//! a correspondence; the first `SETTLE_FRAMES` frames that show at least four of them are
-//! averaged and fitted (the normalised DLT of `crate::homography`, faer's SVD).
+//! 100=0,0,0.06;101=1.5,0,0.06;…`) give the image → floor homography from live frames, and keep
+//! checking it. Each floor tag's image centre (where its diagonals cross, exact under
+//! perspective) is a correspondence, and so are its four corners when its size (and the way it
+//! faces) is listed: five points a tag instead of one, which average the corners' noise down
+//! and pin the fit's perspective even with four tags in view. The first `SETTLE_FRAMES` frames
+//! that show at least four tags are averaged and fitted (the normalised DLT of
+//! `crate::homography`, faer's SVD).
 //!
 //! A fit checks itself before it is used, because a wrong floor position places every robot
 //! wrongly. It is refused when it is mirrored (the tags' corners, mapped to the floor, wind the
@@ -40,13 +43,48 @@ const LARGEST_ROOM: f64 = 100.0;
 /// Tags in view needed to tell which one is wrong.
 const NAMEABLE: usize = 6;
 
-/// Parses `100=0,0;101=1.5,0;…` (tag=x,y in metres).
-pub fn parse(text: &str) -> Result<Vec<(u32, Vector2<f64>)>, String> {
-    let mut out: Vec<(u32, Vector2<f64>)> = Vec::new();
+/// Floor tags are printed smaller than this (m): a larger size is millimetres.
+const LARGEST_TAG: f64 = 1.0;
+
+/// A floor tag as listed: its id and where its centre lies (m); with its size, its black
+/// square's side (m) and the direction its top edge faces (rad from +x; +y unless listed),
+/// which place its corners on the floor too.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FloorTag {
+    /// Tag id.
+    pub id: u32,
+    /// Its centre on the floor (m).
+    pub at: Vector2<f64>,
+    /// Its black square's side (m), if listed.
+    pub size: Option<f64>,
+    /// Where its top edge (the "front ▲" of `camera_bridge tags`) faces (rad from +x).
+    pub heading: f64,
+}
+
+impl FloorTag {
+    /// Its corners on the floor in the detector's order (top-left, top-right, bottom-right,
+    /// bottom-left as printed, lying face up), when its size is listed.
+    pub fn corners(&self) -> Option<[Vector2<f64>; 4]> {
+        let half = self.size? / 2.0;
+        let front = Vector2::new(self.heading.cos(), self.heading.sin()) * half;
+        let right = Vector2::new(front.y, -front.x);
+        Some([
+            self.at + front - right,
+            self.at + front + right,
+            self.at - front + right,
+            self.at - front - right,
+        ])
+    }
+}
+
+/// Parses `100=0,0;101=1.5,0,0.06;102=1.5,1.25,0.06,90;…`: tag=x,y in metres, optionally its
+/// black square's side (m) and the direction its top edge faces (degrees from +x, default 90:
+/// towards +y).
+pub fn parse(text: &str) -> Result<Vec<FloorTag>, String> {
+    let mut out: Vec<FloorTag> = Vec::new();
     for item in text.split(';').filter(|s| !s.trim().is_empty()) {
-        let (id, xy) = item
-            .split_once('=')
-            .ok_or_else(|| format!("`{item}`: expected TAG=X,Y"))?;
+        let expected = || format!("`{item}`: expected TAG=X,Y[,SIZE[,HEADING]] (metres, degrees)");
+        let (id, xy) = item.split_once('=').ok_or_else(expected)?;
         let id: u32 = id
             .trim()
             .parse()
@@ -55,10 +93,26 @@ pub fn parse(text: &str) -> Result<Vec<(u32, Vector2<f64>)>, String> {
             .split(',')
             .map(|x| x.trim().parse::<f64>())
             .collect::<Result<_, _>>()
-            .map_err(|_| format!("`{item}`: expected X,Y in metres"))?;
-        let [x, y] = v[..] else {
-            return Err(format!("`{item}`: expected X,Y in metres"));
+            .map_err(|_| expected())?;
+        let (x, y, size, heading) = match v[..] {
+            [x, y] => (x, y, None, 90.0),
+            [x, y, s] => (x, y, Some(s), 90.0),
+            [x, y, s, h] => (x, y, Some(s), h),
+            _ => return Err(expected()),
         };
+        if let Some(s) = size {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(format!("`{item}`: a tag's size must be a positive length"));
+            }
+            if s >= LARGEST_TAG {
+                return Err(format!(
+                    "`{item}`: sizes are in metres, and a {s} m tag is no floor tag: millimetres?"
+                ));
+            }
+        }
+        if !heading.is_finite() {
+            return Err(format!("`{item}`: not a finite heading"));
+        }
         if !(x.is_finite() && y.is_finite()) {
             return Err(format!("`{item}`: not a finite position"));
         }
@@ -68,10 +122,15 @@ pub fn parse(text: &str) -> Result<Vec<(u32, Vector2<f64>)>, String> {
                 x.abs().max(y.abs())
             ));
         }
-        if out.iter().any(|(k, _)| *k == id) {
+        if out.iter().any(|t| t.id == id) {
             return Err(format!("tag {id} is listed twice"));
         }
-        out.push((id, Vector2::new(x, y)));
+        out.push(FloorTag {
+            id,
+            at: Vector2::new(x, y),
+            size,
+            heading: heading.to_radians(),
+        });
     }
     if out.len() < 4 {
         return Err(format!(
@@ -121,7 +180,7 @@ pub enum Event {
 /// The floor tags' state.
 #[derive(Debug, Clone)]
 pub struct FloorTags {
-    known: Vec<(u32, Vector2<f64>)>,
+    known: Vec<FloorTag>,
     tolerance: f64,
     max_error: f64,
     /// Each tag seen while settling: its image centre and corners summed, and the count.
@@ -142,7 +201,7 @@ pub struct FloorTags {
 impl FloorTags {
     /// Tags at known floor positions; `tolerance` (m) is the "moved" distance, `max_error` (m)
     /// the largest RMS reprojection error of a fit that is used.
-    pub fn new(known: Vec<(u32, Vector2<f64>)>, tolerance: f64, max_error: f64) -> FloorTags {
+    pub fn new(known: Vec<FloorTag>, tolerance: f64, max_error: f64) -> FloorTags {
         FloorTags {
             known,
             tolerance,
@@ -160,7 +219,7 @@ impl FloorTags {
 
     /// Whether `id` is a floor tag (not a robot's).
     pub fn is_floor_tag(&self, id: u32) -> bool {
-        self.known.iter().any(|(k, _)| *k == id)
+        self.known.iter().any(|t| t.id == id)
     }
 
     /// The current homography, if calibrated.
@@ -173,11 +232,11 @@ impl FloorTags {
         &self.ignored
     }
 
-    fn known(&self, id: u32) -> Option<Vector2<f64>> {
+    fn known(&self, id: u32) -> Option<FloorTag> {
         if self.ignored.contains(&id) {
             return None;
         }
-        self.known.iter().find(|(k, _)| *k == id).map(|(_, p)| *p)
+        self.known.iter().find(|t| t.id == id).copied()
     }
 
     /// Takes one frame's sightings; returns what changed.
@@ -206,7 +265,7 @@ impl FloorTags {
             .map(|t| {
                 let e = h
                     .map(t.image)
-                    .map(|p| (p - t.floor).norm())
+                    .map(|p| (p - t.floor.at).norm())
                     .unwrap_or(f64::INFINITY);
                 (t.id, e)
             })
@@ -299,10 +358,7 @@ impl FloorTags {
                     .map(|(_, t)| *t)
                     .collect();
                 let f = Fitted::new(&others).ok()?;
-                let e =
-                    f.h.map(tags[i].image)
-                        .map_or(f64::INFINITY, |p| (p - tags[i].floor).norm());
-                Some((tags[i].id, e, f.rms))
+                Some((tags[i].id, f.error_of(&tags[i]), f.rms))
             })
             .collect();
         // The one whose removal lets the others fit, if exactly one does.
@@ -361,39 +417,68 @@ impl FloorTags {
     }
 }
 
-/// A floor tag in view: its image centre and corners (px) and its known floor position (m).
+/// A floor tag in view: its image centre and corners (px) and where it is known to lie.
 #[derive(Debug, Clone, Copy)]
 struct Seen {
     id: u32,
     image: Vector2<f64>,
     corners: [Vector2<f64>; 4],
-    floor: Vector2<f64>,
+    floor: FloorTag,
+}
+
+impl Seen {
+    /// Its correspondences: the centre, and the corners when the tag's size is known.
+    fn points(&self) -> Vec<Correspondence> {
+        let mut v = vec![Correspondence {
+            image: self.image,
+            floor: self.floor.at,
+        }];
+        if let Some(corners) = self.floor.corners() {
+            v.extend(
+                self.corners
+                    .iter()
+                    .zip(corners)
+                    .map(|(&image, floor)| Correspondence { image, floor }),
+            );
+        }
+        v
+    }
 }
 
 fn v(p: [f64; 2]) -> Vector2<f64> {
     Vector2::new(p[0], p[1])
 }
 
-/// A homography fitted to tags, with its residuals (m).
+/// A homography fitted to tags, with each tag's residual (m).
 struct Fitted {
     h: Homography,
     residuals: Vec<f64>,
+    /// RMS over every point fitted (m).
     rms: f64,
+}
+
+/// The root mean square of `v`.
+fn rms(v: &[f64]) -> f64 {
+    (v.iter().map(|r| r * r).sum::<f64>() / v.len().max(1) as f64).sqrt()
 }
 
 impl Fitted {
     fn new(tags: &[Seen]) -> Result<Fitted, String> {
-        let points: Vec<Correspondence> = tags
-            .iter()
-            .map(|t| Correspondence {
-                image: t.image,
-                floor: t.floor,
-            })
-            .collect();
+        let points: Vec<Correspondence> = tags.iter().flat_map(Seen::points).collect();
         let h = Homography::fit(&points).map_err(|e| e.to_string())?;
-        let residuals = h.residuals(&points);
-        let rms = (residuals.iter().map(|r| r * r).sum::<f64>() / residuals.len() as f64).sqrt();
-        Ok(Fitted { h, residuals, rms })
+        let rms = rms(&h.residuals(&points));
+        let mut f = Fitted {
+            h,
+            residuals: Vec::new(),
+            rms,
+        };
+        f.residuals = tags.iter().map(|t| f.error_of(t)).collect();
+        Ok(f)
+    }
+
+    /// A tag's error under the fit: the RMS over its points (m).
+    fn error_of(&self, t: &Seen) -> f64 {
+        rms(&self.h.residuals(&t.points()))
     }
 
     /// Why the fit is a mirror image, if it is: a printed tag lying face up has its corners
@@ -444,7 +529,33 @@ mod tests {
     #[test]
     fn parses_positions_and_refuses_bad_lists() {
         let tags = parse("100=0,0; 101=1.5,0;102=1.5,1.25;103=0,1.25").unwrap();
-        assert_eq!(tags[1], (101, Vector2::new(1.5, 0.0)));
+        assert_eq!(
+            (tags[1].id, tags[1].at, tags[1].size),
+            (101, Vector2::new(1.5, 0.0), None)
+        );
+        // A size places the corners, top edge towards +y unless a heading is given.
+        let tags = parse("100=0,0,0.06;101=1,0,0.06,0;102=1,1;103=0,1").unwrap();
+        let c = tags[0].corners().unwrap();
+        let near = |a: Vector2<f64>, x: f64, y: f64| (a - Vector2::new(x, y)).norm() < 1e-12;
+        assert!(near(c[0], -0.03, 0.03) && near(c[1], 0.03, 0.03) && near(c[2], 0.03, -0.03));
+        let c = tags[1].corners().unwrap();
+        assert!(near(c[0], 1.03, 0.03) && near(c[3], 0.97, 0.03), "{c:?}");
+        assert!(tags[2].corners().is_none());
+        assert!(
+            parse("100=0,0,60;101=1,0;102=1,1;103=0,1")
+                .unwrap_err()
+                .contains("millimetres")
+        );
+        assert!(
+            parse("100=0,0,-0.06;101=1,0;102=1,1;103=0,1")
+                .unwrap_err()
+                .contains("positive")
+        );
+        assert!(
+            parse("100=0,0,0.06,90,1;101=1,0;102=1,1;103=0,1")
+                .unwrap_err()
+                .contains("SIZE")
+        );
         assert!(
             parse("100=0,0;101=1,0;102=1,1")
                 .unwrap_err()
@@ -472,9 +583,9 @@ mod tests {
         let frame = |shift: f64| -> Vec<Sighting> {
             known
                 .iter()
-                .map(|(id, p)| {
-                    let (u, v) = to_image(p.x, p.y);
-                    sighting(*id, u + shift, v)
+                .map(|t| {
+                    let (u, v) = to_image(t.at.x, t.at.y);
+                    sighting(t.id, u + shift, v)
                 })
                 .chain([sighting(7, 300.0, 300.0)])
                 .collect()
@@ -547,8 +658,8 @@ mod tests {
 
     /// Settles `floor` on frames of the tags where they really are (`truth`), returning the
     /// event of the fit.
-    fn settle_on(floor: &mut FloorTags, truth: &[(u32, Vector2<f64>)]) -> Option<Event> {
-        let frame: Vec<Sighting> = truth.iter().map(|(id, p)| lying(*id, p.x, p.y)).collect();
+    fn settle_on(floor: &mut FloorTags, truth: &[FloorTag]) -> Option<Event> {
+        let frame: Vec<Sighting> = truth.iter().map(|t| lying(t.id, t.at.x, t.at.y)).collect();
         for _ in 1..SETTLE_FRAMES {
             assert_eq!(floor.observe(&frame), None);
         }
@@ -615,7 +726,7 @@ mod tests {
             .unwrap();
         assert!((p - Vector2::new(0.7, 0.4)).norm() < 1e-9);
         // Five in view (tag 104 hidden): refused, nothing placed.
-        let five: Vec<(u32, Vector2<f64>)> = truth.iter().filter(|t| t.0 != 104).copied().collect();
+        let five: Vec<FloorTag> = truth.iter().filter(|t| t.id != 104).copied().collect();
         let mut floor = floor_of(&wrong);
         match settle_on(&mut floor, &five) {
             Some(Event::Refused(why)) => {
@@ -642,13 +753,13 @@ mod tests {
         let frame = |dx: f64, only: Option<u32>| -> Vec<Sighting> {
             truth
                 .iter()
-                .map(|(id, p)| {
-                    let d = if only.is_none_or(|o| o == *id) {
+                .map(|t| {
+                    let d = if only.is_none_or(|o| o == t.id) {
                         dx
                     } else {
                         0.0
                     };
-                    lying(*id, p.x + d, p.y)
+                    lying(t.id, t.at.x + d, t.at.y)
                 })
                 .collect()
         };
@@ -678,5 +789,81 @@ mod tests {
     fn millimetres_are_refused() {
         let e = parse("100=50,50;101=1450,50;102=1450,1200;103=50,1200").unwrap_err();
         assert!(e.contains("millimetres"), "{e}");
+    }
+
+    /// Image points with a deterministic ±`px` error (a hash of the point), as corners and
+    /// centres a detector reads with noise.
+    fn jittered(mut s: Sighting, px: f64, seed: u64) -> Sighting {
+        let mut k = (s.id as u64 + 1000 * seed) * 0x9E37_79B9_7F4A_7C15;
+        let mut jitter = |p: &mut [f64; 2]| {
+            for c in p.iter_mut() {
+                k = k
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                *c += px * ((k >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0);
+            }
+        };
+        s.corners.iter_mut().for_each(&mut jitter);
+        jitter(&mut s.centre);
+        s
+    }
+
+    /// With the tags' size listed, their corners join the fit: exact without noise, closer to
+    /// the truth than the centres alone with it (four tags in view), and a tag listed facing
+    /// the wrong way is named and left out.
+    #[test]
+    fn corners_join_the_fit_when_the_size_is_listed() {
+        let four = "100=0.05,0.05;101=1.45,0.05;102=1.45,1.2;103=0.05,1.2";
+        let sized = four.replace(";", ",0.06;") + ",0.06";
+        let truth = parse(&sized).unwrap();
+        let mut floor = floor_of(&sized);
+        let Some(Event::Calibrated { rms_m, .. }) = settle_on(&mut floor, &truth) else {
+            panic!("not calibrated");
+        };
+        assert!(rms_m < 1e-9, "{rms_m}");
+        // Half a pixel of noise (about 1.3 mm): the error over the floor, centres vs corners.
+        let worst = |spec: &str, seed: u64| -> f64 {
+            let mut floor = floor_of(spec);
+            let frame: Vec<Sighting> = truth
+                .iter()
+                .map(|t| jittered(lying(t.id, t.at.x, t.at.y), 0.5, seed))
+                .collect();
+            for _ in 1..SETTLE_FRAMES {
+                floor.observe(&frame);
+            }
+            assert!(matches!(
+                floor.observe(&frame),
+                Some(Event::Calibrated { .. })
+            ));
+            let h = floor.homography().unwrap();
+            (0..=10)
+                .flat_map(|i| {
+                    (0..=10).map(move |j| (0.05 + 0.14 * i as f64, 0.05 + 0.115 * j as f64))
+                })
+                .map(|(x, y)| {
+                    (h.map(Vector2::from(perspective(x, y))).unwrap() - Vector2::new(x, y)).norm()
+                })
+                .fold(0.0, f64::max)
+        };
+        // Averaged over noise draws (one draw can favour either).
+        let mean = |spec: &str| (0..32).map(|seed| worst(spec, seed)).sum::<f64>() / 32.0;
+        let (centres, corners) = (mean(four), mean(&sized));
+        assert!(
+            corners < 0.7 * centres,
+            "corners {corners} m, centres {centres} m"
+        );
+        // Six tags, one listed facing +x while it faces +y: its corners do not fit.
+        let layout: String = LAYOUT
+            .split(';')
+            .map(|t| format!("{t},0.06"))
+            .collect::<Vec<_>>()
+            .join(";");
+        let truth = parse(&layout).unwrap();
+        let turned = layout.replace("105=1.45,0.75,0.06", "105=1.45,0.75,0.06,0");
+        let mut floor = floor_of(&turned);
+        let Some(Event::Calibrated { ignored, .. }) = settle_on(&mut floor, &truth) else {
+            panic!("not calibrated");
+        };
+        assert_eq!(ignored.iter().map(|i| i.0).collect::<Vec<_>>(), vec![105]);
     }
 }

@@ -229,8 +229,11 @@ struct CaptureArgs {
     /// gone.
     #[arg(long, default_value_t = 1.0, value_parser = bus::args::positive_seconds, allow_negative_numbers = true)]
     gone_after: f64,
-    /// Fixed floor tags at known positions, TAG=X,Y in metres: "100=0,0;101=1.5,0;102=1.5,1.25;
-    /// 103=0,1.25" (at least 4). The homography is fitted from live frames and re-checked.
+    /// Fixed floor tags at known positions, TAG=X,Y[,SIZE[,HEADING]] in metres (and degrees):
+    /// "100=0,0,0.06;101=1.5,0,0.06;102=1.5,1.25,0.06;103=0,1.25,0.06" (at least 4). With SIZE
+    /// (the black square's side) the tag's corners join its centre in the fit; HEADING is where
+    /// its printed top edge faces, degrees from +x (default 90: towards +y). The homography is
+    /// fitted from live frames and re-checked.
     #[arg(long, conflicts_with = "calibration")]
     floor_tags: Option<String>,
     /// With --floor-tags: a floor tag this far (m) from its known position on 3 frames running

@@ -277,7 +277,8 @@ fn one(c: &Config, s: &Settings, defaults: &RenderArgs) -> Result<Row> {
             let known = floor_tags::parse(&defaults.floor_tags_spec(FLOOR)).unwrap_or_default();
             let errs: Vec<f64> = known
                 .iter()
-                .filter_map(|(_, p)| {
+                .filter_map(|t| {
+                    let p = t.at;
                     let mut px = lens.project([p.x, p.y])?;
                     if lens_model {
                         px = lens.intrinsics().undistort(px);

@@ -1,4 +1,6 @@
-//! `lab`: the operator's tool.
+//! `lab`: the operator's tool. Flags and wiring only: every command's work is in the library
+//! (`lab::run`, `lab::operator`, …), the simulated lab in `sim`. Long because of the flags'
+//! help texts, which are the commands' documentation (`lab run --help`).
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};

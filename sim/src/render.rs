@@ -27,8 +27,9 @@ pub struct Scene {
     pub lens: Lens,
     /// Tag family of every tag.
     pub family: Family,
-    /// Fixed floor tags: id, centre (m), size of the black square (m); printed upright.
-    pub floor_tags: Vec<(u32, [f64; 2], f64)>,
+    /// Fixed floor tags: id, centre (m), size of the black square (m), where its top edge
+    /// faces (rad from +x).
+    pub floor_tags: Vec<(u32, [f64; 2], f64, f64)>,
     /// Size of a robot tag's black square (m).
     pub robot_tag: f64,
     /// Height of the robots' tops, where their tags are, above the floor (m).
@@ -185,10 +186,10 @@ impl Renderer {
         let floor_tags = scene
             .floor_tags
             .iter()
-            .map(|&(id, centre, size)| {
+            .map(|&(id, centre, size, heading)| {
                 Ok(Tag::new(
                     centre,
-                    std::f64::consts::FRAC_PI_2,
+                    heading,
                     size,
                     pattern(scene.family, id).ok_or_else(|| {
                         format!("floor tag {id} is not a tag of {:?}", scene.family)
@@ -489,10 +490,10 @@ mod tests {
             lens: Lens::framing(800, 600, [0.0, 0.0, 1.5, 1.25], 2.0, 0.15, 0.0, 0.04),
             family: Family::Tag36h11,
             floor_tags: vec![
-                (100, [0.05, 0.05], 0.06),
-                (101, [1.45, 0.05], 0.06),
-                (102, [1.45, 1.20], 0.06),
-                (103, [0.05, 1.20], 0.06),
+                (100, [0.05, 0.05], 0.06, std::f64::consts::FRAC_PI_2),
+                (101, [1.45, 0.05], 0.06, std::f64::consts::FRAC_PI_2),
+                (102, [1.45, 1.20], 0.06, std::f64::consts::FRAC_PI_2),
+                (103, [0.05, 1.20], 0.06, std::f64::consts::FRAC_PI_2),
             ],
             robot_tag: 0.05,
             tag_height: 0.05,

@@ -152,11 +152,13 @@ pub fn parse_resolution(text: &str) -> Result<(usize, usize)> {
     }
 }
 
-/// The default floor tags of a floor `[x0, y0, x1, y1]`: ids 100–105 inset 5 cm in its corners
-/// and on its short edges, 40 % of the way up on the left and 60 % on the right, as `TAG=X,Y;…`.
+/// The default floor tags of a floor `[x0, y0, x1, y1]`: ids 100–105 of black square `size`
+/// inset 5 cm in its corners and on its short edges, 40 % of the way up on the left and 60 % on
+/// the right, top edges towards +y, as `TAG=X,Y,SIZE;…` (the size lets their corners into the
+/// floor fit).
 /// Off the middle, because with a middle tag at each edge's middle listing two tags of one edge
 /// swapped fits exactly (camera_bridge's floor calibration could not refuse it).
-pub fn default_floor_tags(floor: [f64; 4]) -> String {
+pub fn default_floor_tags(floor: [f64; 4], size: f64) -> String {
     let inset = 0.05;
     let (x0, y0, x1, y1) = (
         floor[0] + inset,
@@ -175,7 +177,7 @@ pub fn default_floor_tags(floor: [f64; 4]) -> String {
     ]
     .iter()
     .enumerate()
-    .map(|(k, (x, y))| format!("{}={x},{y}", 100 + k))
+    .map(|(k, (x, y))| format!("{}={x},{y},{size}", 100 + k))
     .collect::<Vec<_>>()
     .join(";")
 }
@@ -195,7 +197,7 @@ impl RenderArgs {
     pub fn floor_tags_spec(&self, floor: [f64; 4]) -> String {
         self.floor_tags
             .clone()
-            .unwrap_or_else(|| default_floor_tags(floor))
+            .unwrap_or_else(|| default_floor_tags(floor, self.floor_tag_size))
     }
 
     /// The scene of a floor `[x0, y0, x1, y1]`.
@@ -228,7 +230,10 @@ impl RenderArgs {
             family: camera_bridge::tags::Family::Tag36h11,
             floor_tags: tags
                 .iter()
-                .map(|(id, p)| (*id, [p.x, p.y], self.floor_tag_size))
+                .map(|t| {
+                    let size = t.size.unwrap_or(self.floor_tag_size);
+                    (t.id, [t.at.x, t.at.y], size, t.heading)
+                })
                 .collect(),
             robot_tag: self.tag_size,
             tag_height: self.tag_height,
@@ -307,12 +312,13 @@ mod tests {
         assert_eq!(parse_resolution("1280x720").unwrap(), (1280, 720));
         assert!(parse_resolution("2560x1440").is_err() && parse_resolution("12x").is_err());
         let floor = [0.0, 0.0, 1.5, 1.25];
-        let tags = camera_bridge::floor_tags::parse(&default_floor_tags(floor)).unwrap();
+        let tags = camera_bridge::floor_tags::parse(&default_floor_tags(floor, 0.06)).unwrap();
         assert_eq!(tags.len(), 6);
-        assert!(
-            tags.iter()
-                .all(|(_, p)| p.x > 0.0 && p.x < 1.5 && p.y > 0.0 && p.y < 1.25)
-        );
+        assert!(tags.iter().all(|t| t.at.x > 0.0
+            && t.at.x < 1.5
+            && t.at.y > 0.0
+            && t.at.y < 1.25
+            && t.size == Some(0.06)));
         let mut r = RenderArgs::default_values();
         assert_eq!(r.decimation(floor).unwrap(), 2);
         r.resolution = "640x480".into();
