@@ -147,33 +147,49 @@ pub fn diagonal_crossing(c: &[[f64; 2]; 4]) -> Option<[f64; 2]> {
     Some([p[0] + t * r[0], p[1] + t * r[1]])
 }
 
-/// The sensor noise σ of a frame (grey levels), from the median absolute difference of
-/// horizontal neighbours on a sparse grid: edges are few, so the median sees the noise alone
-/// (σ = 1.4826 · median |d| / √2 for Gaussian noise).
-pub fn sensor_noise(frame: &GrayFrame) -> f64 {
+/// Samples across a threshold neighbourhood: the detector's 3 × 3 tiles of 4 × 4 pixels.
+const NEIGHBOURHOOD: usize = 12;
+
+/// The range (max − min, grey levels) that a flat stretch of floor spans in one of the
+/// detector's threshold neighbourhoods: 12 × 12 samples `step` pixels apart (the decimated
+/// image's pixels), the lower quartile over a sparse grid of such patches. Most of a frame is
+/// floor, so the quartile sees a flat patch's own variation — the sensor's noise, or what a
+/// camera's JPEG left of it, which differences of neighbours underestimate (JPEG smooths the
+/// finest grain and keeps the coarser one) — however many patches hold edges.
+pub fn flat_range(frame: &GrayFrame, step: usize) -> u8 {
     let (w, h) = (frame.width, frame.height);
-    let mut d: Vec<u8> = Vec::with_capacity((w / 7 + 1) * (h / 7 + 1));
-    for y in (0..h).step_by(7) {
-        let row = &frame.pixels[y * w..(y + 1) * w];
-        for x in (0..w.saturating_sub(1)).step_by(7) {
-            d.push(row[x].abs_diff(row[x + 1]));
+    let step = step.max(1);
+    let span = NEIGHBOURHOOD * step;
+    let mut ranges: Vec<u8> = Vec::new();
+    for y0 in (0..h.saturating_sub(span)).step_by(2 * span) {
+        for x0 in (0..w.saturating_sub(span)).step_by(2 * span) {
+            let (mut lo, mut hi) = (u8::MAX, u8::MIN);
+            for y in (y0..y0 + span).step_by(step) {
+                let row = &frame.pixels[y * w..(y + 1) * w];
+                for x in (x0..x0 + span).step_by(step) {
+                    lo = lo.min(row[x]);
+                    hi = hi.max(row[x]);
+                }
+            }
+            ranges.push(hi - lo);
         }
     }
-    if d.is_empty() {
-        return 0.0;
+    if ranges.is_empty() {
+        return 0;
     }
-    let mid = d.len() / 2;
-    let median = *d.select_nth_unstable(mid).1;
-    1.4826 * f64::from(median) / std::f64::consts::SQRT_2
+    let q = ranges.len() / 4;
+    *ranges.select_nth_unstable(q).1
 }
 
 /// The smallest black–white difference a neighbourhood of the threshold map must span to be
-/// binarised: 6 σ of the sensor noise (a flat patch of 144 pixels spans about 5 σ by noise
-/// alone), at least the reference's 5. Below it a patch is left out, so that a noisy floor is
-/// not cut into thousands of speckles that the quad search then has to reject — with σ 2 that
-/// made a 1280 × 720 frame take 10 ms instead of 1 ms.
-fn min_contrast(noise: f64) -> u8 {
-    (6.0 * noise).round().clamp(5.0, 80.0) as u8
+/// binarised: 1.3 × what a flat patch spans ([`flat_range`]) and 2 grey levels for the
+/// quantisation (about 7 σ of Gaussian sensor noise, whose 144 samples span 4.6 σ in the lower
+/// quartile; 2–3 % of flat patches reach it, raw or smoothed), at least the reference's 5. Below it a
+/// patch is left out, so that a noisy floor is not cut into thousands of speckles that the quad
+/// search then has to reject — with σ 2 that made a 1280 × 720 frame take 10 ms instead of 1 ms,
+/// and so did JPEG's smoothed noise when the threshold followed neighbours' differences.
+fn min_contrast(flat: u8) -> u8 {
+    (1.3 * f64::from(flat) + 2.0).round().clamp(5.0, 80.0) as u8
 }
 
 /// The detector, sized for one image size and noise level (rebuilt when either changes).
@@ -246,7 +262,7 @@ impl Detector {
         if frame.pixels.len() != w * h {
             return Err(format!("{} pixels for a {w}×{h} frame", frame.pixels.len()));
         }
-        let contrast = min_contrast(sensor_noise(frame));
+        let contrast = min_contrast(flat_range(frame, self.decimate));
         // Rebuilt only when the noise has changed for good, not for a frame's jitter.
         if !matches!(&self.decoder, Some((dw, dh, c, _))
             if (*dw, *dh) == (w, h) && c.abs_diff(contrast) <= 4)
@@ -334,43 +350,94 @@ impl Detector {
 mod tests {
     use super::*;
 
-    /// The noise estimate against the σ the noise was drawn with (Box–Muller), on a frame with
-    /// edges in it (a chequerboard of 40 px squares, 40 and 200 grey).
-    #[test]
-    fn the_sensor_noise_is_measured_through_the_edges() {
+    /// A frame of 160 px squares (40 and 200 grey) with Gaussian noise σ, box-blurred over
+    /// `blur` × `blur` pixels (1: none) as JPEG smooths the finest grain.
+    fn noisy(sigma: f64, blur: usize, seed: u64) -> GrayFrame {
         use rand::{RngExt, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        for sigma in [0.0, 2.0, 6.0, 10.0] {
-            let (w, h) = (640, 480);
-            let pixels = (0..w * h)
-                .map(|i| {
-                    let (x, y) = (i % w, i / w);
-                    let base = if (x / 40 + y / 40) % 2 == 0 {
-                        40.0
-                    } else {
-                        200.0
-                    };
-                    let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-12), rng.random());
-                    let n = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
-                    (base + sigma * n).round().clamp(0.0, 255.0) as u8
-                })
-                .collect();
-            let frame = GrayFrame {
-                sequence: 1,
-                capture_ns: 1,
-                width: w,
-                height: h,
-                pixels,
-            };
-            let got = sensor_noise(&frame);
-            // The median of quantised differences moves in steps of 1.05 σ-units.
-            assert!(
-                (got - sigma).abs() <= 0.15 * sigma + 1.1,
-                "σ {sigma}: {got}"
-            );
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let (w, h) = (960, 640);
+        let noise: Vec<f64> = (0..w * h)
+            .map(|_| {
+                let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-12), rng.random());
+                (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+            })
+            .collect();
+        let pixels = (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                let base = if (x / 160 + y / 160) % 2 == 0 {
+                    40.0
+                } else {
+                    200.0
+                };
+                let (mut sum, mut n) = (0.0, 0.0);
+                for dy in 0..blur {
+                    for dx in 0..blur {
+                        if let Some(v) = noise.get((y + dy) * w + x + dx) {
+                            sum += v;
+                            n += 1.0;
+                        }
+                    }
+                }
+                (base + sigma * sum / n).round().clamp(0.0, 255.0) as u8
+            })
+            .collect();
+        GrayFrame {
+            sequence: 1,
+            capture_ns: 1,
+            width: w,
+            height: h,
+            pixels,
         }
-        assert_eq!(min_contrast(0.0), 5);
-        assert_eq!(min_contrast(6.0), 36);
+    }
+
+    /// The share of threshold neighbourhoods (12 × 12 samples `step` apart, on flat floor
+    /// only) whose range reaches `contrast`: the patches the detector would binarise.
+    fn binarised_share(f: &GrayFrame, step: usize, contrast: u8) -> f64 {
+        let span = NEIGHBOURHOOD * step;
+        let (mut over, mut all) = (0, 0);
+        for y0 in (0..f.height - span).step_by(7) {
+            for x0 in (0..f.width - span).step_by(7) {
+                // Flat: inside one square.
+                if x0 / 160 != (x0 + span) / 160 || y0 / 160 != (y0 + span) / 160 {
+                    continue;
+                }
+                let v: Vec<u8> = (y0..y0 + span)
+                    .step_by(step)
+                    .flat_map(|y| (x0..x0 + span).step_by(step).map(move |x| (x, y)))
+                    .map(|(x, y)| f.pixels[y * f.width + x])
+                    .collect();
+                let range = v.iter().max().unwrap() - v.iter().min().unwrap();
+                all += 1;
+                over += usize::from(range >= contrast);
+            }
+        }
+        over as f64 / all as f64
+    }
+
+    /// The flat range against the σ the noise was drawn with (about 4.6 σ in the lower
+    /// quartile, so a contrast of about 6 σ), through edges; and, raw or smoothed as JPEG
+    /// smooths it, the contrast leaves nearly every flat patch out at either decimation.
+    #[test]
+    fn the_contrast_leaves_flat_floor_out_raw_or_smoothed() {
+        for sigma in [2.0, 6.0, 10.0] {
+            let got = f64::from(flat_range(&noisy(sigma, 1, 1), 1));
+            assert!((got / sigma - 4.6).abs() < 0.6, "σ {sigma}: range {got}");
+            for blur in [1, 2, 3] {
+                for step in [1, 2] {
+                    let f = noisy(sigma, blur, 2);
+                    let c = min_contrast(flat_range(&f, step));
+                    let share = binarised_share(&f, step, c);
+                    assert!(
+                        share < 0.05,
+                        "σ {sigma} blur {blur} step {step}: contrast {c}, {share}"
+                    );
+                }
+            }
+        }
+        assert_eq!(min_contrast(0), 5);
+        assert_eq!(min_contrast(30), 41);
+        assert_eq!(min_contrast(200), 80);
     }
 
     /// Code words of tag36h11 as the published table (AprilRobotics' tag36h11.c) lists them,

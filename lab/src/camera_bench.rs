@@ -160,18 +160,23 @@ struct Config<'a> {
     lens_model: bool,
 }
 
-/// `pixels` (`w` × `h`) as an MJPEG camera at `quality` delivers them: encoded, then decoded by
-/// the capture path's decoder.
-fn through_jpeg(pixels: &mut Vec<u8>, w: usize, h: usize, quality: u8) -> Result<()> {
+/// `pixels` (`w` × `h`) as an MJPEG camera at `quality` sends them (the camera's work, not
+/// timed).
+fn to_jpeg(pixels: &[u8], w: usize, h: usize, quality: u8) -> Result<Vec<u8>> {
     let mut encoded = Vec::new();
     jpeg_encoder::Encoder::new(&mut encoded, quality)
         .encode(pixels, w as u16, h as u16, jpeg_encoder::ColorType::Luma)
         .map_err(|e| anyhow::anyhow!("JPEG encoding: {e}"))?;
+    Ok(encoded)
+}
+
+/// A camera's JPEG decoded into `pixels` by the capture path's decoder.
+fn from_jpeg(bytes: &[u8], w: usize, h: usize, pixels: &mut Vec<u8>) -> Result<()> {
     camera_bridge::pixel_format::to_gray(
         camera_bridge::pixel_format::PixelFormat::Mjpeg,
         w,
         h,
-        &encoded,
+        bytes,
         pixels,
     )
     .map_err(anyhow::Error::msg)
@@ -243,9 +248,14 @@ fn one(c: &Config, s: &Settings, defaults: &RenderArgs) -> Result<Row> {
         render.push(t.elapsed().as_secs_f64() * 1e3);
         frame.sequence = k as u64 + 1;
         frame.capture_ns = frame.sequence;
+        let encoded = (jpeg > 0)
+            .then(|| to_jpeg(&frame.pixels, w, h, jpeg))
+            .transpose()?;
+        // Timed from the bytes a camera delivers: decoding (the capture path's decoder) and
+        // the capture core.
         let t = Instant::now();
-        if jpeg > 0 {
-            through_jpeg(&mut frame.pixels, w, h, jpeg)?;
+        if let Some(bytes) = &encoded {
+            from_jpeg(bytes, w, h, &mut frame.pixels)?;
         }
         let step = capture.frame(&frame, frame.sequence, frame.sequence, StampSource::Camera);
         let dt = t.elapsed().as_secs_f64() * 1e3;
@@ -429,8 +439,8 @@ mod tests {
             })
             .collect();
         let error = |q: u8| {
-            let mut p = original.clone();
-            through_jpeg(&mut p, w, h, q).unwrap();
+            let mut p = Vec::new();
+            from_jpeg(&to_jpeg(&original, w, h, q).unwrap(), w, h, &mut p).unwrap();
             assert_eq!(p.len(), w * h);
             p.iter()
                 .zip(&original)
