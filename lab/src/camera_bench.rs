@@ -81,6 +81,11 @@ pub struct Settings {
     /// Seed of the robots' poses and the noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Also write every measured frame as the detector got it (after JPEG) into DIR/ROW/NNNN.pgm,
+    /// with DIR/ROW/tags.csv (`frame,tag,ours`: each robot tag in view and whether the capture
+    /// path found it), for running another detector on the same frames (bench/apriltag).
+    #[arg(long, value_name = "DIR")]
+    pub dump: Option<std::path::PathBuf>,
 }
 
 /// One configuration's figures.
@@ -160,6 +165,68 @@ struct Config<'a> {
     lens_model: bool,
 }
 
+impl Config<'_> {
+    /// The row's directory name under `--dump`.
+    fn name(&self) -> String {
+        format!(
+            "{}-n{}-d{}-h{}-k{}-t{}-q{}-{}",
+            self.resolution,
+            self.noise,
+            self.decimate,
+            self.tag_height,
+            self.k1,
+            self.tilt_deg,
+            self.jpeg,
+            if self.lens_model { "lens" } else { "flat" }
+        )
+    }
+}
+
+/// A row's frames written out (`--dump`).
+struct Dump {
+    dir: std::path::PathBuf,
+    tags: std::io::BufWriter<std::fs::File>,
+}
+
+impl Dump {
+    fn create(dir: &std::path::Path) -> Result<Dump> {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+        let path = dir.join("tags.csv");
+        let mut tags = std::io::BufWriter::new(
+            std::fs::File::create(&path)
+                .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?,
+        );
+        use std::io::Write;
+        writeln!(tags, "frame,tag,ours")?;
+        Ok(Dump {
+            dir: dir.to_path_buf(),
+            tags,
+        })
+    }
+
+    /// Measured frame `k` as the detector got it, the robots in view and what was found.
+    fn frame(
+        &mut self,
+        k: usize,
+        f: &GrayFrame,
+        bodies: &[Body],
+        poses: Option<&bus::PoseFrame>,
+    ) -> Result<()> {
+        use std::io::Write;
+        let mut pgm = format!("P5\n{} {}\n255\n", f.width, f.height).into_bytes();
+        pgm.extend_from_slice(&f.pixels);
+        let path = self.dir.join(format!("{k:04}.pgm"));
+        std::fs::write(&path, pgm)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+        for b in bodies {
+            let ours = poses.is_some_and(|p| p.visible(b.tag).is_some());
+            writeln!(self.tags, "{k},{},{}", b.tag, u8::from(ours))?;
+        }
+        Ok(())
+    }
+}
+
 /// `pixels` (`w` × `h`) as an MJPEG camera at `quality` sends them (the camera's work, not
 /// timed).
 fn to_jpeg(pixels: &[u8], w: usize, h: usize, quality: u8) -> Result<Vec<u8>> {
@@ -229,6 +296,11 @@ fn one(c: &Config, s: &Settings, defaults: &RenderArgs) -> Result<Row> {
     if lens_model {
         capture = capture.with_lens(lens.intrinsics());
     }
+    let mut dump = s
+        .dump
+        .as_ref()
+        .map(|dir| Dump::create(&dir.join(c.name())))
+        .transpose()?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s.seed);
     let mut frame = GrayFrame {
         sequence: 0,
@@ -263,6 +335,14 @@ fn one(c: &Config, s: &Settings, defaults: &RenderArgs) -> Result<Row> {
             continue;
         }
         detect.push(dt);
+        if let Some(d) = &mut dump {
+            d.frame(
+                k - floor_tags::SETTLE_FRAMES,
+                &frame,
+                &b,
+                step.poses.as_ref(),
+            )?;
+        }
         let Some(poses) = step.poses else { continue };
         for body in &b {
             expected += 1;
