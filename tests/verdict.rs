@@ -318,12 +318,11 @@ fn a_detector_without_stamps_is_marked_and_warned_about() {
     assert!(bridge["receive_stamps"].as_u64().unwrap() > 60, "{bridge}");
 }
 
-/// With a fleet file (here `lab arena` started by the test stands in for the real robots and
-/// camera), the camera's rate is known only once frames come: a 5 Hz camera against the fleet's
-/// 200 ms command timeout is warned about, and the distances are judged on the camera's poses.
-#[test]
-fn a_fleet_too_quick_to_time_out_for_its_camera_is_warned_about() {
-    let dir = scratch("fleet-5hz");
+/// `lab run --fleet` of the short scenario for 9 s against `lab arena` (started here, standing
+/// in for the real robots and camera) with a 5 Hz camera and the fleet's `[driver]` table
+/// `driver`: lab's stderr, the run's directory and its exit status.
+fn run_with_a_5hz_camera(name: &str, driver: &str) -> (String, PathBuf, std::process::Output) {
+    let dir = scratch(name);
     let arena_dir = dir.join("arena");
     std::fs::create_dir_all(&arena_dir).unwrap();
     let port = std::net::UdpSocket::bind("127.0.0.1:0")
@@ -344,7 +343,7 @@ fn a_fleet_too_quick_to_time_out_for_its_camera_is_warned_about() {
         "--log-dir".into(),
         arena_dir.to_string_lossy().into_owned(),
     ]);
-    let mut fleet = String::from("[driver]\ncmd_timeout_ms = 200\n");
+    let mut fleet = format!("[driver]\n{driver}");
     for r in robots["robots"].as_array().unwrap() {
         fleet.push_str(&format!(
             "\n[[robot]]\nid = {}\nprotocol = \"epuck2-wifi\"\naddress = \"{}\"\n",
@@ -358,7 +357,7 @@ fn a_fleet_too_quick_to_time_out_for_its_camera_is_warned_about() {
     let out = Command::new(bin("lab"))
         .current_dir(workspace())
         .args(["run", "tests/data/short_lab.toml", "--namespace"])
-        .arg(namespace("fleet-5hz"))
+        .arg(namespace(name))
         .arg("--fleet")
         .arg(&fleet_path)
         .args(["--listen", &listen, "--duration", "9", "--out"])
@@ -366,11 +365,26 @@ fn a_fleet_too_quick_to_time_out_for_its_camera_is_warned_about() {
         .output()
         .unwrap();
     e2e::terminate(arena);
-    let stderr = String::from_utf8_lossy(&out.stderr);
+    (
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        out_dir,
+        out,
+    )
+}
+
+/// With a fleet file the camera's rate is known only once frames come: a 5 Hz camera against a
+/// fixed 200 ms command timeout is warned about, the driver stops the robots between frames as
+/// predicted, and the distances are judged on the camera's poses.
+#[test]
+fn a_fleet_too_quick_to_time_out_for_its_camera_is_warned_about() {
+    let (stderr, out_dir, out) = run_with_a_5hz_camera(
+        "fleet-5hz",
+        "cmd_timeout_ms = 200\ncmd_timeout_intervals = 0\n",
+    );
     assert!(
         stderr.contains(
-            "lab: warning: the camera sends a frame every 200 ms but the driver's cmd_timeout_ms \
-             is 200"
+            "lab: warning: the camera sends a frame every 200 ms but the driver stops a robot \
+             after 200 ms without a command"
         ) && stderr.contains("set [driver] cmd_timeout_ms = 600"),
         "{stderr}"
     );
@@ -391,4 +405,36 @@ fn a_fleet_too_quick_to_time_out_for_its_camera_is_warned_about() {
         m["verdict"]
     );
     assert!(m["camera_bridge"]["frames"].as_u64().unwrap() >= 30);
+}
+
+/// The same camera with the fleet's default timeout, which follows the rate commands really
+/// come at: the driver lengthens each robot's timeout to its cap (three 200 ms intervals, at
+/// most 400 ms), says so, nothing is warned about and no robot stops and goes.
+#[test]
+fn the_drivers_timeout_follows_a_camera_slower_than_planned() {
+    let (stderr, out_dir, out) =
+        run_with_a_5hz_camera("fleet-5hz-follow", "cmd_timeout_ms = 200\n");
+    assert!(
+        !stderr.contains("the camera sends a frame every"),
+        "{stderr}"
+    );
+    let driver = std::fs::read_to_string(out_dir.join("robot_driver.log")).unwrap_or_default();
+    assert!(
+        (0..4).all(|id| driver.contains(&format!(
+            "robot_driver: robot {id}: commands stop it after 400 ms without one"
+        ))),
+        "{driver}"
+    );
+    let m = metrics(&out_dir, &out);
+    assert!(
+        !kinds(&m).iter().any(|k| k.0 == "stop_and_go"),
+        "{}",
+        m["verdict"]
+    );
+    assert_eq!(
+        m["verdict"]["measured"]["stale_stops"].as_u64(),
+        Some(0),
+        "{}",
+        m["verdict"]
+    );
 }

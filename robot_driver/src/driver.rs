@@ -14,8 +14,12 @@ use bus::{LinkState, Stamps, WheelCommand};
 /// The driver's limits in nanoseconds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Limits {
-    /// A robot whose last command is older than this stops.
+    /// A robot whose last command is older than its timeout stops: this long at least...
     pub cmd_timeout_ns: u64,
+    /// ... or this many of its median command intervals...
+    pub cmd_timeout_intervals: u32,
+    /// ... at most this long.
+    pub max_cmd_timeout_ns: u64,
     /// A robot whose command answers a pose older than this (at receipt) stops.
     pub max_pose_age_ns: u64,
 }
@@ -24,6 +28,8 @@ impl From<&DriverSettings> for Limits {
     fn from(s: &DriverSettings) -> Limits {
         Limits {
             cmd_timeout_ns: s.cmd_timeout_ms * 1_000_000,
+            cmd_timeout_intervals: s.cmd_timeout_intervals,
+            max_cmd_timeout_ns: s.max_cmd_timeout_ms.max(s.cmd_timeout_ms) * 1_000_000,
             max_pose_age_ns: s.max_pose_age_ms * 1_000_000,
         }
     }
@@ -51,6 +57,9 @@ pub struct Order {
     pub clamped: u64,
     /// Commands refused so far.
     pub refused: u64,
+    /// The command timeout in force for it (ns): the fleet's, or longer for commands that
+    /// come slower.
+    pub cmd_timeout_ns: u64,
 }
 
 impl Order {
@@ -71,6 +80,7 @@ impl Order {
         stale_stops: 0,
         clamped: 0,
         refused: 0,
+        cmd_timeout_ns: 0,
     };
 }
 
@@ -166,14 +176,12 @@ impl Driver {
     /// Evaluates every robot at `now_ns`: the decisions, in the fleet's order. Called on every
     /// wake-up of the loop (a command, the e-stop, or the watchdog tick).
     pub fn on_tick(&mut self, now_ns: u64) -> &[Decision] {
-        let Limits {
-            cmd_timeout_ns,
-            max_pose_age_ns,
-        } = self.limits;
+        let limits = self.limits;
         for (r, d) in self.robots.iter_mut().zip(self.decisions.iter_mut()) {
-            let verdict = r
-                .watchdog
-                .verdict(now_ns, cmd_timeout_ns, max_pose_age_ns, self.estop);
+            let cmd_timeout_ns = r.watchdog.timeout_ns(&limits);
+            let verdict =
+                r.watchdog
+                    .verdict(now_ns, cmd_timeout_ns, limits.max_pose_age_ns, self.estop);
             let stale_stop = verdict.is_stale() && matches!(r.verdict, Verdict::Drive(..));
             if stale_stop {
                 r.stale_stops += 1;
@@ -197,6 +205,7 @@ impl Driver {
                     stale_stops: r.stale_stops,
                     clamped: r.watchdog.clamped,
                     refused: r.watchdog.refused + r.other_robot,
+                    cmd_timeout_ns,
                 },
                 verdict,
                 stale_stop,

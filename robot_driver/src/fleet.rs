@@ -2,7 +2,9 @@
 //!
 //! ```toml
 //! [driver]
-//! cmd_timeout_ms = 200      # stop a robot whose commands stop arriving
+//! cmd_timeout_ms = 200      # stop a robot whose commands stop arriving (at least this long)
+//! cmd_timeout_intervals = 3 # ... or this many of its median command intervals (a slow camera)
+//! max_cmd_timeout_ms = 400  # ... but never later than this
 //! max_pose_age_ms = 300     # stop a robot whose command answers a pose this old
 //!
 //! [[robot]]
@@ -35,8 +37,16 @@ pub const HANDSHAKE_QUIET: Duration = Duration::from_millis(150);
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DriverSettings {
-    /// Commands older than this stop the robot (ms).
+    /// Commands older than this stop the robot (ms); the least the timeout is.
     pub cmd_timeout_ms: u64,
+    /// The timeout follows the rate a robot's commands really come at (one per camera frame):
+    /// this many of its median intervals when that is longer than `cmd_timeout_ms` — a camera
+    /// slower than planned does not stop every robot between frames — up to
+    /// `max_cmd_timeout_ms`; 0: fixed at `cmd_timeout_ms`.
+    pub cmd_timeout_intervals: u32,
+    /// The longest the timeout grows to (ms), never below `cmd_timeout_ms`: how late, at most, a
+    /// robot whose commands stopped is stopped.
+    pub max_cmd_timeout_ms: u64,
     /// Commands answering a pose older than this stop the robot (ms).
     pub max_pose_age_ms: u64,
     /// Battery readings (raw, as the firmware reports them) below this, five in a row, mark a
@@ -49,6 +59,8 @@ impl Default for DriverSettings {
     fn default() -> Self {
         DriverSettings {
             cmd_timeout_ms: 200,
+            cmd_timeout_intervals: 3,
+            max_cmd_timeout_ms: 400,
             max_pose_age_ms: 300,
             battery_min_raw: 0,
         }
@@ -213,6 +225,12 @@ impl Fleet {
         }
         if fleet.driver.cmd_timeout_ms == 0 || fleet.driver.max_pose_age_ms == 0 {
             anyhow::bail!("[driver] timeouts must be positive");
+        }
+        if fleet.driver.cmd_timeout_intervals > 10 {
+            anyhow::bail!(
+                "[driver] cmd_timeout_intervals must be 0 (fixed timeout) to 10, not {}",
+                fleet.driver.cmd_timeout_intervals
+            );
         }
         Ok(fleet)
     }

@@ -34,7 +34,8 @@ struct Cli {
 enum Command {
     /// Connect to every robot of the fleet and execute the trackers' wheel commands.
     ///
-    /// A robot is stopped when its commands stop arriving for cmd_timeout, when a command answers
+    /// A robot is stopped when its commands stop arriving for cmd_timeout (longer, up to
+    /// max_cmd_timeout, while they come slower than a third of it), when a command answers
     /// a pose older than max_pose_age, while the e-stop is latched, and on SIGINT/SIGTERM
     /// (every robot gets a stop before the process exits).
     Run {
@@ -95,6 +96,8 @@ fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<
     let mut driver = Driver::new(&fleet);
     // Refused commands come at the tracker's rate: one line per kind, then counts.
     let mut refusals = Repeats::new(link::LOG_WINDOW);
+    // Each robot's command timeout as last said (the fleet's to begin with).
+    let mut timeouts_said = vec![fleet.driver.cmd_timeout_ms * 1_000_000; links.len()];
 
     let waiter = bus::Waiter::new()?;
     let guards = commands
@@ -142,9 +145,23 @@ fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<
             }
         }
         let _ = id.has_event_from(&tick);
-        for (link, d) in links.iter().zip(driver.on_tick(now)) {
+        for ((link, d), said) in links
+            .iter()
+            .zip(driver.on_tick(now))
+            .zip(timeouts_said.iter_mut())
+        {
             if d.stale_stop {
                 bus::say!("robot_driver: robot {} stopped: {:?}", link.id, d.verdict);
+            }
+            // The timeout in force, when it moved by a quarter since last said.
+            let t = d.order.cmd_timeout_ns;
+            if t.abs_diff(*said) * 4 > *said {
+                bus::say!(
+                    "robot_driver: robot {}: commands stop it after {:.0} ms without one",
+                    link.id,
+                    t as f64 * 1e-6
+                );
+                *said = t;
             }
             link.set(d.order);
         }

@@ -2,15 +2,25 @@
 //! the clock: the driver's safety rules.
 //!
 //! - A command whose pose is older than `max_pose_age` is not executed: the robot stops.
-//! - No fresh command for `cmd_timeout`: the robot stops (a dead or stuck tracker, a dead camera
-//!   bridge that starves the trackers). It moves again only on a newer command.
+//! - No fresh command for its timeout: the robot stops (a dead or stuck tracker, a dead camera
+//!   bridge that starves the trackers). It moves again only on a newer command. The timeout is
+//!   the fleet's `cmd_timeout`, or, when the robot's commands come slower than a third of that
+//!   (a camera slower than planned: a tracker answers each frame), three of their median
+//!   intervals, up to `max_cmd_timeout`: a slow camera does not stop every robot between two
+//!   frames, and a dead tracker's robot still stops within the cap.
 //! - While the e-stop is latched every robot stops and commands are ignored.
 //! - A command whose mode is unknown is refused and counted: the robot stops until a valid one
 //!   comes. A hold or a stop is executed as zero speeds whatever wheel speeds it carries.
 //! - Speeds are clamped to the robot's limit, once, when the command arrives; clamped commands are
 //!   counted.
 
+use crate::driver::Limits;
 use bus::{Invalid, Mode, WheelCommand};
+
+/// Command intervals remembered for the median.
+const INTERVALS: usize = 16;
+/// Intervals needed before the timeout follows them.
+const MIN_INTERVALS: usize = 8;
 
 /// Why a robot is stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -72,6 +82,10 @@ pub enum Receipt {
 #[derive(Debug, Clone, Default)]
 pub struct Watchdog {
     last: Option<Received>,
+    /// The latest intervals between commands kept (ns), oldest overwritten.
+    intervals: [u64; INTERVALS],
+    /// Intervals recorded so far.
+    recorded: usize,
     /// Commands clamped to the speed limit.
     pub clamped: u64,
     /// Commands refused (unknown mode).
@@ -106,12 +120,30 @@ impl Watchdog {
                 }
             }
         };
+        if let Some(l) = self.last {
+            self.intervals[self.recorded % INTERVALS] = now_ns.saturating_sub(l.received_ns);
+            self.recorded += 1;
+        }
         self.last = Some(Received {
             command: cmd,
             received_ns: now_ns,
             wheels,
         });
         receipt
+    }
+
+    /// The command timeout in force (ns): the fleet's, or `limits.cmd_timeout_intervals` of the
+    /// median interval between this robot's commands when that is longer, at most
+    /// `limits.max_cmd_timeout_ns`.
+    pub fn timeout_ns(&self, limits: &Limits) -> u64 {
+        let n = self.recorded.min(INTERVALS);
+        if limits.cmd_timeout_intervals == 0 || n < MIN_INTERVALS {
+            return limits.cmd_timeout_ns;
+        }
+        let mut v = self.intervals;
+        let (_, median, _) = v[..n].select_nth_unstable(n / 2);
+        (*median * u64::from(limits.cmd_timeout_intervals))
+            .clamp(limits.cmd_timeout_ns, limits.max_cmd_timeout_ns)
     }
 
     /// The last command kept.
@@ -258,5 +290,64 @@ mod tests {
                 Verdict::Drive(0, 0)
             );
         }
+    }
+
+    /// Limits as the fleet's defaults give them.
+    fn limits() -> Limits {
+        Limits::from(&crate::fleet::DriverSettings::default())
+    }
+
+    /// Commands every `period` from `t0`, `n` of them.
+    fn feed(w: &mut Watchdog, t0: u64, period: u64, n: u64) -> u64 {
+        for k in 0..n {
+            let t = t0 + k * period;
+            w.command(cmd(k + 1, t - 5 * MS, 100, 100), t, 1000);
+        }
+        t0 + (n - 1) * period
+    }
+
+    #[test]
+    fn the_timeout_follows_commands_that_come_slower_up_to_its_cap() {
+        let l = limits();
+        // At 30 Hz the fleet's 200 ms stands; at 10 Hz, three intervals (300 ms); at 2 Hz the
+        // cap (400 ms); before eight intervals, the fleet's.
+        for (period, want) in [
+            (33 * MS, 200 * MS),
+            (100 * MS, 300 * MS),
+            (500 * MS, 400 * MS),
+        ] {
+            let mut w = Watchdog::default();
+            feed(&mut w, 1_000 * MS, period, 4);
+            assert_eq!(w.timeout_ns(&l), 200 * MS);
+            let last = feed(&mut w, 1_000 * MS, period, 20);
+            assert_eq!(w.timeout_ns(&l), want, "period {period}");
+            // Commands stop: driving until the timeout, stopped after it.
+            assert_eq!(
+                w.verdict(last + want, w.timeout_ns(&l), l.max_pose_age_ns, false),
+                Verdict::Drive(100, 100)
+            );
+            assert_eq!(
+                w.verdict(last + want + 1, w.timeout_ns(&l), l.max_pose_age_ns, false),
+                Verdict::StaleCommand
+            );
+        }
+        // One long gap among fast commands does not move the median; off, the fleet's.
+        let mut w = Watchdog::default();
+        let last = feed(&mut w, 1_000 * MS, 33 * MS, 12);
+        w.command(cmd(100, last + 900 * MS, 0, 0), last + 905 * MS, 1000);
+        assert_eq!(w.timeout_ns(&l), 200 * MS);
+        let mut w = Watchdog::default();
+        feed(&mut w, 1_000 * MS, 100 * MS, 20);
+        let fixed = Limits {
+            cmd_timeout_intervals: 0,
+            ..l
+        };
+        assert_eq!(w.timeout_ns(&fixed), 200 * MS);
+        // A fleet timeout above the cap is kept: the cap never lowers it.
+        let slow = Limits::from(&crate::fleet::DriverSettings {
+            cmd_timeout_ms: 600,
+            ..Default::default()
+        });
+        assert_eq!(w.timeout_ns(&slow), 600 * MS);
     }
 }

@@ -24,8 +24,9 @@ pub struct Watch {
     stop_ns: Option<u64>,
     died: Vec<(String, ExitStatus)>,
     stamps_checked: bool,
-    /// The driver's command timeout (ms), once the camera's rate is to be checked against it.
-    cmd_timeout_ms: Option<u64>,
+    /// The driver's command timeout settings, once the camera's rate is to be checked against
+    /// them.
+    cmd_timeout: Option<robot_driver::fleet::DriverSettings>,
     rate_checked: bool,
     /// A lost robot was already failing this long before the planner declared it lost (s):
     /// the loss timeout and half a second.
@@ -54,9 +55,9 @@ impl Watch {
         // The fleet file the driver runs with (lab run writes one for the simulation): the
         // camera's measured rate is checked against its command timeout.
         let fleet = (!replay).then(|| run.fleet.clone().unwrap_or_else(|| dir.join("fleet.toml")));
-        let cmd_timeout_ms = fleet
+        let cmd_timeout = fleet
             .and_then(|f| robot_driver::fleet::Fleet::load(&f).ok())
-            .map(|f| f.driver.cmd_timeout_ms);
+            .map(|f| f.driver);
         Watch {
             robots: robots as u32,
             dir: dir.to_path_buf(),
@@ -66,7 +67,7 @@ impl Watch {
             stop_ns: None,
             died: Vec::new(),
             stamps_checked: false,
-            cmd_timeout_ms,
+            cmd_timeout,
             rate_checked: false,
             loss_lead_s: run.loss_timeout + 0.5,
             escort_stopped: None,
@@ -88,17 +89,22 @@ impl Watch {
     pub fn observe(&mut self, rec: &Recording) {
         if !self.rate_checked
             && rec.frames >= 30
-            && let Some(timeout) = self.cmd_timeout_ms
+            && let Some(d) = self.cmd_timeout
         {
             self.rate_checked = true;
             let period_ms = rec.frame_period() * 1e3;
+            // The driver's timeout at this rate: its floor, or as many intervals as it follows,
+            // up to its cap.
+            let timeout = (f64::from(d.cmd_timeout_intervals) * period_ms)
+                .min(d.max_cmd_timeout_ms.max(d.cmd_timeout_ms) as f64)
+                .max(d.cmd_timeout_ms as f64);
             // Below two periods a single late frame stops every robot; lab run's own fleets
             // get three.
-            if (timeout as f64) < 2.0 * period_ms {
+            if timeout < 2.0 * period_ms {
                 eprintln!(
-                    "lab: warning: the camera sends a frame every {period_ms:.0} ms but the driver's \
-                     cmd_timeout_ms is {timeout}: robots stop whenever a frame is late (stop and go); \
-                     set [driver] cmd_timeout_ms = {} in the fleet file",
+                    "lab: warning: the camera sends a frame every {period_ms:.0} ms but the driver \
+                     stops a robot after {timeout:.0} ms without a command: robots stop whenever a \
+                     frame is late (stop and go); set [driver] cmd_timeout_ms = {} in the fleet file",
                     // Up to the next 10 ms, not counting the measurement's last millisecond.
                     ((crate::timing::CMD_TIMEOUT_FRAMES * period_ms - 1.0) / 10.0).ceil() * 10.0
                 );
