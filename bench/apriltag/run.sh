@@ -8,7 +8,9 @@
 #
 #   bench/apriltag/run.sh [CAMERA-BENCH ARGS...]
 #
-# e.g. bench/apriltag/run.sh --resolutions 1280x720 --noise 6 --decimate 2 --jpeg 0,70
+# e.g. bench/apriltag/run.sh --resolutions 1280x720 --noise 6 --decimate 2,auto --jpeg 0,70
+# (a row at `--decimate auto` is ours at camera_bridge capture's default against the
+# reference at its default, 2).
 # Uses target/release/lab as it is (build it first: cargo build --release -p lab). Writes
 # target/apriltag/{detect,ours.md,frames/,reference/}; ours.md is camera-bench's own table.
 # Needs libapriltag-dev (apriltag 3.x; installed with apt-get if its header is missing), gcc and
@@ -35,6 +37,10 @@ for dir in "$out"/frames/*/; do
   row="$(basename "$dir")"
   if [[ "$row" =~ -d([0-9]+)- ]]; then
     decimate="${BASH_REMATCH[1]}"
+  elif [[ "$row" =~ -dauto- ]]; then
+    # Ours picks its decimation from the tags (camera_bridge capture's default); the
+    # reference runs at its own default, 2.
+    decimate=2
   else
     echo "apriltag: no -dN- in row name $row" >&2
     exit 1

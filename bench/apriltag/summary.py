@@ -8,8 +8,8 @@ its detections of ids that were not in view.
 A tag counts as found by the reference if its id is among that frame's detections. Floor tags
 (100..105) are ignored; any other id that is not a robot tag in view in that frame is a false
 detection. Below the table, notes list the rows where the two disagree on which tags were found
-(tag by tag, not only in number). Rows come in the order of OURS_MD (camera-bench's own table), which is also checked
-against tags.csv.
+(tag by tag, not only in number). Rows come in the order of OURS_MD (camera-bench's own table),
+whose "robots found" is also checked against tags.csv.
 """
 import csv
 import os

@@ -35,8 +35,9 @@ pub struct Settings {
     /// Sensor noise levels (σ, grey levels).
     #[arg(long, value_delimiter = ',', default_value = "0,2,6")]
     pub noise: Vec<f64>,
-    /// Quad-search decimations.
-    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    /// Quad-search decimations: 1, 2, … or `auto` (`camera_bridge capture`'s default: from the
+    /// tags' size in pixels, with its probes at full resolution).
+    #[arg(long, value_delimiter = ',', default_value = "1,2", value_parser = decimation)]
     pub decimate: Vec<usize>,
     /// Heights of the robots' tags above the floor (m).
     #[arg(
@@ -88,6 +89,23 @@ pub struct Settings {
     pub dump: Option<std::path::PathBuf>,
 }
 
+/// A decimation: 1, 2, … or `auto` (0 here: `camera_bridge capture`'s default, from the tags'
+/// size in pixels).
+fn decimation(text: &str) -> Result<usize, String> {
+    match text {
+        "auto" => Ok(0),
+        _ => match text.parse::<usize>() {
+            Ok(d) if (1..=8).contains(&d) => Ok(d),
+            _ => Err(format!("`{text}`: expected 1 to 8 or auto")),
+        },
+    }
+}
+
+/// How a decimation is written: `auto` for 0.
+fn decimation_name(d: usize) -> String {
+    if d == 0 { "auto".into() } else { d.to_string() }
+}
+
 /// One configuration's figures.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Row {
@@ -95,7 +113,7 @@ pub struct Row {
     pub resolution: String,
     /// Noise σ (grey levels).
     pub noise: f64,
-    /// Decimation.
+    /// Decimation (0: auto).
     pub decimate: usize,
     /// Tag height (m).
     pub tag_height: f64,
@@ -172,7 +190,7 @@ impl Config<'_> {
             "{}-n{}-d{}-h{}-k{}-t{}-q{}-{}",
             self.resolution,
             self.noise,
-            self.decimate,
+            decimation_name(self.decimate),
             self.tag_height,
             self.k1,
             self.tilt_deg,
@@ -279,7 +297,8 @@ fn one(c: &Config, s: &Settings, defaults: &RenderArgs) -> Result<Row> {
     let lens = scene.lens;
     let mut renderer = Renderer::new(scene).map_err(anyhow::Error::msg)?;
     let known = floor_tags::parse(&defaults.floor_tags_spec(FLOOR)).map_err(anyhow::Error::msg)?;
-    let detector = Detector::new(Family::Tag36h11, 1, decimate).map_err(anyhow::Error::msg)?;
+    let detector =
+        Detector::new(Family::Tag36h11, 1, decimate.max(1)).map_err(anyhow::Error::msg)?;
     let map = (0..4).map(|i| (i, i)).collect();
     let mut capture = Capture::new(
         detector,
@@ -293,6 +312,9 @@ fn one(c: &Config, s: &Settings, defaults: &RenderArgs) -> Result<Row> {
             .with_tag_heights(tag_height, Vec::new()),
     );
     capture = capture.with_max_corrected_bits(s.max_corrected_bits);
+    if decimate == 0 {
+        capture = capture.with_auto_decimation();
+    }
     if lens_model {
         capture = capture.with_lens(lens.intrinsics());
     }
@@ -450,7 +472,8 @@ pub fn run(s: &Settings) -> Result<Vec<Row>> {
                                 };
                                 rows.push(one(&c, s, &defaults)?);
                                 eprintln!(
-                                    "lab: camera-bench {r} noise {noise} decimate {decimate} height {tag_height} k1 {k1} tilt {tilt_deg} jpeg {jpeg} {} done",
+                                    "lab: camera-bench {r} noise {noise} decimate {} height {tag_height} k1 {k1} tilt {tilt_deg} jpeg {jpeg} {} done",
+                                    decimation_name(decimate),
                                     rows.last().map_or("", |r| r.model.as_str())
                                 );
                             }
@@ -473,7 +496,7 @@ pub fn table(rows: &[Row]) -> String {
             "| {} | {} | {} | {} | {} | {} | {} | {} | {}/{} | {:.2} / {:.2} | {:.2} / {:.2} | {:.1} / {:.1} / {:.1} | {:.1} | {:.2} |\n",
             r.resolution,
             r.noise,
-            r.decimate,
+            decimation_name(r.decimate),
             r.tag_height,
             r.k1,
             r.tilt_deg,
