@@ -409,7 +409,7 @@ fn a_fleet_too_quick_to_time_out_for_its_camera_is_warned_about() {
 
 /// The same camera with the fleet's default timeout, which follows the rate commands really
 /// come at: the driver lengthens each robot's timeout to its cap (three 200 ms intervals, at
-/// most 400 ms), says so, nothing is warned about and no robot stops and goes.
+/// most 500 ms), says so, nothing is warned about and no robot stops and goes.
 #[test]
 fn the_drivers_timeout_follows_a_camera_slower_than_planned() {
     let (stderr, out_dir, out) =
@@ -421,7 +421,7 @@ fn the_drivers_timeout_follows_a_camera_slower_than_planned() {
     let driver = std::fs::read_to_string(out_dir.join("robot_driver.log")).unwrap_or_default();
     assert!(
         (0..4).all(|id| driver.contains(&format!(
-            "robot_driver: robot {id}: commands stop it after 400 ms without one"
+            "robot_driver: robot {id}: commands stop it after 500 ms without one"
         ))),
         "{driver}"
     );

@@ -225,7 +225,7 @@ mod tests {
 
     fn fleet() -> Fleet {
         Fleet::parse(
-            "[driver]\ncmd_timeout_ms = 200\nmax_pose_age_ms = 300\n\
+            "[driver]\ncmd_timeout_ms = 200\ncmd_timeout_intervals = 0\nmax_pose_age_ms = 300\n\
              [[robot]]\nid = 4\nprotocol = \"epuck2-wifi\"\naddress = \"127.0.0.1:1\"\n\
              [[robot]]\nid = 5\nprotocol = \"epuck1-bt\"\ndevice = \"/dev/null\"\nmax_speed = 600\n",
         )

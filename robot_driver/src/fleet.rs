@@ -4,7 +4,7 @@
 //! [driver]
 //! cmd_timeout_ms = 200      # stop a robot whose commands stop arriving (at least this long)
 //! cmd_timeout_intervals = 3 # ... or this many of its median command intervals (a slow camera)
-//! max_cmd_timeout_ms = 400  # ... but never later than this
+//! max_cmd_timeout_ms = 500  # ... but never later than this
 //! max_pose_age_ms = 300     # stop a robot whose command answers a pose this old
 //!
 //! [[robot]]
@@ -60,7 +60,7 @@ impl Default for DriverSettings {
         DriverSettings {
             cmd_timeout_ms: 200,
             cmd_timeout_intervals: 3,
-            max_cmd_timeout_ms: 400,
+            max_cmd_timeout_ms: 500,
             max_pose_age_ms: 300,
             battery_min_raw: 0,
         }

@@ -19,8 +19,6 @@ use bus::{Invalid, Mode, WheelCommand};
 
 /// Command intervals remembered for the median.
 const INTERVALS: usize = 16;
-/// Intervals needed before the timeout follows them.
-const MIN_INTERVALS: usize = 8;
 
 /// Why a robot is stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -133,12 +131,17 @@ impl Watchdog {
     }
 
     /// The command timeout in force (ns): the fleet's, or `limits.cmd_timeout_intervals` of the
-    /// median interval between this robot's commands when that is longer, at most
-    /// `limits.max_cmd_timeout_ns`.
+    /// median of the last [`INTERVALS`] intervals between this robot's commands when that is
+    /// longer, at most `limits.max_cmd_timeout_ns`. After its first command, before any
+    /// interval is known, the most: a camera slower than planned would otherwise stop every
+    /// robot once at the start.
     pub fn timeout_ns(&self, limits: &Limits) -> u64 {
         let n = self.recorded.min(INTERVALS);
-        if limits.cmd_timeout_intervals == 0 || n < MIN_INTERVALS {
+        if limits.cmd_timeout_intervals == 0 {
             return limits.cmd_timeout_ns;
+        }
+        if n == 0 {
+            return limits.max_cmd_timeout_ns;
         }
         let mut v = self.intervals;
         let (_, median, _) = v[..n].select_nth_unstable(n / 2);
@@ -309,16 +312,16 @@ mod tests {
     #[test]
     fn the_timeout_follows_commands_that_come_slower_up_to_its_cap() {
         let l = limits();
-        // At 30 Hz the fleet's 200 ms stands; at 10 Hz, three intervals (300 ms); at 2 Hz the
-        // cap (400 ms); before eight intervals, the fleet's.
+        // After the first command, before any interval, the cap (500 ms). Then at 30 Hz the
+        // fleet's 200 ms stands; at 10 Hz, three intervals (300 ms); at 2 Hz the cap.
         for (period, want) in [
             (33 * MS, 200 * MS),
             (100 * MS, 300 * MS),
-            (500 * MS, 400 * MS),
+            (500 * MS, 500 * MS),
         ] {
             let mut w = Watchdog::default();
-            feed(&mut w, 1_000 * MS, period, 4);
-            assert_eq!(w.timeout_ns(&l), 200 * MS);
+            feed(&mut w, 1_000 * MS, period, 1);
+            assert_eq!(w.timeout_ns(&l), 500 * MS);
             let last = feed(&mut w, 1_000 * MS, period, 20);
             assert_eq!(w.timeout_ns(&l), want, "period {period}");
             // Commands stop: driving until the timeout, stopped after it.
@@ -331,7 +334,8 @@ mod tests {
                 Verdict::StaleCommand
             );
         }
-        // One long gap among fast commands does not move the median; off, the fleet's.
+        // One long gap among fast commands does not move the median (it did the first
+        // interval: the cap, until the second); off, the fleet's.
         let mut w = Watchdog::default();
         let last = feed(&mut w, 1_000 * MS, 33 * MS, 12);
         w.command(cmd(100, last + 900 * MS, 0, 0), last + 905 * MS, 1000);
