@@ -8,9 +8,16 @@
 //! of the perimeter at v: L̄/(N v) with L̄ the mean perimeter over that wait, so the ratio is 1
 //! for ideal guarding whatever the shape does. Only robots that escort count: a robot the plan
 //! retired leaves its share to the others from its retirement on.
+//!
+//! Some of the boundary may run along a wall or an obstacle, too close for anything to pass
+//! (`planner::protect`): the open boundary is the rest. Its length over time and the longest wait
+//! of an open point are measured too, against L̄_open/(N v), what robots spread over the open
+//! boundary alone would give.
 
 use crate::series::{self, Series};
 use bus::{PlanHeader, PoseFrame};
+use planner::map::Map;
+use planner::protect::{Protected, Protection};
 use region::Boundary;
 use region::arclength::ArcLength;
 use serde::Serialize;
@@ -36,6 +43,15 @@ pub struct Guard {
     /// (capture stamp at the end of the wait, wait in s, wait / ideal): the longest wait
     /// ending in each second.
     pub revisits: Series<(u64, f64, f64)>,
+    /// (capture stamp, open length in m) at each sample: the boundary no wall guards.
+    pub open_length: Series<(u64, f64)>,
+    /// The mean open length over the escort (m).
+    pub open_mean_length_m: f64,
+    /// The longest wait of a boundary point open when it ended (s).
+    pub open_revisit_time_s: f64,
+    /// L̄_open/(N v) over the escort (s): the open boundary's share at v, what robots spread
+    /// over it alone would give.
+    pub open_ideal_revisit_s: f64,
 }
 
 impl Default for Guard {
@@ -46,6 +62,10 @@ impl Default for Guard {
             revisit_ratio: 0.0,
             ideal_revisit_s: 0.0,
             revisits: Series::new(series::longer),
+            open_length: Series::new(series::later),
+            open_mean_length_m: 0.0,
+            open_revisit_time_s: 0.0,
+            open_ideal_revisit_s: 0.0,
         }
     }
 }
@@ -72,6 +92,9 @@ fn escorts(header: &PlanHeader, id: u32, t: f64) -> bool {
 /// point's offset. Its state does not grow with the run.
 pub struct Measure {
     d: f64,
+    protection: Protection,
+    /// Sum of the open lengths over the samples.
+    open_sum: f64,
     /// Frames taken so far (every [`EVERY`]th is sampled).
     taken: usize,
     waits: Waits,
@@ -79,22 +102,27 @@ pub struct Measure {
 }
 
 impl Measure {
-    /// A measure for controlled points `d` ahead of the robots' centres.
-    pub fn new(d: f64) -> Measure {
+    /// A measure for controlled points `d` ahead of the robots' centres, with the boundary
+    /// protected as `protection` says.
+    pub fn new(d: f64, protection: Protection) -> Measure {
         Measure {
             d,
+            protection,
+            open_sum: 0.0,
             taken: 0,
             waits: Waits::default(),
             g: Guard::default(),
         }
     }
 
-    /// Takes a frame captured before the plan stopped; a gap sample when it was one.
+    /// Takes a frame captured before the plan stopped, in `map`'s room; a gap sample when it
+    /// was one.
     pub fn frame(
         &mut self,
         f: &PoseFrame,
         header: &PlanHeader,
         boundary: &Boundary,
+        map: &Map,
     ) -> Option<GapSample> {
         if header.start_ns == 0 || f.capture_ns < header.start_ns {
             return None;
@@ -122,8 +150,18 @@ impl Measure {
             .zip(&ids)
             .map(|(&p, &id)| (arc_position(boundary, &arc, t, p) / len, id))
             .collect();
-        self.waits
-            .step(&mut self.g, f.capture_ns, len, &pos, header.speed);
+        let protected = self.protection.at(map, boundary, t);
+        let open = protected.open_length();
+        self.open_sum += open;
+        self.g.open_length.push((f.capture_ns, open));
+        self.waits.step(
+            &mut self.g,
+            f.capture_ns,
+            len,
+            &pos,
+            header.speed,
+            &protected,
+        );
         pos.sort_by(|a, b| a.0.total_cmp(&b.0));
         let n = pos.len();
         let (mut small, mut large) = (f64::INFINITY, 0.0f64);
@@ -150,6 +188,11 @@ impl Measure {
     /// What was measured.
     pub fn finish(mut self) -> Guard {
         self.waits.finish(&mut self.g);
+        if self.waits.samples > 0 {
+            self.g.open_mean_length_m = self.open_sum / self.waits.samples as f64;
+            self.g.open_ideal_revisit_s =
+                self.g.open_mean_length_m / (self.waits.most.max(1) as f64 * self.waits.v);
+        }
         self.g
     }
 }
@@ -172,11 +215,23 @@ struct Waits {
     most: usize,
     /// The longest wait ending in the second being filled.
     second: Option<(u64, f64, f64)>,
+    /// The circulation speed.
+    v: f64,
 }
 
 impl Waits {
-    /// A sample at `ns`: the perimeter `len` and the escorting robots' perimeter fractions.
-    fn step(&mut self, g: &mut Guard, ns: u64, len: f64, pos: &[(f64, u32)], v: f64) {
+    /// A sample at `ns`: the perimeter `len`, the escorting robots' perimeter fractions and the
+    /// protected part of the boundary then.
+    fn step(
+        &mut self,
+        g: &mut Guard,
+        ns: u64,
+        len: f64,
+        pos: &[(f64, u32)],
+        v: f64,
+        protected: &Protected,
+    ) {
+        self.v = v;
         if self.passes.is_empty() {
             self.passes = vec![None; POINTS];
         }
@@ -214,6 +269,9 @@ impl Waits {
                 };
                 let wait = t.saturating_sub(t0) as f64 * 1e-9;
                 ended.push((t, wait, wait / (mean / (robots * v))));
+                if !protected.contains(k as f64 / POINTS as f64) {
+                    g.open_revisit_time_s = g.open_revisit_time_s.max(wait);
+                }
             }
             self.passes[k] = Some((t, self.sum_len, self.samples));
         }
@@ -251,8 +309,8 @@ mod tests {
     use super::*;
 
     /// N robots circulating evenly at v on a fixed circle, fed as samples 0.1 s apart, with
-    /// robots `from..` seen (the others gone).
-    fn circulate(n: usize, from: usize) -> Guard {
+    /// robots `from..` seen (the others gone) and the boundary's `arcs` protected.
+    fn circulate(n: usize, from: usize, arcs: &[(f64, f64)]) -> Guard {
         let (v, r) = (0.05, 0.2);
         let length = 2.0 * std::f64::consts::PI * r;
         let mut g = Guard::default();
@@ -265,7 +323,11 @@ mod tests {
                     (lam - lam.floor(), i as u32)
                 })
                 .collect();
-            w.step(&mut g, k * 100_000_000, length, &pos, v);
+            let open = Protected {
+                length,
+                arcs: arcs.to_vec(),
+            };
+            w.step(&mut g, k * 100_000_000, length, &pos, v, &open);
         }
         w.finish(&mut g);
         g
@@ -276,7 +338,7 @@ mod tests {
         let (n, v, r) = (4usize, 0.05, 0.2);
         let length = 2.0 * std::f64::consts::PI * r;
         let ideal = length / (n as f64 * v);
-        let g = circulate(n, 0);
+        let g = circulate(n, 0, &[]);
         assert!((g.ideal_revisit_s - ideal).abs() < 1e-9);
         assert!(
             (g.revisit_time_s - ideal).abs() < 0.01,
@@ -286,9 +348,12 @@ mod tests {
         assert!((g.revisit_ratio - 1.0).abs() < 0.01);
         // One robot gone: the point behind its place waits twice as long, and against the
         // three escorting that is 1.5 × their share.
-        let g = circulate(n, 1);
+        let g = circulate(n, 1, &[]);
         assert!((g.revisit_time_s - 2.0 * ideal).abs() < 0.01);
         assert!((g.revisit_ratio - 1.5).abs() < 0.02, "{}", g.revisit_ratio);
+        // With nothing protected every point is open; with everything, none is.
+        assert_eq!(g.open_revisit_time_s, g.revisit_time_s);
+        assert_eq!(circulate(n, 0, &[(0.0, 1.0)]).open_revisit_time_s, 0.0);
         // One entry per second of waits, in order.
         assert!(
             g.revisits

@@ -218,7 +218,10 @@ impl Figures {
             newest_ns: 0,
             not_written: 0,
             latency: Analysis::default(),
-            guard: Measure::new(scenario.robots.d),
+            guard: Measure::new(
+                scenario.robots.d,
+                planner::protect::Protection::of(scenario),
+            ),
         }
     }
 
@@ -317,7 +320,7 @@ impl Figures {
         // How evenly they guarded the boundary.
         if let Some(plan) = &self.plan
             && before_stop
-            && let Some(g) = self.guard.frame(f, &plan.header, &plan.boundary)
+            && let Some(g) = self.guard.frame(f, &plan.header, &plan.boundary, &self.map)
         {
             for &(id, ratio) in &g.gaps {
                 if let Some(r) = self.robots.iter_mut().find(|r| r.m.robot == id) {

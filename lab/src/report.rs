@@ -165,13 +165,13 @@ fn plan_svg(dir: &Path, scenario: &Scenario, rec: &Recording) -> String {
         .and_then(|j| planner::plot::tree_edges(&j));
     let note = match &tree {
         Some(t) => format!(
-            "<p>Grey-green: the planner's search tree ({} edges between the region's centroids); the region from start (blue) to goal (red); dashed orange: the centroid's path; red circle: the goal.</p>",
+            "<p>Grey-green: the planner's search tree ({} edges between the region's centroids); the region from start (blue) to goal (red), dark where a wall or an obstacle guards its boundary; dashed orange: the centroid's path; red circle: the goal.</p>",
             t.len()
         ),
-        None => "<p>The planner wrote no search tree (tree.json); the region from start (blue) to goal (red); dashed orange: the centroid's path; red circle: the goal.</p>".into(),
+        None => "<p>The planner wrote no search tree (tree.json); the region from start (blue) to goal (red), dark where a wall or an obstacle guards its boundary; dashed orange: the centroid's path; red circle: the goal.</p>".into(),
     };
     let map = Map::new(scenario);
-    note + &planner::plot::svg(scenario, map.outlines(), &b, 12, tree.as_ref())
+    note + &planner::plot::svg(scenario, &map, &b, 12, tree.as_ref())
 }
 
 /// Plan time (s) of a capture stamp, from the start of the plan clock.
@@ -340,6 +340,7 @@ pub fn write(
 <h2>Figures</h2>
 <p>Tracking error: mean {mean:.2} cm, max {max:.2} cm. Gaps between neighbours along the boundary: largest {lg:.2}, smallest {sg:.2} × L/N ({spacing} spacing).
 Revisit time: the longest any point of the boundary waited between two robots was {revisit:.2} s, {ratio:.2} × its ideal share L̄/(N v) (over the escort L̄/(N v) = {ideal:.2} s).
+Open boundary (where no wall or obstacle guards it): {open:.2} m of it on average; its longest wait {open_revisit:.2} s, where robots spread over it alone would give L̄_open/(N v) = {open_ideal:.2} s.
 Closest approach to an obstacle or wall: {obs:.1} cm (body radius {radius:.1} cm).</p>
 <h2>Over time: tracking error, speed, spacing</h2>{series}
 <h2>The plan and the planner's search tree</h2>{plan}
@@ -369,6 +370,9 @@ Closest approach to an obstacle or wall: {obs:.1} cm (body radius {radius:.1} cm
         revisit = m.guard.revisit_time_s,
         ratio = m.guard.revisit_ratio,
         ideal = m.guard.ideal_revisit_s,
+        open = m.guard.open_mean_length_m,
+        open_revisit = m.guard.open_revisit_time_s,
+        open_ideal = m.guard.open_ideal_revisit_s,
         obs = m.min_obstacle_distance_m * 100.0,
         radius = m.body_radius_m * 100.0,
         camera = m.camera,

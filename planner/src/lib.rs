@@ -23,6 +23,7 @@ pub mod outline;
 pub mod planning;
 pub mod plot;
 pub mod polygon;
+pub mod protect;
 pub mod rejoin;
 pub mod respace;
 pub mod rrt;

@@ -331,7 +331,7 @@ fn plot_command(
         None => None,
     };
     let map = Map::new(&sc);
-    let svg = planner::plot::svg(&sc, map.outlines(), &p.boundary, frames, edges.as_ref());
+    let svg = planner::plot::svg(&sc, &map, &p.boundary, frames, edges.as_ref());
     std::fs::write(&out, svg).with_context(|| format!("cannot write {}", out.display()))?;
     println!("wrote {}", out.display());
     Ok(())

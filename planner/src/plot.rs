@@ -1,10 +1,12 @@
 //! Pictures of a plan as SVG: arena, obstacles, the region drawn at regular times from start
-//! (blue) to goal (red), the centroid path, optionally the search tree (like the paper's
-//! Fig. 1, 3–5).
+//! (blue) to goal (red) with the stretches a wall or an obstacle guards (`protect`) thick and
+//! dark, the centroid path, optionally the search tree (like the paper's Fig. 1, 3–5).
 
-use crate::map::Outline;
+use crate::map::{Map, Outline};
+use crate::protect::Protection;
 use crate::scenario::Scenario;
 use nalgebra::Vector2;
+use region::arclength::ArcLength;
 use region::boundary::Boundary;
 use std::fmt::Write;
 
@@ -50,11 +52,12 @@ pub fn tree_edges(json: &serde_json::Value) -> Option<TreeEdges> {
 /// Renders the plan; `frames` outlines are drawn evenly in time.
 pub fn svg(
     scenario: &Scenario,
-    outlines: &[Outline],
+    map: &Map,
     boundary: &Boundary,
     frames: usize,
     tree: Option<&TreeEdges>,
 ) -> String {
+    let outlines = map.outlines();
     let a = scenario.arena;
     let (w, h) = (a.max[0] - a.min[0], a.max[1] - a.min[1]);
     let px = 900.0 / w.max(h);
@@ -123,6 +126,7 @@ pub fn svg(
         );
     }
     let model = boundary.model();
+    let protection = Protection::of(scenario);
     let (t0, t1) = (boundary.t_start(), boundary.t_end());
     let centres: Vec<Vector2<f64>> = (0..=400)
         .map(|i| model.centroid(&boundary.config(t0 + (t1 - t0) * i as f64 / 400.0)))
@@ -138,6 +142,23 @@ pub fn svg(
             r##"<path d="{}" fill="none" stroke="#{r:02x}50{b:02x}" stroke-width="1.6"/>"##,
             path(&pts, true)
         );
+        // The stretches a wall or an obstacle guards, thick and dark over the outline.
+        let t = t0 + (t1 - t0) * f;
+        let arc = ArcLength::new(boundary, t);
+        for (a, e) in protection.at(map, boundary, t).arcs {
+            let n = ((e - a) * 160.0).ceil().max(2.0) as usize;
+            let pts: Vec<Vector2<f64>> = (0..=n)
+                .map(|j| {
+                    let lam = a + (e - a) * j as f64 / n as f64;
+                    boundary.eval(t, arc.inverse(lam * arc.length())).p
+                })
+                .collect();
+            let _ = writeln!(
+                s,
+                r##"<path d="{}" fill="none" stroke="#333" stroke-width="4" stroke-opacity="0.6" stroke-linecap="round"/>"##,
+                path(&pts, false)
+            );
+        }
     }
     let _ = writeln!(
         s,

@@ -27,6 +27,14 @@ pub struct Arena {
     pub max: [f64; 2],
 }
 
+impl Arena {
+    /// Its corners, counter-clockwise from the lower left.
+    pub fn corners(&self) -> [nalgebra::Vector2<f64>; 4] {
+        let (a, b) = (self.min, self.max);
+        [a, [b[0], a[1]], b, [a[0], b[1]]].map(|[x, y]| nalgebra::Vector2::new(x, y))
+    }
+}
+
 /// One obstacle's geometry.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ObstacleShape {
@@ -318,6 +326,13 @@ pub struct Safety {
     /// turn no tighter (0: no limit).
     #[serde(default)]
     pub min_turn_radius: f64,
+    /// A boundary point this close to an obstacle or wall is protected by it (m; default the
+    /// robot's diameter plus the tracking allowance; `protect.rs`).
+    #[serde(default)]
+    pub protect_within: Option<f64>,
+    /// Protected stretches shorter than this count as open (m; default two robot diameters).
+    #[serde(default)]
+    pub protect_min_length: Option<f64>,
 }
 
 fn default_allowance() -> f64 {
@@ -333,6 +348,8 @@ impl Default for Safety {
             tracking_allowance: default_allowance(),
             speed_margin: default_speed_margin(),
             min_turn_radius: 0.0,
+            protect_within: None,
+            protect_min_length: None,
         }
     }
 }
@@ -701,9 +718,11 @@ impl Scenario {
         if !non_negative(s.tracking_allowance)
             || !(0.0..1.0).contains(&s.speed_margin)
             || !non_negative(s.min_turn_radius)
+            || s.protect_within.is_some_and(|x| !non_negative(x))
+            || s.protect_min_length.is_some_and(|x| !non_negative(x))
         {
             return Err(invalid(
-                "[safety]: tracking_allowance and min_turn_radius must be ≥ 0 and speed_margin in [0, 1)".into(),
+                "[safety]: tracking_allowance, min_turn_radius, protect_within and protect_min_length must be ≥ 0 and speed_margin in [0, 1)".into(),
             ));
         }
         check_speeds(&r, &s).map_err(invalid)?;

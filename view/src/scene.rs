@@ -10,6 +10,7 @@ use latency::{Analysis, Chain};
 use nalgebra::Vector2;
 use planner::map::{Map, Outline};
 use planner::polygon::ear_clip;
+use planner::protect::Protection;
 use planner::scenario::Scenario;
 use region::Boundary;
 use region::arclength::ArcLength;
@@ -82,6 +83,9 @@ pub struct View {
     robots: u32,
     radius: f64,
     arena: serde_json::Value,
+    /// The room, and what of the region's boundary its walls and obstacles guard.
+    map: Map,
+    protection: Protection,
     plan: Option<Plan>,
     latency: Analysis,
     tracks: Vec<VecDeque<(u64, Vector2<f64>)>>,
@@ -140,20 +144,19 @@ fn entity(id: &str, ns: u64, lifetime_ns: u64, parts: Value) -> Value {
 }
 
 fn line_loop(points: &[Vector2<f64>], thickness: f64, c: Value) -> Value {
+    line(1, points, thickness, c)
+}
+
+/// A Foxglove `LinePrimitive` of `kind` (0 strip, 1 loop).
+fn line(kind: u8, points: &[Vector2<f64>], thickness: f64, c: Value) -> Value {
     let pts: Vec<Value> = points.iter().map(|p| point(*p, 0.0)).collect();
-    json!({"type": 1, "pose": level(), "thickness": thickness, "scale_invariant": false,
+    json!({"type": kind, "pose": level(), "thickness": thickness, "scale_invariant": false,
            "points": pts, "color": c, "colors": [], "indices": []})
 }
 
 /// The arena's walls and obstacles, in the world frame (metres).
 fn arena_entity(scenario: &Scenario) -> Value {
-    let a = scenario.arena;
-    let corners = [
-        Vector2::new(a.min[0], a.min[1]),
-        Vector2::new(a.max[0], a.min[1]),
-        Vector2::new(a.max[0], a.max[1]),
-        Vector2::new(a.min[0], a.max[1]),
-    ];
+    let corners = scenario.arena.corners();
     let grey = json!({"r": 0.33, "g": 0.33, "b": 0.33, "a": 1.0});
     let mut lines = vec![line_loop(
         &corners,
@@ -190,6 +193,8 @@ impl View {
             robots,
             radius: scenario.robots.radius,
             arena: arena_entity(scenario),
+            map: Map::new(scenario),
+            protection: Protection::of(scenario),
             plan: None,
             latency: Analysis::default(),
             tracks: vec![VecDeque::new(); robots as usize],
@@ -307,12 +312,21 @@ impl View {
                 .clamp(b.t_start(), b.t_end());
             let outline = b.model().polygon(&b.config(t), REGION_POINTS);
             let blue = json!({"r": 0.2, "g": 0.3, "b": 0.8, "a": 1.0});
-            entities.push(entity(
-                "region",
-                ns,
-                0,
-                json!({"lines": [line_loop(&outline, 0.006, blue)]}),
-            ));
+            let mut lines = vec![line_loop(&outline, 0.006, blue)];
+            // The stretches a wall or an obstacle guards: thick, dark, after the outline.
+            let arc = ArcLength::new(b, t);
+            let dark = json!({"r": 0.15, "g": 0.15, "b": 0.2, "a": 0.8});
+            for (a, e) in self.protection.at(&self.map, b, t).arcs {
+                let n = ((e - a) * REGION_POINTS as f64).ceil().max(2.0) as usize;
+                let pts: Vec<Vector2<f64>> = (0..=n)
+                    .map(|j| {
+                        let lam = a + (e - a) * j as f64 / n as f64;
+                        b.eval(t, arc.inverse(lam * arc.length())).p
+                    })
+                    .collect();
+                lines.push(line(0, &pts, 0.016, dark.clone()));
+            }
+            entities.push(entity("region", ns, 0, json!({"lines": lines})));
         }
         let r = self.radius;
         for p in f.poses().iter().filter(|p| p.visible != 0) {
