@@ -146,8 +146,11 @@ fn verify_refuses_a_plan_whose_even_spacing_is_too_fast() {
     let dir = scratch("planner-even-too-fast");
     let text = std::fs::read_to_string(e2e::workspace().join("scenarios/epuck_lab.toml"))
         .unwrap()
-        .replace("speed = 0.06\n", "speed = 0.1\n");
-    assert!(text.contains("speed = 0.1\n"));
+        .replace("speed = 0.06\n", "speed = 0.1\n")
+        // At 0.1 m/s an e-puck turns no tighter than 9.2 cm, which no ellipse that passes the
+        // gap keeps: this test is about the speed bound alone.
+        .replace("min_turn_radius = \"robots\"\n", "");
+    assert!(text.contains("speed = 0.1\n") && !text.contains("min_turn_radius"));
     let scenario = dir.join("fast.toml");
     std::fs::write(&scenario, text).unwrap();
     let (s, plan) = (scenario.to_str().unwrap(), dir.join("fast.plan.json"));

@@ -36,8 +36,10 @@ for f in "$suite"/*.toml; do
   done
   echo "ompl: $(basename "$f") done" >&2
 done
+# OMPL's time is to its first solution, and so is ours: --first skips the anytime improvement
+# and the searches after it, which `planner bench` would leave out of the time anyway.
 for algorithm in connect rrt; do
-  target/release/planner bench --suite "$suite" --seeds "$seeds" --max-time "$limit" \
+  target/release/planner bench --suite "$suite" --seeds "$seeds" --max-time "$limit" --first \
     --algorithm "$algorithm" --out "$out/ours-$algorithm.csv" > "$out/ours-$algorithm.md"
 done
 python3 bench/ompl/summary.py "$limit" "$out/ompl.csv" "$out/ours-connect.csv" "$out/ours-rrt.csv"

@@ -3,12 +3,12 @@
 //!
 //! The region's centre point p = (q_cx, q_cy) (the ellipses' centre, the egg's pole) moves from
 //! rest to rest with |ṗ_x| ≤ v_cx, |p̈_x| ≤ u_cx (likewise y), and never faster than the
-//! boundary speed limit S = (1 − ε) v: an ellipse's centre is the mean of two antipodal boundary
-//! points, and the egg's pole moves exactly as the boundary point where ∂Φ/∂q0 vanishes. So over
-//! a path of length D it needs at least the bang-bang time with speed min(S, |v_c|) and
-//! acceleration |u_c|. D is at least the Euclidean distance to the goal set, and at least a grid
-//! geodesic that never exceeds the true one (`geodesic`). Every coordinate with a goal adds its
-//! own one-dimensional bang-bang bound.
+//! boundary speed limit S: an ellipse's centre is the mean of two antipodal boundary points, and
+//! the egg's pole moves exactly as the boundary point where ∂Φ/∂q0 vanishes. So its way takes at
+//! least its length in the norm N(d) = max(|d_x|/v_cx, |d_y|/v_cy, |d|/S) (seconds at full
+//! speed), which a grid geodesic never exceeds (`geodesic`), plus what accelerating from and
+//! braking to rest cost; and at least the straight line's bang-bang time at the Euclidean limits.
+//! Every coordinate with a goal adds its own one-dimensional bang-bang bound.
 
 use crate::field::{Item, NEIGHBOURS};
 use crate::inscribed;
@@ -27,8 +27,9 @@ const RING: i64 = 8;
 pub struct DurationBound {
     /// Seconds no plan can beat.
     pub seconds: f64,
-    /// Lower bound on the length of the centre point's path to the goal set (m).
-    pub distance: f64,
+    /// How long the binding limit's way takes at full speed, accelerations left out (s): the
+    /// centre point's path, the egg's centroid's or one coordinate's.
+    pub cruise: f64,
     /// Which limit gives the bound: "path" (the centre's path at its speed and acceleration
     /// limits), "centroid" (the egg's centroid path at its speed limit) or the name of one
     /// coordinate's own limits.
@@ -88,15 +89,33 @@ pub fn duration_bound(scenario: &Scenario, map: &Map) -> DurationBound {
             .max(0.0)
     };
     let euclid = nearest(&|c| (start - c).norm());
-    let distance = geodesic(map, start, &ends, clearance, cell).max(euclid);
-
     let (u, v) = (&scenario.u_max, &scenario.v_max);
-    let speed = scenario.speed_limit().min(v[ci].hypot(v[cj]));
+    let s_max = scenario.speed_limit();
+    let speed = s_max.min(v[ci].hypot(v[cj]));
+    let accel = u[ci].hypot(u[cj]);
+    // The straight line at the Euclidean limits.
     let mut best = DurationBound {
-        seconds: rest_to_rest(distance, speed, u[ci].hypot(u[cj])),
-        distance,
+        seconds: rest_to_rest(euclid, speed, accel),
+        cruise: if speed > 0.0 { euclid / speed } else { 0.0 },
         limit: "path",
     };
+    if speed > 0.0 && v[ci] > 0.0 && v[cj] > 0.0 {
+        // The path in time: the centre's velocity keeps N(ṗ) ≤ 1 for the norm
+        // N(d) = max(|d_x|/v_x, |d_y|/v_y, |d|/S), so any path takes at least its N-length, the
+        // geodesic below, and N(ṗ) grows no faster than Ã = sup N(p̈) (the triangle inequality),
+        // from rest and back to rest.
+        let norm = |dx: f64, dy: f64| (dx / v[ci]).max(dy / v[cj]).max(dx.hypot(dy) / s_max);
+        let time_length = geodesic(map, start, &ends, clearance, cell, &norm, speed);
+        let a_norm = (u[ci] / v[ci]).max(u[cj] / v[cj]).max(accel / s_max);
+        let seconds = rest_to_rest(time_length, 1.0, a_norm);
+        if seconds > best.seconds {
+            best = DurationBound {
+                seconds,
+                cruise: time_length,
+                limit: "path",
+            };
+        }
+    }
     if let (Some(_), ShapeModel::CrookedEgg { .. }) = (goal.centroid, model) {
         // The pole may end anywhere within √2 k of the goal, which in a narrow room can lie
         // across a wall: the centroid's own path is the better bound there.
@@ -127,8 +146,11 @@ pub fn duration_bound(scenario: &Scenario, map: &Map) -> DurationBound {
         };
         let t = rest_to_rest(d, rate, u[j]);
         if t > best.seconds {
-            best.seconds = t;
-            best.limit = names[j];
+            best = DurationBound {
+                seconds: t,
+                cruise: d / rate,
+                limit: names[j],
+            };
         }
     }
     best
@@ -203,7 +225,7 @@ fn egg_centroid_bound(
     let from = model.centroid(&scenario.start);
     let tolerance = scenario.goal.tolerance;
     let euclid = ((from - target).norm() - tolerance).max(0.0);
-    let distance = geodesic(
+    let distance = euclidean_geodesic(
         map,
         from,
         &[(target, tolerance)],
@@ -213,29 +235,46 @@ fn egg_centroid_bound(
     .max(euclid);
     (speed > 0.0).then(|| DurationBound {
         seconds: distance / speed,
-        distance,
+        cruise: distance / speed,
         limit: "centroid",
     })
 }
 
-/// A lower bound on the length of any path from `from` to the union of the discs `ends`
-/// through the points at least `clearance` from every obstacle and wall (the set F).
+/// [`geodesic`] in metres.
+pub fn euclidean_geodesic(
+    map: &Map,
+    from: Vector2<f64>,
+    ends: &[(Vector2<f64>, f64)],
+    clearance: f64,
+    cell: f64,
+) -> f64 {
+    geodesic(map, from, ends, clearance, cell, &f64::hypot, 1.0)
+}
+
+/// A lower bound on the length under `norm` of any path from `from` to the union of the discs
+/// `ends` through the points at least `clearance` from every obstacle and wall (the set F).
+/// `norm(|d_x|, |d_y|)` is a norm that grows with each of |d_x| and |d_y| (the Euclidean one, or
+/// a time per metre), and `norm(d) ≥ |d| / tail_speed` for every d.
 ///
 /// Why it is never above the true length: clearance is 1-Lipschitz, so a cell whose centre has
 /// less than `clearance` − half its diagonal holds no point of F, and a path in F only visits
 /// the other cells ("open"). Follow a path from x₀ = `from`; let x_{k+1} be its first point in a
 /// cell at Chebyshev distance exactly RING from x_k's cell. Up to x_{k+1} the path stays among
 /// open cells nearer than RING to x_k's cell, 8-connected, so the graph below has the edge, and
-/// |x_{k+1} − x_k| is at least its weight, the least distance between the two squares. Past the
-/// last x_m the path stays nearer than RING to x_m's cell, so the disc meets that box, and it
-/// needs at least the distance from x_m's square to the disc. So the cheapest graph path plus
-/// that tail, minimised over the cells whose box the disc meets, is below the path's length.
-pub fn geodesic(
+/// N(x_{k+1} − x_k) is at least its weight, N of the gap between the two squares (the
+/// difference vectors of two squares form a box, and N grows with each coordinate's size, so the
+/// box's point nearest the origin is the least). Past the last x_m the path stays nearer than
+/// RING to x_m's cell, so the disc meets that box, and it needs at least the distance from x_m's
+/// square to the disc, over `tail_speed`. So the cheapest graph path plus that tail, minimised
+/// over the cells whose box the disc meets, is below the path's length.
+fn geodesic(
     map: &Map,
     from: Vector2<f64>,
     ends: &[(Vector2<f64>, f64)],
     clearance: f64,
     cell: f64,
+    norm: &dyn Fn(f64, f64) -> f64,
+    tail_speed: f64,
 ) -> f64 {
     let arena = map.arena();
     let origin = Vector2::new(arena.min[0], arena.min[1]);
@@ -272,7 +311,7 @@ pub fn geodesic(
     let tail = |k: usize| {
         ends.iter()
             .filter(|&&(to, radius)| away(k, (RING - 1) as f64, to) <= radius)
-            .map(|&(to, radius)| (away(k, 0.0, to) - radius).max(0.0))
+            .map(|&(to, radius)| (away(k, 0.0, to) - radius).max(0.0) / tail_speed)
             .fold(f64::INFINITY, f64::min)
     };
     let source = index(from);
@@ -362,7 +401,7 @@ pub fn geodesic(
             }
             let n = b as usize * nx + a as usize;
             let gap = |d: i64| (d.abs() - 1).max(0) as f64;
-            let candidate = d + cell * gap(di).hypot(gap(dj));
+            let candidate = d + norm(cell * gap(di), cell * gap(dj));
             if candidate < dist[n] {
                 dist[n] = candidate;
                 heap.push(Item(candidate, n));
@@ -385,10 +424,49 @@ mod tests {
         let map = room("");
         let (from, to) = (Vector2::new(1.0, 1.0), Vector2::new(8.0, 6.0));
         for radius in [0.0, 0.5] {
-            let d = geodesic(&map, from, &[(to, radius)], 0.1, 0.05);
+            let d = euclidean_geodesic(&map, from, &[(to, radius)], 0.1, 0.05);
             let straight = (to - from).norm() - radius;
             assert!(d <= straight && d > 0.85 * straight, "{d} for {straight}");
         }
+    }
+
+    /// In the time norm, an empty room's geodesic is close below N of the straight line: along
+    /// an axis that axis's own rate binds, diagonally the speed limit S.
+    #[test]
+    fn the_time_geodesic_is_close_below_the_straight_lines_time() {
+        let map = room("");
+        let (vx, vy, s): (f64, f64, f64) = (0.1, 0.2, 0.15);
+        let norm = |dx: f64, dy: f64| (dx / vx).max(dy / vy).max(dx.hypot(dy) / s);
+        let from = Vector2::new(1.0, 1.0);
+        for to in [
+            Vector2::new(8.0, 1.0),
+            Vector2::new(1.0, 8.0),
+            Vector2::new(6.0, 6.0),
+        ] {
+            let d: Vector2<f64> = to - from;
+            let exact = norm(d.x.abs(), d.y.abs());
+            let t = geodesic(
+                &map,
+                from,
+                &[(to, 0.0)],
+                0.1,
+                0.05,
+                &norm,
+                s.min(vx.hypot(vy)),
+            );
+            assert!(t <= exact && t > 0.85 * exact, "{t} for {exact} to {to:?}");
+        }
+        // Along x at v_x = 0.1: 70 s, where the Euclidean way at min(S, |v|) = 0.15 takes 46.7 s.
+        let along = geodesic(
+            &map,
+            from,
+            &[(Vector2::new(8.0, 1.0), 0.0)],
+            0.1,
+            0.05,
+            &norm,
+            0.15,
+        );
+        assert!(along > 60.0, "{along}");
     }
 
     #[test]
@@ -397,7 +475,7 @@ mod tests {
         // shortest path goes over its top, 2 · |(1, 1) − (4.9, 9.4)| + 0.2 m ≈ 18.72 m or more.
         let map =
             room("[[obstacle]]\ntype = \"rectangle\"\ncenter = [5.0, 4.7]\nsize = [0.2, 9.4]\n");
-        let d = geodesic(
+        let d = euclidean_geodesic(
             &map,
             Vector2::new(1.0, 1.0),
             &[(Vector2::new(9.0, 1.0), 0.0)],

@@ -33,5 +33,6 @@ pub mod steer;
 pub mod suite;
 #[cfg(test)]
 mod test_room;
+pub mod turning;
 pub mod validity;
 pub mod verify;

@@ -217,6 +217,30 @@ fn plan_command(
         sc.robots.speed,
         sc.robots.spacing.name()
     );
+    if sc.min_turn_radius() > 0.0 {
+        let forms: Vec<String> = sc
+            .shape
+            .model
+            .parameter_names()
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| {
+                let (ci, cj) = sc.shape.model.centre_indices();
+                *j != ci && *j != cj
+            })
+            .map(|(j, n)| format!("{n} ∈ [{:.4}, {:.4}]", sc.shape.lower[j], sc.shape.upper[j]))
+            .collect();
+        println!(
+            "turning    the boundary turns with a radius ≥ {:.4} m{}; forms left: {}",
+            sc.min_turn_radius(),
+            if sc.safety.min_turn_radius == planner::turning::TurnRadius::Robots {
+                " (the robots' own: L v / (2 (V − v)))"
+            } else {
+                ""
+            },
+            forms.join(", ")
+        );
+    }
     println!(
         "result     {status}; {} iterations, {} vertices, {} validity checks in {:.3} s ({:.0} checks/s)",
         stats.iterations,
@@ -231,10 +255,20 @@ fn plan_command(
         "phases     field {tf:.3} s, search {ts:.3} s, smoothing {tm:.3} s, improvement {ti:.3} s, verification {tv:.3} s"
     );
     let improved = match stats.duration_first {
-        Some(d) => format!(
-            "{d:.2} s smoothed, {:.2} s improved ({} shortcuts in {} attempts)",
-            stats.duration, outcome.improvements, outcome.improvement_attempts
-        ),
+        Some(d) => {
+            let r = &outcome.restarts;
+            let from = match r.best {
+                Some(n) => format!("the plan from search {}", n + 1),
+                None => "the first search's plan".into(),
+            };
+            format!(
+                "{d:.2} s smoothed, {:.2} s improved ({} shortcuts in {} attempts; {} searches, {from})",
+                stats.duration,
+                outcome.improvements,
+                outcome.improvement_attempts,
+                r.run + 1
+            )
+        }
         None => format!("{:.2} s after", stats.duration),
     };
     println!(
@@ -244,9 +278,9 @@ fn plan_command(
     );
     let bound = &outcome.bound;
     println!(
-        "bound      no plan can take less than {:.2} s (the centre travels ≥ {:.3} m; limit: {}); this one takes {}",
+        "bound      no plan can take less than {:.2} s (its way takes ≥ {:.2} s at full speed; limit: {}); this one takes {}",
         bound.seconds,
-        bound.distance,
+        bound.cruise,
         bound.limit,
         match stats.duration_over_bound {
             Some(r) => format!("{r:.2} × the bound"),

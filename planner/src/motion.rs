@@ -149,7 +149,8 @@ mod tests {
                 let allowed = sc.robots.speed + limit.bound(&lo, &hi, &rate);
                 for k in 0..=8 {
                     let t = seg.duration * k as f64 / 8.0;
-                    let fastest = robot_speed::largest(&model, &seg, t, sc.robots.speed);
+                    let fastest =
+                        robot_speed::RobotSpeeds::new(&model).largest(&seg, t, sc.robots.speed);
                     assert!(
                         fastest <= allowed * (1.0 + 1e-4),
                         "{}: robot at {fastest} m/s, bound {allowed}",

@@ -14,7 +14,7 @@ use crate::shortcut::{self, Improvement, Smoothed};
 use crate::validity::{Checker, Collision};
 use crate::verify::{self, VerifyReport};
 use nalgebra::Vector2;
-use region::boundary::Boundary;
+use region::boundary::{Boundary, Segment};
 use region::plan_file::{Plan, PlanMetadata, PlanStats};
 use std::time::{Duration, Instant};
 
@@ -76,6 +76,8 @@ pub struct PlanOutcome {
     pub improvements: usize,
     /// Attempts the anytime improvement made.
     pub improvement_attempts: usize,
+    /// The searches run anew after the first solution.
+    pub restarts: Restarts,
     /// Why the search stopped.
     pub termination: Termination,
     /// The lower bound on any plan's duration for the scenario.
@@ -101,6 +103,34 @@ impl PlanOutcome {
             ),
         }
     }
+}
+
+/// Shortcuts cannot change which way round the obstacles a plan goes, nor how it threads a
+/// gap; a new search can. So once the first solution is improved, the rest of the budget runs
+/// new searches (each with its own random stream, each smoothed and improved the same way) and
+/// keeps the fastest plan. They stop when the budget ends, when the plan is within
+/// `CLOSE_ENOUGH` × the lower bound on any plan's duration, or after `RESTARTS_STALE` in a row
+/// that were not `RESTART_GAIN` faster.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Restarts {
+    /// Searches run after the first.
+    pub run: usize,
+    /// Which of them gave the plan (none: the first search's).
+    pub best: Option<usize>,
+    /// Wall-clock seconds they took, with their smoothing and improvement.
+    pub time: f64,
+}
+
+/// A plan this close to the lower bound is not worth another search.
+const CLOSE_ENOUGH: f64 = 1.1;
+/// Restarts in a row that found nothing faster before the search gives up.
+const RESTARTS_STALE: usize = 8;
+/// A restart's plan must be this much shorter to replace the plan.
+const RESTART_GAIN: f64 = 0.99;
+
+/// The seed of the `n`-th restart: a stream of its own, the same on every machine.
+fn restart_seed(seed: u64, n: usize) -> u64 {
+    (seed ^ 0x5245_5354_4152_5400).wrapping_add((n as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15))
 }
 
 /// Why no plan could be made.
@@ -223,35 +253,40 @@ pub fn plan(
     };
     let t_search = Instant::now();
     let algorithm = options.algorithm.unwrap_or(p.algorithm);
-    let result = match algorithm {
-        Algorithm::Connect => {
-            connect::search(scenario, &mut checker, &heuristic, &settings, progress)
-        }
-        Algorithm::Paper => rrt::search(scenario, &mut checker, &heuristic, &settings, progress),
+    let search = |checker: &mut Checker,
+                  settings: &SearchSettings,
+                  progress: &mut dyn FnMut(&rrt::Progress)| match algorithm {
+        Algorithm::Connect => connect::search(scenario, checker, &heuristic, settings, progress),
+        Algorithm::Paper => rrt::search(scenario, checker, &heuristic, settings, progress),
     };
+    let result = search(&mut checker, &settings, progress);
     let search_time = t_search.elapsed().as_secs_f64();
     let t_smooth = Instant::now();
     let raw = result.segments;
     let duration_before = shortcut::duration(&raw);
     let solved = result.termination == Termination::Solved;
-    let smoothed = if solved && options.smooth && raw.len() > 1 {
-        // The anytime improvement has what is left of the search's budget.
+    let deadline = t_search + Duration::from_secs_f64(settings.max_time);
+    // The anytime improvement has what is left of the search's budget.
+    let improve = |checker: &mut Checker, raw: Vec<Segment>, seed: u64| {
         let improvement = if options.first {
             Improvement::None
         } else {
             Improvement::Until {
-                deadline: t_search + Duration::from_secs_f64(settings.max_time),
+                deadline,
                 stall: p.shortcut_iterations,
             }
         };
         shortcut::shortcut(
             raw,
-            &mut checker,
+            checker,
             scenario,
             p.shortcut_iterations,
             improvement,
-            settings.seed,
+            seed,
         )
+    };
+    let mut smoothed = if solved && options.smooth && raw.len() > 1 {
+        improve(&mut checker, raw, settings.seed)
     } else {
         Smoothed {
             first_duration: duration_before,
@@ -261,13 +296,61 @@ pub fn plan(
             improvement_time: 0.0,
         }
     };
+    let mut restarts = Restarts::default();
+    if solved && options.smooth && !options.first {
+        let t_restarts = Instant::now();
+        let first_duration = smoothed.first_duration;
+        let mut stale = 0;
+        while stale < RESTARTS_STALE
+            && shortcut::duration(&smoothed.segments) > CLOSE_ENOUGH * bound.seconds
+        {
+            let left = deadline
+                .saturating_duration_since(Instant::now())
+                .as_secs_f64();
+            if left <= 0.0 {
+                break;
+            }
+            restarts.run += 1;
+            let again = SearchSettings {
+                seed: restart_seed(settings.seed, restarts.run),
+                max_time: left,
+                ..settings
+            };
+            let found = search(&mut checker, &again, &mut |_| {});
+            if found.termination != Termination::Solved || found.segments.len() < 2 {
+                break;
+            }
+            let candidate = improve(&mut checker, found.segments, again.seed);
+            if shortcut::duration(&candidate.segments)
+                < RESTART_GAIN * shortcut::duration(&smoothed.segments)
+            {
+                restarts.best = Some(restarts.run);
+                stale = 0;
+                smoothed = Smoothed {
+                    first_duration,
+                    improvements: smoothed.improvements + candidate.improvements,
+                    improvement_attempts: smoothed.improvement_attempts
+                        + candidate.improvement_attempts,
+                    // The first search's own improvement; the restarts' time is counted apart.
+                    improvement_time: smoothed.improvement_time,
+                    segments: candidate.segments,
+                };
+            } else {
+                stale += 1;
+                smoothed.improvements += candidate.improvements;
+                smoothed.improvement_attempts += candidate.improvement_attempts;
+            }
+        }
+        restarts.time = t_restarts.elapsed().as_secs_f64();
+    }
     let segments = smoothed.segments;
     if segments.is_empty() {
         return Err(PlanError::Internal(
             "the search returned an empty path".into(),
         ));
     }
-    let smooth_time = t_smooth.elapsed().as_secs_f64() - smoothed.improvement_time;
+    let improvement_time = smoothed.improvement_time + restarts.time;
+    let smooth_time = t_smooth.elapsed().as_secs_f64() - improvement_time;
     let t_verify = Instant::now();
     let verification = verify::verify(scenario, &segments);
     let verify_time = t_verify.elapsed().as_secs_f64();
@@ -337,12 +420,13 @@ pub fn plan(
             field_time,
             search_time,
             smooth_time,
-            smoothed.improvement_time,
+            improvement_time,
             verify_time,
         ],
         first_duration: smoothed.first_duration,
         improvements: smoothed.improvements,
         improvement_attempts: smoothed.improvement_attempts,
+        restarts,
         termination: result.termination,
         bound,
         settings,

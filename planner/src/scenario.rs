@@ -1,6 +1,7 @@
 //! Scenario files (TOML): the room, the shape, start and goal, dynamics, robots and planner
 //! settings. The format is documented in docs/planner.md ("Scenario files").
 
+use crate::turning::TurnRadius;
 use region::shapes::{Config, MAX_DOF, ShapeError, ShapeModel};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -322,10 +323,10 @@ pub struct Safety {
     /// robot below (1 − ε) × the top speed.
     #[serde(default = "default_speed_margin")]
     pub speed_margin: f64,
-    /// Smallest radius of curvature the boundary may have anywhere (m): robots following it
-    /// turn no tighter (0: no limit).
+    /// Smallest radius of curvature the boundary may have anywhere: metres (0: no limit), or
+    /// `"robots"` for the tightest turn the robots make at their speed (`turning.rs`).
     #[serde(default)]
-    pub min_turn_radius: f64,
+    pub min_turn_radius: TurnRadius,
     /// A boundary point this close to an obstacle or wall is protected by it (m; default the
     /// robot's diameter plus the tracking allowance; `protect.rs`).
     #[serde(default)]
@@ -347,7 +348,7 @@ impl Default for Safety {
         Safety {
             tracking_allowance: default_allowance(),
             speed_margin: default_speed_margin(),
-            min_turn_radius: 0.0,
+            min_turn_radius: TurnRadius::default(),
             protect_within: None,
             protect_min_length: None,
         }
@@ -439,6 +440,11 @@ impl Scenario {
     /// Clearance the boundary keeps from obstacles and walls: body radius + tracking allowance.
     pub fn margin(&self) -> f64 {
         self.robots.radius + self.safety.tracking_allowance
+    }
+
+    /// The smallest radius of curvature the boundary may have (m; 0: no limit).
+    pub fn min_turn_radius(&self) -> f64 {
+        self.safety.min_turn_radius.metres(&self.robots)
     }
 
     /// The limit on the plan's motion bound ([`crate::motion::MotionLimit`]): constant speed,
@@ -672,8 +678,6 @@ impl Scenario {
         check_in_bounds(&model, &start, &lower, &upper)
             .map_err(|m| invalid(format!("[start] q: {m}")))?;
 
-        let goal = parse_goal(record.goal, &model, &lower, &upper).map_err(invalid)?;
-
         let u_max = vector("[dynamics] u_max", &record.dynamics.u_max)?;
         let v_max = vector("[dynamics] v_max", &record.dynamics.v_max)?;
         if u_max[..model.dof()]
@@ -717,7 +721,8 @@ impl Scenario {
         let s = record.safety;
         if !non_negative(s.tracking_allowance)
             || !(0.0..1.0).contains(&s.speed_margin)
-            || !non_negative(s.min_turn_radius)
+            || s.min_turn_radius.metres(&r).is_nan()
+            || s.min_turn_radius.metres(&r) < 0.0
             || s.protect_within.is_some_and(|x| !non_negative(x))
             || s.protect_min_length.is_some_and(|x| !non_negative(x))
         {
@@ -726,6 +731,16 @@ impl Scenario {
             ));
         }
         check_speeds(&r, &s).map_err(invalid)?;
+        let turn = s.min_turn_radius.metres(&r);
+        if turn.is_infinite() {
+            return Err(invalid(format!(
+                "[safety] min_turn_radius = \"robots\": robots at speed {} m/s, their top speed, cannot turn at all",
+                r.speed
+            )));
+        }
+        let (lower, upper) = crate::turning::narrow(&model, &lower, &upper, &start, turn)
+            .map_err(|m| invalid(format!("[safety] min_turn_radius: {m}")))?;
+        let goal = parse_goal(record.goal, &model, &lower, &upper).map_err(invalid)?;
         let p = record.planner;
         if !positive(p.step)
             || !(0.0..=1.0).contains(&p.alpha)

@@ -55,14 +55,25 @@ struct TurnLimit {
 const EGG_TURNS: usize = 801;
 
 impl TurnLimit {
-    fn new(model: &ShapeModel, radius: f64) -> TurnLimit {
+    /// `lo`, `hi`: the scenario's bounds. The egg's table is filled only over its q0 range and
+    /// the two entries beyond either end that `smallest` reads (the rest is never read).
+    fn new(model: &ShapeModel, radius: f64, lo: &Config, hi: &Config) -> TurnLimit {
         let egg = match model {
-            ShapeModel::CrookedEgg { .. } => (0..EGG_TURNS)
-                .map(|i| {
-                    let q0 = -4.0 + 8.0 * i as f64 / (EGG_TURNS - 1) as f64;
-                    model.curvature_radius(&[q0, 0.0, 0.0, 0.0])
-                })
-                .collect(),
+            ShapeModel::CrookedEgg { .. } => {
+                let h = 8.0 / (EGG_TURNS - 1) as f64;
+                let first = (((lo[0] + 4.0) / h).floor() as usize).saturating_sub(2);
+                let last = (((hi[0] + 4.0) / h).ceil() as usize + 2).min(EGG_TURNS - 1);
+                (0..EGG_TURNS)
+                    .map(|i| {
+                        let q0 = -4.0 + h * i as f64;
+                        if (first..=last).contains(&i) {
+                            model.curvature_radius(&[q0, 0.0, 0.0, 0.0])
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect()
+            }
             _ => Vec::new(),
         };
         TurnLimit { radius, egg }
@@ -162,8 +173,14 @@ impl Checker {
             n: scenario.planner.polygon_points,
             ring: outline::ring(&scenario.shape.model, scenario.planner.polygon_points),
             polygon: Vec::with_capacity(scenario.planner.polygon_points),
-            turn: (scenario.safety.min_turn_radius > 0.0)
-                .then(|| TurnLimit::new(&scenario.shape.model, scenario.safety.min_turn_radius)),
+            turn: (scenario.min_turn_radius() > 0.0).then(|| {
+                TurnLimit::new(
+                    &scenario.shape.model,
+                    scenario.min_turn_radius(),
+                    &scenario.shape.lower,
+                    &scenario.shape.upper,
+                )
+            }),
             stats: CheckStats::default(),
         }
     }

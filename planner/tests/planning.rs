@@ -34,6 +34,32 @@ fn the_lab_scenario_solves_with_a_verified_smoothed_plan() {
     let goal = sc.goal.centroid.unwrap();
     assert!((c.x - goal[0]).hypot(c.y - goal[1]) <= sc.goal.tolerance);
     assert!(qd_end.iter().all(|v| v.abs() < 1e-9));
+    // The first search's improved plan goes round the gap the slow way; a search after it
+    // finds one within 28 s (the lab's bound is 23.75 s).
+    assert!(stats.duration <= 28.0, "{} s", stats.duration);
+    let r = out.restarts;
+    assert!(
+        r.run >= 1 && r.best.is_some_and(|n| (1..=r.run).contains(&n)),
+        "{r:?}"
+    );
+}
+
+#[test]
+fn searches_after_the_first_stop_once_the_plan_is_near_the_bound() {
+    // Seed 1 of the short lab is improved to within 1.1 × its bound: no other search runs.
+    let sc = Scenario::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../tests/data/short_lab.toml"
+    )))
+    .unwrap();
+    let out = plan(&sc);
+    let stats = out.plan.metadata.stats.as_ref().unwrap();
+    assert!(
+        stats.duration <= 1.1 * out.bound.seconds,
+        "{} s",
+        stats.duration
+    );
+    assert_eq!(out.restarts.run, 0, "{:?}", out.restarts);
 }
 
 #[test]
@@ -363,14 +389,33 @@ fn scenario_errors_name_line_column_and_expectation() {
 #[test]
 fn min_turn_radius_keeps_the_egg_away_from_its_sharp_forms() {
     // Without a limit the maze plan passes forms whose pole is a point (radius → 0).
-    let free = plan(&common::load("paper_egg_maze.toml"));
+    // (The limit narrows the form's bounds when the file is read, so it is left out of the text.)
+    let path = common::scenario_file("paper_egg_maze.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.contains("min_turn_radius = \"robots\"\n"));
+    let unlimited =
+        Scenario::parse(&text.replace("min_turn_radius = \"robots\"\n", ""), &path).unwrap();
+    let free = plan(&unlimited);
     assert!(
         free.verification.min_turn_radius < 0.01,
         "{}",
         free.verification.min_turn_radius
     );
-    let mut sc = common::load("paper_egg_maze.toml");
-    sc.safety.min_turn_radius = 0.05;
+    // The file's own limit, the robots' (4.8 cm): the maze is still solved, within it.
+    let limited = common::load("paper_egg_maze.toml");
+    let r = limited.min_turn_radius();
+    assert!((r - 0.1 * 0.39 / (2.0 * (0.8 - 0.39))).abs() < 1e-12, "{r}");
+    let out = plan(&limited);
+    assert!(!out.plan.metadata.approximate);
+    assert!(out.verification.passed(), "{:?}", out.verification.failures);
+    assert!(
+        out.verification.min_turn_radius >= r,
+        "{}",
+        out.verification.min_turn_radius
+    );
+
+    let mut sc = unlimited.clone();
+    sc.safety.min_turn_radius = planner::turning::TurnRadius::Metres(0.05);
     let report = verify::verify(&sc, free.plan.boundary.segments());
     assert!(
         report
@@ -381,7 +426,7 @@ fn min_turn_radius_keeps_the_egg_away_from_its_sharp_forms() {
         report.failures
     );
     // A start sharper than the limit is refused before planning.
-    sc.safety.min_turn_radius = 10.0;
+    sc.safety.min_turn_radius = planner::turning::TurnRadius::Metres(10.0);
     let err = planning::plan(&sc, &PlanOptions::default(), &mut |_| {}).unwrap_err();
     assert!(err.to_string().contains("min_turn_radius"), "{err}");
 
@@ -390,8 +435,9 @@ fn min_turn_radius_keeps_the_egg_away_from_its_sharp_forms() {
         .unwrap();
     let mut sc = g.scenario.clone();
     let model = sc.shape.model;
-    sc.safety.min_turn_radius = 0.5 * model.curvature_radius(&sc.start);
-    let limit = sc.safety.min_turn_radius;
+    sc.safety.min_turn_radius =
+        planner::turning::TurnRadius::Metres(0.5 * model.curvature_radius(&sc.start));
+    let limit = sc.min_turn_radius();
     let out = plan(&sc);
     assert!(!out.plan.metadata.approximate);
     assert!(out.verification.passed(), "{:?}", out.verification.failures);
@@ -407,6 +453,44 @@ fn min_turn_radius_keeps_the_egg_away_from_its_sharp_forms() {
         let r = model.curvature_radius(&b.config(t));
         assert!(r >= limit * (1.0 - 1e-6), "radius {r} at t = {t}");
     }
+}
+
+#[test]
+fn the_robots_turn_limit_is_read_and_bad_values_are_refused() {
+    let lab = planner::scenario::EPUCK_LAB;
+    let path = Path::new("lab.toml");
+    let sc = Scenario::parse(lab, path).unwrap();
+    // 53 mm wheels at 0.06 m/s that reach π · 41 mm/s: 2.3 cm, and a ≤ (A² / (π² R))^⅓.
+    let r = 0.053 * 0.06 / (2.0 * (std::f64::consts::PI * 0.041 - 0.06));
+    assert!((sc.min_turn_radius() - r).abs() < 1e-12);
+    let a_max = (0.06f64 * 0.06 / (std::f64::consts::PI.powi(2) * r)).cbrt();
+    assert!(
+        (sc.shape.upper[0] - a_max).abs() < 1e-12,
+        "{}",
+        sc.shape.upper[0]
+    );
+    for (line, expect) in [
+        (
+            "min_turn_radius = \"fast\"",
+            "expected a radius in metres or \"robots\"",
+        ),
+        ("min_turn_radius = -0.01", "must be ≥ 0"),
+        (
+            "min_turn_radius = 0.5",
+            "the start's boundary turns with a radius",
+        ),
+    ] {
+        let text = lab.replace("min_turn_radius = \"robots\"", line);
+        let err = Scenario::parse(&text, path).unwrap_err().to_string();
+        assert!(err.contains(expect), "{line}: {err}");
+    }
+    // Robots asked to circulate at their top speed cannot turn at all.
+    let text = lab.replace("speed = 0.06", "speed = 0.2").replace(
+        "[robots]\n",
+        "[robots]\nkind = \"differential-drive\"\ntop_speed = 0.2\nspacing = \"constant-speed\"\n",
+    );
+    let err = Scenario::parse(&text, path).unwrap_err().to_string();
+    assert!(err.contains("cannot turn at all"), "{err}");
 }
 
 #[test]
@@ -481,6 +565,10 @@ fn improvement_never_lengthens_a_plan_and_every_improved_plan_verifies() {
             b.duration,
             f.duration
         );
+        // A later search's plan replaces the first one's only when it is faster still.
+        if let Some(n) = best.restarts.best {
+            assert!((1..=best.restarts.run).contains(&n), "{}", sc.name);
+        }
         gained += f.duration - b.duration;
         let report = verify::verify(sc, best.plan.boundary.segments());
         assert!(report.passed(), "{}: {:?}", sc.name, report.failures);

@@ -5,7 +5,9 @@
 //! the egg's pole), so a generator can park a region, deform it in place and translate it.
 
 use super::Common;
+use crate::turning;
 use nalgebra::Vector2;
+use region::shapes::crooked_egg::Q0_MAX;
 use region::shapes::{Config, MAX_DOF, ShapeModel};
 use std::f64::consts::PI;
 
@@ -33,9 +35,17 @@ pub struct ShapeKit {
 pub type Form = [f64; 2];
 
 impl ShapeKit {
-    /// The model `name` with area π r0²; ellipses may thin to `thin` · r0 across.
-    pub fn new(name: &str, r0: f64, thin: f64) -> ShapeKit {
+    /// The model `name` with area π r0²; ellipses may thin to `thin` · r0 across. With a turn
+    /// limit (`turn` > 0, the smallest radius of curvature the robots can follow) the ellipses
+    /// thin only as far as it allows (an ellipse thinned to t · r0 turns with radius r0 t³ at its
+    /// ends) and the egg keeps the window of forms between two of its pointed ones that holds
+    /// its roundest admissible form; `None` when no form but the disc's would do.
+    pub fn new(name: &str, r0: f64, thin: f64, turn: f64) -> Option<ShapeKit> {
         let area = PI * r0 * r0;
+        let thin = thin.max((turn / r0).cbrt() * (1.0 + 1e-6));
+        if thin >= 0.95 {
+            return None;
+        }
         let (a_lo, a_hi) = (r0 * thin, r0 / thin);
         let (model, lo, hi) = match name {
             "rotated-ellipse" => (
@@ -55,8 +65,8 @@ impl ShapeKit {
             ),
             _ => (
                 ShapeModel::CrookedEgg { area },
-                [-4.0, 0.0, 0.0, 0.0],
-                [4.0, 0.0, 0.0, 0.0],
+                [-Q0_MAX, 0.0, 0.0, 0.0],
+                [Q0_MAX, 0.0, 0.0, 0.0],
             ),
         };
         let mut kit = ShapeKit {
@@ -66,17 +76,37 @@ impl ShapeKit {
             hi,
             reach: 0.0,
         };
+        if matches!(model, ShapeModel::CrookedEgg { .. }) && turn > 0.0 {
+            // The roundest form that keeps the limit, and the window around it; not the one at
+            // q0 = ±4, which the bounds cut in half (q0 does not wrap round).
+            let admissible = |f: &Form| {
+                f[0].abs() < Q0_MAX - 1.0
+                    && model.curvature_radius(&kit.config(f, Vector2::zeros())) >= turn
+            };
+            let round = kit.round_among(&|f| admissible(f))?;
+            let start = kit.config(&round, Vector2::zeros());
+            let (wlo, whi) = turning::narrow(&model, &lo, &hi, &start, turn).ok()?;
+            // The validity check bounds the radius over q0 by a table every 0.01 with a
+            // neighbour on either side: keep the witness's forms that far inside the window.
+            let inside = 0.025;
+            (kit.lo[0], kit.hi[0]) = (wlo[0] + inside, whi[0] - inside);
+            if kit.lo[0] >= kit.hi[0] {
+                return None;
+            }
+        }
         kit.reach = match model {
             ShapeModel::CrookedEgg { .. } => (0..EGG_SCAN)
                 .map(|i| kit.radius(&kit.egg_form(i)))
                 .fold(0.0, f64::max),
             _ => a_hi,
         };
-        kit
+        Some(kit)
     }
 
+    /// The egg's forms scanned, evenly over its q0 bounds.
     fn egg_form(&self, i: usize) -> Form {
-        [-4.0 + 8.0 * i as f64 / (EGG_SCAN - 1) as f64, 0.0]
+        let (lo, hi) = (self.lo[0], self.hi[0]);
+        [lo + (hi - lo) * i as f64 / (EGG_SCAN - 1) as f64, 0.0]
     }
 
     /// The full configuration of form `f` with its reference point at `p`.
@@ -122,14 +152,18 @@ impl ShapeKit {
                 [self.r0, 0.0]
             }
             ShapeModel::CrookedEgg { .. } => {
-                let box_size =
-                    |f: &Form| self.width(f, Vector2::x()).max(self.width(f, Vector2::y()));
-                (0..EGG_SCAN)
-                    .map(|i| self.egg_form(i))
-                    .min_by(|a, b| box_size(a).total_cmp(&box_size(b)))
-                    .expect("scan is not empty")
+                self.round_among(&|_| true).expect("scan is not empty")
             }
         }
+    }
+
+    /// The egg with the smallest bounding box among the scanned forms that pass `keep`.
+    fn round_among(&self, keep: &dyn Fn(&Form) -> bool) -> Option<Form> {
+        let box_size = |f: &Form| self.width(f, Vector2::x()).max(self.width(f, Vector2::y()));
+        (0..EGG_SCAN)
+            .map(|i| self.egg_form(i))
+            .filter(|f| keep(f))
+            .min_by(|a, b| box_size(a).total_cmp(&box_size(b)))
     }
 
     /// The admissible shape narrowest across `dir` (the direction of travel through a gap).

@@ -150,20 +150,32 @@ pub(crate) struct Common {
 
 impl Common {
     /// `size`: the range of the region's equivalent-disc radius, as a fraction of the scale.
-    fn draw(model: &str, scale: f64, size: (f64, f64), rng: &mut ChaCha8Rng) -> Common {
+    /// `None` when the robots drawn are too fast to follow any form but the disc's.
+    fn draw(model: &str, scale: f64, size: (f64, f64), rng: &mut ChaCha8Rng) -> Option<Common> {
         let margin = (0.005 * scale).clamp(0.02, 0.1);
         let speed = scale * rng.random_range(0.025..0.05);
         let r0 = scale * rng.random_range(size.0..size.1);
         let thin = rng.random_range(0.45..0.7);
-        Common {
+        let (length_rate, form_rate, ramp_time) = (
+            scale / 10.0 * rng.random_range(0.2..0.5),
+            rng.random_range(0.1..0.5),
+            rng.random_range(0.5..3.0),
+        );
+        // The scenario asks for the robots' own turn limit (`min_turn_radius = "robots"`).
+        let turn = crate::turning::robot_turn_radius(
+            scale * crate::scenario::EPUCK_WHEEL_BASE,
+            scale * crate::scenario::EPUCK_TOP_SPEED,
+            speed,
+        );
+        Some(Common {
             scale,
             margin,
             speed,
-            kit: geometry::ShapeKit::new(model, r0, thin),
-            length_rate: scale / 10.0 * rng.random_range(0.2..0.5),
-            form_rate: rng.random_range(0.1..0.5),
-            ramp_time: rng.random_range(0.5..3.0),
-        }
+            kit: geometry::ShapeKit::new(model, r0, thin, turn)?,
+            length_rate,
+            form_rate,
+            ramp_time,
+        })
     }
 }
 
@@ -276,7 +288,7 @@ fn to_toml(name: &str, description: &str, c: &Common, room: &Room) -> String {
     );
     let _ = writeln!(
         t,
-        "[safety]\ntracking_allowance = {}\nspeed_margin = 0.1",
+        "[safety]\ntracking_allowance = {}\nspeed_margin = 0.1\nmin_turn_radius = \"robots\"",
         fmt_f(0.3 * c.margin)
     );
     t
@@ -345,7 +357,10 @@ pub fn generate(
         } else {
             (0.035, 0.07)
         };
-        let common = Common::draw(model, scale, size, &mut rng);
+        let Some(common) = Common::draw(model, scale, size, &mut rng) else {
+            last = "the robots drawn cannot turn as tightly as any form but the disc's".into();
+            continue;
+        };
         let laid = match family {
             Family::Gaps => gaps::lay(&common, &mut rng, false),
             Family::Long => gaps::lay(&common, &mut rng, true),

@@ -314,7 +314,8 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
         dt,
         failures: Vec::new(),
     };
-    let even = scenario.robots.spacing == Spacing::Even;
+    let even =
+        (scenario.robots.spacing == Spacing::Even).then(|| robot_speed::RobotSpeeds::new(&model));
     let mut enclosure_reported = false;
     let ring = outline::ring(&model, FINE);
     let mut poly: Vec<Vector2<f64>> = Vec::with_capacity(FINE);
@@ -401,8 +402,8 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
                     (report.max_boundary_speed, report.max_boundary_speed_at) = (v, t);
                 }
             }
-            if even {
-                let v = robot_speed::largest(&model, seg, t, scenario.robots.speed);
+            if let Some(speeds) = &even {
+                let v = speeds.largest(seg, t, scenario.robots.speed);
                 if v > report.max_robot_speed {
                     (report.max_robot_speed, report.max_robot_speed_at) = (v, t);
                 }
@@ -418,7 +419,7 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
     }
     let robots = &scenario.robots;
     let top = (1.0 - scenario.safety.speed_margin) * robots.top_speed;
-    if !even && report.max_boundary_speed > scenario.speed_limit() * (1.0 + 1e-6) {
+    if even.is_none() && report.max_boundary_speed > scenario.speed_limit() * (1.0 + 1e-6) {
         failures.push(format!(
             "boundary speed {:.4} m/s at t = {:.3} s exceeds (1 − ε)·v = {:.4} m/s",
             report.max_boundary_speed,
@@ -427,13 +428,13 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
         ));
     }
     // Finite differences over a millisecond: 1e-4 relative covers their error.
-    if even && report.max_robot_speed > top * (1.0 + 1e-4) {
+    if even.is_some() && report.max_robot_speed > top * (1.0 + 1e-4) {
         failures.push(format!(
             "even spacing at {} m/s needs a robot to move at {:.4} m/s at t = {:.3} s, above (1 − ε) × top speed = {top:.4} m/s",
             robots.speed, report.max_robot_speed, report.max_robot_speed_at
         ));
     }
-    let turn = scenario.safety.min_turn_radius;
+    let turn = scenario.min_turn_radius();
     if report.min_turn_radius < turn * (1.0 - 1e-6) {
         failures.push(format!(
             "the boundary turns with radius {:.4} m at t = {:.3} s, below min_turn_radius = {turn} m",

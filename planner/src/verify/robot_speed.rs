@@ -5,6 +5,7 @@
 //! arc-length-preserving motion moves λ by ±h v / L(t). The central difference of those two
 //! points is the robot's velocity (the λ steps' second-order terms are equal and cancel).
 
+use crate::outline;
 use nalgebra::Vector2;
 use region::boundary::Segment;
 use region::shapes::ShapeModel;
@@ -22,11 +23,11 @@ struct Curve {
 }
 
 impl Curve {
-    fn new(model: &ShapeModel, seg: &Segment, t: f64) -> Curve {
+    fn new(model: &ShapeModel, ring: &[(f64, f64)], seg: &Segment, t: f64) -> Curve {
         let (q, _) = seg.state_after(t - seg.t0);
-        let points: Vec<Vector2<f64>> = (0..POINTS)
-            .map(|k| model.point(k as f64 / POINTS as f64, &q))
-            .collect();
+        // The same points as model.point(k / POINTS, q), without the trigonometry per point.
+        let mut points = Vec::with_capacity(POINTS);
+        outline::trace(model, &q, ring, &mut points);
         let mut cumulative = Vec::with_capacity(POINTS + 1);
         cumulative.push(0.0);
         for k in 0..POINTS {
@@ -58,14 +59,37 @@ impl Curve {
     }
 }
 
-/// The largest speed of a robot anywhere on the boundary at time t of segment `seg`, circulating
-/// at `v`: max over λ of |S(t + h, λ + h v/L) − S(t − h, λ − h v/L)| / 2h, with the difference
-/// kept inside the segment (τ̈ jumps at knots).
-pub fn largest(model: &ShapeModel, seg: &Segment, t: f64, v: f64) -> f64 {
+/// Robot speeds of one shape model: the polygon's sines and cosines, computed once.
+pub struct RobotSpeeds {
+    model: ShapeModel,
+    ring: Vec<(f64, f64)>,
+}
+
+impl RobotSpeeds {
+    /// For curves of `model`.
+    pub fn new(model: &ShapeModel) -> RobotSpeeds {
+        RobotSpeeds {
+            model: *model,
+            ring: outline::ring(model, POINTS),
+        }
+    }
+
+    /// The largest speed of a robot anywhere on the boundary at time t of segment `seg`,
+    /// circulating at `v`: max over λ of |S(t + h, λ + h v/L) − S(t − h, λ − h v/L)| / 2h, with
+    /// the difference kept inside the segment (τ̈ jumps at knots).
+    pub fn largest(&self, seg: &Segment, t: f64, v: f64) -> f64 {
+        largest(&self.model, &self.ring, seg, t, v)
+    }
+}
+
+fn largest(model: &ShapeModel, ring: &[(f64, f64)], seg: &Segment, t: f64, v: f64) -> f64 {
     let h = (1e-3f64).min(seg.duration / 4.0);
     let (ta, tb) = ((t - h).max(seg.t0), (t + h).min(seg.t0 + seg.duration));
-    let (a, b) = (Curve::new(model, seg, ta), Curve::new(model, seg, tb));
-    let mid = Curve::new(model, seg, 0.5 * (ta + tb));
+    let (a, b) = (
+        Curve::new(model, ring, seg, ta),
+        Curve::new(model, ring, seg, tb),
+    );
+    let mid = Curve::new(model, ring, seg, 0.5 * (ta + tb));
     let step = 0.5 * (tb - ta) * v / mid.length();
     (0..PLACES)
         .map(|k| {
@@ -91,7 +115,7 @@ mod tests {
             qd: [0.0, 0.0, 0.03, 0.0],
             u: [0.0; 4],
         };
-        let fastest = largest(&model, &seg, 2.0, 0.05);
+        let fastest = RobotSpeeds::new(&model).largest(&seg, 2.0, 0.05);
         assert!((fastest - 0.08).abs() < 1e-4, "{fastest}");
     }
 
@@ -107,7 +131,7 @@ mod tests {
             qd: [0.02, 0.02, 0.0, 0.0],
             u: [0.0; 4],
         };
-        let fastest = largest(&model, &seg, 1.0, 0.05);
+        let fastest = RobotSpeeds::new(&model).largest(&seg, 1.0, 0.05);
         assert!((fastest - 0.02f64.hypot(0.05)).abs() < 1e-4, "{fastest}");
     }
 }
