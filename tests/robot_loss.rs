@@ -293,10 +293,12 @@ fn an_operator_retires_a_robot_and_the_others_respace() {
 }
 
 /// The radio dies while the wheels turn: the robot cannot be stopped nor confirmed stopped,
-/// so the planner stops every other robot and the run fails, saying why.
+/// so the planner stops every other robot and the run fails, saying why. Lost at 10 s, on the
+/// open floor, robot 0 runs on at about 6 cm/s; lost at 18 s, beside the gap, it creeps at under
+/// 1 cm/s, which the camera cannot tell from standing still.
 #[test]
 fn a_robot_still_moving_after_its_link_died_stops_everyone() {
-    let (out, dir) = lab_run("link_down", &["--fault", "0:link-down=@18"]);
+    let (out, dir) = lab_run("link_down", &["--fault", "0:link-down=@10"]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(
