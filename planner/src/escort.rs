@@ -16,7 +16,7 @@
 //! and the fleet re-spaces to equal shares with it in a window of the same header. One window
 //! runs at a time, and no rejoin while a loss waits for its confirmation.
 
-use crate::loss::{LossSettings, Stopped, Watch};
+use crate::loss::{BODY_DRIFT, LossSettings, Stopped, Watch};
 use crate::map::Map;
 use crate::rejoin::{self, Rules};
 use crate::respace::{self, Body, Respacing};
@@ -336,6 +336,26 @@ impl Escort {
                 None => i += 1,
             }
         }
+        // A body the fleet steers clear of must stay where it stopped. One the driver can reach
+        // is held by its stop (moved by hand, it is the operator's); one it cannot may be
+        // creeping on its last wheel speeds, below what the camera told from standing still.
+        for b in &self.bodies {
+            if self.unconfirmed.iter().any(|u| u.robot == b.robot) || watch.linked(b.robot, now) {
+                continue;
+            }
+            if let Some(p) = watch.settled_position(b.robot)
+                && (p - b.at).norm() > BODY_DRIFT
+            {
+                let why = format!(
+                    "robot {}, stopped at ({:.3}, {:.3}) m with no link to stop it again, has moved {:.3} m since",
+                    b.robot,
+                    b.at.x,
+                    b.at.y,
+                    (p - b.at).norm()
+                );
+                return self.stop_all(&why);
+            }
+        }
         // One window at a time: a loss during one is re-spaced when it ends.
         let window_over = t >= self.header.respace_t0 + self.header.respace_duration;
         if !window_over || self.phase.is_none() {
@@ -560,6 +580,9 @@ speed = 0.06
         LinkDown,
         /// Wheels stop, radio dead for 3 s; then it answers again, standing where it stopped.
         Reboot,
+        /// Radio dead, the wheels creeping on at 4 mm/s: slower than the camera tells from
+        /// standing still over a second.
+        Creep,
     }
 
     /// Runs the escort for `seconds` with robots on their even-spacing places (robot 1 lost
@@ -607,12 +630,15 @@ speed = 0.06
                 let lost = failed && !back;
                 // Stopped until it escorts again (a robot back stands still until it rejoins).
                 let standing = match fault {
-                    Fault::PowerOff => failed,
+                    Fault::PowerOff | Fault::Creep => failed,
                     Fault::Reboot => failed && (a.retired != 0 || a.rejoined_t == 0.0),
                     Fault::LinkDown => false,
                 };
                 if standing {
                     p = *frozen.get_or_insert(p);
+                    if fault == Fault::Creep {
+                        p.x += 0.004 * (t - 5.0);
+                    }
                 }
                 f.robots[i] = RobotPose {
                     id: a.robot_id,
@@ -698,6 +724,38 @@ speed = 0.06
             .filter(|h| h.state() == Ok(PlanState::Stop))
             .count();
         assert_eq!(stops, 1);
+    }
+
+    /// A lost robot creeping at 4 mm/s passes for standing still and the others re-space round
+    /// it; once it is 2 cm from where it stopped (5 s after the fault), everyone stops.
+    #[test]
+    fn a_lost_robot_creeping_away_from_its_stop_stops_everyone() {
+        let out = run(
+            4,
+            SpacingKind::Even,
+            EscortSettings::default(),
+            Fault::Creep,
+            15.0,
+        );
+        let stop = out
+            .iter()
+            .position(|h| h.state() == Ok(PlanState::Stop))
+            .expect("everyone stopped");
+        // Re-spaced first: the camera took it for standing still.
+        assert!(
+            out[..stop].iter().any(|h| h.respace_duration > 0.0),
+            "{out:?}"
+        );
+        assert_eq!(out.len(), stop + 1);
+        // The same robot standing still (powered off) runs on.
+        let still = run(
+            4,
+            SpacingKind::Even,
+            EscortSettings::default(),
+            Fault::PowerOff,
+            15.0,
+        );
+        assert_eq!(still.last().unwrap().state(), Ok(PlanState::Running));
     }
 
     /// Two robots losing one, a plan at constant speed, and `--on-robot-loss stop`: the loss

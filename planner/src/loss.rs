@@ -20,6 +20,10 @@ use std::collections::{BTreeMap, VecDeque};
 pub const STILL_DRIFT: f64 = 0.003;
 /// How long the camera must see it still (s).
 pub const STILL_WINDOW: f64 = 1.0;
+/// A lost robot confirmed stopped, with no link to stop it again, that the camera then sees this
+/// far from where it stopped is moving after all (m): one creeping below what [`STILL_DRIFT`]
+/// tells from standing still goes on at its last wheel speeds. Ten times the camera's noise.
+pub const BODY_DRIFT: f64 = 0.02;
 /// A lost robot is back when it has been healthy this long (s): seen by the camera, its link
 /// up, its battery not low and, retired by an operator, allowed back (`lab retire --rejoin`).
 pub const BACK_HOLD: f64 = 2.0;
@@ -319,6 +323,31 @@ impl Watch {
             }
         }
         None
+    }
+
+    /// Where robot `id` stands now: the mean of its camera positions over the last half of
+    /// [`STILL_WINDOW`] (noise averages out, as in [`Watch::stopped`]), when it was seen then.
+    pub fn settled_position(&self, id: u32) -> Option<Vector2<f64>> {
+        let r = self.robots.get(&id)?;
+        let last = r.poses.back()?.0;
+        let half = (0.5 * STILL_WINDOW * 1e9) as u64;
+        let recent: Vec<Vector2<f64>> = r
+            .poses
+            .iter()
+            .filter(|q| q.0 + half >= last)
+            .map(|q| q.1)
+            .collect();
+        Some(recent.iter().sum::<Vector2<f64>>() / recent.len() as f64)
+    }
+
+    /// Whether the driver reports robot `id`'s link alive at `now_ns` (within the loss timeout),
+    /// so that a stop written to it reaches it.
+    pub fn linked(&self, id: u32, now_ns: u64) -> bool {
+        let timeout = (self.settings.timeout * 1e9) as u64;
+        self.robots
+            .get(&id)
+            .and_then(|r| r.last_active_ns)
+            .is_some_and(|a| now_ns <= a + timeout)
     }
 
     /// Where the camera last saw robot `id`, when that is inside the arena.
