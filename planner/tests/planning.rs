@@ -386,6 +386,14 @@ fn scenario_errors_name_line_column_and_expectation() {
     );
 }
 
+/// A solved plan that passes verification and turns no tighter than `limit` anywhere.
+fn solved_within_turn_limit(out: &planning::PlanOutcome, limit: f64) {
+    assert!(!out.plan.metadata.approximate);
+    assert!(out.verification.passed(), "{:?}", out.verification.failures);
+    let r = out.verification.min_turn_radius;
+    assert!(r >= limit, "turns with {r} m, below {limit} m");
+}
+
 #[test]
 fn min_turn_radius_keeps_the_egg_away_from_its_sharp_forms() {
     // Without a limit the maze plan passes forms whose pole is a point (radius → 0).
@@ -405,14 +413,7 @@ fn min_turn_radius_keeps_the_egg_away_from_its_sharp_forms() {
     let limited = common::load("paper_egg_maze.toml");
     let r = limited.min_turn_radius();
     assert!((r - 0.1 * 0.39 / (2.0 * (0.8 - 0.39))).abs() < 1e-12, "{r}");
-    let out = plan(&limited);
-    assert!(!out.plan.metadata.approximate);
-    assert!(out.verification.passed(), "{:?}", out.verification.failures);
-    assert!(
-        out.verification.min_turn_radius >= r,
-        "{}",
-        out.verification.min_turn_radius
-    );
+    solved_within_turn_limit(&plan(&limited), r);
 
     let mut sc = unlimited.clone();
     sc.safety.min_turn_radius = planner::turning::TurnRadius::Metres(0.05);
@@ -439,13 +440,7 @@ fn min_turn_radius_keeps_the_egg_away_from_its_sharp_forms() {
         planner::turning::TurnRadius::Metres(0.5 * model.curvature_radius(&sc.start));
     let limit = sc.min_turn_radius();
     let out = plan(&sc);
-    assert!(!out.plan.metadata.approximate);
-    assert!(out.verification.passed(), "{:?}", out.verification.failures);
-    assert!(
-        out.verification.min_turn_radius >= limit,
-        "{}",
-        out.verification.min_turn_radius
-    );
+    solved_within_turn_limit(&out, limit);
     // An independent check of the whole plan: dense samples of the exact curvature.
     let b = &out.plan.boundary;
     for i in 0..=400 {
