@@ -10,9 +10,8 @@
 //! braking to rest cost; and at least the straight line's bang-bang time at the Euclidean limits.
 //! Every coordinate with a goal adds its own one-dimensional bang-bang bound.
 
-use crate::field::{Item, NEIGHBOURS};
+use crate::field::{CellClearances, Item, NEIGHBOURS};
 use crate::inscribed;
-use crate::map::Map;
 use crate::scenario::Scenario;
 use nalgebra::Vector2;
 use region::shapes::ShapeModel;
@@ -49,8 +48,9 @@ pub fn rest_to_rest(d: f64, v: f64, u: f64) -> f64 {
     }
 }
 
-/// The lower bound on the duration of any valid plan for `scenario` in the room `map`.
-pub fn duration_bound(scenario: &Scenario, map: &Map) -> DurationBound {
+/// The lower bound on the duration of any valid plan for `scenario` in the room whose cells'
+/// clearances are `room`.
+pub fn duration_bound(scenario: &Scenario, room: &CellClearances) -> DurationBound {
     let model = scenario.shape.model;
     let (ci, cj) = model.centre_indices();
     let goal = &scenario.goal;
@@ -77,11 +77,6 @@ pub fn duration_bound(scenario: &Scenario, map: &Map) -> DurationBound {
         }
     };
     let start = Vector2::new(scenario.start[ci], scenario.start[cj]);
-    let arena = scenario.arena;
-    let cell = scenario
-        .planner
-        .grid_cell
-        .unwrap_or((arena.max[0] - arena.min[0]).max(arena.max[1] - arena.min[1]) / 200.0);
     let nearest = |gap: &dyn Fn(Vector2<f64>) -> f64| {
         ends.iter()
             .map(|&(c, r)| gap(c) - r)
@@ -105,7 +100,7 @@ pub fn duration_bound(scenario: &Scenario, map: &Map) -> DurationBound {
         // geodesic below, and N(ṗ) grows no faster than Ã = sup N(p̈) (the triangle inequality),
         // from rest and back to rest.
         let norm = |dx: f64, dy: f64| (dx / v[ci]).max(dy / v[cj]).max(dx.hypot(dy) / s_max);
-        let time_length = geodesic(map, start, &ends, clearance, cell, &norm, speed);
+        let time_length = geodesic(room, start, &ends, clearance, &norm, speed);
         let a_norm = (u[ci] / v[ci]).max(u[cj] / v[cj]).max(accel / s_max);
         let seconds = rest_to_rest(time_length, 1.0, a_norm);
         if seconds > best.seconds {
@@ -119,7 +114,7 @@ pub fn duration_bound(scenario: &Scenario, map: &Map) -> DurationBound {
     if let (Some(_), ShapeModel::CrookedEgg { .. }) = (goal.centroid, model) {
         // The pole may end anywhere within √2 k of the goal, which in a narrow room can lie
         // across a wall: the centroid's own path is the better bound there.
-        if let Some(c) = egg_centroid_bound(scenario, map, target, cell)
+        if let Some(c) = egg_centroid_bound(scenario, room, target)
             && c.seconds > best.seconds
         {
             best = c;
@@ -202,9 +197,8 @@ fn egg_pole_ends(scenario: &Scenario, target: Vector2<f64>) -> Vec<(Vector2<f64>
 /// at least D / (S + L v_q0), with no acceleration term (o' need not be smooth).
 fn egg_centroid_bound(
     scenario: &Scenario,
-    map: &Map,
+    room: &CellClearances,
     target: Vector2<f64>,
-    cell: f64,
 ) -> Option<DurationBound> {
     let model = scenario.shape.model;
     let (lo, hi) = (&scenario.shape.lower, &scenario.shape.upper);
@@ -225,14 +219,8 @@ fn egg_centroid_bound(
     let from = model.centroid(&scenario.start);
     let tolerance = scenario.goal.tolerance;
     let euclid = ((from - target).norm() - tolerance).max(0.0);
-    let distance = euclidean_geodesic(
-        map,
-        from,
-        &[(target, tolerance)],
-        scenario.margin() + rho,
-        cell,
-    )
-    .max(euclid);
+    let distance =
+        euclidean_geodesic(room, from, &[(target, tolerance)], scenario.margin() + rho).max(euclid);
     (speed > 0.0).then(|| DurationBound {
         seconds: distance / speed,
         cruise: distance / speed,
@@ -242,13 +230,12 @@ fn egg_centroid_bound(
 
 /// [`geodesic`] in metres.
 pub fn euclidean_geodesic(
-    map: &Map,
+    room: &CellClearances,
     from: Vector2<f64>,
     ends: &[(Vector2<f64>, f64)],
     clearance: f64,
-    cell: f64,
 ) -> f64 {
-    geodesic(map, from, ends, clearance, cell, &f64::hypot, 1.0)
+    geodesic(room, from, ends, clearance, &f64::hypot, 1.0)
 }
 
 /// A lower bound on the length under `norm` of any path from `from` to the union of the discs
@@ -268,25 +255,32 @@ pub fn euclidean_geodesic(
 /// square to the disc, over `tail_speed`. So the cheapest graph path plus that tail, minimised
 /// over the cells whose box the disc meets, is below the path's length.
 fn geodesic(
-    map: &Map,
+    room: &CellClearances,
     from: Vector2<f64>,
     ends: &[(Vector2<f64>, f64)],
     clearance: f64,
-    cell: f64,
     norm: &dyn Fn(f64, f64) -> f64,
     tail_speed: f64,
 ) -> f64 {
-    let arena = map.arena();
-    let origin = Vector2::new(arena.min[0], arena.min[1]);
-    let nx = (((arena.max[0] - arena.min[0]) / cell).ceil() as usize).max(2);
-    let ny = (((arena.max[1] - arena.min[1]) / cell).ceil() as usize).max(2);
+    geodesic_search(room, from, ends, clearance, norm, tail_speed, true)
+}
+
+/// [`geodesic`], by A* (`guided`) or by plain Dijkstra (to check the A* against).
+fn geodesic_search(
+    room: &CellClearances,
+    from: Vector2<f64>,
+    ends: &[(Vector2<f64>, f64)],
+    clearance: f64,
+    norm: &dyn Fn(f64, f64) -> f64,
+    tail_speed: f64,
+    guided: bool,
+) -> f64 {
+    let (origin, cell, nx, ny) = (room.origin, room.cell, room.nx, room.ny);
     let slack = cell * std::f64::consts::FRAC_1_SQRT_2;
-    let open: Vec<bool> = (0..nx * ny)
-        .map(|k| {
-            let (i, j) = (k % nx, k / nx);
-            let centre = origin + Vector2::new((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell);
-            map.point_distance(centre) >= clearance - slack
-        })
+    let open: Vec<bool> = room
+        .values
+        .iter()
+        .map(|&d| d >= clearance - slack)
         .collect();
     let index = |p: Vector2<f64>| {
         let i = ((p.x - origin.x) / cell)
@@ -308,7 +302,20 @@ fn geodesic(
     // The rest of the way from the last x_m, in cell k: it stays nearer than RING to k, so it can
     // end in a disc only if the disc meets that box, and it is at least the distance from k's
     // square to the disc.
+    // One disc round them all, to skip the cells far from every end at once (the egg's pole has
+    // about two hundred).
+    let (hub, hub_radius) = {
+        let hub = ends.iter().map(|&(c, _)| c).sum::<Vector2<f64>>() / ends.len().max(1) as f64;
+        let radius = ends
+            .iter()
+            .map(|&(c, r)| (c - hub).norm() + r)
+            .fold(0.0, f64::max);
+        (hub, radius)
+    };
     let tail = |k: usize| {
+        if away(k, (RING - 1) as f64, hub) > hub_radius {
+            return f64::INFINITY;
+        }
         ends.iter()
             .filter(|&&(to, radius)| away(k, (RING - 1) as f64, to) <= radius)
             .map(|&(to, radius)| (away(k, 0.0, to) - radius).max(0.0) / tail_speed)
@@ -334,23 +341,52 @@ fn geodesic(
             - blocked[j0 * (nx + 1) + i1 + 1]
             - blocked[(j1 + 1) * (nx + 1) + i0]
     };
+    // The steps to the cells at Chebyshev distance RING, each weighing the norm of its offset
+    // less a cell on each axis.
+    let gap = |d: i64| (d.abs() - 1).max(0) as f64;
+    let ring: Vec<(i64, i64, f64)> = (-RING..=RING)
+        .flat_map(|dj| (-RING..=RING).map(move |di| (di, dj)))
+        .filter(|&(di, dj)| di.abs().max(dj.abs()) == RING)
+        .map(|(di, dj)| (di, dj, norm(cell * gap(di), cell * gap(dj))))
+        .collect();
     let side = (2 * RING + 1) as usize;
     let mut reached = vec![false; side * side];
     let mut stack = Vec::new();
     let mut dist = vec![f64::INFINITY; nx * ny];
     let mut done = vec![false; nx * ny];
+    // A* towards the ends, with h = λ (distance from the cell's square to the hub's disc): h
+    // changes by at most λ |offset| along a step, which λ keeps below the step's weight, and
+    // it is below every tail (1 / tail_speed ≥ λ). So h is consistent, the search settles
+    // each cell at its Dijkstra distance, and it may stop once d + h reaches the best: the
+    // same bound as Dijkstra's, from far fewer cells.
+    let lambda = if guided {
+        ring.iter()
+            .map(|&(di, dj, weight)| weight / (cell * (di as f64).hypot(dj as f64)))
+            .fold(1.0 / tail_speed, f64::min)
+    } else {
+        0.0
+    };
+    let reach = |k: usize| {
+        let centre = origin
+            + Vector2::new(
+                ((k % nx) as f64 + 0.5) * cell,
+                ((k / nx) as f64 + 0.5) * cell,
+            );
+        lambda * ((centre - hub).norm() - hub_radius - slack).max(0.0)
+    };
     let mut heap = BinaryHeap::new();
     dist[source] = 0.0;
-    heap.push(Item(0.0, source));
+    heap.push(Item(reach(source), source));
     let mut best = f64::INFINITY;
-    while let Some(Item(d, k)) = heap.pop() {
+    while let Some(Item(f, k)) = heap.pop() {
         if done[k] {
             continue;
         }
         // Weights and tails are never negative: nothing left can beat the best.
-        if d >= best {
+        if f >= best {
             break;
         }
+        let d = dist[k];
         done[k] = true;
         best = best.min(d + tail(k));
         let (i, j) = ((k % nx) as i64, (k / nx) as i64);
@@ -380,10 +416,7 @@ fn geodesic(
                 }
             }
         }
-        let ring = (-RING..=RING)
-            .flat_map(|dj| (-RING..=RING).map(move |di| (di, dj)))
-            .filter(|&(di, dj)| di.abs().max(dj.abs()) == RING);
-        for (di, dj) in ring {
+        for &(di, dj, weight) in &ring {
             let (a, b) = (i + di, j + dj);
             if !inside(a, b) || !open[b as usize * nx + a as usize] {
                 continue;
@@ -400,11 +433,10 @@ fn geodesic(
                 }
             }
             let n = b as usize * nx + a as usize;
-            let gap = |d: i64| (d.abs() - 1).max(0) as f64;
-            let candidate = d + norm(cell * gap(di), cell * gap(dj));
+            let candidate = d + weight;
             if candidate < dist[n] {
                 dist[n] = candidate;
-                heap.push(Item(candidate, n));
+                heap.push(Item(candidate + reach(n), n));
             }
         }
     }
@@ -424,7 +456,8 @@ mod tests {
         let map = room("");
         let (from, to) = (Vector2::new(1.0, 1.0), Vector2::new(8.0, 6.0));
         for radius in [0.0, 0.5] {
-            let d = euclidean_geodesic(&map, from, &[(to, radius)], 0.1, 0.05);
+            let d =
+                euclidean_geodesic(&CellClearances::new(&map, 0.05), from, &[(to, radius)], 0.1);
             let straight = (to - from).norm() - radius;
             assert!(d <= straight && d > 0.85 * straight, "{d} for {straight}");
         }
@@ -446,11 +479,10 @@ mod tests {
             let d: Vector2<f64> = to - from;
             let exact = norm(d.x.abs(), d.y.abs());
             let t = geodesic(
-                &map,
+                &CellClearances::new(&map, 0.05),
                 from,
                 &[(to, 0.0)],
                 0.1,
-                0.05,
                 &norm,
                 s.min(vx.hypot(vy)),
             );
@@ -458,11 +490,10 @@ mod tests {
         }
         // Along x at v_x = 0.1: 70 s, where the Euclidean way at min(S, |v|) = 0.15 takes 46.7 s.
         let along = geodesic(
-            &map,
+            &CellClearances::new(&map, 0.05),
             from,
             &[(Vector2::new(8.0, 1.0), 0.0)],
             0.1,
-            0.05,
             &norm,
             0.15,
         );
@@ -476,14 +507,55 @@ mod tests {
         let map =
             room("[[obstacle]]\ntype = \"rectangle\"\ncenter = [5.0, 4.7]\nsize = [0.2, 9.4]\n");
         let d = euclidean_geodesic(
-            &map,
+            &CellClearances::new(&map, 0.05),
             Vector2::new(1.0, 1.0),
             &[(Vector2::new(9.0, 1.0), 0.0)],
             0.1,
-            0.05,
         );
         let shortest = 2.0 * 3.9f64.hypot(8.4) + 0.2;
         assert!(d > 15.0 && d < shortest, "{d} for {shortest}");
+    }
+
+    /// The A* settles the same distances as Dijkstra, so the bound is the same, in rooms of
+    /// random pillars, in both norms, to one end or to many.
+    #[test]
+    fn the_guided_geodesic_equals_dijkstras() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (vx, vy, s): (f64, f64, f64) = (0.1, 0.03, 0.08);
+        let time = |dx: f64, dy: f64| (dx / vx).max(dy / vy).max(dx.hypot(dy) / s);
+        for _ in 0..6 {
+            let pillars: String = (0..25)
+                .map(|_| {
+                    format!(
+                        "[[obstacle]]\ntype = \"circle\"\ncenter = [{:.3}, {:.3}]\nradius = {:.3}\n",
+                        rng.random_range(1.5..8.5),
+                        rng.random_range(1.5..8.5),
+                        rng.random_range(0.1..0.6)
+                    )
+                })
+                .collect();
+            let cells = CellClearances::new(&room(&pillars), 0.05);
+            let from = Vector2::new(0.5, 0.5);
+            let ends: Vec<(Vector2<f64>, f64)> = (0..rng.random_range(1..40))
+                .map(|_| {
+                    let c = Vector2::new(rng.random_range(8.8..9.5), rng.random_range(8.8..9.5));
+                    (c, rng.random_range(0.0..0.3))
+                })
+                .collect();
+            for (norm, tail_speed) in [
+                (&f64::hypot as &dyn Fn(f64, f64) -> f64, 1.0),
+                (&time, s.min(vx.hypot(vy))),
+            ] {
+                let guided = geodesic_search(&cells, from, &ends, 0.1, norm, tail_speed, true);
+                let plain = geodesic_search(&cells, from, &ends, 0.1, norm, tail_speed, false);
+                assert!(plain > 0.0, "a way exists");
+                assert!(
+                    (guided - plain).abs() <= 1e-9 * plain,
+                    "A* {guided} against Dijkstra {plain}"
+                );
+            }
+        }
     }
 
     #[test]

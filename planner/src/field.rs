@@ -62,14 +62,16 @@ impl Ord for Item {
     }
 }
 
-/// The distance from every grid cell's centre to the nearest obstacle or wall: computed once and
-/// shared by the fields of every dilation radius (the heuristic builds five).
+/// The distance from every grid cell's centre to the nearest obstacle or wall: computed once per
+/// plan and shared by the fields of every dilation radius (the heuristic builds five) and the
+/// duration bound's geodesics.
 pub struct CellClearances {
-    origin: Vector2<f64>,
-    cell: f64,
-    nx: usize,
-    ny: usize,
-    values: Vec<f64>,
+    pub(crate) origin: Vector2<f64>,
+    pub(crate) cell: f64,
+    pub(crate) nx: usize,
+    pub(crate) ny: usize,
+    /// Row-major, cell (i, j) at j · nx + i.
+    pub(crate) values: Vec<f64>,
 }
 
 impl CellClearances {

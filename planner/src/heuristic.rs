@@ -12,11 +12,10 @@
 
 use crate::field::{CellClearances, DistanceField, FieldMethod};
 use crate::inscribed;
-use crate::map::Map;
 use nalgebra::Vector2;
 use region::shapes::{Config, ShapeModel};
 
-/// Number of dilation levels.
+/// Most dilation levels.
 const LEVELS: usize = 5;
 
 /// Shape-aware geodesic distance to the goal.
@@ -24,28 +23,35 @@ pub struct Heuristic {
     model: ShapeModel,
     levels: Vec<(f64, DistanceField)>,
     penalty: f64,
-    /// Crooked egg: inscribed radius tabulated over q0 ∈ [−4, 4].
-    egg_radius: Option<Vec<f64>>,
+    /// Crooked egg: inscribed radius tabulated over q0 ∈ [lo, hi], in steps of at most 0.01.
+    egg_radius: Option<EggTable>,
 }
 
-const EGG_TABLE: usize = 801;
+struct EggTable {
+    lo: f64,
+    hi: f64,
+    radii: Vec<f64>,
+}
 
 impl Heuristic {
     /// Builds the fields for shapes with parameters in [lo, hi].
-    #[allow(clippy::too_many_arguments)]
     pub fn new(
-        map: &Map,
+        clearances: &CellClearances,
         goal: Vector2<f64>,
         model: ShapeModel,
         lo: &Config,
         hi: &Config,
         margin: f64,
-        cell: f64,
         method: FieldMethod,
     ) -> Self {
         let (r_min, r_max) = inscribed::radius_range(&model, lo, hi);
-        let count = if r_max - r_min > 1e-3 { LEVELS } else { 1 };
-        let clearances = CellClearances::new(map, cell);
+        // Radii less than a cell apart give nearly the same field (a cell is blocked or free to
+        // within half its diagonal): a level per cell of the range, up to LEVELS.
+        let count = if r_max - r_min > 1e-3 {
+            ((((r_max - r_min) / clearances.cell).ceil() as usize) + 1).clamp(2, LEVELS)
+        } else {
+            1
+        };
         let levels = (0..count)
             .map(|k| {
                 let r = if count == 1 {
@@ -55,21 +61,25 @@ impl Heuristic {
                 };
                 (
                     r,
-                    DistanceField::from_clearances(&clearances, goal, r + margin, method),
+                    DistanceField::from_clearances(clearances, goal, r + margin, method),
                 )
             })
             .collect();
         let egg_radius = matches!(model, ShapeModel::CrookedEgg { .. }).then(|| {
-            (0..EGG_TABLE)
-                .map(|i| {
-                    let mut q = *lo;
-                    q[0] = -4.0 + 8.0 * i as f64 / (EGG_TABLE - 1) as f64;
-                    inscribed::radius(&model, &q)
-                })
-                .collect()
+            let steps = 2 * inscribed::egg_scan(lo, hi);
+            EggTable {
+                lo: lo[0],
+                hi: hi[0],
+                radii: (0..=steps)
+                    .map(|i| {
+                        let mut q = *lo;
+                        q[0] = lo[0] + (hi[0] - lo[0]) * i as f64 / steps as f64;
+                        inscribed::radius(&model, &q)
+                    })
+                    .collect(),
+            }
         });
-        let a = map.arena();
-        let penalty = (a.max[0] - a.min[0]).hypot(a.max[1] - a.min[1]);
+        let penalty = clearances.cell * (clearances.nx as f64).hypot(clearances.ny as f64);
         Heuristic {
             model,
             levels,
@@ -86,11 +96,12 @@ impl Heuristic {
     fn radius(&self, q: &Config) -> f64 {
         match &self.egg_radius {
             Some(table) => {
-                let x = ((q[0] + 4.0) / 8.0 * (EGG_TABLE - 1) as f64)
-                    .clamp(0.0, (EGG_TABLE - 1) as f64);
-                let i = (x as usize).min(EGG_TABLE - 2);
+                let last = table.radii.len() - 1;
+                let x = ((q[0] - table.lo) / (table.hi - table.lo).max(1e-300) * last as f64)
+                    .clamp(0.0, last as f64);
+                let i = (x as usize).min(last - 1);
                 let f = x - i as f64;
-                table[i] * (1.0 - f) + table[i + 1] * f
+                table.radii[i] * (1.0 - f) + table.radii[i + 1] * f
             }
             None => inscribed::radius(&self.model, q),
         }

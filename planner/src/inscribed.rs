@@ -35,8 +35,14 @@ pub fn radius(model: &ShapeModel, q: &Config) -> f64 {
     }
 }
 
+/// The egg's forms scanned over [lo, hi]: steps of at most 0.02 in q0, 400 over the whole
+/// [−4, 4], and a handful over the narrow window a turn limit leaves.
+pub fn egg_scan(lo: &Config, hi: &Config) -> usize {
+    ((hi[0] - lo[0]) / 0.02).ceil().clamp(2.0, 400.0) as usize
+}
+
 /// Smallest and largest [`radius`] over the box [lo, hi] (only the form parameters matter: a
-/// and b, or q0). Closed form for ellipses, a 401-point scan for the egg.
+/// and b, or q0). Closed form for ellipses, a scan for the egg ([`egg_scan`] steps).
 pub fn radius_range(model: &ShapeModel, lo: &Config, hi: &Config) -> (f64, f64) {
     match *model {
         ShapeModel::Ellipse => (lo[0].min(lo[1]), hi[0].min(hi[1])),
@@ -46,12 +52,15 @@ pub fn radius_range(model: &ShapeModel, lo: &Config, hi: &Config) -> (f64, f64) 
             let r = |a: f64| a.min(area / (PI * a));
             (r(lo[0]).min(r(hi[0])), r(peak))
         }
-        ShapeModel::CrookedEgg { .. } => (0..=400).fold((f64::INFINITY, 0.0f64), |(mn, mx), i| {
-            let mut q = *lo;
-            q[0] = lo[0] + (hi[0] - lo[0]) * i as f64 / 400.0;
-            let r = radius(model, &q);
-            (mn.min(r), mx.max(r))
-        }),
+        ShapeModel::CrookedEgg { .. } => {
+            let steps = egg_scan(lo, hi);
+            (0..=steps).fold((f64::INFINITY, 0.0f64), |(mn, mx), i| {
+                let mut q = *lo;
+                q[0] = lo[0] + (hi[0] - lo[0]) * i as f64 / steps as f64;
+                let r = radius(model, &q);
+                (mn.min(r), mx.max(r))
+            })
+        }
     }
 }
 

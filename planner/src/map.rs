@@ -125,12 +125,11 @@ impl Map {
         }
         let compound = (!parts.is_empty()).then(|| Compound::new(parts));
         let non_convex = matches!(scenario.shape.model, ShapeModel::CrookedEgg { .. });
-        let bounds = compound.as_ref().filter(|_| non_convex).map(|c| {
+        let bounds = compound.as_ref().filter(|_| non_convex).map(|_| {
             let a = scenario.arena;
             BoundGrid::new(
                 Vector2::new(a.min[0], a.min[1]),
                 Vector2::new(a.max[0], a.max[1]),
-                |p| c.distance_to_point(&Pose::IDENTITY, v(p), true),
             )
         });
         Map {
@@ -217,8 +216,10 @@ impl Map {
         self.edge_bounds.clear();
         self.edge_bounds.extend((0..n).map(|i| {
             let (a, b) = (polygon[i], polygon[(i + 1) % n]);
-            let lb = self.bounds.as_ref().map_or(f64::NEG_INFINITY, |g| {
-                g.lower_bound((a + b) / 2.0, (b - a).norm() / 2.0)
+            let lb = self.bounds.as_mut().map_or(f64::NEG_INFINITY, |g| {
+                g.lower_bound((a + b) / 2.0, (b - a).norm() / 2.0, |p| {
+                    compound.distance_to_point(&Pose::IDENTITY, v(p), true)
+                })
             });
             (lb, i)
         }));

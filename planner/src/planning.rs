@@ -4,7 +4,7 @@
 
 use crate::connect;
 use crate::duration_bound::{self, DurationBound};
-use crate::field::FieldMethod;
+use crate::field::{CellClearances, FieldMethod};
 use crate::fit;
 use crate::heuristic::Heuristic;
 use crate::inscribed;
@@ -218,17 +218,9 @@ pub fn plan(
         .unwrap_or((arena.max[0] - arena.min[0]).max(arena.max[1] - arena.min[1]) / 200.0);
     let t_field = Instant::now();
     let (lo, hi) = (&scenario.shape.lower, &scenario.shape.upper);
-    let heuristic = Heuristic::new(
-        checker.map(),
-        goal,
-        model,
-        lo,
-        hi,
-        margin,
-        cell,
-        options.field,
-    );
-    let bound = duration_bound::duration_bound(scenario, checker.map());
+    let clearances = CellClearances::new(checker.map(), cell);
+    let heuristic = Heuristic::new(&clearances, goal, model, lo, hi, margin, options.field);
+    let bound = duration_bound::duration_bound(scenario, &clearances);
     let field_time = t_field.elapsed().as_secs_f64();
     if heuristic
         .thinnest()

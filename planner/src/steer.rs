@@ -62,6 +62,41 @@ fn displacement(vc: f64, v0: f64, v1: f64, a: f64, t: f64) -> f64 {
     vc * t - (vc - v0) * (vc - v0).abs() / (2.0 * a) + (v1 - vc) * (v1 - vc).abs() / (2.0 * a)
 }
 
+/// The cruise speeds [lo, hi] between which the one that gives a ramp of exactly duration `t`
+/// from (x0, v0) to (x1, v1) lies, if one does (a > 0): checking this is all a search for the
+/// least duration needs, and much cheaper than finding the speed.
+fn cruise_window(
+    x0: f64,
+    v0: f64,
+    x1: f64,
+    v1: f64,
+    a: f64,
+    vmax: f64,
+    t: f64,
+) -> Option<(f64, f64)> {
+    let dx = x1 - x0;
+    let tol = 1e-12 * (1.0 + dx.abs());
+    if (v1 - v0).abs() > a * t || v0.abs() > vmax * (1.0 + 1e-12) || v1.abs() > vmax * (1.0 + 1e-12)
+    {
+        return None;
+    }
+    let lo = ((v0 + v1 - a * t) / 2.0).max(-vmax);
+    let hi = ((v0 + v1 + a * t) / 2.0).min(vmax);
+    let fits = lo <= hi
+        && displacement(lo, v0, v1, a, t) <= dx + tol
+        && displacement(hi, v0, v1, a, t) >= dx - tol;
+    fits.then_some((lo, hi))
+}
+
+/// Whether a ramp of exactly duration `t` exists ([`ramp`] without building it).
+fn fits(x0: f64, v0: f64, x1: f64, v1: f64, a: f64, vmax: f64, t: f64) -> bool {
+    if a <= 0.0 {
+        ramp(x0, v0, x1, v1, a, vmax, t).is_some()
+    } else {
+        cruise_window(x0, v0, x1, v1, a, vmax, t).is_some()
+    }
+}
+
 /// The ramp of exactly duration `t` from (x0, v0) to (x1, v1), if one exists.
 fn ramp(x0: f64, v0: f64, x1: f64, v1: f64, a: f64, vmax: f64, t: f64) -> Option<Ramp> {
     let dx = x1 - x0;
@@ -78,18 +113,7 @@ fn ramp(x0: f64, v0: f64, x1: f64, v1: f64, a: f64, vmax: f64, t: f64) -> Option
             a3: 0.0,
         });
     }
-    if (v1 - v0).abs() > a * t || v0.abs() > vmax * (1.0 + 1e-12) || v1.abs() > vmax * (1.0 + 1e-12)
-    {
-        return None;
-    }
-    let mut lo = ((v0 + v1 - a * t) / 2.0).max(-vmax);
-    let mut hi = ((v0 + v1 + a * t) / 2.0).min(vmax);
-    if lo > hi
-        || displacement(lo, v0, v1, a, t) > dx + tol
-        || displacement(hi, v0, v1, a, t) < dx - tol
-    {
-        return None;
-    }
+    let (mut lo, mut hi) = cruise_window(x0, v0, x1, v1, a, vmax, t)?;
     for _ in 0..200 {
         let mid = 0.5 * (lo + hi);
         if displacement(mid, v0, v1, a, t) < dx {
@@ -117,7 +141,7 @@ fn ramp(x0: f64, v0: f64, x1: f64, v1: f64, a: f64, vmax: f64, t: f64) -> Option
 
 /// Shortest duration of a ramp for one coordinate (doubling, then bisection on feasibility).
 fn min_duration(x0: f64, v0: f64, x1: f64, v1: f64, a: f64, vmax: f64) -> Option<f64> {
-    if ramp(x0, v0, x1, v1, a, vmax, 0.0).is_some() {
+    if fits(x0, v0, x1, v1, a, vmax, 0.0) {
         return Some(0.0);
     }
     if a <= 0.0 {
@@ -127,7 +151,7 @@ fn min_duration(x0: f64, v0: f64, x1: f64, v1: f64, a: f64, vmax: f64) -> Option
     let mut lo = (v1 - v0).abs() / a;
     let mut hi = lo.max(1e-3);
     let mut tries = 0;
-    while ramp(x0, v0, x1, v1, a, vmax, hi).is_none() {
+    while !fits(x0, v0, x1, v1, a, vmax, hi) {
         lo = hi;
         hi *= 2.0;
         tries += 1;
@@ -137,7 +161,7 @@ fn min_duration(x0: f64, v0: f64, x1: f64, v1: f64, a: f64, vmax: f64) -> Option
     }
     for _ in 0..60 {
         let mid = 0.5 * (lo + hi);
-        if ramp(x0, v0, x1, v1, a, vmax, mid).is_some() {
+        if fits(x0, v0, x1, v1, a, vmax, mid) {
             hi = mid;
         } else {
             lo = mid;

@@ -28,11 +28,14 @@ impl Curve {
         // The same points as model.point(k / POINTS, q), without the trigonometry per point.
         let mut points = Vec::with_capacity(POINTS);
         outline::trace(model, &q, ring, &mut points);
-        let mut cumulative = Vec::with_capacity(POINTS + 1);
-        cumulative.push(0.0);
-        for k in 0..POINTS {
-            let d = (points[(k + 1) % POINTS] - points[k]).norm();
-            cumulative.push(cumulative[k] + d);
+        // The chords first (a loop the compiler vectorises), then their running sum.
+        let mut cumulative = vec![0.0; POINTS + 1];
+        for (c, w) in cumulative[1..].iter_mut().zip(points.windows(2)) {
+            *c = (w[1] - w[0]).norm();
+        }
+        cumulative[POINTS] = (points[0] - points[POINTS - 1]).norm();
+        for k in 1..=POINTS {
+            cumulative[k] += cumulative[k - 1];
         }
         Curve { points, cumulative }
     }
@@ -89,8 +92,9 @@ fn largest(model: &ShapeModel, ring: &[(f64, f64)], seg: &Segment, t: f64, v: f6
         Curve::new(model, ring, seg, ta),
         Curve::new(model, ring, seg, tb),
     );
-    let mid = Curve::new(model, ring, seg, 0.5 * (ta + tb));
-    let step = 0.5 * (tb - ta) * v / mid.length();
+    // L at the midpoint, to O(h²): over a millisecond, far inside the check's 1e-4.
+    let length = 0.5 * (a.length() + b.length());
+    let step = 0.5 * (tb - ta) * v / length;
     (0..PLACES)
         .map(|k| {
             let lambda = k as f64 / PLACES as f64;

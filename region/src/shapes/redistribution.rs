@@ -20,8 +20,11 @@
 
 use super::{Config, MAX_DOF, ShapeModel};
 
-/// Table entries over the form coordinate's range.
+/// Table entries over the form coordinate's range (the egg's whole q0 ∈ [−4, 4]; a narrower
+/// window gets entries as far apart, at least [`FEWEST`]).
 const ENTRIES: usize = 257;
+/// Fewest entries of a table.
+const FEWEST: usize = 17;
 /// Panels in s of the quadrature at one table entry.
 const PANELS: usize = 512;
 /// 4-point Gauss–Legendre nodes and weights on [−1, 1].
@@ -141,8 +144,15 @@ impl Redistribution {
             ShapeModel::CrookedEgg { .. } => (Axis::First, lower[0].max(-4.0), upper[0].min(4.0)),
             _ => (Axis::First, lower[0], upper[0]),
         };
-        let dx = (hi - lo) / (ENTRIES - 1) as f64;
-        let entries: Vec<[f64; 2]> = (0..ENTRIES)
+        let count = match model {
+            ShapeModel::CrookedEgg { .. } => {
+                (((hi - lo) / 8.0 * (ENTRIES - 1) as f64).ceil() as usize + 1)
+                    .clamp(FEWEST, ENTRIES)
+            }
+            _ => ENTRIES,
+        };
+        let dx = (hi - lo) / (count - 1) as f64;
+        let entries: Vec<[f64; 2]> = (0..count)
             .map(|k| {
                 let x = lo + k as f64 * dx;
                 let mut q: Config = [0.0; MAX_DOF];
