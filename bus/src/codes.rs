@@ -116,6 +116,9 @@ wire_enum! {
         /// Equal arc length at all times, circulating at v relative to the boundary's
         /// arc-length-preserving motion.
         Even = 1,
+        /// Even spacing in the weighted length of the plan's guard profile (`Topic::Guard`):
+        /// equal arc length on open boundary, k × v through boundary a wall guards.
+        Open = 2,
     }
 }
 

@@ -23,6 +23,9 @@ pub use codes::{
 };
 pub use error::BusError;
 pub use payload::*;
-pub use ports::{Bus, PlanPublisher, PlanSubscriber, Publisher, Subscriber};
+pub use ports::{
+    Bus, GuardPublisher, GuardSubscriber, PlanPublisher, PlanSubscriber, Publisher, SlicePublisher,
+    SliceSubscriber, Sliced, Subscriber,
+};
 pub use topics::Topic;
 pub use waiter::Waiter;

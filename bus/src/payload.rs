@@ -134,6 +134,27 @@ pub struct PlanHeader {
     pub assignments: [Assignment; MAX_ROBOTS],
 }
 
+/// A plan's guard profile (user header of the guard service; the payload is `[f32]`, `rows`
+/// rows of `cells` control values in [0, 1], docs/math.md "Open spacing"). Published with every
+/// open-spacing plan, before it, under the same `plan_id`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("perimeter::GuardHeader/1")]
+#[repr(C)]
+pub struct GuardHeader {
+    /// The plan it belongs to (`PlanHeader::plan_id`).
+    pub plan_id: u64,
+    /// k ≥ 1: robots run k × v through protected boundary.
+    pub speedup: f64,
+    /// Plan time of the first row (s).
+    pub t0: f64,
+    /// Time between rows (s).
+    pub dt: f64,
+    /// Control values per row.
+    pub cells: u32,
+    /// Values in the payload (rows × cells).
+    pub value_count: u32,
+}
+
 /// One quadratic piece of τ.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("perimeter::PlanSegment")]

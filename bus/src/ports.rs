@@ -3,7 +3,7 @@
 //! attach to a WaitSet and drain to the latest value.
 
 use crate::error::{BusError, fail};
-use crate::payload::{PlanHeader, PlanSegment};
+use crate::payload::{GuardHeader, PlanHeader, PlanSegment};
 use crate::topics::Topic;
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
@@ -13,6 +13,8 @@ use std::fmt::Debug;
 
 /// Longest plan the plan service carries.
 pub const MAX_PLAN_SEGMENTS: usize = 4096;
+/// Most control values a guard profile carries (64 around the boundary × 1024 times).
+pub const MAX_GUARD_VALUES: usize = 64 * 1024;
 
 /// Event id for "new data".
 pub(crate) const DATA: EventId = EventId::new(1);
@@ -90,17 +92,66 @@ pub struct Subscriber<T: Debug + ZeroCopySend + Copy + 'static> {
     listener: Listener<ipc::Service>,
 }
 
-/// The plan publisher (header + segments).
-pub struct PlanPublisher {
-    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [PlanSegment], PlanHeader>,
+/// A header and a slice in one sample: the plan (header + segments), the guard profile
+/// (header + control values).
+pub trait Sliced: Debug + ZeroCopySend + Copy + Default + 'static {
+    /// The slice's element.
+    type Item: Debug + ZeroCopySend + Copy + 'static;
+    /// Its topic.
+    const TOPIC: Topic;
+    /// Most elements a sample carries.
+    const MAX_LEN: usize;
+    /// The header of a sample of `len` elements (the header records its count).
+    fn with_len(self, len: usize) -> Self;
+}
+
+impl Sliced for PlanHeader {
+    type Item = PlanSegment;
+    const TOPIC: Topic = Topic::Plan;
+    const MAX_LEN: usize = MAX_PLAN_SEGMENTS;
+    fn with_len(self, len: usize) -> Self {
+        PlanHeader {
+            segment_count: len as u32,
+            ..self
+        }
+    }
+}
+
+impl Sliced for GuardHeader {
+    type Item = f32;
+    const TOPIC: Topic = Topic::Guard;
+    const MAX_LEN: usize = MAX_GUARD_VALUES;
+    fn with_len(self, len: usize) -> Self {
+        GuardHeader {
+            value_count: len as u32,
+            ..self
+        }
+    }
+}
+
+/// The publisher of a [`Sliced`] topic.
+pub struct SlicePublisher<H: Sliced> {
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [H::Item], H>,
     notifier: Notifier<ipc::Service>,
 }
 
-/// The plan subscriber.
-pub struct PlanSubscriber {
-    subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, [PlanSegment], PlanHeader>,
+/// The subscriber of a [`Sliced`] topic (receives the current sample at once, from history).
+pub struct SliceSubscriber<H: Sliced> {
+    subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, [H::Item], H>,
     listener: Listener<ipc::Service>,
 }
+
+/// A received header with a copy of its slice.
+pub type Received<H> = (H, Vec<<H as Sliced>::Item>);
+
+/// The plan publisher (header + segments).
+pub type PlanPublisher = SlicePublisher<PlanHeader>;
+/// The plan subscriber.
+pub type PlanSubscriber = SliceSubscriber<PlanHeader>;
+/// The guard profile publisher (header + control values).
+pub type GuardPublisher = SlicePublisher<GuardHeader>;
+/// The guard profile subscriber.
+pub type GuardSubscriber = SliceSubscriber<GuardHeader>;
 
 impl Bus {
     /// Joins namespace `ns` as node `name`. The process handles SIGINT/SIGTERM through the bus
@@ -273,13 +324,22 @@ impl Bus {
         >,
         BusError,
     > {
-        let name = self.service_name(Topic::Plan)?;
-        let q = Topic::Plan.qos();
+        self.sliced_service::<PlanHeader>()
+    }
+
+    fn sliced_service<H: Sliced>(
+        &self,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [H::Item], H>,
+        BusError,
+    > {
+        let name = self.service_name(H::TOPIC)?;
+        let q = H::TOPIC.qos();
         Ok(tri!(
             self.node
                 .service_builder(&name)
-                .publish_subscribe::<[PlanSegment]>()
-                .user_header::<PlanHeader>()
+                .publish_subscribe::<[H::Item]>()
+                .user_header::<H>()
                 .history_size(q.history)
                 .subscriber_max_buffer_size(q.buffer)
                 .subscriber_max_borrowed_samples(2)
@@ -288,47 +348,65 @@ impl Bus {
                 .max_nodes(64)
                 .enable_safe_overflow(true)
                 .open_or_create(),
-            "open the plan service"
+            format!("open the {} service", H::TOPIC.name(&self.namespace))
         ))
     }
 
-    /// The plan publisher.
-    pub fn plan_publisher(&self) -> Result<PlanPublisher, BusError> {
+    fn slice_publisher<H: Sliced>(&self) -> Result<SlicePublisher<H>, BusError> {
         let publisher = tri!(
-            self.plan_service()?
+            self.sliced_service::<H>()?
                 .publisher_builder()
                 .max_loaned_samples(1)
-                .initial_max_slice_len(MAX_PLAN_SEGMENTS)
+                .initial_max_slice_len(H::MAX_LEN)
                 .create(),
-            "plan publisher"
+            format!("{} publisher", H::TOPIC.name(&self.namespace))
         );
         let notifier = tri!(
-            self.event(Topic::Plan)?
+            self.event(H::TOPIC)?
                 .notifier_builder()
                 .default_event_id(DATA)
                 .create(),
-            "plan notifier"
+            format!("{} notifier", H::TOPIC.name(&self.namespace))
         );
-        Ok(PlanPublisher {
+        Ok(SlicePublisher {
             publisher,
             notifier,
         })
     }
 
-    /// A plan subscriber (receives the current plan at once, from history).
-    pub fn plan_subscriber(&self) -> Result<PlanSubscriber, BusError> {
+    fn slice_subscriber<H: Sliced>(&self) -> Result<SliceSubscriber<H>, BusError> {
         let subscriber = tri!(
-            self.plan_service()?.subscriber_builder().create(),
-            "plan subscriber"
+            self.sliced_service::<H>()?.subscriber_builder().create(),
+            format!("{} subscriber", H::TOPIC.name(&self.namespace))
         );
         let listener = tri!(
-            self.event(Topic::Plan)?.listener_builder().create(),
-            "plan listener"
+            self.event(H::TOPIC)?.listener_builder().create(),
+            format!("{} listener", H::TOPIC.name(&self.namespace))
         );
-        Ok(PlanSubscriber {
+        Ok(SliceSubscriber {
             subscriber,
             listener,
         })
+    }
+
+    /// The plan publisher.
+    pub fn plan_publisher(&self) -> Result<PlanPublisher, BusError> {
+        self.slice_publisher()
+    }
+
+    /// A plan subscriber (receives the current plan at once, from history).
+    pub fn plan_subscriber(&self) -> Result<PlanSubscriber, BusError> {
+        self.slice_subscriber()
+    }
+
+    /// The guard profile publisher (open spacing).
+    pub fn guard_publisher(&self) -> Result<GuardPublisher, BusError> {
+        self.slice_publisher()
+    }
+
+    /// A guard profile subscriber (receives the current profile at once, from history).
+    pub fn guard_subscriber(&self) -> Result<GuardSubscriber, BusError> {
+        self.slice_subscriber()
     }
 }
 
@@ -380,85 +458,84 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
     }
 }
 
-impl PlanPublisher {
-    /// Publishes a plan.
-    pub fn send(&self, header: &PlanHeader, segments: &[PlanSegment]) -> Result<(), BusError> {
-        self.send_built(segments.len(), |i| segments[i], || *header)
+impl<H: Sliced> SlicePublisher<H> {
+    /// Publishes a header and its slice.
+    pub fn send(&self, header: &H, items: &[H::Item]) -> Result<(), BusError> {
+        self.send_built(items.len(), |i| items[i], || *header)
     }
 
-    /// Publishes a plan of `len` segments built in place in shared memory (`segment(i)` is the
+    /// Publishes a sample of `len` elements built in place in shared memory (`item(i)` is the
     /// i-th; nothing is copied afterwards), with the header `header()` returns once they are
-    /// written.
+    /// written (its count set to `len`).
     pub fn send_built(
         &self,
         len: usize,
-        segment: impl FnMut(usize) -> PlanSegment,
-        header: impl FnOnce() -> PlanHeader,
+        item: impl FnMut(usize) -> H::Item,
+        header: impl FnOnce() -> H,
     ) -> Result<(), BusError> {
-        if len > MAX_PLAN_SEGMENTS {
+        let topic = H::TOPIC.name("");
+        if len > H::MAX_LEN {
             return Err(BusError {
-                what: "publish plan".into(),
-                detail: format!("{len} segments exceed the maximum of {MAX_PLAN_SEGMENTS}"),
+                what: format!("publish {topic}"),
+                detail: format!("{len} elements exceed the maximum of {}", H::MAX_LEN),
             });
         }
-        let sample = tri!(self.publisher.loan_slice_uninit(len), "loan plan sample");
-        let mut sample = sample.write_from_fn(segment);
-        *sample.user_header_mut() = PlanHeader {
-            segment_count: len as u32,
-            ..header()
-        };
-        tri!(sample.send(), "send plan");
-        tri!(self.notifier.notify(), "notify plan");
+        let sample = tri!(
+            self.publisher.loan_slice_uninit(len),
+            format!("loan {topic} sample")
+        );
+        let mut sample = sample.write_from_fn(item);
+        *sample.user_header_mut() = header().with_len(len);
+        tri!(sample.send(), format!("send {topic}"));
+        tri!(self.notifier.notify(), format!("notify {topic}"));
         Ok(())
     }
-}
 
-impl PlanPublisher {
-    /// Delivers the current plan (history) to subscribers that joined since the last send.
+    /// Delivers the current sample (history) to subscribers that joined since the last send.
     pub fn update_connections(&self) -> Result<(), BusError> {
         use iceoryx2::port::update_connections::UpdateConnections;
         tri!(
             self.publisher.update_connections(),
-            "update plan connections"
+            format!("update {} connections", H::TOPIC.name(""))
         );
         Ok(())
     }
 }
 
-impl PlanSubscriber {
+impl<H: Sliced> SliceSubscriber<H> {
     /// The listener to attach to a WaitSet.
     pub fn listener(&self) -> &Listener<ipc::Service> {
         &self.listener
     }
 
-    /// The newest plan received since the last call, if any.
-    pub fn latest(&self) -> Result<Option<(PlanHeader, Vec<PlanSegment>)>, BusError> {
-        let mut segments = Vec::new();
-        Ok(self.latest_into(&mut segments)?.map(|h| (h, segments)))
+    /// The newest sample received since the last call, if any.
+    pub fn latest(&self) -> Result<Option<Received<H>>, BusError> {
+        let mut items = Vec::new();
+        Ok(self.latest_into(&mut items)?.map(|h| (h, items)))
     }
 
-    /// Like `latest`, copying the segments into `segments` (reused, so a steady stream of plans
-    /// does not allocate).
-    pub fn latest_into(
-        &self,
-        segments: &mut Vec<PlanSegment>,
-    ) -> Result<Option<PlanHeader>, BusError> {
+    /// Like `latest`, copying the slice into `items` (reused, so a steady stream does not
+    /// allocate).
+    pub fn latest_into(&self, items: &mut Vec<H::Item>) -> Result<Option<H>, BusError> {
         self.latest_with(|header, s| {
-            segments.clear();
-            segments.extend_from_slice(s);
+            items.clear();
+            items.extend_from_slice(s);
             *header
         })
     }
 
-    /// Calls `f` on the newest plan in place, in shared memory (zero copy), if one arrived
+    /// Calls `f` on the newest sample in place, in shared memory (zero copy), if one arrived
     /// since the last call; older ones are released unread.
     pub fn latest_with<R>(
         &self,
-        f: impl FnOnce(&PlanHeader, &[PlanSegment]) -> R,
+        f: impl FnOnce(&H, &[H::Item]) -> R,
     ) -> Result<Option<R>, BusError> {
         drain(&self.listener)?;
         let mut last = None;
-        while let Some(sample) = tri!(self.subscriber.receive(), "receive plan") {
+        while let Some(sample) = tri!(
+            self.subscriber.receive(),
+            format!("receive {}", H::TOPIC.name(""))
+        ) {
             last = Some(sample);
         }
         Ok(last.map(|s| f(s.user_header(), s.payload())))

@@ -3,8 +3,8 @@
 //! order per channel.
 
 use crate::{
-    Bus, BusError, EStop, LinkStatus, PlanHeader, PlanSegment, PlanSubscriber, PoseFrame,
-    Subscriber, Topic, WheelCommand,
+    Bus, BusError, EStop, GuardHeader, GuardSubscriber, LinkStatus, PlanHeader, PlanSegment,
+    PlanSubscriber, PoseFrame, Subscriber, Topic, WheelCommand,
 };
 
 /// The messages of one or more drains, in arrival order per channel.
@@ -18,6 +18,8 @@ pub struct Batch {
     pub links: Vec<LinkStatus>,
     /// E-stop messages.
     pub estops: Vec<EStop>,
+    /// The newest guard profile (open spacing), if one came.
+    pub guard: Option<(GuardHeader, Vec<f32>)>,
 }
 
 impl Batch {
@@ -27,6 +29,7 @@ impl Batch {
             && self.commands.is_empty()
             && self.links.is_empty()
             && self.estops.is_empty()
+            && self.guard.is_none()
     }
 }
 
@@ -36,6 +39,8 @@ pub struct Tap {
     pub poses: Subscriber<PoseFrame>,
     /// Plan.
     pub plan: PlanSubscriber,
+    /// The plan's guard profile.
+    pub guard: GuardSubscriber,
     /// Link status.
     pub links: Subscriber<LinkStatus>,
     /// Commands, one per robot.
@@ -50,6 +55,7 @@ impl Tap {
         Ok(Tap {
             poses: bus.subscriber(Topic::Poses)?,
             plan: bus.plan_subscriber()?,
+            guard: bus.guard_subscriber()?,
             links: bus.subscriber(Topic::Link)?,
             commands: (0..robots)
                 .map(|id| bus.subscriber(Topic::Command(id)))
@@ -64,6 +70,10 @@ impl Tap {
         batch: &mut Batch,
     ) -> Result<Option<(PlanHeader, Vec<PlanSegment>)>, BusError> {
         self.poses.all(&mut batch.frames)?;
+        // The profile first: it is published before its plan.
+        if let Some(g) = self.guard.latest()? {
+            batch.guard = Some(g);
+        }
         let plan = self.plan.latest()?;
         self.links.all(&mut batch.links)?;
         for c in &self.commands {

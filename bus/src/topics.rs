@@ -8,6 +8,8 @@ pub enum Topic {
     Poses,
     /// The plan (header + segments), history 1.
     Plan,
+    /// The plan's guard profile (open spacing: header + control values), history 1.
+    Guard,
     /// `WheelCommand`s of one robot.
     Command(u32),
     /// `LinkStatus` of every robot, from the driver.
@@ -39,6 +41,7 @@ impl Topic {
         match self {
             Topic::Poses => format!("{namespace}/poses"),
             Topic::Plan => format!("{namespace}/plan"),
+            Topic::Guard => format!("{namespace}/guard"),
             Topic::Command(id) => format!("{namespace}/robots/{id}/command"),
             Topic::Link => format!("{namespace}/link"),
             Topic::EStop => format!("{namespace}/estop"),
@@ -57,7 +60,7 @@ impl Topic {
                 max_subscribers: 40,
                 max_publishers: 2,
             },
-            Topic::Plan => Qos {
+            Topic::Plan | Topic::Guard => Qos {
                 history: 1,
                 buffer: 2,
                 max_subscribers: 40,

@@ -2,7 +2,7 @@
 //! messages with JSON-schema, so a file opens in Foxglove) and how the replay and the latency
 //! analysis read it back, recovering what is intact from a damaged or unfinished file.
 //!
-//! Channels: `/poses`, `/plan`, `/robots/ID/command`, `/link`, `/estop`. Log time = the capture
+//! Channels: `/poses`, `/plan`, `/guard` (open spacing), `/robots/ID/command`, `/link`, `/estop`. Log time = the capture
 //! stamp the message answers (publish stamp for the plan and the e-stop), never earlier than the
 //! channel's previous message's: on a channel several robots share (`/link`, the view's
 //! `/latency`), an answer to an older frame can come after one to a newer, and a player must
@@ -27,7 +27,9 @@
 //! MCAP specification.
 
 use anyhow::{Context, Result};
-use bus::{EStop, LinkStatus, PlanHeader, PlanSegment, PoseFrame, Stamps, WheelCommand};
+use bus::{
+    EStop, GuardHeader, LinkStatus, PlanHeader, PlanSegment, PoseFrame, Stamps, WheelCommand,
+};
 use serde_json::{Value, json};
 use std::collections::{BTreeMap, HashMap};
 use std::io::{BufWriter, Write};
@@ -267,6 +269,17 @@ impl Writer {
             h.plan_id,
             h.plan_id,
             plan_json(h, segments),
+        )
+    }
+
+    /// A plan's guard profile (open spacing) on `/guard`.
+    pub fn guard(&mut self, h: &GuardHeader, values: &[f32]) -> Result<()> {
+        self.put(
+            "/guard",
+            "perimeter.GuardProfile",
+            h.plan_id,
+            h.plan_id,
+            json!({"plan_id": h.plan_id, "speedup": h.speedup, "t0": h.t0, "dt": h.dt, "cells": h.cells, "values": values}),
         )
     }
 

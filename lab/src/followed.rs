@@ -21,7 +21,7 @@ pub struct Followed {
 impl Followed {
     /// The trajectories of `rec`'s running plan `header` on `boundary`.
     pub fn new(rec: &Recording, header: &PlanHeader, boundary: &Arc<Boundary>) -> Followed {
-        let phase = tracker::desired::fleet_phase(boundary, header);
+        let phase = tracker::desired::fleet_phase(boundary, header, rec.guard_of(header.plan_id));
         let mut starts = vec![f64::NEG_INFINITY];
         starts.extend(
             rec.headers

@@ -12,7 +12,12 @@
 //! Some of the boundary may run along a wall or an obstacle, too close for anything to pass
 //! (`planner::protect`): the open boundary is the rest. Its length over time and the longest wait
 //! of an open point are measured too, against L̄_open/(N v), what robots spread over the open
-//! boundary alone would give.
+//! boundary alone would give, and against ideal even spacing on the same plan: robots exactly at
+//! their even shares, taken at the same samples, the escorting robots only — what the walls
+//! gain in open spacing.
+//!
+//! In open spacing a robot's share is of the guard profile's weighted length (docs/math.md, "Open
+//! spacing"), so the gaps are measured in it: 1 for robots exactly at their shares.
 
 use crate::series::{self, Series};
 use bus::{PlanHeader, PoseFrame};
@@ -20,7 +25,10 @@ use planner::map::Map;
 use planner::protect::{Protected, Protection};
 use region::Boundary;
 use region::arclength::ArcLength;
+use region::guard::GuardProfile;
 use serde::Serialize;
+use std::sync::Arc;
+use tracker::even::{Offset, Phase};
 use tracker::placement::{arc_position, offset_point, plan_time};
 
 /// Perimeter points whose waits are measured.
@@ -52,6 +60,12 @@ pub struct Guard {
     /// L̄_open/(N v) over the escort (s): the open boundary's share at v, what robots spread
     /// over it alone would give.
     pub open_ideal_revisit_s: f64,
+    /// The longest wait of an open point had the same robots kept ideal even spacing on the
+    /// same plan (s), at the same samples.
+    pub even_open_revisit_time_s: f64,
+    /// `open_revisit_time_s` / `even_open_revisit_time_s` (below 1: the walls helped); 0
+    /// before any.
+    pub open_revisit_vs_even: f64,
 }
 
 impl Default for Guard {
@@ -66,6 +80,8 @@ impl Default for Guard {
             open_mean_length_m: 0.0,
             open_revisit_time_s: 0.0,
             open_ideal_revisit_s: 0.0,
+            even_open_revisit_time_s: 0.0,
+            open_revisit_vs_even: 0.0,
         }
     }
 }
@@ -74,9 +90,9 @@ impl Default for Guard {
 pub struct GapSample {
     /// Capture stamp.
     pub ns: u64,
-    /// Smallest and largest gap (× L(t)/N).
+    /// Smallest and largest gap (× L(t)/N; in open spacing, × the weighted length over N).
     pub range: (f64, f64),
-    /// Per robot: the gap to the next robot ahead (× L(t)/N).
+    /// Per robot: the gap to the next robot ahead (as `range`).
     pub gaps: Vec<(u32, f64)>,
 }
 
@@ -99,6 +115,10 @@ pub struct Measure {
     taken: usize,
     waits: Waits,
     g: Guard,
+    /// Ideal even spacing on the same plan: its phase (with the plan's id) and waits.
+    even: Option<(u64, Arc<Phase>)>,
+    even_waits: Waits,
+    even_g: Guard,
 }
 
 impl Measure {
@@ -112,17 +132,21 @@ impl Measure {
             taken: 0,
             waits: Waits::default(),
             g: Guard::default(),
+            even: None,
+            even_waits: Waits::default(),
+            even_g: Guard::default(),
         }
     }
 
-    /// Takes a frame captured before the plan stopped, in `map`'s room; a gap sample when it
-    /// was one.
+    /// Takes a frame captured before the plan stopped, in `map`'s room, on a plan whose guard
+    /// profile (open spacing) is `guard`; a gap sample when it was one.
     pub fn frame(
         &mut self,
         f: &PoseFrame,
         header: &PlanHeader,
-        boundary: &Boundary,
+        boundary: &Arc<Boundary>,
         map: &Map,
+        guard: Option<&GuardProfile>,
     ) -> Option<GapSample> {
         if header.start_ns == 0 || f.capture_ns < header.start_ns {
             return None;
@@ -162,6 +186,15 @@ impl Measure {
             header.speed,
             &protected,
         );
+        self.even_step(f.capture_ns, header, boundary, t, &ids, len, &protected);
+        // Shares of the weighted length in open spacing, of the perimeter otherwise.
+        if let Some(g) = guard.filter(|g| !g.is_open()) {
+            let g = g.at(t);
+            let total = g.total().0;
+            for p in &mut pos {
+                p.0 = g.omega(p.0).0 / total;
+            }
+        }
         pos.sort_by(|a, b| a.0.total_cmp(&b.0));
         let n = pos.len();
         let (mut small, mut large) = (f64::INFINITY, 0.0f64);
@@ -185,9 +218,58 @@ impl Measure {
         })
     }
 
+    /// The same sample for ideal even spacing: robots `ids` at their even shares.
+    #[allow(clippy::too_many_arguments)]
+    fn even_step(
+        &mut self,
+        ns: u64,
+        header: &PlanHeader,
+        boundary: &Arc<Boundary>,
+        t: f64,
+        ids: &[u32],
+        len: f64,
+        protected: &Protected,
+    ) {
+        if self
+            .even
+            .as_ref()
+            .is_none_or(|(id, _)| *id != header.plan_id)
+        {
+            let phase = Phase::new(boundary.clone(), header.speed);
+            self.even = Some((header.plan_id, Arc::new(phase)));
+        }
+        let Some((_, phase)) = &self.even else {
+            return;
+        };
+        let lam_c = phase.at(t).0;
+        let pos: Vec<(f64, u32)> = header
+            .assigned()
+            .iter()
+            .filter(|a| ids.contains(&a.robot_id))
+            .map(|a| {
+                let o = Offset {
+                    from: a.offset_from,
+                    to: a.offset_to,
+                    t0: header.respace_t0,
+                    duration: header.respace_duration,
+                };
+                let lam = o.at(t).0 + lam_c;
+                (lam - lam.floor(), a.robot_id)
+            })
+            .collect();
+        self.even_waits
+            .step(&mut self.even_g, ns, len, &pos, header.speed, protected);
+    }
+
     /// What was measured.
     pub fn finish(mut self) -> Guard {
         self.waits.finish(&mut self.g);
+        self.even_waits.finish(&mut self.even_g);
+        self.g.even_open_revisit_time_s = self.even_g.open_revisit_time_s;
+        if self.g.even_open_revisit_time_s > 0.0 {
+            self.g.open_revisit_vs_even =
+                self.g.open_revisit_time_s / self.g.even_open_revisit_time_s;
+        }
         if self.waits.samples > 0 {
             self.g.open_mean_length_m = self.open_sum / self.waits.samples as f64;
             self.g.open_ideal_revisit_s =

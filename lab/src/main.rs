@@ -80,8 +80,10 @@ enum Command {
         protocols: String,
         /// How the robots share the boundary, instead of the scenario's `[robots] spacing`
         /// (default `even`): `even` (equal arc length between neighbours at all times, robot
-        /// speeds varying within their top speed) or `constant-speed` (the paper: every robot at
-        /// v; neighbours bunch where the boundary deforms). The planner plans for it.
+        /// speeds varying within their top speed), `open` (even spacing on the boundary no wall
+        /// guards, robots running faster through where one does: docs/math.md "Open spacing")
+        /// or `constant-speed` (the paper: every robot at v; neighbours bunch where the boundary
+        /// deforms). The planner plans for it.
         #[arg(long)]
         spacing: Option<planner::scenario::Spacing>,
         /// Run the pipeline on a recording's pose frames (MCAP), robots off: no arena, no driver.

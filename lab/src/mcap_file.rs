@@ -86,6 +86,12 @@ impl Live {
     pub fn append(&mut self, rec: &Recording, batch: &Batch) -> Result<()> {
         let mut shown = Vec::new();
         let mut show = |c: usize, ns: u64, data: Vec<u8>| shown.push((c, ns, data));
+        if let Some((h, values)) = &batch.guard {
+            self.w.guard(h, values)?;
+            if let Some((view, _)) = &mut self.view {
+                view.guard(h, values);
+            }
+        }
         // The view draws a frame with the plan it was captured under.
         if let (Some((view, _)), Some((h, segments))) = (&mut self.view, &rec.plan) {
             view.plan(h, segments);

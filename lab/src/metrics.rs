@@ -13,6 +13,7 @@ use nalgebra::Vector2;
 use planner::map::Map;
 use planner::scenario::Scenario;
 use region::Boundary;
+use region::guard::GuardProfile;
 use serde::Serialize;
 use std::collections::{HashSet, VecDeque};
 use std::sync::Arc;
@@ -127,6 +128,8 @@ struct Plan {
     header: PlanHeader,
     boundary: Arc<Boundary>,
     followed: Followed,
+    /// Open spacing: its guard profile.
+    guard: Option<Arc<GuardProfile>>,
 }
 
 /// A robot's figures as they accumulate.
@@ -249,6 +252,7 @@ impl Figures {
             key,
             header: *h,
             followed: Followed::new(rec, h, &b),
+            guard: rec.guard_of(h.plan_id).cloned(),
             boundary: b,
         });
     }
@@ -320,7 +324,13 @@ impl Figures {
         // How evenly they guarded the boundary.
         if let Some(plan) = &self.plan
             && before_stop
-            && let Some(g) = self.guard.frame(f, &plan.header, &plan.boundary, &self.map)
+            && let Some(g) = self.guard.frame(
+                f,
+                &plan.header,
+                &plan.boundary,
+                &self.map,
+                plan.guard.as_deref(),
+            )
         {
             for &(id, ratio) in &g.gaps {
                 if let Some(r) = self.robots.iter_mut().find(|r| r.m.robot == id) {

@@ -4,15 +4,20 @@
 
 pub use bus::tap::Batch;
 use bus::tap::Tap;
-use bus::{Bus, BusError, LinkStatus, MAX_ROBOTS, PlanHeader, PlanSegment, PoseFrame};
+use bus::{Bus, BusError, GuardHeader, LinkStatus, MAX_ROBOTS, PlanHeader, PlanSegment, PoseFrame};
 use hdrhistogram::Histogram;
+use region::guard::GuardProfile;
 use std::collections::VecDeque;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// The plan as published and what has been seen of the messages so far.
 pub struct Recording {
     /// The plan as first published (armed) and its latest header.
     pub plan: Option<(PlanHeader, Vec<PlanSegment>)>,
+    /// The newest guard profile (open spacing) with its plan id; one the trackers would refuse
+    /// is left out.
+    pub guard: Option<(u64, Arc<GuardProfile>)>,
     /// Every header the plan had, in order (armed, running, robots lost, re-spacing windows,
     /// stopped): a window's offsets hold from its header on, so times before it need earlier
     /// headers.
@@ -38,6 +43,7 @@ impl Default for Recording {
     fn default() -> Self {
         Recording {
             plan: None,
+            guard: None,
             headers: Vec::new(),
             stopped_ns: None,
             frames: 0,
@@ -53,6 +59,22 @@ impl Default for Recording {
 }
 
 impl Recording {
+    /// A guard profile as published (one that does not decode is left out, as the trackers
+    /// leave it).
+    pub fn take_guard(&mut self, header: &GuardHeader, values: &[f32]) {
+        if let Ok(p) = region::wire::guard_from_wire(header, values) {
+            self.guard = Some((header.plan_id, Arc::new(p)));
+        }
+    }
+
+    /// The guard profile of plan `plan_id`, if it came.
+    pub fn guard_of(&self, plan_id: u64) -> Option<&Arc<GuardProfile>> {
+        self.guard
+            .as_ref()
+            .filter(|(id, _)| *id == plan_id)
+            .map(|(_, p)| p)
+    }
+
     /// A plan header (and its segments) as published.
     pub fn take_plan(&mut self, header: PlanHeader, segments: Vec<PlanSegment>) {
         match &mut self.plan {
@@ -150,9 +172,14 @@ impl Recorder {
     /// and what they showed into `rec` too.
     pub fn drain(&self, rec: &mut Recording, batch: &mut Batch) -> Result<(), BusError> {
         let mut new = Batch::default();
-        if let Some((header, segments)) = self.tap.drain(&mut new)? {
+        let plan = self.tap.drain(&mut new)?;
+        if let Some((h, values)) = &new.guard {
+            rec.take_guard(h, values);
+        }
+        if let Some((header, segments)) = plan {
             rec.take_plan(header, segments);
         }
+        batch.guard = new.guard.take().or(batch.guard.take());
         rec.saw(&new);
         batch.frames.append(&mut new.frames);
         batch.commands.append(&mut new.commands);

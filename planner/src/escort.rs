@@ -23,11 +23,12 @@ use crate::respace::{self, Body, Respacing};
 use crate::scenario::Scenario;
 use anyhow::Result;
 use bus::{
-    Bus, LinkStatus, LossCause, PlanHeader, PlanPublisher, PlanSegment, PlanState, PoseFrame,
-    RetireRequest, Subscriber, Topic, now_ns,
+    Bus, GuardPublisher, LinkStatus, LossCause, PlanHeader, PlanPublisher, PlanSegment, PlanState,
+    PoseFrame, RetireRequest, Subscriber, Topic, now_ns,
 };
 use iceoryx2::prelude::*;
 use region::Boundary;
+use region::guard::GuardProfile;
 use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Duration;
@@ -103,6 +104,8 @@ pub struct Running<'a> {
     pub segments: &'a [PlanSegment],
     /// Its boundary.
     pub boundary: Arc<Boundary>,
+    /// Open spacing: its guard profile, by which the robots share the boundary.
+    pub guard: Option<Arc<GuardProfile>>,
 }
 
 /// Serves the running plan until SIGINT/SIGTERM, handling lost robots; then publishes a stop.
@@ -111,6 +114,7 @@ pub fn serve(
     scenario: &Scenario,
     poses: &Subscriber<PoseFrame>,
     plan_pub: &PlanPublisher,
+    guard_pub: &GuardPublisher,
     plan: Running<'_>,
     settings: EscortSettings,
 ) -> Result<()> {
@@ -118,12 +122,13 @@ pub fn serve(
         header,
         segments,
         boundary,
+        guard,
     } = plan;
     let links = bus.subscriber::<LinkStatus>(Topic::Link)?;
     let retire = bus.subscriber::<RetireRequest>(Topic::Retire)?;
     let ids: Vec<u32> = header.assigned().iter().map(|a| a.robot_id).collect();
     let mut watch = Watch::new(&ids, settings.loss, scenario.arena, header.start_ns);
-    let mut escort = Escort::new(header, boundary, settings, scenario);
+    let mut escort = Escort::new(header, boundary, guard, settings, scenario);
     let (mut frames, mut statuses, mut requests) = (Vec::new(), Vec::new(), Vec::new());
     let waiter = bus::Waiter::new()?;
     let _tick = waiter.every(Duration::from_millis(50))?;
@@ -170,6 +175,7 @@ pub fn serve(
             }
             // History reaches late joiners (a restarted tracker) only when the publisher acts.
             plan_pub.update_connections()?;
+            guard_pub.update_connections()?;
             Ok(())
         })();
         match step {
@@ -193,14 +199,23 @@ impl Escort {
     fn new(
         header: PlanHeader,
         boundary: Arc<Boundary>,
+        guard: Option<Arc<GuardProfile>>,
         settings: EscortSettings,
         scenario: &Scenario,
     ) -> Escort {
-        let even = header.spacing() == Ok(bus::SpacingKind::Even);
+        // Even and open spacing keep shares of the perimeter (of the guard profile's weighted
+        // length, in open spacing), which re-spacing moves.
+        let phase = match header.spacing() {
+            Ok(bus::SpacingKind::Even) => Some(Phase::new(boundary.clone(), header.speed)),
+            Ok(bus::SpacingKind::Open) => {
+                Some(Phase::guarded(boundary.clone(), header.speed, guard))
+            }
+            _ => None,
+        };
         Escort {
             header,
             outbox: Vec::new(),
-            phase: even.then(|| Phase::new(boundary.clone(), header.speed)),
+            phase,
             boundary,
             settings,
             clearance: 2.0 * scenario.robots.radius
@@ -599,7 +614,7 @@ speed = 0.06
         let phase = Arc::new(Phase::new(boundary.clone(), header.speed));
         let ids: Vec<u32> = (0..n as u32).collect();
         let mut watch = Watch::new(&ids, settings.loss, sc.arena, START);
-        let mut escort = Escort::new(header, boundary, settings, &sc);
+        let mut escort = Escort::new(header, boundary, None, settings, &sc);
         let mut published = Vec::new();
         let mut frozen: Option<Vector2<f64>> = None;
         let steps = (seconds / 0.05) as u64;

@@ -12,6 +12,7 @@ pub mod duration_bound;
 pub mod escort;
 pub mod field;
 pub mod fit;
+pub mod guard;
 pub mod heuristic;
 pub mod inscribed;
 pub mod live;

@@ -45,6 +45,7 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
     let bus = Bus::new(namespace, "planner")?;
     let poses = bus.subscriber::<PoseFrame>(Topic::Poses)?;
     let plan_pub = bus.plan_publisher()?;
+    let guard_pub = bus.guard_publisher()?;
     let ids: Vec<u32> = (0..n as u32).collect();
     let d = scenario.robots.d;
 
@@ -151,6 +152,12 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
         };
     }
     let segments = wire::to_wire(boundary);
+    // The guard profile first: a tracker holds an open-spacing plan until its profile is there.
+    let guard = outcome.plan.guard.clone().map(std::sync::Arc::new);
+    if let Some(g) = &guard {
+        let (gh, values) = wire::guard_to_wire(g, header.plan_id);
+        guard_pub.send(&gh, &values)?;
+    }
     plan_pub.send(&header, &segments)?;
     bus::say!("planner: plan armed; robots gathering (longest walk {longest:.2} m)");
 
@@ -213,10 +220,12 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
         scenario,
         &poses,
         &plan_pub,
+        &guard_pub,
         crate::escort::Running {
             header,
             segments: &segments,
             boundary: std::sync::Arc::new(boundary.clone()),
+            guard,
         },
         settings.escort,
     )

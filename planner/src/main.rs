@@ -43,7 +43,7 @@ enum Command {
         #[arg(long)]
         no_smooth: bool,
         /// Plan for this way of sharing the boundary instead of the scenario's
-        /// `[robots] spacing`: `even` or `constant-speed`.
+        /// `[robots] spacing`: `even`, `open` or `constant-speed`.
         #[arg(long)]
         spacing: Option<Spacing>,
         /// Return the first solution, smoothed by the scenario's `shortcut_iterations`
@@ -106,7 +106,7 @@ enum Command {
         #[arg(long)]
         tree: Option<PathBuf>,
         /// Plan for this way of sharing the boundary instead of the scenario's
-        /// `[robots] spacing`: `even` or `constant-speed`.
+        /// `[robots] spacing`: `even`, `open` or `constant-speed`.
         #[arg(long)]
         spacing: Option<Spacing>,
         /// When a robot is lost (link down or unseen for --loss-timeout, battery low, retired
@@ -132,6 +132,23 @@ enum Command {
     },
 }
 
+/// What open spacing's guard profile gives, in one line.
+fn describe_guard(g: &planner::guard::Choice, sc: &Scenario) -> String {
+    let walls = format!(
+        "walls guard {:.1} % of the boundary on average",
+        (100.0 * g.protected_fraction).max(0.0)
+    );
+    if g.profile.is_open() {
+        return format!(
+            "guard      {walls}; no speed-up keeps the robots below their top speed, or nothing is guarded: even spacing"
+        );
+    }
+    format!(
+        "guard      {walls}; robots run {:.2} × {} m/s through it (shares averaged over {} s): an open point waits {:.3} × as long as in even spacing; fastest robot {:.4} m/s at t = {:.2} s",
+        g.profile.speedup, sc.robots.speed, g.window, g.mean_weight, g.fastest.0, g.fastest.1
+    )
+}
+
 /// The scenario at `path`, with the command line's spacing if it names one.
 fn load_scenario(path: &std::path::Path, spacing: Option<Spacing>) -> Result<Scenario> {
     let sc = Scenario::load(path)?;
@@ -141,7 +158,7 @@ fn load_scenario(path: &std::path::Path, spacing: Option<Spacing>) -> Result<Sce
     })
 }
 
-fn print_verification(v: &VerifyReport) {
+fn print_verification(v: &VerifyReport, spacing: Spacing) {
     let (t, p) = v.min_clearance_at;
     println!(
         "clearance  min {:.4} m from {} at t = {t:.2} s near ({:.3}, {:.3})",
@@ -153,8 +170,10 @@ fn print_verification(v: &VerifyReport) {
     );
     if v.max_robot_speed > 0.0 {
         println!(
-            "robots     even spacing: max robot speed {:.4} m/s at t = {:.2} s (finite differences)",
-            v.max_robot_speed, v.max_robot_speed_at
+            "robots     {} spacing: max robot speed {:.4} m/s at t = {:.2} s (finite differences)",
+            spacing.name(),
+            v.max_robot_speed,
+            v.max_robot_speed_at
         );
     }
     println!(
@@ -287,7 +306,21 @@ fn plan_command(
             None => "any time (the start is in the goal)".into(),
         }
     );
-    print_verification(&outcome.verification);
+    if let Some(g) = &outcome.guard {
+        println!("{}", describe_guard(g, &sc));
+        if let Some(k) = sc.robots.protected_speedup {
+            // What the headroom for k × v costs: the bounds of both, no second plan needed.
+            let even = sc.clone().with_spacing(Spacing::Even)?;
+            println!(
+                "trade-off  headroom for {k} × v through guarded boundary leaves the region {:.4} m/s against even spacing's {:.4} m/s: no plan can take less than {:.2} s against {:.2} s",
+                sc.speed_limit(),
+                even.speed_limit(),
+                outcome.bound.seconds,
+                planning::duration_bound_of(&even).seconds
+            );
+        }
+    }
+    print_verification(&outcome.verification, sc.robots.spacing);
     let (shortest, at) =
         planner::fit::shortest_on_plan(&sc.shape.model, outcome.plan.boundary.segments());
     println!(
@@ -325,8 +358,14 @@ fn verify_command(scenario: PathBuf, plan: PathBuf, spacing: Option<Spacing>) ->
             sc.shape.model
         );
     }
-    let report = verify::verify(&sc, p.boundary.segments());
-    print_verification(&report);
+    if sc.robots.spacing == Spacing::Open && p.guard.is_none() {
+        bail!(
+            "{}: open spacing, but the plan has no guard profile (plan it with `--spacing open`)",
+            plan.display()
+        );
+    }
+    let report = verify::verify_guarded(&sc, p.boundary.segments(), p.guard.as_ref());
+    print_verification(&report, sc.robots.spacing);
     if !report.passed() {
         bail!(
             "{} fails verification against {} ({} problems)",

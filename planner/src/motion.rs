@@ -11,7 +11,7 @@
 //!
 //! Both bounds are linear in the rates, which steering uses to slow a move down by one factor.
 
-use crate::scenario::{Scenario, Spacing};
+use crate::scenario::Scenario;
 use region::shapes::redistribution::Redistribution;
 use region::shapes::{Config, ShapeModel};
 
@@ -28,7 +28,10 @@ impl MotionLimit {
     /// The scenario's bound (its spacing mode) and limit.
     pub fn new(scenario: &Scenario) -> MotionLimit {
         let model = scenario.shape.model;
-        let redistribution = (scenario.robots.spacing == Spacing::Even)
+        let redistribution = scenario
+            .robots
+            .spacing
+            .shares()
             .then(|| Redistribution::new(&model, &scenario.shape.lower, &scenario.shape.upper));
         MotionLimit {
             model,

@@ -6,10 +6,11 @@ use crate::connect;
 use crate::duration_bound::{self, DurationBound};
 use crate::field::{CellClearances, FieldMethod};
 use crate::fit;
+use crate::guard;
 use crate::heuristic::Heuristic;
 use crate::inscribed;
 use crate::rrt::{self, SearchSettings, Termination, Vertex};
-use crate::scenario::{Algorithm, Scenario};
+use crate::scenario::{Algorithm, Scenario, Spacing};
 use crate::shortcut::{self, Improvement, Smoothed};
 use crate::validity::{Checker, Collision};
 use crate::verify::{self, VerifyReport};
@@ -63,6 +64,8 @@ pub struct PlanOutcome {
     pub plan: Plan,
     /// Independent verification of it.
     pub verification: VerifyReport,
+    /// Open spacing: the guard profile chosen, and what it gives.
+    pub guard: Option<guard::Choice>,
     /// Wall-clock time of the whole run (s).
     pub planning_time: f64,
     /// The search tree, for pictures.
@@ -173,6 +176,22 @@ fn describe(checker: &Checker, c: Collision) -> String {
     }
 }
 
+/// The cell of the room's grids (the heuristic's fields, the duration bound's geodesic):
+/// `[planner] grid_cell`, or 1/200 of the arena's longer side.
+fn grid_cell(scenario: &Scenario) -> f64 {
+    let arena = scenario.arena;
+    scenario
+        .planner
+        .grid_cell
+        .unwrap_or((arena.max[0] - arena.min[0]).max(arena.max[1] - arena.min[1]) / 200.0)
+}
+
+/// The lower bound on any plan's duration for `scenario` (as `plan` computes it).
+pub fn duration_bound_of(scenario: &Scenario) -> DurationBound {
+    let map = crate::map::Map::new(scenario);
+    duration_bound::duration_bound(scenario, &CellClearances::new(&map, grid_cell(scenario)))
+}
+
 /// Plans a scenario.
 pub fn plan(
     scenario: &Scenario,
@@ -211,14 +230,9 @@ pub fn plan(
             )));
         }
     }
-    let arena = scenario.arena;
-    let cell = scenario
-        .planner
-        .grid_cell
-        .unwrap_or((arena.max[0] - arena.min[0]).max(arena.max[1] - arena.min[1]) / 200.0);
     let t_field = Instant::now();
     let (lo, hi) = (&scenario.shape.lower, &scenario.shape.upper);
-    let clearances = CellClearances::new(checker.map(), cell);
+    let clearances = CellClearances::new(checker.map(), grid_cell(scenario));
     let heuristic = Heuristic::new(&clearances, goal, model, lo, hi, margin, options.field);
     let bound = duration_bound::duration_bound(scenario, &clearances);
     let field_time = t_field.elapsed().as_secs_f64();
@@ -344,20 +358,34 @@ pub fn plan(
     let improvement_time = smoothed.improvement_time + restarts.time;
     let smooth_time = t_smooth.elapsed().as_secs_f64() - improvement_time;
     let t_verify = Instant::now();
-    let verification = verify::verify(scenario, &segments);
-    let verify_time = t_verify.elapsed().as_secs_f64();
     // An approximate plan misses the goal by construction; anything else is a real failure.
-    let real_failures: Vec<&String> = verification
-        .failures
-        .iter()
-        .filter(|f| {
-            solved
-                || !(f.contains("from the goal centre")
+    let passes = |v: &VerifyReport| {
+        v.failures.iter().all(|f| {
+            !solved
+                && (f.contains("from the goal centre")
                     || f.contains("goal ")
                     || f.contains("at rest"))
         })
-        .collect();
-    if !real_failures.is_empty() {
+    };
+    let (verification, guard) = if scenario.robots.spacing == Spacing::Open {
+        // The walls' best use the verifier passes; the open profile (even spacing) comes last.
+        let b = Boundary::new(model, segments.clone())
+            .map_err(|e| PlanError::Internal(e.to_string()))?;
+        let mut outcome = None;
+        for choice in guard::choose(scenario, checker.map(), &b) {
+            let v = verify::verify_guarded(scenario, &segments, Some(&choice.profile));
+            let ok = passes(&v);
+            outcome = Some((v, Some(choice)));
+            if ok {
+                break;
+            }
+        }
+        outcome.expect("the open profile is always a choice")
+    } else {
+        (verify::verify(scenario, &segments), None)
+    };
+    let verify_time = t_verify.elapsed().as_secs_f64();
+    if !passes(&verification) {
         return Err(PlanError::Verification(Box::new(verification)));
     }
     let (shortest, at) = fit::shortest_on_plan(&model, &segments);
@@ -404,8 +432,13 @@ pub fn plan(
         stats: Some(stats),
     };
     Ok(PlanOutcome {
-        plan: Plan { boundary, metadata },
+        plan: Plan {
+            boundary,
+            metadata,
+            guard: guard.as_ref().map(|c| c.profile.clone()),
+        },
         verification,
+        guard,
         planning_time: started.elapsed().as_secs_f64(),
         tree: result.tree,
         phase_times: [

@@ -227,6 +227,11 @@ pub struct Robots {
     /// Distance between the wheels (m); default the e-puck's 53 mm.
     #[serde(default = "default_wheel_base")]
     pub wheel_base: f64,
+    /// Open spacing: plan so that robots can run this many times as fast (k ≥ 1) through the
+    /// boundary a wall guards — the region then moves slower, leaving that headroom below the
+    /// top speed. Unset: the region moves as in even spacing, and k is what its motion leaves.
+    #[serde(default)]
+    pub protected_speedup: Option<f64>,
 }
 
 /// What the robots are (`[robots] kind`).
@@ -257,6 +262,11 @@ pub enum Spacing {
     Even,
     /// Every robot at constant speed `speed` (the paper's eq. 5): the gaps breathe.
     ConstantSpeed,
+    /// Even spacing in a length that counts the boundary a wall guards 1/k: robots keep equal
+    /// arc length on the open boundary and run k times as fast where a wall or an obstacle
+    /// guards it (docs/math.md, "Open spacing"). Planned as even spacing, then k and the
+    /// profile's smoothing are chosen to keep every robot below its top speed.
+    Open,
 }
 
 impl Spacing {
@@ -265,7 +275,14 @@ impl Spacing {
         match self {
             Spacing::Even => "even",
             Spacing::ConstantSpeed => "constant-speed",
+            Spacing::Open => "open",
         }
+    }
+
+    /// Whether the robots keep shares of the perimeter (even or open spacing), whose speeds the
+    /// planner bounds with the redistribution of arc length.
+    pub fn shares(self) -> bool {
+        matches!(self, Spacing::Even | Spacing::Open)
     }
 
     /// The plan header's code.
@@ -273,6 +290,7 @@ impl Spacing {
         match self {
             Spacing::Even => bus::SpacingKind::Even,
             Spacing::ConstantSpeed => bus::SpacingKind::ConstantSpeed,
+            Spacing::Open => bus::SpacingKind::Open,
         }
     }
 }
@@ -284,8 +302,9 @@ impl std::str::FromStr for Spacing {
         match s {
             "even" | "even-spacing" => Ok(Spacing::Even),
             "constant-speed" => Ok(Spacing::ConstantSpeed),
+            "open" => Ok(Spacing::Open),
             _ => Err(format!(
-                "unknown spacing `{s}`: expected `even` or `constant-speed`"
+                "unknown spacing `{s}`: expected `even`, `open` or `constant-speed`"
             )),
         }
     }
@@ -456,6 +475,10 @@ impl Scenario {
         match self.robots.spacing {
             Spacing::ConstantSpeed => (1.0 - eps) * self.robots.speed,
             Spacing::Even => (1.0 - eps) * self.robots.top_speed - self.robots.speed,
+            Spacing::Open => {
+                (1.0 - eps) * self.robots.top_speed
+                    - self.robots.protected_speedup.unwrap_or(1.0) * self.robots.speed
+            }
         }
     }
 
@@ -814,8 +837,23 @@ fn check_speeds(r: &Robots, s: &Safety) -> Result<(), String> {
             "[robots]: speed = {} m/s is above the robots' top speed {:.4} m/s (set `top_speed` for robots faster than an e-puck)",
             r.speed, r.top_speed
         )),
-        Spacing::Even if r.speed >= room => Err(format!(
-            "[robots]: even spacing circulates at speed = {} m/s on top of the boundary's motion, but (1 − speed_margin) × top_speed = {room:.4} m/s leaves no room for it: lower `speed`, or set `top_speed` for robots faster than an e-puck",
+        _ if r
+            .protected_speedup
+            .is_some_and(|k| !(k.is_finite() && k >= 1.0)) =>
+        {
+            Err(format!(
+                "[robots]: protected_speedup = {} must be a number ≥ 1 (how many times as fast robots run where a wall guards the boundary)",
+                r.protected_speedup.unwrap_or(f64::NAN)
+            ))
+        }
+        Spacing::Open if r.speed * r.protected_speedup.unwrap_or(1.0) >= room => Err(format!(
+            "[robots]: open spacing with protected_speedup = {} runs robots at {:.4} m/s where a wall guards the boundary, but (1 − speed_margin) × top_speed = {room:.4} m/s leaves no room for the region to move: lower `speed` or `protected_speedup`",
+            r.protected_speedup.unwrap_or(1.0),
+            r.speed * r.protected_speedup.unwrap_or(1.0)
+        )),
+        Spacing::Even | Spacing::Open if r.speed >= room => Err(format!(
+            "[robots]: {} spacing circulates at speed = {} m/s on top of the boundary's motion, but (1 − speed_margin) × top_speed = {room:.4} m/s leaves no room for it: lower `speed`, or set `top_speed` for robots faster than an e-puck",
+            r.spacing.name(),
             r.speed
         )),
         _ => Ok(()),

@@ -88,6 +88,7 @@ pub fn run(args: SuiteArgs) -> Result<()> {
                             seed: Some(args.seed),
                             ..PlanMetadata::default()
                         },
+                        guard: None,
                     };
                     write(&format!("{}.witness.json", g.name), &plan.to_json())?;
                     index.push_str(&format!(

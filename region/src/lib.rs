@@ -10,6 +10,7 @@
 
 pub mod arclength;
 pub mod boundary;
+pub mod guard;
 pub mod nearest;
 pub mod plan_file;
 pub mod shapes;

@@ -8,6 +8,7 @@
 //! ```
 
 use crate::boundary::{Boundary, BoundaryError, Segment};
+use crate::guard::GuardProfile;
 use crate::shapes::{ShapeError, ShapeModel};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -40,8 +41,8 @@ pub struct PlanMetadata {
     /// FNV-1a 64 hash of the scenario file's bytes.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub scenario_hash: Option<String>,
-    /// How the robots share the boundary on this plan, which bounds its speeds: `even` or
-    /// `constant-speed`.
+    /// How the robots share the boundary on this plan, which bounds its speeds: `even`, `open`
+    /// or `constant-speed`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub spacing: Option<String>,
     /// How the planner got there.
@@ -109,6 +110,8 @@ struct PlanRecord {
     segments: Vec<SegmentRecord>,
     #[serde(default)]
     metadata: PlanMetadata,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    guard: Option<GuardProfile>,
 }
 
 /// A loaded plan.
@@ -118,6 +121,8 @@ pub struct Plan {
     pub boundary: Boundary,
     /// Its metadata.
     pub metadata: PlanMetadata,
+    /// Open spacing: the guard profile the robots share the boundary by.
+    pub guard: Option<GuardProfile>,
 }
 
 /// Why a plan file could not be read.
@@ -236,9 +241,13 @@ impl Plan {
                 path: origin.into(),
                 reason,
             })?;
+        if let Some(g) = &record.guard {
+            g.validate().map_err(|e| format_error(e.to_string()))?;
+        }
         Ok(Plan {
             boundary,
             metadata: record.metadata,
+            guard: record.guard,
         })
     }
 
@@ -262,6 +271,7 @@ impl Plan {
                 })
                 .collect(),
             metadata: self.metadata.clone(),
+            guard: self.guard.clone(),
         };
         // Serialising plain numbers and strings cannot fail.
         serde_json::to_string_pretty(&record).unwrap_or_default()

@@ -74,7 +74,7 @@ fn measure(boundary: &Arc<Boundary>, name: &str, mode: SpacingMode, v: f64) {
     let mut fleet = Vec::new();
     for _ in 0..7 {
         let start = Instant::now();
-        fleet = spacing::fleet(boundary.clone(), 4, v, mode).expect("feasible");
+        fleet = spacing::fleet(boundary.clone(), 4, v, mode.clone()).expect("feasible");
         precompute.push(start.elapsed().as_secs_f64() * 1e3);
     }
     precompute.sort_by(f64::total_cmp);

@@ -6,6 +6,7 @@ use crate::even::{EvenTrajectory, Offset, Phase};
 use crate::trajectory::{Sample, Trajectory, TrajectoryError};
 use bus::{Assignment, Invalid, PlanHeader, SpacingKind};
 use region::Boundary;
+use region::guard::GuardProfile;
 use std::sync::Arc;
 
 /// A robot's desired trajectory.
@@ -26,11 +27,15 @@ pub enum DesiredError {
     /// Eq. (5) cannot be integrated at the header's speed.
     #[error(transparent)]
     Trajectory(#[from] TrajectoryError),
+    /// Open spacing without the plan's guard profile.
+    #[error("open spacing needs the plan's guard profile, which has not come")]
+    NoGuard,
 }
 
 impl Desired {
     /// The trajectory of the robot with assignment `a` under `header` on `boundary`. In even
-    /// spacing `phase` is the fleet's (computed once per plan and shared, see [`fleet_phase`]).
+    /// spacing `phase` is the fleet's (computed once per plan and shared, see [`fleet_phase`]);
+    /// open spacing needs it (it carries the guard profile).
     pub fn new(
         boundary: &Arc<Boundary>,
         header: &PlanHeader,
@@ -49,6 +54,13 @@ impl Desired {
                     None => Arc::new(Phase::new(boundary.clone(), header.speed)),
                 };
                 Ok(Desired::Even(EvenTrajectory::new(phase, offset(header, a))))
+            }
+            SpacingKind::Open => {
+                let phase = phase.ok_or(DesiredError::NoGuard)?;
+                Ok(Desired::Even(EvenTrajectory::new(
+                    phase.clone(),
+                    offset(header, a),
+                )))
             }
         }
     }
@@ -95,9 +107,14 @@ impl Desired {
 }
 
 /// Every assigned robot's trajectory under `header` (robots whose trajectory cannot be
-/// computed are left out), the even-spacing phase computed once for all.
-pub fn fleet(boundary: &Arc<Boundary>, header: &PlanHeader) -> Vec<(u32, Desired)> {
-    let phase = fleet_phase(boundary, header);
+/// computed are left out), the even-spacing phase computed once for all; `guard` is the plan's
+/// guard profile (open spacing).
+pub fn fleet(
+    boundary: &Arc<Boundary>,
+    header: &PlanHeader,
+    guard: Option<&Arc<GuardProfile>>,
+) -> Vec<(u32, Desired)> {
+    let phase = fleet_phase(boundary, header, guard);
     header
         .assigned()
         .iter()
@@ -109,10 +126,24 @@ pub fn fleet(boundary: &Arc<Boundary>, header: &PlanHeader) -> Vec<(u32, Desired
         .collect()
 }
 
-/// The fleet's common phase for an even-spacing header (None for constant speed).
-pub fn fleet_phase(boundary: &Arc<Boundary>, header: &PlanHeader) -> Option<Arc<Phase>> {
-    (header.spacing() == Ok(SpacingKind::Even))
-        .then(|| Arc::new(Phase::new(boundary.clone(), header.speed)))
+/// The fleet's common phase for an even-spacing header, or for an open-spacing one given its
+/// guard profile (None for constant speed, or open spacing without the profile).
+pub fn fleet_phase(
+    boundary: &Arc<Boundary>,
+    header: &PlanHeader,
+    guard: Option<&Arc<GuardProfile>>,
+) -> Option<Arc<Phase>> {
+    match header.spacing() {
+        Ok(SpacingKind::Even) => Some(Arc::new(Phase::new(boundary.clone(), header.speed))),
+        Ok(SpacingKind::Open) => guard.map(|g| {
+            Arc::new(Phase::guarded(
+                boundary.clone(),
+                header.speed,
+                Some(g.clone()),
+            ))
+        }),
+        _ => None,
+    }
 }
 
 /// The assignment's share of the perimeter under the header's re-spacing window.

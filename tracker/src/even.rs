@@ -19,6 +19,7 @@ use crate::trajectory::Sample;
 use nalgebra::Vector2;
 use region::Boundary;
 use region::arclength::ArcLength;
+use region::guard::GuardProfile;
 use std::sync::Arc;
 
 /// Largest error of Λ's cubic Hermite table against Simpson's rule at mid-step (fraction of a
@@ -28,11 +29,16 @@ const PHASE_TOL: f64 = 1e-9;
 const PHASE_H_MAX: f64 = 1.0;
 
 /// The fleet's common phase Λ(t), tabulated over the plan; after it Λ grows at v / L_final.
+///
+/// In open spacing Λ is a share of the weighted length Ω (region::guard) and Λ̇ = v / (L Ω̄),
+/// Ω̄ = Ω(1) the mean weight: a robot then moves at v / w relative to the boundary's
+/// weight-preserving motion, v on open boundary.
 #[derive(Debug, Clone)]
 pub struct Phase {
     boundary: Arc<Boundary>,
     v: f64,
-    /// (t, Λ, Λ̇) over [t_start, t_end].
+    guard: Option<Arc<GuardProfile>>,
+    /// (t, Λ, Λ̇) over [t_start, t_end] (and on until the guard profile settles).
     table: Vec<(f64, f64, f64)>,
 }
 
@@ -41,10 +47,25 @@ impl Phase {
     /// (L̇ jumps there with τ̈), Simpson's rule per step, halved until the Hermite table agrees
     /// with Simpson at mid-step.
     pub fn new(boundary: Arc<Boundary>, v: f64) -> Phase {
-        let rate = |t: f64| v / region::arclength::perimeter(&boundary, t);
+        Phase::guarded(boundary, v, None)
+    }
+
+    /// [`Phase::new`] in the weighted length of `guard` (open spacing; `None` or a profile that
+    /// protects nothing: even spacing, exactly).
+    pub fn guarded(boundary: Arc<Boundary>, v: f64, guard: Option<Arc<GuardProfile>>) -> Phase {
+        let guard = guard.filter(|g| !g.is_open());
+        let mean_weight = |t: f64| guard.as_ref().map_or(1.0, |g| g.at(t).total().0);
+        let rate = |t: f64| v / (region::arclength::perimeter(&boundary, t) * mean_weight(t));
         let t0 = boundary.t_start();
         let mut table = vec![(t0, 0.0, rate(t0))];
-        let knots: Vec<f64> = boundary.knots().skip(1).collect();
+        let mut knots: Vec<f64> = boundary.knots().skip(1).collect();
+        if let Some(g) = &guard {
+            // The profile's spline is constant two rows after its last: integrate up to there.
+            let settled = g.t0 + g.dt * (g.values.len() / g.cells + 1) as f64;
+            if settled > boundary.t_end() {
+                knots.push(settled);
+            }
+        }
         for t_knot in knots {
             loop {
                 let &(t, lam, r0) = table.last().expect("the table starts with t0");
@@ -68,7 +89,12 @@ impl Phase {
                 }
             }
         }
-        Phase { boundary, v, table }
+        Phase {
+            boundary,
+            v,
+            guard,
+            table,
+        }
     }
 
     /// The boundary.
@@ -79,6 +105,11 @@ impl Phase {
     /// The circulation speed v.
     pub fn speed(&self) -> f64 {
         self.v
+    }
+
+    /// The guard profile whose weighted length the fleet shares (open spacing), if any.
+    pub fn guard(&self) -> Option<&Arc<GuardProfile>> {
+        self.guard.as_ref()
     }
 
     /// Λ(t) and Λ̇(t); before the plan Λ = 0 (robots wait at their start points).
@@ -179,8 +210,24 @@ impl EvenTrajectory {
         let arc = ArcLength::new(b, tq);
         let (lam_c, lam_c_rate) = self.phase.at(tq);
         let (o, o_rate) = self.offset.at(tq);
-        let lam = o + lam_c;
         let length = arc.length();
+        // The robot's perimeter fraction and its rate; in open spacing the fleet shares the
+        // weighted length: Ω(λ) = frac(μ) Ω̄, so w λ̇ + Ω_t(λ) = μ̇ Ω̄ + frac(μ) Ω̄_t.
+        let share = o + lam_c;
+        let (lam, lam_rate) = match &self.phase.guard {
+            None => (share, lam_c_rate + o_rate),
+            Some(g) => {
+                let g = g.at(tq);
+                // Unwrapped like the share, as in even spacing.
+                let lam = g.inverse(share) + share.floor();
+                let (total, total_rate) = g.total();
+                let within = lam - lam.floor();
+                let rate = ((lam_c_rate + o_rate) * total + (share - share.floor()) * total_rate
+                    - g.omega(within).1)
+                    / g.weight(within);
+                (lam, rate)
+            }
+        };
         let s = arc.inverse(lam * length);
         let e = b.eval(tq, s);
         if t < t0 {
@@ -190,7 +237,7 @@ impl EvenTrajectory {
                 velocity: Vector2::zeros(),
             };
         }
-        let along = (lam_c_rate + o_rate) * length + lam * arc.length_rate() - arc.sigma_rate(s);
+        let along = lam_rate * length + lam * arc.length_rate() - arc.sigma_rate(s);
         // Where |γ_s| vanishes (the egg's singular forms) the tangent is the limit a hair
         // further along.
         let tangent = if e.ds.norm() > 1e-12 {
@@ -214,7 +261,12 @@ impl EvenTrajectory {
     /// Time of one lap on the final shape, after the plan.
     pub fn lap_period(&self) -> f64 {
         let b = &self.phase.boundary;
-        ArcLength::new(b, b.t_end()).length() / self.phase.v
+        let weight = self
+            .phase
+            .guard
+            .as_ref()
+            .map_or(1.0, |g| g.at(f64::INFINITY).total().0);
+        ArcLength::new(b, b.t_end()).length() * weight / self.phase.v
     }
 
     /// The robot's largest speed and when, sampled every `dt` over the plan and its
@@ -319,6 +371,142 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A guard profile over `b`: a protected bump that drifts round the boundary and grows.
+    fn drifting_guard(b: &Boundary) -> Arc<GuardProfile> {
+        let (cells, dt) = (32, 0.5);
+        let rows = ((b.t_end() - b.t_start()) / dt) as usize + 1;
+        let values = (0..rows * cells)
+            .map(|k| {
+                let (r, j) = (k / cells, k % cells);
+                let d = (j as f64 - 4.0 - 0.5 * r as f64).rem_euclid(cells as f64);
+                if d < 10.0 {
+                    (1.0 - (d - 5.0).abs() / 5.0) * (0.5 + 0.5 * r as f64 / rows as f64)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        Arc::new(GuardProfile {
+            speedup: 2.0,
+            t0: b.t_start(),
+            dt,
+            cells,
+            values,
+        })
+    }
+
+    /// Open spacing: the robots share the weighted length exactly, and their velocities are the
+    /// derivative of their positions, through the plan, after it, and while re-spacing.
+    #[test]
+    fn guarded_robots_share_the_weighted_length_and_velocities_match_positions() {
+        use crate::fixtures::{rotating_ellipse, sweeping_egg};
+        for b in [drifting_ellipse(), rotating_ellipse(), sweeping_egg()] {
+            let guard = drifting_guard(&b);
+            let phase = Arc::new(Phase::guarded(b.clone(), 0.06, Some(guard.clone())));
+            let n = 5;
+            let mut robots: Vec<EvenTrajectory> = (0..n)
+                .map(|i| EvenTrajectory::new(phase.clone(), Offset::fixed(i as f64 / n as f64)))
+                .collect();
+            robots[2].offset = Offset {
+                from: 0.4,
+                to: 0.5,
+                t0: b.t_start() + 1.0,
+                duration: 2.0,
+            };
+            for k in 0..40 {
+                let t = b.t_start() + 0.05 + (b.t_end() + 4.0 - b.t_start()) * k as f64 / 40.0;
+                let arc = ArcLength::new(&b, t);
+                let g = guard.at(t);
+                let weighted = |r: &EvenTrajectory| {
+                    let s = r.sample(t).s;
+                    g.omega(arc.sigma(s - s.floor()) / arc.length()).0 / g.total().0
+                };
+                let first = weighted(&robots[0]);
+                for (i, r) in robots.iter().enumerate() {
+                    let share = r.offset.at(t).0 - robots[0].offset.at(t).0;
+                    let gap = (weighted(r) - first - share).rem_euclid(1.0);
+                    assert!(
+                        gap.min(1.0 - gap) < 1e-9,
+                        "robot {i} at t = {t}: off by {gap}"
+                    );
+                    let h = 1e-5;
+                    let fd = (r.sample(t + h).position - r.sample(t - h).position) / (2.0 * h);
+                    let v = r.sample(t).velocity;
+                    assert!(
+                        (fd - v).norm() < 1e-5 * (1.0 + v.norm()),
+                        "robot {i} t = {t}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// A profile that guards nothing is even spacing, bit for bit.
+    #[test]
+    fn an_open_profile_is_even_spacing_exactly() {
+        let b = drifting_ellipse();
+        let even = Arc::new(Phase::new(b.clone(), 0.07));
+        let open = Arc::new(Phase::guarded(
+            b.clone(),
+            0.07,
+            Some(Arc::new(GuardProfile::open(b.t_start()))),
+        ));
+        assert!(open.guard().is_none());
+        for i in 0..3 {
+            let (a, c) = (
+                EvenTrajectory::new(even.clone(), Offset::fixed(i as f64 / 3.0)),
+                EvenTrajectory::new(open.clone(), Offset::fixed(i as f64 / 3.0)),
+            );
+            for k in 0..50 {
+                let t = -1.0 + 0.3 * k as f64;
+                assert_eq!(a.sample(t), c.sample(t), "robot {i} at t = {t}");
+            }
+        }
+    }
+
+    /// On a still boundary with a fixed profile a robot moves at v / w: v where it is open, k v
+    /// where it is protected.
+    #[test]
+    fn guarded_robots_run_k_times_as_fast_through_protected_boundary() {
+        let b = crate::fixtures::single(
+            region::ShapeModel::Ellipse,
+            20.0,
+            &[0.4, 0.3, 0.0, 0.0],
+            &[0.0; 4],
+            &[0.0; 4],
+        );
+        let cells = 16;
+        let row: Vec<f64> = (0..cells).map(|j| if j < 8 { 1.0 } else { 0.0 }).collect();
+        let guard = Arc::new(GuardProfile {
+            speedup: 3.0,
+            t0: 0.0,
+            dt: 1.0,
+            cells,
+            values: row.repeat(3),
+        });
+        let phase = Arc::new(Phase::guarded(b.clone(), 0.05, Some(guard.clone())));
+        let robot = EvenTrajectory::new(phase, Offset::fixed(0.0));
+        let g = guard.at(5.0);
+        let (mut fast, mut slow) = (0, 0);
+        for k in 0..400 {
+            let t = 0.5 + k as f64 * 0.04;
+            let smp = robot.sample(t);
+            let arc = ArcLength::new(&b, t);
+            let w = g.weight(arc.sigma(smp.s - smp.s.floor()) / arc.length());
+            let speed = smp.velocity.norm();
+            assert!(
+                (speed - 0.05 / w).abs() < 1e-9,
+                "t = {t}: {speed} at w = {w}"
+            );
+            if w < 0.34 {
+                fast += 1;
+            } else if w > 0.999 {
+                slow += 1;
+            }
+        }
+        assert!(fast > 20 && slow > 20, "{fast} {slow}");
     }
 
     #[test]

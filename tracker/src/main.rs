@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
+use region::guard::GuardProfile;
 use region::plan_file::Plan;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
@@ -61,16 +62,28 @@ struct SpacingArgs {
 }
 
 impl SpacingArgs {
-    fn mode(&self) -> SpacingMode {
-        match self.mode {
+    /// The mode, for a plan whose guard profile (if any) is `guard`.
+    fn mode(&self, guard: Option<&GuardProfile>, plan: &std::path::Path) -> Result<SpacingMode> {
+        let max_speed = self
+            .max_speed
+            .unwrap_or(tracker::control::EPUCK.max_speed());
+        Ok(match self.mode {
             Mode::ConstantSpeed => SpacingMode::ConstantSpeed,
             Mode::Even => SpacingMode::EvenSpacing {
                 min_speed: self.min_speed,
-                max_speed: self
-                    .max_speed
-                    .unwrap_or(tracker::control::EPUCK.max_speed()),
+                max_speed,
             },
-        }
+            Mode::Open => SpacingMode::Open {
+                min_speed: self.min_speed,
+                max_speed,
+                guard: Arc::new(guard.cloned().ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "{}: open spacing needs the plan's guard profile; plan with `planner plan --spacing open`",
+                        plan.display()
+                    )
+                })?),
+            },
+        })
     }
 }
 
@@ -82,6 +95,9 @@ enum Mode {
     /// arc-length-preserving motion; the robots' speeds vary.
     #[value(alias = "even-spacing")]
     Even,
+    /// Even spacing in the plan's guard profile's weighted length: equal arc length where no
+    /// wall guards the boundary, k × v through where one does (the plan must carry the profile).
+    Open,
 }
 
 #[derive(clap::Args)]
@@ -114,6 +130,7 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
         bail!("--robots must be at least 1");
     }
     let plan = Plan::load(&args.plan)?;
+    let mode = args.spacing.mode(plan.guard.as_ref(), &args.plan)?;
     let boundary = Arc::new(plan.boundary);
     let (t0, t1) = (boundary.t_start(), boundary.t_end() + args.after);
     // Refused before the file is created: nothing half-written is left behind.
@@ -140,13 +157,8 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
             bounds.v_min
         );
     }
-    let fleet = spacing::fleet(
-        boundary.clone(),
-        args.robots,
-        args.speed,
-        args.spacing.mode(),
-    )
-    .with_context(|| format!("cannot compute trajectories for {}", args.plan.display()))?;
+    let fleet = spacing::fleet(boundary.clone(), args.robots, args.speed, mode)
+        .with_context(|| format!("cannot compute trajectories for {}", args.plan.display()))?;
     let file = std::fs::File::create(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let mut out = BufWriter::new(file);
@@ -168,7 +180,7 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
         args.speed,
         bounds.v_min,
         bounds.max_boundary_speed,
-        if matches!(args.spacing.mode, Mode::Even) {
+        if matches!(args.spacing.mode, Mode::Even | Mode::Open) {
             "(constant speed's floor; even spacing has none)"
         } else if args.speed > bounds.max_boundary_speed {
             "ok"
@@ -180,6 +192,7 @@ fn trajectories(args: TrajectoriesArgs) -> Result<()> {
     let mode_name = match args.spacing.mode {
         Mode::ConstantSpeed => "constant-speed",
         Mode::Even => "even",
+        Mode::Open => "open",
     };
     println!(
         "robots     {} ({mode_name}), start s = [{}]",

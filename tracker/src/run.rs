@@ -9,6 +9,7 @@ use bus::rt::Realtime;
 use bus::{Assignment, Bus, PlanHeader, PlanSegment, PoseFrame, Topic, WheelCommand, now_ns};
 use iceoryx2::prelude::*;
 use region::Boundary;
+use region::guard::GuardProfile;
 use std::sync::{Arc, mpsc};
 use std::time::Duration;
 
@@ -18,6 +19,7 @@ pub fn run(robot: u32, namespace: &str, rt: &Realtime) -> Result<()> {
     let bus = Bus::new(namespace, &format!("tracker-{robot}"))?;
     let poses = bus.subscriber::<PoseFrame>(Topic::Poses)?;
     let plans = bus.plan_subscriber()?;
+    let guards = bus.guard_subscriber()?;
     let commands = bus.publisher::<WheelCommand>(Topic::Command(robot))?;
     rt.setup(&format!("tracker {robot}"))?;
     let mut follower = Follower::new(robot, EPUCK);
@@ -29,8 +31,14 @@ pub fn run(robot: u32, namespace: &str, rt: &Realtime) -> Result<()> {
     let pose_guard =
         waiter.on_event_or_after(poses.listener(), Duration::from_secs_f64(MAX_POSE_AGE))?;
     let plan_guard = waiter.on_event(plans.listener())?;
+    let guard_event = waiter.on_event(guards.listener())?;
     let mut failure: Option<anyhow::Error> = None;
     let mut pending: Option<Pending> = None;
+    // The newest guard profile (open spacing), with its plan id.
+    let mut guard: Option<(u64, Arc<GuardProfile>)> = None;
+    // A new open-spacing plan whose guard profile has not come yet (the robot holds).
+    let mut awaiting: Option<(PlanHeader, Vec<PlanSegment>)> = None;
+    let mut bad_guards = 0u64;
     let mut send =
         |follower: &mut Follower, frame: Option<&PoseFrame>, received: u64| -> Result<()> {
             sequence += 1;
@@ -41,6 +49,21 @@ pub fn run(robot: u32, namespace: &str, rt: &Realtime) -> Result<()> {
     let result = waiter.run(|id| {
         let received = now_ns();
         let step = (|| -> Result<()> {
+            if id.has_event_from(&guard_event)
+                && let Some((h, values)) = guards.latest()?
+            {
+                match region::wire::guard_from_wire(&h, &values) {
+                    Ok(p) => guard = Some((h.plan_id, Arc::new(p))),
+                    Err(e) => {
+                        // Counted and said; an open plan waiting for it keeps the robot held.
+                        bad_guards += 1;
+                        bus::say!(
+                            "tracker {robot}: guard profile for plan {} refused ({bad_guards} so far): {e}",
+                            h.plan_id
+                        );
+                    }
+                }
+            }
             let plan = if id.has_event_from(&plan_guard) {
                 plans.latest()?
             } else {
@@ -60,14 +83,30 @@ pub fn run(robot: u32, namespace: &str, rt: &Realtime) -> Result<()> {
                     // The plan being computed, newer header (state, start stamp): kept for it.
                     Some(p) if p.header.plan_id == header.plan_id => p.header = header,
                     _ if follower.update_header(header) => {}
-                    _ => {
-                        // A new plan: its trajectory is computed on a thread of its own (~0.1 s
-                        // in even spacing, four trackers sharing the CPUs), while this loop keeps
-                        // answering every frame — with a hold until it is ready — so the driver
-                        // never sees the tracker fall silent.
-                        follower.clear_plan();
-                        pending = Some(Pending::start(robot, header, segments)?);
-                    }
+                    _ => match &mut awaiting {
+                        Some((h, _)) if h.plan_id == header.plan_id => *h = header,
+                        _ => {
+                            // A new plan: held until it can be followed.
+                            follower.clear_plan();
+                            pending = None;
+                            awaiting = Some((header, segments));
+                        }
+                    },
+                }
+            }
+            if let Some((header, _)) = &awaiting {
+                let open = header.spacing() == Ok(bus::SpacingKind::Open);
+                let profile = guard
+                    .as_ref()
+                    .filter(|(id, _)| *id == header.plan_id)
+                    .map(|(_, p)| p.clone());
+                if !open || profile.is_some() {
+                    let (header, segments) = awaiting.take().expect("checked above");
+                    // Its trajectory is computed on a thread of its own (~0.1 s in even
+                    // spacing, four trackers sharing the CPUs), while this loop keeps answering
+                    // every frame — with a hold until it is ready — so the driver never sees
+                    // the tracker fall silent.
+                    pending = Some(Pending::start(robot, header, segments, profile)?);
                 }
             }
             if let Some(p) = &pending
@@ -81,6 +120,7 @@ pub fn run(robot: u32, namespace: &str, rt: &Realtime) -> Result<()> {
                     done.boundary().segments().len(),
                     match header.spacing() {
                         Ok(bus::SpacingKind::Even) => "even",
+                        Ok(bus::SpacingKind::Open) => "open",
                         _ => "constant-speed",
                     },
                     done.s0()
@@ -125,7 +165,12 @@ struct Pending {
 }
 
 impl Pending {
-    fn start(robot: u32, header: PlanHeader, segments: Vec<PlanSegment>) -> Result<Pending> {
+    fn start(
+        robot: u32,
+        header: PlanHeader,
+        segments: Vec<PlanSegment>,
+        guard: Option<Arc<GuardProfile>>,
+    ) -> Result<Pending> {
         let boundary = region::wire::from_wire(header.model, header.area, &segments)
             .map_err(|e| anyhow!("plan {}: {e}", header.plan_id))?;
         let assignment = *header
@@ -145,7 +190,12 @@ impl Pending {
                 // Behind the hot path: the thread would inherit the tracker's (real-time)
                 // priority, and four trackers computing at once would starve the camera.
                 bus::rt::into_background();
-                let _ = tx.send(trajectory_for(Arc::new(boundary), &header, &assignment));
+                let _ = tx.send(trajectory_for(
+                    Arc::new(boundary),
+                    &header,
+                    &assignment,
+                    guard.as_ref(),
+                ));
             })?;
         Ok(Pending { header, result })
     }
@@ -163,15 +213,17 @@ impl Pending {
     }
 }
 
-/// This robot's trajectory under the plan's way of sharing the boundary. In even spacing it is
-/// checked against the robots' top speed (the planner bounds it; a plan made for constant speed
-/// or for faster robots is refused here, with the robot, the time and the speed).
+/// This robot's trajectory under the plan's way of sharing the boundary (`guard`: its guard
+/// profile, open spacing). In even and open spacing it is checked against the robots' top speed
+/// (the planner bounds it; a plan made for constant speed or for faster robots is refused here,
+/// with the robot, the time and the speed).
 fn trajectory_for(
     boundary: Arc<Boundary>,
     header: &PlanHeader,
     assignment: &Assignment,
+    guard: Option<&Arc<GuardProfile>>,
 ) -> Result<Desired> {
-    let phase = desired::fleet_phase(&boundary, header);
+    let phase = desired::fleet_phase(&boundary, header, guard);
     let desired = Desired::new(&boundary, header, assignment, phase.as_ref())
         .map_err(|e| anyhow!("plan {}: {e}", header.plan_id))?;
     if let Desired::Even(e) = &desired {
@@ -180,8 +232,13 @@ fn trajectory_for(
         // peak, never above the top speed itself.
         if speed > header.top_speed {
             bail!(
-                "plan {}: even spacing needs robot {} to move at {speed:.4} m/s at t = {t:.3} s, above the robots' top speed {:.4} m/s",
+                "plan {}: {} spacing needs robot {} to move at {speed:.4} m/s at t = {t:.3} s, above the robots' top speed {:.4} m/s",
                 header.plan_id,
+                if phase.as_ref().is_some_and(|p| p.guard().is_some()) {
+                    "open"
+                } else {
+                    "even"
+                },
                 assignment.robot_id,
                 header.top_speed
             );
@@ -228,7 +285,7 @@ mod tests {
         };
         let fleet = spacing::fleet(b.clone(), n, 0.1, mode).unwrap();
         for k in 0..n {
-            let own = trajectory_for(b.clone(), &header, &header.assignments[k]).unwrap();
+            let own = trajectory_for(b.clone(), &header, &header.assignments[k], None).unwrap();
             assert!((own.s0() - starts[k]).abs() < 1e-9);
             for t in [b.t_start(), 3.0, 7.5, b.t_end() + 5.0] {
                 assert_eq!(own.sample(t), fleet[k].sample(t), "slot {k} at t = {t}");
@@ -236,12 +293,37 @@ mod tests {
         }
         // Robots slower than the plan asks: refused, naming the robot.
         header.top_speed = 0.1;
-        let e = trajectory_for(b.clone(), &header, &header.assignments[1]).unwrap_err();
+        let e = trajectory_for(b.clone(), &header, &header.assignments[1], None).unwrap_err();
         assert!(e.to_string().contains("robot 0"), "{e}");
         // Constant speed: the trajectory from s0 at the plan's speed.
         header.spacing = SpacingKind::ConstantSpeed.code();
-        let own = trajectory_for(b.clone(), &header, &header.assignments[1]).unwrap();
-        let expected = Trajectory::constant_speed(b, 0.1, starts[1]).unwrap();
+        let own = trajectory_for(b.clone(), &header, &header.assignments[1], None).unwrap();
+        let expected = Trajectory::constant_speed(b.clone(), 0.1, starts[1]).unwrap();
         assert_eq!(own.sample(5.0), expected.sample(5.0));
+        // Open spacing: refused without its guard profile; with it, the fleet's trajectory in
+        // the profile's weighted length.
+        header.spacing = SpacingKind::Open.code();
+        header.top_speed = 0.3;
+        let e = trajectory_for(b.clone(), &header, &header.assignments[1], None).unwrap_err();
+        assert!(e.to_string().contains("guard profile"), "{e}");
+        let guard = Arc::new(region::guard::GuardProfile {
+            speedup: 1.5,
+            t0: b.t_start(),
+            dt: 1.0,
+            cells: 4,
+            values: vec![1.0, 0.0, 0.0, 0.0],
+        });
+        let mode = SpacingMode::Open {
+            min_speed: 0.0,
+            max_speed: 0.3,
+            guard: guard.clone(),
+        };
+        let fleet = spacing::fleet(b.clone(), n, 0.1, mode).unwrap();
+        for (k, (a, expected)) in header.assignments.iter().zip(&fleet).enumerate() {
+            let own = trajectory_for(b.clone(), &header, a, Some(&guard)).unwrap();
+            for t in [3.0, 7.5, b.t_end() + 5.0] {
+                assert_eq!(own.sample(t), expected.sample(t), "slot {k} at t = {t}");
+            }
+        }
     }
 }

@@ -7,16 +7,19 @@
 //!   i/N + Λ(t), the fleet circulating at v relative to the boundary's arc-length-preserving
 //!   motion ([`crate::even`]). Speeds vary and must stay inside the robots' limits, which the
 //!   planner bounds when it plans for even spacing.
+//! - Open spacing: even spacing in the weighted length of the plan's guard profile — equal arc
+//!   length where no wall guards the boundary, k × v through where one does.
 
 use crate::desired::Desired;
 use crate::even::{EvenTrajectory, Offset, Phase};
 use crate::trajectory::{Trajectory, TrajectoryError};
 use region::Boundary;
 use region::arclength::ArcLength;
+use region::guard::GuardProfile;
 use std::sync::Arc;
 
 /// How the fleet moves along the boundary.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum SpacingMode {
     /// Every robot at constant speed v (eq. 5).
     ConstantSpeed,
@@ -26,6 +29,16 @@ pub enum SpacingMode {
         min_speed: f64,
         /// Highest admissible speed (m/s).
         max_speed: f64,
+    },
+    /// Even spacing in the weighted length of a plan's guard profile (crate::even): equal arc
+    /// length on open boundary, k × v where a wall guards it; the same speed range applies.
+    Open {
+        /// Lowest admissible speed (m/s).
+        min_speed: f64,
+        /// Highest admissible speed (m/s).
+        max_speed: f64,
+        /// The plan's guard profile.
+        guard: Arc<GuardProfile>,
     },
 }
 
@@ -100,17 +113,26 @@ pub fn fleet(
                     .map_err(|reason| SpacingError::Trajectory { robot, reason })
             })
             .collect(),
-        SpacingMode::EvenSpacing {
-            min_speed,
-            max_speed,
-        } => {
+        SpacingMode::EvenSpacing { .. } | SpacingMode::Open { .. } => {
+            let (min_speed, max_speed, guard) = match mode {
+                SpacingMode::EvenSpacing {
+                    min_speed,
+                    max_speed,
+                } => (min_speed, max_speed, None),
+                SpacingMode::Open {
+                    min_speed,
+                    max_speed,
+                    guard,
+                } => (min_speed, max_speed, Some(guard)),
+                SpacingMode::ConstantSpeed => unreachable!("matched above"),
+            };
             if !(v.is_finite() && v > 0.0) {
                 return Err(SpacingError::Trajectory {
                     robot: 0,
                     reason: TrajectoryError::BadSpeed(v),
                 });
             }
-            let phase = Arc::new(Phase::new(boundary.clone(), v));
+            let phase = Arc::new(Phase::guarded(boundary.clone(), v, guard));
             (0..n)
                 .map(|robot| {
                     let traj =

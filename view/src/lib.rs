@@ -88,7 +88,11 @@ impl Feed {
     /// Moves what arrived since the last call to the server's clients.
     fn step(&mut self, server: &Server) -> Result<()> {
         let mut batch = Batch::default();
-        if let Some((h, segments)) = self.tap.drain(&mut batch)? {
+        let plan = self.tap.drain(&mut batch)?;
+        if let Some((h, values)) = &batch.guard {
+            self.view.guard(h, values);
+        }
+        if let Some((h, segments)) = plan {
             self.view.plan(&h, &segments);
         }
         let mut show = |c: usize, ns: u64, data: Vec<u8>| server.publish(c, ns, &data);

@@ -5,7 +5,7 @@
 
 use crate::palette;
 use crate::schemas;
-use bus::{LinkStatus, PlanHeader, PlanSegment, PlanState, PoseFrame, WheelCommand};
+use bus::{GuardHeader, LinkStatus, PlanHeader, PlanSegment, PlanState, PoseFrame, WheelCommand};
 use latency::{Analysis, Chain};
 use nalgebra::Vector2;
 use planner::map::{Map, Outline};
@@ -14,6 +14,7 @@ use planner::protect::Protection;
 use planner::scenario::Scenario;
 use region::Boundary;
 use region::arclength::ArcLength;
+use region::guard::GuardProfile;
 use serde_json::{Value, json};
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -87,6 +88,8 @@ pub struct View {
     map: Map,
     protection: Protection,
     plan: Option<Plan>,
+    /// The newest guard profile with its plan id.
+    guard: Option<(u64, Arc<GuardProfile>)>,
     latency: Analysis,
     tracks: Vec<VecDeque<(u64, Vector2<f64>)>>,
     last_scene: Option<u64>,
@@ -196,6 +199,7 @@ impl View {
             map: Map::new(scenario),
             protection: Protection::of(scenario),
             plan: None,
+            guard: None,
             latency: Analysis::default(),
             tracks: vec![VecDeque::new(); robots as usize],
             last_scene: None,
@@ -209,6 +213,19 @@ impl View {
     pub fn arena_in_every_scene(mut self) -> View {
         self.arena_every_ns = 0;
         self
+    }
+
+    /// The plan's guard profile (open spacing): the trackers need it to follow the plan, and so
+    /// do the targets drawn. A profile the trackers would refuse is left out.
+    pub fn guard(&mut self, h: &GuardHeader, values: &[f32]) {
+        if let Ok(p) = region::wire::guard_from_wire(h, values) {
+            self.guard = Some((h.plan_id, Arc::new(p)));
+            // A plan that came first is followed from now on.
+            if let Some(p) = self.plan.take() {
+                let segments = region::wire::to_wire(&p.boundary);
+                self.plan(&p.header, &segments);
+            }
+        }
     }
 
     /// The current plan (published again on every state change).
@@ -225,7 +242,12 @@ impl View {
         // What the trackers follow: the header's spacing, the same computation.
         // A robot lost is no longer followed: no target, no tracking error, not in the gaps.
         let trajectories = if running {
-            let mut fleet = tracker::desired::fleet(&boundary, h);
+            let guard = self
+                .guard
+                .as_ref()
+                .filter(|(id, _)| *id == h.plan_id)
+                .map(|(_, p)| p);
+            let mut fleet = tracker::desired::fleet(&boundary, h, guard);
             fleet.retain(|(id, _)| h.escorting(*id).is_some());
             fleet
         } else {
@@ -522,7 +544,7 @@ mod tests {
         let (h, segs) = plan();
         view.plan(&h, &segs);
         let b = Arc::new(region::wire::from_wire(h.model, h.area, &segs).unwrap());
-        let trajectories = tracker::desired::fleet(&b, &h);
+        let trajectories = tracker::desired::fleet(&b, &h, None);
         let mut out: Vec<(usize, u64, Value)> = Vec::new();
         for k in 0..40 {
             view.frame(&frame(k, &trajectories), &mut |c, ns, d| {

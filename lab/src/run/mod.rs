@@ -319,6 +319,14 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
                 m.guard.revisit_ratio,
                 m.guard.ideal_revisit_s
             );
+            eprintln!(
+                "lab: open boundary (no wall within {:.1} cm): {:.2} m on average; an open point waited at most {:.2} s, {:.2} × what ideal even spacing gives on the same plan ({:.2} s)",
+                100.0 * planner::protect::Protection::of(&sc).within,
+                m.guard.open_mean_length_m,
+                m.guard.open_revisit_time_s,
+                m.guard.open_revisit_vs_even,
+                m.guard.even_open_revisit_time_s
+            );
         } else {
             eprintln!(
                 "lab: guarding ({} spacing): no data (the escort never ran)",

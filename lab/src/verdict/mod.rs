@@ -90,7 +90,10 @@ impl Limits {
             min_obstacle_distance_m: pick("min-obstacle-distance", flags.min_obstacle_distance, r)?,
             min_robot_distance_m: pick("min-robot-distance", flags.min_robot_distance, 2.0 * r)?,
             max_unseen_s: pick("max-unseen", flags.max_unseen, DEFAULT_MAX_UNSEEN)?,
-            gaps: (sc.robots.spacing == planner::scenario::Spacing::Even)
+            gaps: sc
+                .robots
+                .spacing
+                .shares()
                 .then(|| -> Result<(f64, f64)> {
                     let lo = pick("min-gap", flags.min_gap, DEFAULT_GAPS.0)?;
                     let hi = pick("max-gap", flags.max_gap, DEFAULT_GAPS.1)?;

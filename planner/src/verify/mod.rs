@@ -17,6 +17,7 @@ use crate::polygon::{self, winding_number};
 use crate::scenario::{ObstacleShape, Scenario, Spacing};
 use nalgebra::Vector2;
 use region::boundary::Segment;
+use region::guard::GuardProfile;
 use region::shapes::{Config, MAX_DOF};
 
 /// Points of the verification polygon.
@@ -188,6 +189,17 @@ fn state(segments: &[Segment], t: f64) -> (Config, Config) {
 
 /// Checks a plan's segments against the scenario.
 pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
+    verify_guarded(scenario, segments, None)
+}
+
+/// [`verify`] with the plan's guard profile, by which the robots share the boundary in open
+/// spacing (without one, open spacing is checked as even spacing; in the other spacings it is
+/// not used).
+pub fn verify_guarded(
+    scenario: &Scenario,
+    segments: &[Segment],
+    guard: Option<&GuardProfile>,
+) -> VerifyReport {
     let model = scenario.shape.model;
     let dof = model.dof();
     let names = model.parameter_names();
@@ -314,8 +326,10 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
         dt,
         failures: Vec::new(),
     };
-    let even =
-        (scenario.robots.spacing == Spacing::Even).then(|| robot_speed::RobotSpeeds::new(&model));
+    let even = scenario.robots.spacing.shares().then(|| {
+        let guard = guard.filter(|_| scenario.robots.spacing == Spacing::Open);
+        robot_speed::RobotSpeeds::guarded(&model, guard.cloned())
+    });
     let mut enclosure_reported = false;
     let ring = outline::ring(&model, FINE);
     let mut poly: Vec<Vector2<f64>> = Vec::with_capacity(FINE);
@@ -430,8 +444,11 @@ pub fn verify(scenario: &Scenario, segments: &[Segment]) -> VerifyReport {
     // Finite differences over a millisecond: 1e-4 relative covers their error.
     if even.is_some() && report.max_robot_speed > top * (1.0 + 1e-4) {
         failures.push(format!(
-            "even spacing at {} m/s needs a robot to move at {:.4} m/s at t = {:.3} s, above (1 − ε) × top speed = {top:.4} m/s",
-            robots.speed, report.max_robot_speed, report.max_robot_speed_at
+            "{} spacing at {} m/s needs a robot to move at {:.4} m/s at t = {:.3} s, above (1 − ε) × top speed = {top:.4} m/s",
+            robots.spacing.name(),
+            robots.speed,
+            report.max_robot_speed,
+            report.max_robot_speed_at
         ));
     }
     let turn = scenario.min_turn_radius();

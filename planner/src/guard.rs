@@ -1,0 +1,193 @@
+//! Open spacing's guard profile for a plan (region::guard, docs/math.md "Open spacing"): where
+//! walls and obstacles guard the boundary over the plan ([`crate::protect`]), averaged over a
+//! window of time so that the robots have time to move where they are needed, with the speed-up
+//! k and the window chosen to make the walls count most while every robot stays below
+//! (1 − ε) × its top speed. Each candidate's robot speeds are checked on the plan by the
+//! verifier's finite differences ([`RobotSpeeds`]); the planner then verifies the one chosen at
+//! the verifier's own resolution.
+
+use crate::map::Map;
+use crate::protect::Protection;
+use crate::scenario::Scenario;
+use crate::verify::robot_speed::RobotSpeeds;
+use region::Boundary;
+use region::guard::GuardProfile;
+
+/// Control values around the boundary.
+pub const CELLS: usize = 64;
+/// Rows at most: a long plan gets rows further apart (the bus carries 64 × 1024 values).
+const ROWS: usize = 1024;
+/// Time between rows of a plan shorter than ROWS of them (s).
+const ROW_DT: f64 = 0.25;
+/// Averaging windows tried (s): a wall coming closer changes the robots' shares over that time.
+const WINDOWS: [f64; 3] = [2.0, 4.0, 8.0];
+/// Speed-ups tried, as fractions of the way from 1 to the largest, (1 − ε) V / v.
+const SPEEDUPS: [f64; 4] = [1.0, 0.75, 0.5, 0.25];
+/// Seconds between the times a candidate's robot speeds are checked.
+const CHECK_DT: f64 = 0.1;
+
+/// A guard profile for a plan, and what it gives.
+#[derive(Debug, Clone)]
+pub struct Choice {
+    /// The profile.
+    pub profile: GuardProfile,
+    /// Its averaging window (s; 0 for the open profile).
+    pub window: f64,
+    /// Time mean of Ω̄, the weighted length over the perimeter: an open-boundary point waits
+    /// about Ω̄ × as long between robots as in even spacing.
+    pub mean_weight: f64,
+    /// Time mean of the protected fraction of the boundary (the walls' share, unsmoothed).
+    pub protected_fraction: f64,
+    /// The fastest robot on the plan at the check's resolution (m/s), and when.
+    pub fastest: (f64, f64),
+}
+
+/// Which part of the boundary is protected over the plan: (t0, dt, rows × CELLS coverage of
+/// the cells centred at λ = j / CELLS).
+fn coverage(map: &Map, boundary: &Boundary, protection: &Protection) -> (f64, f64, Vec<f64>) {
+    let (t0, t1) = (boundary.t_start(), boundary.t_end());
+    let rows = (((t1 - t0) / ROW_DT).ceil() as usize + 1).clamp(2, ROWS);
+    let dt = ((t1 - t0) / (rows - 1) as f64).max(1e-6);
+    let mut values = Vec::with_capacity(rows * CELLS);
+    for r in 0..rows {
+        let arcs = protection
+            .at(map, boundary, (t0 + r as f64 * dt).min(t1))
+            .arcs;
+        values.extend(row(&arcs));
+    }
+    (t0, dt, values)
+}
+
+/// How much of each cell, centred at λ = j / CELLS, the arcs [a, b) cover.
+fn row(arcs: &[(f64, f64)]) -> impl Iterator<Item = f64> + '_ {
+    (0..CELLS).map(move |j| {
+        let (lo, hi) = (
+            (j as f64 - 0.5) / CELLS as f64,
+            (j as f64 + 0.5) / CELLS as f64,
+        );
+        // Arcs may run past λ = 1 and the first cell starts below 0: compare every lap.
+        let covered: f64 = arcs
+            .iter()
+            .flat_map(|&(a, b)| [-1.0, 0.0, 1.0].map(|lap| (a + lap, b + lap)))
+            .map(|(a, b)| (b.min(hi) - a.max(lo)).max(0.0))
+            .sum();
+        (covered * CELLS as f64).min(1.0)
+    })
+}
+
+/// Each row averaged with its neighbours within `window` / 2 (the first and last rows standing
+/// for the still boundary before and after the plan), to f32 (how the bus carries them).
+fn averaged(values: &[f64], dt: f64, window: f64) -> Vec<f64> {
+    let rows = values.len() / CELLS;
+    let reach = (0.5 * window / dt).round() as i64;
+    let mut out = Vec::with_capacity(values.len());
+    for r in 0..rows as i64 {
+        for j in 0..CELLS {
+            let sum: f64 = (r - reach..=r + reach)
+                .map(|k| values[k.clamp(0, rows as i64 - 1) as usize * CELLS + j])
+                .sum();
+            let mean = sum / (2 * reach + 1) as f64;
+            out.push(f64::from(mean.clamp(0.0, 1.0) as f32));
+        }
+    }
+    out
+}
+
+/// The candidates for `boundary` in `scenario`'s room whose robots stay below (1 − ε) × top
+/// speed at the check's resolution, the walls counting most first; the open profile (even
+/// spacing, which the planner has already bounded) is always last.
+pub fn choose(scenario: &Scenario, map: &Map, boundary: &Boundary) -> Vec<Choice> {
+    let protection = Protection::of(scenario);
+    let (t0, dt, raw) = coverage(map, boundary, &protection);
+    let protected_fraction = (raw.iter().sum::<f64>() / raw.len() as f64).max(0.0);
+    let robots = &scenario.robots;
+    let top = (1.0 - scenario.safety.speed_margin) * robots.top_speed;
+    let model = boundary.model();
+    let segments = boundary.segments();
+    let mut out = Vec::new();
+    if raw.iter().any(|&v| v > 0.0) && robots.speed > 0.0 && top > robots.speed {
+        // From what a still boundary leaves down towards 1, and the speed-up the plan left
+        // headroom for, if the scenario asks for one.
+        let largest = top / robots.speed;
+        let mut speedups: Vec<f64> = SPEEDUPS.iter().map(|f| 1.0 + (largest - 1.0) * f).collect();
+        speedups.extend(robots.protected_speedup.filter(|&k| k > 1.0));
+        for window in WINDOWS {
+            let values = averaged(&raw, dt, window);
+            for &speedup in &speedups {
+                let profile = GuardProfile {
+                    speedup,
+                    t0,
+                    dt,
+                    cells: CELLS,
+                    values: values.clone(),
+                };
+                let rows = values.len() / CELLS;
+                let mean_weight = (0..rows)
+                    .map(|r| profile.at(t0 + r as f64 * dt).total().0)
+                    .sum::<f64>()
+                    / rows as f64;
+                let fastest = RobotSpeeds::guarded(model, Some(profile.clone())).fastest(
+                    segments,
+                    robots.speed,
+                    CHECK_DT,
+                );
+                if fastest.0 <= top {
+                    out.push(Choice {
+                        profile,
+                        window,
+                        mean_weight,
+                        protected_fraction,
+                        fastest,
+                    });
+                }
+            }
+        }
+        out.sort_by(|a, b| a.mean_weight.total_cmp(&b.mean_weight));
+    }
+    out.push(Choice {
+        profile: GuardProfile::open(t0),
+        window: 0.0,
+        mean_weight: 1.0,
+        protected_fraction,
+        fastest: RobotSpeeds::new(model).fastest(segments, robots.speed, CHECK_DT),
+    });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cells_are_covered_by_their_share_of_the_arcs_across_lambda_one() {
+        let h = 1.0 / CELLS as f64;
+        // Cell 0 spans [−h/2, h/2): an arc from 1 − h/4 past 1 + h/4 covers half of it, from
+        // both sides of λ = 1, and nothing of the last cell.
+        let r: Vec<f64> = row(&[(1.0 - 0.25 * h, 1.0 + 0.25 * h), (0.25, 0.5)]).collect();
+        assert!((r[0] - 0.5).abs() < 1e-12, "{}", r[0]);
+        assert_eq!(r[CELLS - 1], 0.0);
+        // [0.25, 0.5) is cells 16 … 32 at 64 cells: the ends half covered, the middle whole.
+        assert!((r[16] - 0.5).abs() < 1e-12 && (r[32] - 0.5).abs() < 1e-12);
+        assert!(r[17..32].iter().all(|&c| (c - 1.0).abs() < 1e-12));
+        let total: f64 = r.iter().sum::<f64>() * h;
+        assert!((total - (0.5 * h + 0.25)).abs() < 1e-12, "{total}");
+    }
+
+    #[test]
+    fn averaging_keeps_a_steady_row_and_spreads_a_step_over_the_window() {
+        // 8 rows 0.5 s apart: a cell protected from row 4 on.
+        let mut raw = vec![0.0; 8 * CELLS];
+        for r in 4..8 {
+            raw[r * CELLS + 3] = 1.0;
+        }
+        let out = averaged(&raw, 0.5, 2.0);
+        // Window 2 s = rows r − 2 … r + 2.
+        let cell = |r: usize| out[r * CELLS + 3];
+        assert_eq!(cell(0), 0.0);
+        assert_eq!(cell(1), 0.0);
+        assert!((cell(2) - 0.2).abs() < 1e-7);
+        assert!((cell(4) - 0.6).abs() < 1e-7);
+        assert_eq!(cell(7), 1.0);
+        assert!(out.iter().all(|&v| v == f64::from(v as f32)));
+    }
+}
