@@ -214,7 +214,9 @@ fn an_operator_retires_a_robot_and_lets_it_back() {
             .output()
             .unwrap()
     };
-    until_plan_time(&mut stderr, &mut log, 14.0);
+    // Retired about 13 s into the plan, while the region passes the gap, it stands near enough
+    // the boundary to rejoin later (at 15 s the region has left it 0.31 m behind).
+    until_plan_time(&mut stderr, &mut log, 12.5);
     // Not retired by an operator yet: nothing to let back.
     let early = lab(&["retire", "--rejoin"]);
     assert!(!early.status.success());

@@ -1,8 +1,8 @@
 //! Open spacing's guard profile for a plan (region::guard, docs/math.md "Open spacing"): where
 //! walls and obstacles guard the boundary over the plan ([`crate::protect`]), averaged over a
 //! window of time so that the robots have time to move where they are needed, with the speed-up
-//! k and the window chosen to make the walls count most while every robot stays below
-//! (1 − ε) × its top speed. Each candidate's robot speeds are checked on the plan by the
+//! k and the window chosen to make the open boundary's longest wait shortest while every robot
+//! stays below (1 − ε) × its top speed. Each candidate's robot speeds are checked on the plan by the
 //! verifier's finite differences ([`RobotSpeeds`]); the planner then verifies the one chosen at
 //! the verifier's own resolution.
 
@@ -11,7 +11,10 @@ use crate::protect::Protection;
 use crate::scenario::Scenario;
 use crate::verify::robot_speed::RobotSpeeds;
 use region::Boundary;
+use region::arclength::ArcLength;
 use region::guard::GuardProfile;
+use std::sync::Arc;
+use tracker::even::{EvenTrajectory, Offset, Phase};
 
 /// Control values around the boundary.
 pub const CELLS: usize = 64;
@@ -40,6 +43,11 @@ pub struct Choice {
     pub protected_fraction: f64,
     /// The fastest robot on the plan at the check's resolution (m/s), and when.
     pub fastest: (f64, f64),
+    /// The longest an open point of the boundary waits between two robots, for the scenario's
+    /// robots at their ideal shares over the plan and a lap after it (s).
+    pub longest_open_wait: f64,
+    /// The same in even spacing (s).
+    pub even_longest_open_wait: f64,
 }
 
 /// Which part of the boundary is protected over the plan: (t0, dt, rows × CELLS coverage of
@@ -93,12 +101,79 @@ fn averaged(values: &[f64], dt: f64, window: f64) -> Vec<f64> {
     out
 }
 
+/// Perimeter points whose waits the choice predicts.
+const POINTS: usize = 256;
+
+/// The longest wait of an open point (one whose cell of `raw`'s nearest row is less than half
+/// protected) between two passes of `n` robots at equal shares of `phase`, sampled every
+/// CHECK_DT over the plan and one lap of the final shape after it: what the lab measures from
+/// the camera ("Guarding the boundary"), predicted on the plan. A pass is a robot's perimeter
+/// fraction crossing the point between two samples, interpolated in time.
+fn longest_open_wait(phase: &Arc<Phase>, n: usize, t0: f64, dt: f64, raw: &[f64]) -> f64 {
+    let b = phase.boundary().clone();
+    let robots: Vec<EvenTrajectory> = (0..n)
+        .map(|i| EvenTrajectory::new(phase.clone(), Offset::fixed(i as f64 / n as f64)))
+        .collect();
+    let end = b.t_end() + robots[0].lap_period();
+    let rows = raw.len() / CELLS;
+    let open = |t: f64, lam: f64| {
+        let r = (((t - t0) / dt).round().max(0.0) as usize).min(rows - 1);
+        let j = ((lam * CELLS as f64).round() as usize) % CELLS;
+        raw[r * CELLS + j] < 0.5
+    };
+    let mut last = vec![f64::NAN; n];
+    let mut passes = vec![f64::NAN; POINTS];
+    let mut longest = 0.0f64;
+    let steps = ((end - b.t_start()) / CHECK_DT).ceil() as usize;
+    for k in 0..=steps {
+        let t = (b.t_start() + k as f64 * CHECK_DT).min(end);
+        let arc = ArcLength::new(&b, t);
+        for (i, r) in robots.iter().enumerate() {
+            let s = r.sample(t).s;
+            let lam = arc.sigma(s - s.floor()) / arc.length();
+            let before = last[i];
+            last[i] = lam;
+            if before.is_nan() {
+                continue;
+            }
+            // Forward along the perimeter, unwrapped across λ = 0.
+            let step = (lam - before) - (lam - before + 0.5).floor();
+            if step <= 0.0 {
+                continue;
+            }
+            let first = (before * POINTS as f64).floor() as i64 + 1;
+            let beyond = ((before + step) * POINTS as f64).floor() as i64;
+            for p in first..=beyond {
+                let x = (p as f64 / POINTS as f64 - before) / step;
+                let when = t - CHECK_DT * (1.0 - x);
+                let point = p.rem_euclid(POINTS as i64) as usize;
+                let lam_p = point as f64 / POINTS as f64;
+                if !passes[point].is_nan() && open(when, lam_p) {
+                    longest = longest.max(when - passes[point]);
+                }
+                passes[point] = when;
+            }
+        }
+    }
+    longest
+}
+
 /// The candidates for `boundary` in `scenario`'s room whose robots stay below (1 − ε) × top
-/// speed at the check's resolution, the walls counting most first; the open profile (even
-/// spacing, which the planner has already bounded) is always last.
+/// speed at the check's resolution and whose open points wait less than in even spacing,
+/// shortest longest wait first; the open profile (even spacing, which the planner has already
+/// bounded) is always last.
 pub fn choose(scenario: &Scenario, map: &Map, boundary: &Boundary) -> Vec<Choice> {
     let protection = Protection::of(scenario);
     let (t0, dt, raw) = coverage(map, boundary, &protection);
+    let shared = Arc::new(boundary.clone());
+    let n = scenario.robots.count.max(1);
+    let even_wait = longest_open_wait(
+        &Arc::new(Phase::new(shared.clone(), scenario.robots.speed)),
+        n,
+        t0,
+        dt,
+        &raw,
+    );
     let protected_fraction = (raw.iter().sum::<f64>() / raw.len() as f64).max(0.0);
     let robots = &scenario.robots;
     let top = (1.0 - scenario.safety.speed_margin) * robots.top_speed;
@@ -131,18 +206,31 @@ pub fn choose(scenario: &Scenario, map: &Map, boundary: &Boundary) -> Vec<Choice
                     robots.speed,
                     CHECK_DT,
                 );
-                if fastest.0 <= top {
+                if fastest.0 > top {
+                    continue;
+                }
+                let phase = Phase::guarded(
+                    shared.clone(),
+                    robots.speed,
+                    Some(Arc::new(profile.clone())),
+                );
+                let longest_open_wait = longest_open_wait(&Arc::new(phase), n, t0, dt, &raw);
+                // Walls that only shift the robots about (short stretches, coming and going)
+                // can make the worst wait longer: even spacing is kept then.
+                if longest_open_wait < even_wait {
                     out.push(Choice {
                         profile,
                         window,
                         mean_weight,
                         protected_fraction,
                         fastest,
+                        longest_open_wait,
+                        even_longest_open_wait: even_wait,
                     });
                 }
             }
         }
-        out.sort_by(|a, b| a.mean_weight.total_cmp(&b.mean_weight));
+        out.sort_by(|a, b| a.longest_open_wait.total_cmp(&b.longest_open_wait));
     }
     out.push(Choice {
         profile: GuardProfile::open(t0),
@@ -150,6 +238,8 @@ pub fn choose(scenario: &Scenario, map: &Map, boundary: &Boundary) -> Vec<Choice
         mean_weight: 1.0,
         protected_fraction,
         fastest: RobotSpeeds::new(model).fastest(segments, robots.speed, CHECK_DT),
+        longest_open_wait: even_wait,
+        even_longest_open_wait: even_wait,
     });
     out
 }

@@ -140,12 +140,20 @@ fn describe_guard(g: &planner::guard::Choice, sc: &Scenario) -> String {
     );
     if g.profile.is_open() {
         return format!(
-            "guard      {walls}; no speed-up keeps the robots below their top speed, or nothing is guarded: even spacing"
+            "guard      {walls}; no speed-up both keeps the robots below their top speed and shortens the open boundary's longest wait ({:.2} s): even spacing",
+            g.longest_open_wait
         );
     }
     format!(
-        "guard      {walls}; robots run {:.2} × {} m/s through it (shares averaged over {} s): an open point waits {:.3} × as long as in even spacing; fastest robot {:.4} m/s at t = {:.2} s",
-        g.profile.speedup, sc.robots.speed, g.window, g.mean_weight, g.fastest.0, g.fastest.1
+        "guard      {walls}; robots run {:.2} × {} m/s through it (shares averaged over {} s): waits {:.3} × as long as in even spacing on average, an open point's longest {:.2} s against {:.2} s; fastest robot {:.4} m/s at t = {:.2} s",
+        g.profile.speedup,
+        sc.robots.speed,
+        g.window,
+        g.mean_weight,
+        g.longest_open_wait,
+        g.even_longest_open_wait,
+        g.fastest.0,
+        g.fastest.1
     )
 }
 

@@ -143,18 +143,12 @@ mod tests {
     }
 
     /// The arcs against a brute-force distance: each obstacle's outline and the arena's edges
-    /// as dense point sets, on the repository's hand-written plan at many times; only cells
-    /// within a millimetre of the threshold may differ (the point sets' own resolution).
-    #[test]
-    fn arcs_follow_a_brute_force_distance_on_a_plan() {
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        let sc = Scenario::load(&root.join("scenarios/epuck_lab.toml")).unwrap();
-        let plan = region::plan_file::Plan::load(
-            &root.join("scenarios/ellipse_translate_rotate_shrink.plan.json"),
-        )
-        .unwrap();
-        let b = plan.boundary;
-        let map = Map::new(&sc);
+    /// as dense point sets, at 21 times of a plan; only cells within a millimetre of the
+    /// threshold may differ (the point sets' own resolution), and points in an obstacle or out
+    /// of the arena (where the outlines' distance is not the room's) are left out. Whether any cell was
+    /// protected.
+    fn agrees_with_brute_force(sc: &Scenario, b: &Boundary) -> bool {
+        let map = Map::new(sc);
         // Dense outlines: every 0.5 mm.
         let mut dots: Vec<Vector2<f64>> = Vec::new();
         let segment = |dots: &mut Vec<Vector2<f64>>, p: Vector2<f64>, q: Vector2<f64>| {
@@ -181,18 +175,32 @@ mod tests {
                 }
             }
         }
-        let protection = Protection::of(&sc);
+        // In an obstacle or out of the arena the room's distance is 0, the outlines' not.
+        let inside = |p: Vector2<f64>| {
+            let a = &sc.arena;
+            !(a.min[0]..=a.max[0]).contains(&p.x)
+                || !(a.min[1]..=a.max[1]).contains(&p.y)
+                || map.outlines().iter().any(|o| match o {
+                    Outline::Polygon(pts) => crate::polygon::winding_number(pts, p) != 0,
+                    Outline::Circle(c, r) => (p - c).norm() <= *r,
+                })
+        };
+        let protection = Protection::of(sc);
         let (t0, t1) = (b.t_start(), b.t_end());
         let mut protected_somewhere = false;
         for i in 0..=20 {
             let t = t0 + (t1 - t0) * i as f64 / 20.0;
-            let got = protection.at(&map, &b, t);
-            let arc = ArcLength::new(&b, t);
+            let got = protection.at(&map, b, t);
+            let arc = ArcLength::new(b, t);
             let mut unsure = vec![false; SAMPLES];
             let near: Vec<bool> = (0..SAMPLES)
                 .map(|k| {
                     let s = arc.inverse((k as f64 + 0.5) / SAMPLES as f64 * arc.length());
                     let p = b.eval(t, s).p;
+                    if inside(p) {
+                        unsure[k] = true;
+                        return true;
+                    }
                     let d = dots
                         .iter()
                         .map(|q| (q - p).norm())
@@ -205,7 +213,9 @@ mod tests {
             protected_somewhere |= !want.is_empty();
             for k in 0..SAMPLES {
                 let lam = (k as f64 + 0.5) / SAMPLES as f64;
-                if !unsure[k]
+                // A cell next to an unsure one may fall either side of the minimum length.
+                let shaky = (0..3).any(|d| unsure[(k + SAMPLES - 1 + d) % SAMPLES]);
+                if !shaky
                     && got.contains(lam)
                         != want.iter().any(|&(a, b)| {
                             let x = lam - a;
@@ -216,9 +226,67 @@ mod tests {
                 }
             }
         }
+        protected_somewhere
+    }
+
+    #[test]
+    fn arcs_follow_a_brute_force_distance_on_a_plan() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let sc = Scenario::load(&root.join("scenarios/epuck_lab.toml")).unwrap();
+        let plan = region::plan_file::Plan::load(
+            &root.join("scenarios/ellipse_translate_rotate_shrink.plan.json"),
+        )
+        .unwrap();
         assert!(
-            protected_somewhere,
+            agrees_with_brute_force(&sc, &plan.boundary),
             "the plan never comes near a wall: a weak test"
+        );
+    }
+
+    /// The same on random motions through the lab (walls, a crate, a bin): chains of constant
+    /// accelerations, C¹ by construction, to random places and orientations.
+    #[test]
+    fn arcs_follow_a_brute_force_distance_on_random_plans() {
+        use rand::{RngExt, SeedableRng};
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let sc = Scenario::load(&root.join("scenarios/epuck_lab.toml")).unwrap();
+        let model = sc.shape.model;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut near_walls = 0;
+        for _ in 0..4 {
+            // The form stays (a random one); centre and orientation wander.
+            let mut q = [
+                rng.random_range(0.1..0.2),
+                rng.random_range(0.3..1.2),
+                rng.random_range(0.3..0.95),
+                rng.random_range(-3.0..3.0),
+            ];
+            let mut qd = [0.0; 4];
+            let mut segments = Vec::new();
+            for k in 0..3 {
+                let duration = 3.0;
+                let mut u = [0.0; 4];
+                for j in 1..4 {
+                    let target = [0.0, 0.75, 0.62, 0.0][j]
+                        + rng.random_range(-1.0..1.0) * [0.0, 0.6, 0.45, 3.0][j];
+                    u[j] = 2.0 * (target - q[j] - qd[j] * duration) / (duration * duration);
+                }
+                let seg = region::Segment {
+                    t0: 3.0 * k as f64,
+                    duration,
+                    q,
+                    qd,
+                    u,
+                };
+                (q, qd) = seg.end_state();
+                segments.push(seg);
+            }
+            let b = Boundary::new(model, segments).unwrap();
+            near_walls += usize::from(agrees_with_brute_force(&sc, &b));
+        }
+        assert!(
+            near_walls >= 2,
+            "{near_walls} of 4 random plans came near a wall"
         );
     }
 }

@@ -373,19 +373,22 @@ mod tests {
         }
     }
 
-    /// A guard profile over `b`: a protected bump that drifts round the boundary and grows.
+    /// A guard profile over `b`: two protected stretches that drift towards each other, merge
+    /// into one that grows, then split again.
     fn drifting_guard(b: &Boundary) -> Arc<GuardProfile> {
         let (cells, dt) = (32, 0.5);
         let rows = ((b.t_end() - b.t_start()) / dt) as usize + 1;
         let values = (0..rows * cells)
             .map(|k| {
                 let (r, j) = (k / cells, k % cells);
-                let d = (j as f64 - 4.0 - 0.5 * r as f64).rem_euclid(cells as f64);
-                if d < 10.0 {
-                    (1.0 - (d - 5.0).abs() / 5.0) * (0.5 + 0.5 * r as f64 / rows as f64)
-                } else {
-                    0.0
-                }
+                // The stretches' centres: 8 cells apart at the ends, together in the middle.
+                let x = r as f64 / (rows - 1) as f64;
+                let apart = 8.0 * (2.0 * x - 1.0).abs();
+                let bump = |centre: f64| {
+                    let d = (j as f64 - centre + 16.0).rem_euclid(cells as f64) - 16.0;
+                    (1.0 - d.abs() / 3.0).max(0.0)
+                };
+                (bump(12.0 - apart) + bump(12.0 + apart)).min(1.0) * (0.6 + 0.4 * x)
             })
             .collect();
         Arc::new(GuardProfile {
@@ -438,6 +441,11 @@ mod tests {
                         (fd - v).norm() < 1e-5 * (1.0 + v.norm()),
                         "robot {i} t = {t}"
                     );
+                    // C¹: the velocity has no jump, at a row of the profile (every 0.5 s) too.
+                    // (Before the plan robots wait: from its start on.)
+                    let row = guard.t0 + ((t - guard.t0) / guard.dt).round().max(1.0) * guard.dt;
+                    let jump = r.sample(row + 1e-7).velocity - r.sample(row - 1e-7).velocity;
+                    assert!(jump.norm() < 1e-5, "robot {i}: velocity jumps at t = {row}");
                 }
             }
         }
