@@ -50,6 +50,32 @@ pub struct Choice {
     pub even_longest_open_wait: f64,
 }
 
+impl Choice {
+    /// What it gives, in words, for robots circulating at `v`.
+    pub fn describe(&self, v: f64) -> String {
+        let walls = format!(
+            "walls guard {:.1} % of the boundary on average",
+            (100.0 * self.protected_fraction).max(0.0)
+        );
+        if self.profile.is_open() {
+            return format!(
+                "{walls}; no speed-up both keeps the robots below their top speed and shortens the open boundary's longest wait ({:.2} s): even spacing",
+                self.longest_open_wait
+            );
+        }
+        format!(
+            "{walls}; robots run {:.2} × {v} m/s through it (shares averaged over {} s): waits {:.3} × as long as in even spacing on average, an open point's longest {:.2} s against {:.2} s; fastest robot {:.4} m/s at t = {:.2} s",
+            self.profile.speedup,
+            self.window,
+            self.mean_weight,
+            self.longest_open_wait,
+            self.even_longest_open_wait,
+            self.fastest.0,
+            self.fastest.1
+        )
+    }
+}
+
 /// Which part of the boundary is protected over the plan: (t0, dt, rows × CELLS coverage of
 /// the cells centred at λ = j / CELLS).
 fn coverage(map: &Map, boundary: &Boundary, protection: &Protection) -> (f64, f64, Vec<f64>) {

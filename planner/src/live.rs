@@ -107,6 +107,12 @@ pub fn run(scenario: &Scenario, namespace: &str, settings: LiveSettings) -> Resu
         outcome.planning_time,
         outcome.ending()
     );
+    if let Some(g) = &outcome.guard {
+        bus::say!(
+            "planner: open spacing: {}",
+            g.describe(scenario.robots.speed)
+        );
+    }
 
     // 3. Start points at equal arc length, robots assigned to minimise the longest walk.
     let arc = ArcLength::new(boundary, boundary.t_start());

@@ -132,31 +132,6 @@ enum Command {
     },
 }
 
-/// What open spacing's guard profile gives, in one line.
-fn describe_guard(g: &planner::guard::Choice, sc: &Scenario) -> String {
-    let walls = format!(
-        "walls guard {:.1} % of the boundary on average",
-        (100.0 * g.protected_fraction).max(0.0)
-    );
-    if g.profile.is_open() {
-        return format!(
-            "guard      {walls}; no speed-up both keeps the robots below their top speed and shortens the open boundary's longest wait ({:.2} s): even spacing",
-            g.longest_open_wait
-        );
-    }
-    format!(
-        "guard      {walls}; robots run {:.2} × {} m/s through it (shares averaged over {} s): waits {:.3} × as long as in even spacing on average, an open point's longest {:.2} s against {:.2} s; fastest robot {:.4} m/s at t = {:.2} s",
-        g.profile.speedup,
-        sc.robots.speed,
-        g.window,
-        g.mean_weight,
-        g.longest_open_wait,
-        g.even_longest_open_wait,
-        g.fastest.0,
-        g.fastest.1
-    )
-}
-
 /// The scenario at `path`, with the command line's spacing if it names one.
 fn load_scenario(path: &std::path::Path, spacing: Option<Spacing>) -> Result<Scenario> {
     let sc = Scenario::load(path)?;
@@ -315,7 +290,7 @@ fn plan_command(
         }
     );
     if let Some(g) = &outcome.guard {
-        println!("{}", describe_guard(g, &sc));
+        println!("guard      {}", g.describe(sc.robots.speed));
         if let Some(k) = sc.robots.protected_speedup {
             // What the headroom for k × v costs: the bounds of both, no second plan needed.
             let even = sc.clone().with_spacing(Spacing::Even)?;
