@@ -11,7 +11,6 @@ use crate::protect::Protection;
 use crate::scenario::Scenario;
 use crate::verify::robot_speed::RobotSpeeds;
 use region::Boundary;
-use region::arclength::ArcLength;
 use region::guard::GuardProfile;
 use std::sync::Arc;
 use tracker::even::{EvenTrajectory, Offset, Phase};
@@ -137,10 +136,8 @@ const POINTS: usize = 256;
 /// fraction crossing the point between two samples, interpolated in time.
 fn longest_open_wait(phase: &Arc<Phase>, n: usize, t0: f64, dt: f64, raw: &[f64]) -> f64 {
     let b = phase.boundary().clone();
-    let robots: Vec<EvenTrajectory> = (0..n)
-        .map(|i| EvenTrajectory::new(phase.clone(), Offset::fixed(i as f64 / n as f64)))
-        .collect();
-    let end = b.t_end() + robots[0].lap_period();
+    let lap = EvenTrajectory::new(phase.clone(), Offset::fixed(0.0)).lap_period();
+    let end = b.t_end() + lap;
     let rows = raw.len() / CELLS;
     let open = |t: f64, lam: f64| {
         let r = (((t - t0) / dt).round().max(0.0) as usize).min(rows - 1);
@@ -153,10 +150,16 @@ fn longest_open_wait(phase: &Arc<Phase>, n: usize, t0: f64, dt: f64, raw: &[f64]
     let steps = ((end - b.t_start()) / CHECK_DT).ceil() as usize;
     for k in 0..=steps {
         let t = (b.t_start() + k as f64 * CHECK_DT).min(end);
-        let arc = ArcLength::new(&b, t);
-        for (i, r) in robots.iter().enumerate() {
-            let s = r.sample(t).s;
-            let lam = arc.sigma(s - s.floor()) / arc.length();
+        // A robot's perimeter fraction is its share's, through the profile's weighted length
+        // (the trackers' own computation, without the point on the curve).
+        let lam_c = phase.at(t).0;
+        let guard = phase.guard().map(|g| g.at(t));
+        for i in 0..n {
+            let share = i as f64 / n as f64 + lam_c;
+            let lam = match &guard {
+                Some(g) => g.inverse(share),
+                None => share - share.floor(),
+            };
             let before = last[i];
             last[i] = lam;
             if before.is_nan() {
@@ -184,8 +187,8 @@ fn longest_open_wait(phase: &Arc<Phase>, n: usize, t0: f64, dt: f64, raw: &[f64]
     longest
 }
 
-/// The candidates for `boundary` in `scenario`'s room whose robots stay below (1 − ε) × top
-/// speed at the check's resolution and whose open points wait less than in even spacing,
+/// The best two candidates for `boundary` in `scenario`'s room whose open points wait less than
+/// in even spacing and whose robots stay below (1 − ε) × top speed at the check's resolution,
 /// shortest longest wait first; the open profile (even spacing, which the planner has already
 /// bounded) is always last.
 pub fn choose(scenario: &Scenario, map: &Map, boundary: &Boundary) -> Vec<Choice> {
@@ -212,6 +215,10 @@ pub fn choose(scenario: &Scenario, map: &Map, boundary: &Boundary) -> Vec<Choice
         let largest = top / robots.speed;
         let mut speedups: Vec<f64> = SPEEDUPS.iter().map(|f| 1.0 + (largest - 1.0) * f).collect();
         speedups.extend(robots.protected_speedup.filter(|&k| k > 1.0));
+        // Every candidate's predicted wait first (cheap); then the speed check, the dearer,
+        // in order of the wait, for the best two that pass (the planner verifies the first and
+        // falls back on the second, then on even spacing).
+        let mut waiting = Vec::new();
         for window in WINDOWS {
             let values = averaged(&raw, dt, window);
             for &speedup in &speedups {
@@ -222,41 +229,47 @@ pub fn choose(scenario: &Scenario, map: &Map, boundary: &Boundary) -> Vec<Choice
                     cells: CELLS,
                     values: values.clone(),
                 };
-                let rows = values.len() / CELLS;
-                let mean_weight = (0..rows)
-                    .map(|r| profile.at(t0 + r as f64 * dt).total().0)
-                    .sum::<f64>()
-                    / rows as f64;
-                let fastest = RobotSpeeds::guarded(model, Some(profile.clone())).fastest(
-                    segments,
-                    robots.speed,
-                    CHECK_DT,
-                );
-                if fastest.0 > top {
-                    continue;
-                }
                 let phase = Phase::guarded(
                     shared.clone(),
                     robots.speed,
                     Some(Arc::new(profile.clone())),
                 );
-                let longest_open_wait = longest_open_wait(&Arc::new(phase), n, t0, dt, &raw);
+                let wait = longest_open_wait(&Arc::new(phase), n, t0, dt, &raw);
                 // Walls that only shift the robots about (short stretches, coming and going)
                 // can make the worst wait longer: even spacing is kept then.
-                if longest_open_wait < even_wait {
-                    out.push(Choice {
-                        profile,
-                        window,
-                        mean_weight,
-                        protected_fraction,
-                        fastest,
-                        longest_open_wait,
-                        even_longest_open_wait: even_wait,
-                    });
+                if wait < even_wait {
+                    waiting.push((wait, window, profile));
                 }
             }
         }
-        out.sort_by(|a, b| a.longest_open_wait.total_cmp(&b.longest_open_wait));
+        waiting.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for (longest_open_wait, window, profile) in waiting {
+            if out.len() == 2 {
+                break;
+            }
+            let fastest = RobotSpeeds::guarded(model, Some(profile.clone())).fastest(
+                segments,
+                robots.speed,
+                CHECK_DT,
+            );
+            if fastest.0 > top {
+                continue;
+            }
+            let rows = profile.values.len() / CELLS;
+            let mean_weight = (0..rows)
+                .map(|r| profile.at(t0 + r as f64 * dt).total().0)
+                .sum::<f64>()
+                / rows as f64;
+            out.push(Choice {
+                profile,
+                window,
+                mean_weight,
+                protected_fraction,
+                fastest,
+                longest_open_wait,
+                even_longest_open_wait: even_wait,
+            });
+        }
     }
     out.push(Choice {
         profile: GuardProfile::open(t0),
