@@ -325,17 +325,9 @@ impl Waits {
             let Some(&(_, ta, la)) = self.last.iter().find(|l| l.0 == id) else {
                 continue;
             };
-            // Forward motion along the perimeter, unwrapped across λ = 0.
-            let step = (lb - la) - (lb - la + 0.5).floor();
-            if step <= 0.0 {
-                continue;
-            }
-            let first = (la * POINTS as f64).floor() as i64 + 1;
-            let last = ((la + step) * POINTS as f64).floor() as i64;
-            for k in first..=last {
-                let x = (k as f64 / POINTS as f64 - la) / step;
+            for (x, k) in planner::guard::crossings(la, lb, POINTS) {
                 let t = ta as f64 + x * (ns - ta) as f64;
-                crossed.push((t as u64, k.rem_euclid(POINTS as i64) as usize));
+                crossed.push((t as u64, k));
             }
         }
         self.last = pos.iter().map(|&(lam, id)| (id, ns, lam)).collect();

@@ -129,6 +129,28 @@ fn averaged(values: &[f64], dt: f64, window: f64) -> Vec<f64> {
 /// Perimeter points whose waits the choice predicts.
 const POINTS: usize = 256;
 
+/// The perimeter points k / `points` a robot passed going from perimeter fraction `before` to
+/// `after` (forward along the perimeter, unwrapped across λ = 0; none when it went back), each
+/// with the fraction of the step at which it passed. The lab counts its passes the same way.
+pub fn crossings(before: f64, after: f64, points: usize) -> impl Iterator<Item = (f64, usize)> {
+    let step = (after - before) - (after - before + 0.5).floor();
+    let n = points as f64;
+    let (first, last) = if step > 0.0 {
+        (
+            (before * n).floor() as i64 + 1,
+            ((before + step) * n).floor() as i64,
+        )
+    } else {
+        (1, 0)
+    };
+    (first..=last).map(move |k| {
+        (
+            (k as f64 / n - before) / step,
+            k.rem_euclid(points as i64) as usize,
+        )
+    })
+}
+
 /// The longest wait of an open point (one whose cell of `raw`'s nearest row is less than half
 /// protected) between two passes of `n` robots at equal shares of `phase`, sampled every
 /// CHECK_DT over the plan and one lap of the final shape after it: what the lab measures from
@@ -165,17 +187,8 @@ fn longest_open_wait(phase: &Arc<Phase>, n: usize, t0: f64, dt: f64, raw: &[f64]
             if before.is_nan() {
                 continue;
             }
-            // Forward along the perimeter, unwrapped across λ = 0.
-            let step = (lam - before) - (lam - before + 0.5).floor();
-            if step <= 0.0 {
-                continue;
-            }
-            let first = (before * POINTS as f64).floor() as i64 + 1;
-            let beyond = ((before + step) * POINTS as f64).floor() as i64;
-            for p in first..=beyond {
-                let x = (p as f64 / POINTS as f64 - before) / step;
+            for (x, point) in crossings(before, lam, POINTS) {
                 let when = t - CHECK_DT * (1.0 - x);
-                let point = p.rem_euclid(POINTS as i64) as usize;
                 let lam_p = point as f64 / POINTS as f64;
                 if !passes[point].is_nan() && open(when, lam_p) {
                     longest = longest.max(when - passes[point]);
@@ -286,6 +299,24 @@ pub fn choose(scenario: &Scenario, map: &Map, boundary: &Boundary) -> Vec<Choice
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn crossings_are_the_points_passed_forward_across_lambda_one() {
+        // From 0.95 to 0.05 on 10 points: forward by 0.1, past point 0 (λ = 1) halfway.
+        let c: Vec<(f64, usize)> = crossings(0.95, 0.05, 10).collect();
+        assert_eq!(c.len(), 1);
+        assert!((c[0].0 - 0.5).abs() < 1e-9 && c[0].1 == 0, "{c:?}");
+        // Three points, at a quarter, half and three quarters of the step.
+        let c: Vec<(f64, usize)> = crossings(0.05, 0.45, 10).collect();
+        let want = [(0.125, 1), (0.375, 2), (0.625, 3), (0.875, 4)];
+        assert_eq!(c.len(), 4);
+        for ((x, k), (wx, wk)) in c.iter().zip(want) {
+            assert!((x - wx).abs() < 1e-9 && *k == wk, "{c:?}");
+        }
+        // Backwards, or still: nothing passed.
+        assert_eq!(crossings(0.45, 0.05, 10).count(), 0);
+        assert_eq!(crossings(0.3, 0.3, 10).count(), 0);
+    }
 
     #[test]
     fn cells_are_covered_by_their_share_of_the_arcs_across_lambda_one() {
