@@ -6,8 +6,9 @@
 //! first pass (plus 25 %), samples are Δt = margin / (4V) apart, so no boundary point moves more
 //! than a quarter of the margin between two samples.
 //!
-//! In even spacing the robots' own speeds are checked too ([`robot_speed`]): at every sample,
-//! by finite differences of robots' positions taken on dense polygons.
+//! In even spacing the robots' own speeds are checked too ([`robot_speed`]): at the same
+//! samples (every 8th first, the others where the fastest robot could be), by finite differences
+//! of robots' positions taken on dense polygons.
 
 pub(crate) mod robot_speed;
 
@@ -112,9 +113,23 @@ fn obstacle_clearance(poly: &[Vector2<f64>], outline: &Outline) -> Result<(f64, 
                 return Ok((0.0, poly[0]));
             }
             let m = obs.len();
+            // Every vertex's distance to the obstacle bounds the chords' from above; a chord
+            // is at least its nearer end's distance less half its length away, so only the
+            // chords that bound lets come under the nearest vertex are measured pair by pair.
+            let to_obstacle = |p: Vector2<f64>| {
+                (0..m)
+                    .map(|k| point_segment(p, obs[k], obs[(k + 1) % m]))
+                    .fold(f64::INFINITY, f64::min)
+            };
+            let vertex: Vec<f64> = poly.iter().map(|&p| to_obstacle(p)).collect();
+            let nearest = vertex.iter().copied().fold(f64::INFINITY, f64::min);
             for i in 0..n {
+                let (a, b) = (poly[i], poly[(i + 1) % n]);
+                if vertex[i].min(vertex[(i + 1) % n]) - 0.5 * (b - a).norm() > nearest {
+                    continue;
+                }
                 for k in 0..m {
-                    let d = segment_segment(poly[i], poly[(i + 1) % n], obs[k], obs[(k + 1) % m]);
+                    let d = segment_segment(a, b, obs[k], obs[(k + 1) % m]);
                     if d < best.0 {
                         best = (d, poly[i]);
                     }
@@ -277,20 +292,34 @@ pub fn verify_guarded(
 
     // Boundary speed by central differences of points, γ_t ≈ (Φ(s, τ(t+h)) − Φ(s, τ(t−h)))/2h,
     // clamped inside each segment so the difference never straddles a knot.
-    let speed_at = |seg: &Segment, t: f64, s: f64| {
+    // The largest over the 64 points Φ(k/64, ·), traced as model.point computes them.
+    let speed_ring = outline::ring(&model, 64);
+    let (mut before, mut after) = (Vec::with_capacity(64), Vec::with_capacity(64));
+    let mut fastest_point = |seg: &Segment, t: f64| {
         let h = (1e-6f64).min(seg.duration / 4.0);
         let (ta, tb) = ((t - h).max(seg.t0), (t + h).min(seg.t0 + seg.duration));
-        let (qa, _) = seg.state_after(ta - seg.t0);
-        let (qb, _) = seg.state_after(tb - seg.t0);
-        ((model.point(s, &qb) - model.point(s, &qa)) / (tb - ta)).norm()
+        outline::trace(
+            &model,
+            &seg.state_after(ta - seg.t0).0,
+            &speed_ring,
+            &mut before,
+        );
+        outline::trace(
+            &model,
+            &seg.state_after(tb - seg.t0).0,
+            &speed_ring,
+            &mut after,
+        );
+        before
+            .iter()
+            .zip(&after)
+            .map(|(a, b)| ((b - a) / (tb - ta)).norm())
+            .fold(0.0, f64::max)
     };
     let mut v_est: f64 = 0.0;
     for seg in segments {
         for i in 0..=4 {
-            let t = seg.t0 + seg.duration * i as f64 / 4.0;
-            for k in 0..64 {
-                v_est = v_est.max(speed_at(seg, t, k as f64 / 64.0));
-            }
+            v_est = v_est.max(fastest_point(seg, seg.t0 + seg.duration * i as f64 / 4.0));
         }
     }
     let margin = scenario.margin();
@@ -306,6 +335,17 @@ pub fn verify_guarded(
         .map(|(_, o)| match o {
             Outline::Circle(c, r) => (c - Vector2::repeat(*r), c + Vector2::repeat(*r)),
             Outline::Polygon(p) => bounding_box(p),
+        })
+        .collect();
+    // Each obstacle's bounding disc (centre, radius).
+    let discs: Vec<(Vector2<f64>, f64)> = obstacles
+        .iter()
+        .map(|(_, o)| match o {
+            Outline::Circle(c, r) => (*c, *r),
+            Outline::Polygon(p) => {
+                let c = p.iter().sum::<Vector2<f64>>() / p.len() as f64;
+                (c, p.iter().map(|v| (v - c).norm()).fold(0.0, f64::max))
+            }
         })
         .collect();
     let arena = scenario.arena;
@@ -368,12 +408,35 @@ pub fn verify_guarded(
                 }
             }
             let (lo, hi) = bounding_box(&poly);
-            for ((name, outline), (olo, ohi)) in obstacles.iter().zip(&boxes) {
+            let half_chord = 0.5
+                * (0..poly.len())
+                    .map(|i| (poly[(i + 1) % poly.len()] - poly[i]).norm())
+                    .fold(0.0, f64::max);
+            for (((name, outline), (olo, ohi)), &(centre, radius)) in
+                obstacles.iter().zip(&boxes).zip(&discs)
+            {
                 // Box-to-box distance is a lower bound of the true one: an obstacle whose box is
                 // farther than the smallest clearance found so far cannot lower it (nor lie
                 // inside the region).
                 let gap = (olo - hi).sup(&(lo - ohi)).sup(&Vector2::zeros()).norm();
                 if gap >= report.min_clearance {
+                    continue;
+                }
+                // A tighter bound where the region is large: every point of the polygon is
+                // within half a chord of a vertex, so no point comes nearer the obstacle's disc
+                // than the nearest vertex less that. With the disc's centre outside the region
+                // and the bound positive, the disc lies outside it, and so does the obstacle.
+                let near = poly
+                    .iter()
+                    .map(|p| (p - centre).norm_squared())
+                    .fold(f64::INFINITY, f64::min)
+                    .sqrt()
+                    - radius
+                    - half_chord;
+                if near >= report.min_clearance.max(0.0)
+                    && near > 0.0
+                    && winding_number(&poly, centre) == 0
+                {
                     continue;
                 }
                 match obstacle_clearance(&poly, outline) {
@@ -410,19 +473,16 @@ pub fn verify_guarded(
                     (report.min_turn_radius, report.min_turn_radius_at) = (r, t);
                 }
             }
-            for k in 0..64 {
-                let v = speed_at(seg, t, k as f64 / 64.0);
-                if v > report.max_boundary_speed {
-                    (report.max_boundary_speed, report.max_boundary_speed_at) = (v, t);
-                }
-            }
-            if let Some(speeds) = &even {
-                let v = speeds.largest(seg, t, scenario.robots.speed);
-                if v > report.max_robot_speed {
-                    (report.max_robot_speed, report.max_robot_speed_at) = (v, t);
-                }
+            let v = fastest_point(seg, t);
+            if v > report.max_boundary_speed {
+                (report.max_boundary_speed, report.max_boundary_speed_at) = (v, t);
             }
         }
+    }
+    if let Some(speeds) = &even {
+        // At the same samples (most of them only where the fastest robot could be).
+        (report.max_robot_speed, report.max_robot_speed_at) =
+            speeds.fastest(segments, scenario.robots.speed, dt);
     }
     if report.min_clearance < margin - chord - 1e-9 {
         let (t, p) = report.min_clearance_at;
@@ -467,4 +527,59 @@ pub fn verify_guarded(
     failures.dedup();
     report.failures = failures;
     report
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use region::shapes::ShapeModel;
+
+    /// The pruned clearance from a polygon obstacle against every pair of chord and edge, on
+    /// random ellipses near random triangles and quadrilaterals: the same distance, at the
+    /// same point.
+    #[test]
+    fn obstacle_clearance_equals_every_pair() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let model = ShapeModel::RotatedEllipse { area: 0.05 };
+        let mut near = 0;
+        for _ in 0..200 {
+            let q = [
+                rng.random_range(0.1..0.25),
+                rng.random_range(0.3..0.7),
+                rng.random_range(0.3..0.7),
+                rng.random_range(-3.0..3.0),
+            ];
+            // Coarse polygons too, whose long chords pass nearer than their ends.
+            let poly = model.polygon(&q, [10, 24, 96][rng.random_range(0..3)]);
+            let centre = Vector2::new(rng.random_range(0.0..1.0), rng.random_range(0.0..1.0));
+            let corners = rng.random_range(3..5);
+            let obs: Vec<Vector2<f64>> = (0..corners)
+                .map(|k| {
+                    let angle = std::f64::consts::TAU * (k as f64 + rng.random_range(0.0..0.8))
+                        / corners as f64;
+                    centre + Vector2::new(angle.cos(), angle.sin()) * rng.random_range(0.02..0.2)
+                })
+                .collect();
+            let Ok(pruned) = obstacle_clearance(&poly, &Outline::Polygon(obs.clone())) else {
+                continue;
+            };
+            if pruned.0 == 0.0 {
+                continue;
+            }
+            let (n, m) = (poly.len(), obs.len());
+            let mut every = (f64::INFINITY, poly[0]);
+            for i in 0..n {
+                for k in 0..m {
+                    let d = segment_segment(poly[i], poly[(i + 1) % n], obs[k], obs[(k + 1) % m]);
+                    if d < every.0 {
+                        every = (d, poly[i]);
+                    }
+                }
+            }
+            assert_eq!(pruned, every);
+            near += usize::from(every.0 < 0.05);
+        }
+        assert!(near >= 10, "only {near} obstacles came within 5 cm");
+    }
 }

@@ -121,10 +121,78 @@ impl RobotSpeeds {
     }
 }
 
+/// Every STRIDE-th sample time is measured first; the others only where they could hold the
+/// fastest robot.
+const STRIDE: usize = 8;
+/// How much steeper than the steepest coarse difference of its segment the fastest robot's
+/// speed may change between two coarse samples.
+const SLOPE_SAFETY: f64 = 2.0;
+
 impl RobotSpeeds {
     /// The fastest robot over a plan's `segments`, circulating at `v`, sampled at most `dt`
     /// apart in each segment (its ends included), and when.
+    ///
+    /// Measuring every sample is most of a plan's verification, and the fastest robot's speed
+    /// changes slowly (by the robots' acceleration), so every [`STRIDE`]-th sample of a segment
+    /// is measured first. Between two of them the speed can exceed their mean by at most half
+    /// the span times its slope, bounded by [`SLOPE_SAFETY`] × the steepest coarse difference
+    /// in the segment; the samples of a span are measured only if that bound reaches the
+    /// fastest speed found so far, spans with the highest bounds first. The result is the
+    /// dense pass's (`the_coarse_pass_finds_the_dense_maximum` compares them).
     pub fn fastest(&self, segments: &[Segment], v: f64, dt: f64) -> (f64, f64) {
+        let mut best = (0.0, segments.first().map_or(0.0, |s| s.t0));
+        // (bound, segment, first sample, last sample, samples in the segment)
+        let mut spans: Vec<(f64, usize, usize, usize, usize)> = Vec::new();
+        for (k, seg) in segments.iter().enumerate() {
+            let n = ((seg.duration / dt).ceil() as usize).max(1);
+            let time = |i: usize| seg.t0 + seg.duration * i as f64 / n as f64;
+            let coarse: Vec<(usize, f64)> = (0..=n)
+                .step_by(STRIDE)
+                .chain((!n.is_multiple_of(STRIDE)).then_some(n))
+                .map(|i| (i, self.largest(seg, time(i), v)))
+                .collect();
+            for &(i, speed) in &coarse {
+                if speed > best.0 {
+                    best = (speed, time(i));
+                }
+            }
+            let slope = coarse
+                .windows(2)
+                .map(|w| (w[1].1 - w[0].1).abs() / (time(w[1].0) - time(w[0].0)))
+                .fold(0.0, f64::max);
+            for w in coarse.windows(2) {
+                let ((i, a), (j, b)) = (w[0], w[1]);
+                // Two coarse samples alone say nothing of the slope: such segments are dense.
+                let bound = if coarse.len() < 4 {
+                    f64::INFINITY
+                } else {
+                    0.5 * (a + b + SLOPE_SAFETY * slope * (time(j) - time(i)))
+                };
+                if j > i + 1 {
+                    spans.push((bound, k, i, j, n));
+                }
+            }
+        }
+        spans.sort_by(|a, b| b.0.total_cmp(&a.0));
+        for (bound, k, i, j, n) in spans {
+            if bound < best.0 {
+                break;
+            }
+            let seg = &segments[k];
+            for m in i + 1..j {
+                let t = seg.t0 + seg.duration * m as f64 / n as f64;
+                let speed = self.largest(seg, t, v);
+                if speed > best.0 {
+                    best = (speed, t);
+                }
+            }
+        }
+        best
+    }
+
+    /// [`RobotSpeeds::fastest`] measuring every sample.
+    #[cfg(test)]
+    fn fastest_dense(&self, segments: &[Segment], v: f64, dt: f64) -> (f64, f64) {
         let mut best = (0.0, segments.first().map_or(0.0, |s| s.t0));
         for seg in segments {
             let n = ((seg.duration / dt).ceil() as usize).max(1);
@@ -229,6 +297,125 @@ mod tests {
                 "t = {t}: finite differences {fd}, trackers {exact}"
             );
         }
+    }
+
+    /// Four random C¹ segments of constant accelerations from rest at `centre` to places
+    /// within `spread`, or `None` if the form (q₀) leaves centre ± spread.
+    fn chain(
+        rng: &mut rand_chacha::ChaCha8Rng,
+        dof: usize,
+        centre: [f64; 4],
+        spread: [f64; 4],
+    ) -> Option<Vec<Segment>> {
+        use rand::RngExt;
+        let (mut q, mut qd, mut t0) = (centre, [0.0; 4], 0.0);
+        let mut segments = Vec::new();
+        for _ in 0..4 {
+            let duration = rng.random_range(0.05..3.0);
+            let mut u = [0.0; 4];
+            for j in 0..dof {
+                let target = centre[j] + rng.random_range(-1.0..1.0) * spread[j];
+                u[j] = 2.0 * (target - q[j] - qd[j] * duration) / (duration * duration);
+            }
+            let seg = Segment {
+                t0,
+                duration,
+                q,
+                qd,
+                u,
+            };
+            let (lo, hi) = (centre[0] - spread[0], centre[0] + spread[0]);
+            if (0..=32).any(|k| {
+                let form = seg.state_after(duration * k as f64 / 32.0).0[0];
+                !(lo..=hi).contains(&form)
+            }) {
+                return None;
+            }
+            (q, qd) = seg.end_state();
+            t0 += duration;
+            segments.push(seg);
+        }
+        Some(segments)
+    }
+
+    /// The coarse pass against measuring every sample, on random chains of constant
+    /// accelerations (C¹, some segments short) of the rotated ellipse, whose form, centre and
+    /// angle all move, and of the egg, whose bend sweeps through its window, in even spacing
+    /// and under a moving guard profile.
+    #[test]
+    fn the_coarse_pass_finds_the_dense_maximum() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let models = [
+            (
+                ShapeModel::RotatedEllipse { area: 0.06 },
+                [0.12, 0.5, 0.5, 0.0],
+                [0.04, 0.3, 0.3, 2.0],
+            ),
+            (
+                ShapeModel::CrookedEgg { area: 0.06 },
+                [0.0, 0.5, 0.5, 0.0],
+                [0.8, 0.3, 0.3, 0.0],
+            ),
+        ];
+        let guard = GuardProfile {
+            speedup: 1.6,
+            t0: 0.0,
+            dt: 0.5,
+            cells: 16,
+            values: (0..16 * 20)
+                .map(|k| {
+                    f64::from(
+                        (0.5 + 0.5 * ((k % 16) as f64 * 0.4 + (k / 16) as f64 * 0.3).sin()) as f32,
+                    )
+                })
+                .collect(),
+        };
+        // Spinning while drifting at constant rates: the fastest robot peaks inside segments.
+        let spinning = (0..4).map(|k| {
+            let seg = Segment {
+                t0: 0.0,
+                duration: 6.0,
+                q: [0.14, 0.5, 0.5, 0.3 * k as f64],
+                qd: [0.0, 0.02, 0.01 * k as f64, 0.6 + 0.2 * k as f64],
+                u: [0.0; 4],
+            };
+            (ShapeModel::RotatedEllipse { area: 0.06 }, vec![seg])
+        });
+        let random = models.into_iter().flat_map(|(model, centre, spread)| {
+            // Within the form's bounds, as a plan is (a thin ellipse's robots race): a chain
+            // that leaves them is drawn again.
+            (0..10)
+                .map(|_| {
+                    loop {
+                        if let Some(chain) = chain(&mut rng, model.dof(), centre, spread) {
+                            break (model, chain);
+                        }
+                    }
+                })
+                .collect::<Vec<_>>()
+        });
+        let mut refined = 0;
+        for (plan, (model, segments)) in spinning.chain(random).enumerate() {
+            let speeds = if plan % 2 == 0 {
+                RobotSpeeds::new(&model)
+            } else {
+                RobotSpeeds::guarded(&model, Some(guard.clone()))
+            };
+            let dt = 0.02;
+            let coarse = speeds.fastest(&segments, 0.05, dt);
+            let dense = speeds.fastest_dense(&segments, 0.05, dt);
+            assert_eq!(coarse.0, dense.0, "{} plan {plan}", model.name());
+            // Not always at a coarse sample: the refinement is exercised.
+            let seg = segments.iter().rev().find(|s| s.t0 <= dense.1).unwrap();
+            let n = ((seg.duration / dt).ceil() as usize).max(1);
+            let i = ((dense.1 - seg.t0) / seg.duration * n as f64).round() as usize;
+            refined += usize::from(!i.is_multiple_of(STRIDE) && i != n);
+        }
+        assert!(
+            refined >= 3,
+            "{refined} of 24 maxima between coarse samples"
+        );
     }
 
     /// A circle growing at ṙ: arc length is redistributed evenly (D = 0 by symmetry), the radial
