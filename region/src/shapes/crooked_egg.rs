@@ -70,10 +70,13 @@ fn polar_tangent(g: f64, g1: f64, sin: f64, cos: f64) -> Vector2<f64> {
 }
 
 pub(super) fn eval(s: f64, q: &Config, area: f64) -> ShapeEval {
+    eval_trig((PI * s).sin_cos(), q, area)
+}
+
+/// [`eval`] at the point whose angle θ = πs has sine and cosine `(sin, cos)`.
+pub(super) fn eval_trig((sin, cos): (f64, f64), q: &Config, area: f64) -> ShapeEval {
     let k = scale(area);
     let ((c0, c1), (dc0, dc1)) = coefficients(q[0]);
-    let theta = PI * s;
-    let (sin, cos) = theta.sin_cos();
     let (g, g1, g2) = profile(c0, c1, sin, cos);
     let radial = Vector2::new(cos, sin);
 

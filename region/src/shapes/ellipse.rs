@@ -20,13 +20,22 @@ pub(super) enum Layout {
 }
 
 pub(super) fn eval(s: f64, q: &Config, layout: Layout, area: f64) -> ShapeEval {
+    eval_trig((2.0 * PI * s).sin_cos(), q, layout, area)
+}
+
+/// [`eval`] at the point whose angle 2πs has sine and cosine `(sin_t, cos_t)`.
+pub(super) fn eval_trig(
+    (sin_t, cos_t): (f64, f64),
+    q: &Config,
+    layout: Layout,
+    area: f64,
+) -> ShapeEval {
     let (a, b, centre, phi) = match layout {
         Layout::FreeAxes => (q[0], q[1], Vector2::new(q[2], q[3]), 0.0),
         Layout::ConstantArea => (q[0], area / (PI * q[0]), Vector2::new(q[1], q[2]), 0.0),
         Layout::Rotated => (q[0], area / (PI * q[0]), Vector2::new(q[1], q[2]), q[3]),
     };
     let w = 2.0 * PI;
-    let (sin_t, cos_t) = (w * s).sin_cos();
     let (sin_p, cos_p) = phi.sin_cos();
     let rot = |v: Vector2<f64>| Vector2::new(cos_p * v.x - sin_p * v.y, sin_p * v.x + cos_p * v.y);
     // d/dφ of R(φ)v is R(φ + π/2)v.

@@ -237,6 +237,30 @@ impl ShapeModel {
         }
     }
 
+    /// The angle whose sine and cosine an evaluation at s starts from: 2πs for the ellipses,
+    /// πs for the egg (θ = πs traces it once).
+    pub fn angle(&self, s: f64) -> f64 {
+        match self {
+            ShapeModel::CrookedEgg { .. } => std::f64::consts::PI * s,
+            _ => 2.0 * std::f64::consts::PI * s,
+        }
+    }
+
+    /// [`ShapeModel::eval_unchecked`] at the s whose [`ShapeModel::angle`] has sine and cosine
+    /// `trig`, bit for bit: for tables that evaluate many forms at the same points.
+    pub fn eval_trig(&self, trig: (f64, f64), q: &Config) -> ShapeEval {
+        match *self {
+            ShapeModel::Ellipse => ellipse::eval_trig(trig, q, ellipse::Layout::FreeAxes, 0.0),
+            ShapeModel::ConstantAreaEllipse { area } => {
+                ellipse::eval_trig(trig, q, ellipse::Layout::ConstantArea, area)
+            }
+            ShapeModel::RotatedEllipse { area } => {
+                ellipse::eval_trig(trig, q, ellipse::Layout::Rotated, area)
+            }
+            ShapeModel::CrookedEgg { area } => crooked_egg::eval_trig(trig, q, area),
+        }
+    }
+
     /// Φ(s, q) alone, for a checked q.
     pub fn point(&self, s: f64, q: &Config) -> Vector2<f64> {
         self.eval_unchecked(s, q).p

@@ -71,6 +71,23 @@ pub struct Redistribution {
 /// |D_j| ≤ (|D_j(a)| + |D_j(b)| + M h) / 2, where the two slopes from the ends meet, so a peak
 /// between samples is covered.
 pub fn sup_redistribution(model: &ShapeModel, q: &Config) -> [f64; 2] {
+    sup_at_nodes(model, q, &nodes(model))
+}
+
+/// The sines and cosines of the quadrature nodes' angles, panel by panel: the same for every
+/// form, so a table computes them once.
+fn nodes(model: &ShapeModel) -> Vec<(f64, f64)> {
+    let h = 1.0 / PANELS as f64;
+    (0..PANELS)
+        .flat_map(|k| {
+            let mid = (k as f64 + 0.5) * h;
+            GL_NODES.map(|x| model.angle(mid + 0.5 * h * x).sin_cos())
+        })
+        .collect()
+}
+
+/// [`sup_redistribution`] with the nodes' [`nodes`] given.
+fn sup_at_nodes(model: &ShapeModel, q: &Config, trig: &[(f64, f64)]) -> [f64; 2] {
     let forms = form_parameters(model);
     let h = 1.0 / PANELS as f64;
     // σ and ∂σ/∂q_j at the panel ends.
@@ -79,10 +96,9 @@ pub fn sup_redistribution(model: &ShapeModel, q: &Config) -> [f64; 2] {
     // At every node: |Φ_s| and ∂|Φ_s|/∂q_j.
     let mut nodes = Vec::with_capacity(PANELS * GL_NODES.len());
     for k in 0..PANELS {
-        let mid = (k as f64 + 0.5) * h;
         let (mut l, mut lq) = (0.0, [0.0; 2]);
-        for (x, w) in GL_NODES.iter().zip(GL_WEIGHTS) {
-            let e = model.eval_unchecked(mid + 0.5 * h * x, q);
+        for (&angle, w) in trig[k * GL_NODES.len()..].iter().zip(GL_WEIGHTS) {
+            let e = model.eval_trig(angle, q);
             let n = e.ds.norm();
             let mut d = [0.0; 2];
             for (slot, &j) in forms.iter().enumerate() {
@@ -152,6 +168,13 @@ impl Redistribution {
             _ => ENTRIES,
         };
         let dx = (hi - lo) / (count - 1) as f64;
+        // Rotation keeps every arc length: the rotated ellipse's table is the constant-area
+        // ellipse's (the same q[0] = a), without an angle's sine and cosine per evaluation.
+        let form = match *model {
+            ShapeModel::RotatedEllipse { area } => ShapeModel::ConstantAreaEllipse { area },
+            other => other,
+        };
+        let trig = nodes(&form);
         let entries: Vec<[f64; 2]> = (0..count)
             .map(|k| {
                 let x = lo + k as f64 * dx;
@@ -160,7 +183,7 @@ impl Redistribution {
                     Axis::First => q[0] = x,
                     Axis::LogRatio => (q[0], q[1]) = ((0.5 * x).exp(), (-0.5 * x).exp()),
                 }
-                sup_redistribution(model, &q)
+                sup_at_nodes(&form, &q, &trig)
             })
             .collect();
         let mut step = [0.0f64; 2];
