@@ -37,3 +37,4 @@ mod test_room;
 pub mod turning;
 pub mod validity;
 pub mod verify;
+pub mod walls;

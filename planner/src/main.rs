@@ -289,6 +289,9 @@ fn plan_command(
             None => "any time (the start is in the goal)".into(),
         }
     );
+    if let Some(w) = &outcome.walls {
+        println!("walls      {}", w.describe());
+    }
     if let Some(g) = &outcome.guard {
         println!("guard      {}", g.describe(sc.robots.speed));
         if let Some(k) = sc.robots.protected_speedup {

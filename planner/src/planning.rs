@@ -14,6 +14,7 @@ use crate::scenario::{Algorithm, Scenario, Spacing};
 use crate::shortcut::{self, Improvement, Smoothed};
 use crate::validity::{Checker, Collision};
 use crate::verify::{self, VerifyReport};
+use crate::walls::Preference;
 use nalgebra::Vector2;
 use region::boundary::{Boundary, Segment};
 use region::plan_file::{Plan, PlanMetadata, PlanStats};
@@ -81,12 +82,49 @@ pub struct PlanOutcome {
     pub improvement_attempts: usize,
     /// The searches run anew after the first solution.
     pub restarts: Restarts,
+    /// With a wall preference: what the improvement traded.
+    pub walls: Option<WallsTradeOff>,
     /// Why the search stopped.
     pub termination: Termination,
     /// The lower bound on any plan's duration for the scenario.
     pub bound: DurationBound,
     /// The search settings in force (seed and budget, after the options' overrides).
     pub settings: SearchSettings,
+}
+
+/// What a wall preference traded: the first solution's smoothed plan against the improved one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WallsTradeOff {
+    /// β (`[planner] wall_preference`).
+    pub weight: f64,
+    /// T*, the scenario's duration bound (s).
+    pub reference: f64,
+    /// The smoothed first solution's duration (s).
+    pub first_duration: f64,
+    /// Its mean open fraction of the boundary.
+    pub first_open: f64,
+    /// The plan's duration (s).
+    pub duration: f64,
+    /// Its mean open fraction.
+    pub open: f64,
+}
+
+impl WallsTradeOff {
+    /// The trade in one sentence.
+    pub fn describe(&self) -> String {
+        let cost = |t: f64, o: f64| t + self.weight * self.reference * o;
+        format!(
+            "wall_preference {}: mean open fraction {:.3} -> {:.3}, duration {:.2} -> {:.2} s (J = T + β T* ō with T* = the bound, {:.2} s: {:.2} -> {:.2} s)",
+            self.weight,
+            self.first_open,
+            self.open,
+            self.first_duration,
+            self.duration,
+            self.reference,
+            cost(self.first_duration, self.first_open),
+            cost(self.duration, self.open)
+        )
+    }
 }
 
 impl PlanOutcome {
@@ -272,7 +310,9 @@ pub fn plan(
     let duration_before = shortcut::duration(&raw);
     let solved = result.termination == Termination::Solved;
     let deadline = t_search + Duration::from_secs_f64(settings.max_time);
-    // The anytime improvement has what is left of the search's budget.
+    // The anytime improvement has what is left of the search's budget; a wall preference is
+    // its cost (T* = the bound), so `--first` never sees it.
+    let walls = Preference::of(scenario, bound.seconds).filter(|_| !options.first);
     let improve = |checker: &mut Checker, raw: Vec<Segment>, seed: u64| {
         let improvement = if options.first {
             Improvement::None
@@ -280,6 +320,7 @@ pub fn plan(
             Improvement::Until {
                 deadline,
                 stall: p.shortcut_iterations,
+                walls: walls.as_ref(),
             }
         };
         shortcut::shortcut(
@@ -296,6 +337,8 @@ pub fn plan(
     } else {
         Smoothed {
             first_duration: duration_before,
+            first_open_time: None,
+            open_time: None,
             segments: raw,
             improvements: 0,
             improvement_attempts: 0,
@@ -327,13 +370,25 @@ pub fn plan(
                 break;
             }
             let candidate = improve(&mut checker, found.segments, again.seed);
-            if shortcut::duration(&candidate.segments)
-                < RESTART_GAIN * shortcut::duration(&smoothed.segments)
-            {
+            // Kept when 1 % faster, or with a wall preference when J falls by 1 % of the
+            // duration.
+            let (current, next) = (
+                shortcut::duration(&smoothed.segments),
+                shortcut::duration(&candidate.segments),
+            );
+            let gains = match (&walls, smoothed.open_time, candidate.open_time) {
+                (Some(w), Some(open), Some(next_open)) => {
+                    w.cost(next, next_open) < w.cost(current, open) - (1.0 - RESTART_GAIN) * current
+                }
+                _ => next < RESTART_GAIN * current,
+            };
+            if gains {
                 restarts.best = Some(restarts.run);
                 stale = 0;
                 smoothed = Smoothed {
                     first_duration,
+                    first_open_time: smoothed.first_open_time,
+                    open_time: candidate.open_time,
                     improvements: smoothed.improvements + candidate.improvements,
                     improvement_attempts: smoothed.improvement_attempts
                         + candidate.improvement_attempts,
@@ -397,6 +452,22 @@ pub fn plan(
             fit::needed(scenario)
         )));
     }
+    let walls = match (&walls, smoothed.first_open_time) {
+        (Some(w), Some(first_open_time)) => {
+            // The plan's open time afresh, not as the moves' sums left it.
+            let duration = shortcut::duration(&segments);
+            let open = w.total_open_time(checker.map(), &segments) / duration;
+            Some(WallsTradeOff {
+                weight: w.weight,
+                reference: w.reference,
+                first_duration: smoothed.first_duration,
+                first_open: first_open_time / smoothed.first_duration,
+                duration,
+                open,
+            })
+        }
+        _ => None,
+    };
     let boundary =
         Boundary::new(model, segments).map_err(|e| PlanError::Internal(e.to_string()))?;
     let stats = PlanStats {
@@ -452,6 +523,7 @@ pub fn plan(
         improvements: smoothed.improvements,
         improvement_attempts: smoothed.improvement_attempts,
         restarts,
+        walls,
         termination: result.termination,
         bound,
         settings,

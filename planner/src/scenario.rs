@@ -403,6 +403,10 @@ pub struct PlannerSettings {
     pub polygon_points: usize,
     /// Cell size of the distance field (m); default: 1/200 of the arena's longer side.
     pub grid_cell: Option<f64>,
+    /// β of the improvement's cost J = T + β ∫ open fraction dt: seconds of duration the plan
+    /// may give for one second of the whole boundary guarded by walls (0: duration alone;
+    /// `crate::walls`).
+    pub wall_preference: f64,
 }
 
 impl Default for PlannerSettings {
@@ -420,6 +424,7 @@ impl Default for PlannerSettings {
             shortcut_iterations: 600,
             polygon_points: 128,
             grid_cell: None,
+            wall_preference: 0.0,
         }
     }
 }
@@ -777,6 +782,12 @@ impl Scenario {
             return Err(invalid(
                 "[planner]: max_iterations must be ≥ 1 (leave it out for no cap)".into(),
             ));
+        }
+        if !non_negative(p.wall_preference) {
+            return Err(invalid(format!(
+                "[planner]: wall_preference must be a finite number ≥ 0 (seconds of duration per second of boundary guarded), got {}",
+                p.wall_preference
+            )));
         }
         if p.grid_cell.is_some_and(|c| !positive(c))
             || p.connect_radius.is_some_and(|c| !positive(c))

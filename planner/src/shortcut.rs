@@ -10,12 +10,15 @@
 //! improvement never lengthens a plan, and it starts from the first solution's smoothed plan
 //! with the same random sequence, so it never ends longer than `--first` does for that seed. A
 //! quarter of its attempts try a new end instead (`new_end`): the search's goal configuration
-//! fixes whatever form it sampled, and a plan may deform only to reach it.
+//! fixes whatever form it sampled, and a plan may deform only to reach it. With a wall
+//! preference ([`crate::walls`]) every move must lower J = T + β T* ō instead, a share of them
+//! steer through configurations nearer walls (`toward_walls`), and the plan may grow longer.
 
 use crate::rrt;
 use crate::scenario::Scenario;
 use crate::steer::{self, State};
 use crate::validity::{Checker, segment_box};
+use crate::walls::Preference;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use region::boundary::Segment;
@@ -53,17 +56,19 @@ fn cut(s: &Segment, a: f64, b: f64, start: f64) -> Option<Segment> {
 }
 
 /// How long to go on after the fixed attempts.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Improvement {
+#[derive(Debug, Clone, Copy)]
+pub enum Improvement<'a> {
     /// Stop after the fixed attempts (`--first`).
     None,
     /// Go on, re-timing bridges to the bounds, until `deadline` or until `stall` attempts in a
-    /// row have found nothing faster.
+    /// row have found nothing better.
     Until {
         /// When the search's budget ends.
         deadline: Instant,
-        /// Attempts in a row without a shorter plan that count as converged.
+        /// Attempts in a row without a better plan that count as converged.
         stall: usize,
+        /// With a wall preference, better is a lower J, not a shorter duration.
+        walls: Option<&'a Preference>,
     },
 }
 
@@ -74,6 +79,11 @@ pub struct Smoothed {
     pub segments: Vec<Segment>,
     /// Its duration after the fixed attempts, before improvement (s).
     pub first_duration: f64,
+    /// With a wall preference, the plan's open time ∫ o dt after the fixed attempts (s).
+    pub first_open_time: Option<f64>,
+    /// With a wall preference, the returned chain's open time, as the improvement tallied it
+    /// (s).
+    pub open_time: Option<f64>,
     /// Shortcuts accepted during improvement.
     pub improvements: usize,
     /// Attempts made during improvement.
@@ -88,25 +98,42 @@ pub fn shortcut(
     checker: &mut Checker,
     scenario: &Scenario,
     iterations: usize,
-    improvement: Improvement,
+    improvement: Improvement<'_>,
     seed: u64,
 ) -> Smoothed {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5348_4f52_5443_5554);
     let mut segments = segments;
     for _ in 0..iterations {
-        if let Attempt::Stop = attempt(&mut segments, checker, scenario, &mut rng, false) {
+        if let Attempt::Stop = attempt(&mut segments, checker, scenario, &mut rng, None) {
             break;
         }
     }
     let first_duration = duration(&segments);
     let (mut improvements, mut attempts) = (0, 0);
     let started = Instant::now();
-    if let Improvement::Until { deadline, stall } = improvement {
+    let (mut first_open_time, mut open_time) = (None, None);
+    if let Improvement::Until {
+        deadline,
+        stall,
+        walls,
+    } = improvement
+    {
+        let mut tally = walls.map(|w| Tally {
+            walls: w,
+            open_time: w.total_open_time(checker.map(), &segments),
+        });
+        first_open_time = tally.as_ref().map(|t| t.open_time);
         let mut idle = 0;
         while idle < stall && Instant::now() < deadline {
             attempts += 1;
-            match attempt(&mut segments, checker, scenario, &mut rng, true) {
-                Attempt::Shorter => {
+            match attempt(
+                &mut segments,
+                checker,
+                scenario,
+                &mut rng,
+                Some(tally.as_mut()),
+            ) {
+                Attempt::Better => {
                     improvements += 1;
                     idle = 0;
                 }
@@ -114,10 +141,13 @@ pub fn shortcut(
                 Attempt::Stop => break,
             }
         }
+        open_time = tally.map(|t| t.open_time);
     }
     Smoothed {
         segments,
         first_duration,
+        first_open_time,
+        open_time,
         improvements,
         improvement_attempts: attempts,
         improvement_time: started.elapsed().as_secs_f64(),
@@ -125,28 +155,46 @@ pub fn shortcut(
 }
 
 enum Attempt {
-    Shorter,
+    /// Shorter, or with a wall preference of lower cost J.
+    Better,
     Same,
     /// Nothing left to shortcut (a single segment or no duration).
     Stop,
 }
 
-/// One shortcut attempt between two random times; with `retime`, a bridge too fast for the
-/// boundary speed limit is steered again with slower rates.
+/// With a wall preference: the preference and the current chain's open time ∫ o dt, kept up to
+/// date by adding each accepted move's change over the part it replaces.
+struct Tally<'a> {
+    walls: &'a Preference,
+    open_time: f64,
+}
+
+/// One shortcut attempt between two random times. While `improving` (`Some`, with the wall
+/// tally if the scenario prefers walls), a bridge too fast for the boundary speed limit is
+/// steered again with slower rates, a share of the attempts end the plan anew, and with a wall
+/// preference another share pull it towards walls.
 fn attempt(
     segments: &mut Vec<Segment>,
     checker: &mut Checker,
     scenario: &Scenario,
     rng: &mut ChaCha8Rng,
-    retime: bool,
+    improving: Option<Option<&mut Tally>>,
 ) -> Attempt {
     let total = duration(segments);
     if segments.len() < 2 || total <= 0.0 {
         return Attempt::Stop;
     }
+    let retime = improving.is_some();
+    let tally = improving.flatten();
     if retime && rng.random_bool(NEW_END) {
-        return new_end(segments, checker, scenario, rng);
+        return new_end(segments, checker, scenario, rng, tally);
     }
+    let tally = match tally {
+        Some(t) if rng.random_bool(TOWARD_WALLS) => {
+            return toward_walls(segments, checker, scenario, rng, t);
+        }
+        other => other,
+    };
     let (mut ta, mut tb) = (rng.random_range(0.0..total), rng.random_range(0.0..total));
     if ta > tb {
         std::mem::swap(&mut ta, &mut tb);
@@ -158,29 +206,79 @@ fn attempt(
     let Some(bridge) = bridge(&a, &b, tb - ta, checker, scenario, retime) else {
         return Attempt::Same;
     };
-    let new_len = duration(&bridge);
-    let shift = new_len - (tb - ta);
+    let out = splice(segments, ia, ta, bridge, Some((ib, tb)));
+    if retime && !still_ends_well(&out, segments, scenario) {
+        return Attempt::Same;
+    }
+    accept(segments, out, ta, tb, checker, tally)
+}
+
+/// The chain `segments` up to time `ta`, then `bridge`, then (if `rest` = (segment, time)
+/// tb) the chain from tb on, shifted to follow the bridge; re-anchored.
+fn splice(
+    segments: &[Segment],
+    ia: usize,
+    ta: f64,
+    bridge: Vec<Segment>,
+    rest: Option<(usize, f64)>,
+) -> Vec<Segment> {
     let mut out: Vec<Segment> = segments[..ia].to_vec();
     out.extend(cut(&segments[ia], segments[ia].t0, ta, segments[ia].t0));
+    let end = ta + duration(&bridge);
     out.extend(bridge.into_iter().map(|mut s| {
         s.t0 += ta;
         s
     }));
-    out.extend(cut(&segments[ib], tb, segments[ib].t1(), tb + shift));
-    out.extend(segments[ib + 1..].iter().map(|s| Segment {
-        t0: s.t0 + shift,
-        ..*s
-    }));
+    if let Some((ib, tb)) = rest {
+        let shift = end - tb;
+        out.extend(cut(&segments[ib], tb, segments[ib].t1(), end));
+        out.extend(segments[ib + 1..].iter().map(|s| Segment {
+            t0: s.t0 + shift,
+            ..*s
+        }));
+    }
     reanchor(&mut out);
-    if retime && !still_ends_well(&out, segments, scenario) {
+    out
+}
+
+/// Takes `out` for `segments` if it is better. They differ from `ta` on: `segments` up to
+/// `tb`, `out` up to where that part ends in it. Without a wall preference every candidate is
+/// faster (its bridge is, or it is a new end checked by the caller); with one, J must fall, its
+/// open time changed by the two parts' difference.
+fn accept(
+    segments: &mut Vec<Segment>,
+    out: Vec<Segment>,
+    ta: f64,
+    tb: f64,
+    checker: &Checker,
+    tally: Option<&mut Tally>,
+) -> Attempt {
+    let (before, after) = (duration(segments), duration(&out));
+    let better = match tally {
+        None => after < before,
+        Some(t) => {
+            let (w, map) = (t.walls, checker.map());
+            let open_time = t.open_time - w.open_time(map, segments, ta, tb)
+                + w.open_time(map, &out, ta, tb - (before - after));
+            let better = w.cost(after, open_time) < w.cost(before, t.open_time);
+            if better {
+                t.open_time = open_time;
+            }
+            better
+        }
+    };
+    if !better {
         return Attempt::Same;
     }
     *segments = out;
-    Attempt::Shorter
+    Attempt::Better
 }
 
 /// Share of improvement attempts that try a new end instead of a shortcut between two times.
 const NEW_END: f64 = 0.25;
+/// Share of the other improvement attempts that pull the plan towards walls, with a wall
+/// preference.
+const TOWARD_WALLS: f64 = 0.3;
 
 /// An improvement attempt that ends the plan elsewhere in the goal: from the state at a random
 /// time straight to the goal at rest in the form it has then (`rrt::goal_state`: the goal's
@@ -192,6 +290,7 @@ fn new_end(
     checker: &mut Checker,
     scenario: &Scenario,
     rng: &mut ChaCha8Rng,
+    tally: Option<&mut Tally>,
 ) -> Attempt {
     let total = duration(segments);
     let ta = rng.random_range(0.0..total);
@@ -203,18 +302,54 @@ fn new_end(
     let Some(bridge) = bridge(&a, &goal, total - ta, checker, scenario, true) else {
         return Attempt::Same;
     };
-    let mut out: Vec<Segment> = segments[..ia].to_vec();
-    out.extend(cut(&segments[ia], segments[ia].t0, ta, segments[ia].t0));
-    out.extend(bridge.into_iter().map(|mut s| {
-        s.t0 += ta;
-        s
-    }));
-    reanchor(&mut out);
+    let out = splice(segments, ia, ta, bridge, None);
     if !still_ends_well(&out, segments, scenario) {
         return Attempt::Same;
     }
-    *segments = out;
-    Attempt::Shorter
+    accept(segments, out, ta, total, checker, tally)
+}
+
+/// An improvement attempt towards walls: around a random time tm, from tm − w to tm + w
+/// (w ∈ [0.5, 3] s, within the plan), steers through a configuration near the one at tm that
+/// leaves less of the boundary open (`Preference::propose`), with the velocity the plan has at
+/// tm; kept when J falls.
+fn toward_walls(
+    segments: &mut Vec<Segment>,
+    checker: &mut Checker,
+    scenario: &Scenario,
+    rng: &mut ChaCha8Rng,
+    tally: &mut Tally,
+) -> Attempt {
+    let walls = tally.walls;
+    let total = duration(segments);
+    let tm = rng.random_range(0.0..total);
+    let half = rng.random_range(0.5..3.0);
+    let (ta, tb) = ((tm - half).max(0.0), (tm + half).min(total));
+    let ((ia, a), (_, m), (ib, b)) = (
+        state_at(segments, ta),
+        state_at(segments, tm),
+        state_at(segments, tb),
+    );
+    let Some(q) = walls.propose(checker, &m.q, (tm - ta).min(tb - tm), rng) else {
+        return Attempt::Same;
+    };
+    let via = State { q, qd: m.qd };
+    let Some(mut there) = bridge(&a, &via, f64::INFINITY, checker, scenario, true) else {
+        return Attempt::Same;
+    };
+    let Some(back) = bridge(&via, &b, f64::INFINITY, checker, scenario, true) else {
+        return Attempt::Same;
+    };
+    let arrive = duration(&there);
+    there.extend(back.into_iter().map(|mut s| {
+        s.t0 += arrive;
+        s
+    }));
+    let out = splice(segments, ia, ta, there, Some((ib, tb)));
+    if !still_ends_well(&out, segments, scenario) {
+        return Attempt::Same;
+    }
+    accept(segments, out, ta, tb, checker, Some(tally))
 }
 
 /// Re-anchors every knot on the previous segment's end so the chain stays exactly C¹.
