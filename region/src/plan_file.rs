@@ -309,6 +309,54 @@ mod tests {
         assert_eq!(again, plan);
     }
 
+    /// An open-spacing plan's profile round-trips; a profile out of its ranges, the wrong size
+    /// or with an unknown field is refused with the file and the reason, not followed.
+    #[test]
+    fn guard_profiles_are_read_and_bad_ones_refused() {
+        let guard = |body: &str| {
+            GOOD.replace(
+                "\"metadata\": { \"generator\": \"test\" }",
+                &format!("\"metadata\": {{ \"generator\": \"test\" }}, \"guard\": {{ {body} }}"),
+            )
+        };
+        let values = vec!["0.5"; 8].join(", ");
+        let good = guard(&format!(
+            "\"speedup\": 1.5, \"t0\": 0.0, \"dt\": 0.25, \"cells\": 4, \"values\": [{values}]"
+        ));
+        let plan = Plan::parse(&good, Path::new("open.json")).unwrap();
+        let profile = plan.guard.clone().unwrap();
+        assert_eq!(
+            (profile.speedup, profile.cells, profile.values.len()),
+            (1.5, 4, 8)
+        );
+        assert_eq!(
+            Plan::parse(&plan.to_json(), Path::new("again.json")).unwrap(),
+            plan
+        );
+        for (bad, expect) in [
+            (
+                good.replace("\"speedup\": 1.5", "\"speedup\": 0.5"),
+                "speedup 0.5",
+            ),
+            (good.replace("\"cells\": 4", "\"cells\": 3"), "cells"),
+            (good.replace("\"dt\": 0.25", "\"dt\": 0.0"), "guard profile"),
+            (good.replace("[0.5, 0.5,", "[1.5, 0.5,"), "outside [0, 1]"),
+            (good.replace(", 0.5]", "]"), "guard profile"),
+            (
+                good.replace("\"t0\": 0.0,", "\"t0\": 0.0, \"rows\": 2,"),
+                "unknown field `rows`",
+            ),
+        ] {
+            let msg = Plan::parse(&bad, Path::new("open.json"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                msg.starts_with("open.json") && msg.contains(expect),
+                "{expect}: {msg}"
+            );
+        }
+    }
+
     #[test]
     fn every_number_reads_back_to_the_same_bits() {
         // A plan is checked against its scenario by exact equality of the shape's area; a
