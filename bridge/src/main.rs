@@ -1,0 +1,546 @@
+//! `perimeter_bridge`: one host's bus and a Zenoh session, joined. docs/hosts.md.
+
+use anyhow::{Context, Result, anyhow, bail};
+use bridge::channels::{self, Channel};
+use bridge::peers::{Change, DEADLINE_MS, HEARTBEAT_MS, Peers};
+use bridge::wire::{self, WireError};
+use bus::{
+    Bus, EStop, GuardHeader, GuardPublisher, GuardSubscriber, LinkStatus, Mode, PlanHeader,
+    PlanPublisher, PlanSubscriber, PoseFrame, Publisher, RetireRequest, Subscriber, WheelCommand,
+    now_ns,
+};
+use clap::Parser;
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+use zenoh::qos::CongestionControl;
+
+/// Forward chosen channels between this host's bus and the other hosts' bridges over Zenoh
+/// (peer mode, no multicast scouting: every link is an explicit --listen or --connect
+/// endpoint). Samples cross byte for byte behind a header that names their type and layout
+/// version; a frame that does not match is counted and never published. Channels that keep
+/// their last sample (plan, guard, estop) are answered to late joiners. Every bridge puts a
+/// heartbeat every 50 ms; when an expected --peer falls silent for --deadline-ms, every robot
+/// whose commands this bridge imports is sent a stop at once (the driver's own command
+/// timeout would stop it a little later), and the stall is counted.
+#[derive(Parser, Debug)]
+#[command(name = "perimeter_bridge", version)]
+struct Args {
+    /// This host's bus namespace.
+    #[arg(long)]
+    namespace: String,
+    /// This bridge's name among the lab's hosts (its heartbeat's key).
+    #[arg(long)]
+    name: String,
+    /// The lab: the Zenoh keys are perimeter/<LAB>/… on every host.
+    #[arg(long, default_value = "lab")]
+    lab: String,
+    /// Channels from this bus to Zenoh: poses, plan, guard, estop, link, retire,
+    /// commands:FIRST-LAST.
+    #[arg(long, default_value = "")]
+    export: String,
+    /// Channels from Zenoh to this bus (the same names).
+    #[arg(long = "import", default_value = "")]
+    import_: String,
+    /// Zenoh endpoint to listen on (e.g. tcp/0.0.0.0:7447); repeatable.
+    #[arg(long)]
+    listen: Vec<String>,
+    /// Zenoh endpoint of another host's bridge to connect to; repeatable.
+    #[arg(long)]
+    connect: Vec<String>,
+    /// Another bridge that must be alive (its --name); repeatable. Until each is heard the
+    /// bridge says it is waiting; when one falls silent the robots commanded through it stop.
+    #[arg(long = "peer")]
+    peers: Vec<String>,
+    /// Silence after which a peer is lost (ms).
+    #[arg(long, default_value_t = DEADLINE_MS, value_parser = clap::value_parser!(u64).range(100..=10_000))]
+    deadline_ms: u64,
+    /// User name for Zenoh's user/password authentication (with --password-file): every
+    /// bridge of the lab must present a pair the others' --credentials-file lists.
+    #[arg(long, requires = "password_file")]
+    user: Option<String>,
+    /// File holding this bridge's password (one line).
+    #[arg(long, requires = "user")]
+    password_file: Option<PathBuf>,
+    /// File of `user:password` lines this bridge accepts from the others.
+    #[arg(long, requires = "user")]
+    credentials_file: Option<PathBuf>,
+    /// Stop after this many seconds (default: until SIGINT/SIGTERM).
+    #[arg(long, value_parser = bus::args::positive_seconds)]
+    duration: Option<f64>,
+}
+
+/// A frame that came in over Zenoh, by the index of its import.
+enum Incoming {
+    Sample(usize, Vec<u8>),
+    Heartbeat(String),
+}
+
+/// What an imported channel publishes on the bus.
+enum Sink {
+    Poses(Publisher<PoseFrame>),
+    Command(u32, Publisher<WheelCommand>),
+    Link(Publisher<LinkStatus>),
+    EStop(Publisher<EStop>),
+    Retire(Publisher<RetireRequest>),
+    Plan(PlanPublisher),
+    Guard(GuardPublisher),
+}
+
+/// What an exported channel reads from the bus.
+enum Source {
+    Poses(Subscriber<PoseFrame>),
+    Command(Subscriber<WheelCommand>),
+    Link(Subscriber<LinkStatus>),
+    EStop(Subscriber<EStop>),
+    Retire(Subscriber<RetireRequest>),
+    Plan(PlanSubscriber),
+    Guard(GuardSubscriber),
+}
+
+fn sink(bus: &Bus, c: Channel) -> Result<Sink> {
+    Ok(match c {
+        Channel::Poses => Sink::Poses(bus.publisher(c.topic())?),
+        Channel::Command(id) => Sink::Command(id, bus.publisher(c.topic())?),
+        Channel::Link => Sink::Link(bus.publisher(c.topic())?),
+        Channel::EStop => Sink::EStop(bus.publisher(c.topic())?),
+        Channel::Retire => Sink::Retire(bus.publisher(c.topic())?),
+        Channel::Plan => Sink::Plan(bus.plan_publisher()?),
+        Channel::Guard => Sink::Guard(bus.guard_publisher()?),
+    })
+}
+
+fn source(bus: &Bus, c: Channel) -> Result<Source> {
+    Ok(match c {
+        Channel::Poses => Source::Poses(bus.subscriber(c.topic())?),
+        Channel::Command(_) => Source::Command(bus.subscriber(c.topic())?),
+        Channel::Link => Source::Link(bus.subscriber(c.topic())?),
+        Channel::EStop => Source::EStop(bus.subscriber(c.topic())?),
+        Channel::Retire => Source::Retire(bus.subscriber(c.topic())?),
+        Channel::Plan => Source::Plan(bus.plan_subscriber()?),
+        Channel::Guard => Source::Guard(bus.guard_subscriber()?),
+    })
+}
+
+impl Sink {
+    /// Decodes a frame and publishes it; returns the command published, for the stop on loss.
+    fn publish(&self, frame: &[u8]) -> Result<Option<WheelCommand>, Refused> {
+        match self {
+            Sink::Poses(p) => send(p, wire::decode(frame)?),
+            Sink::Link(p) => send(p, wire::decode(frame)?),
+            Sink::EStop(p) => send(p, wire::decode(frame)?),
+            Sink::Retire(p) => send(p, wire::decode(frame)?),
+            Sink::Command(id, p) => {
+                let c: WheelCommand = wire::decode(frame)?;
+                if c.robot_id != *id {
+                    return Err(Refused::Robot(c.robot_id, *id));
+                }
+                send(p, c)?;
+                return Ok(Some(c));
+            }
+            Sink::Plan(p) => {
+                let (h, items) =
+                    wire::decode_sliced::<PlanHeader>(frame, |h| h.segment_count as usize)?;
+                p.send(&h, &items).map_err(Refused::Bus)
+            }
+            Sink::Guard(p) => {
+                let (h, items) =
+                    wire::decode_sliced::<GuardHeader>(frame, |h| h.value_count as usize)?;
+                p.send(&h, &items).map_err(Refused::Bus)
+            }
+        }
+        .map(|()| None)
+    }
+}
+
+impl Sink {
+    /// Delivers the last sample to local subscribers that joined since (the channels that keep
+    /// it): a tracker started after the plan came over still gets it.
+    fn refresh(&self) -> Result<(), bus::BusError> {
+        match self {
+            Sink::Plan(p) => p.update_connections(),
+            Sink::Guard(p) => p.update_connections(),
+            Sink::EStop(p) => p.update_connections(),
+            _ => Ok(()),
+        }
+    }
+}
+
+fn send<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy>(
+    p: &Publisher<T>,
+    v: T,
+) -> Result<(), Refused> {
+    p.send(v).map(drop).map_err(Refused::Bus)
+}
+
+/// Why an incoming frame was not published.
+enum Refused {
+    Wire(WireError),
+    /// A command for robot .0 under robot .1's key.
+    Robot(u32, u32),
+    Bus(bus::BusError),
+}
+
+impl From<WireError> for Refused {
+    fn from(e: WireError) -> Refused {
+        Refused::Wire(e)
+    }
+}
+
+impl Source {
+    /// Frames for the samples that arrived since the last call (the newest alone for the
+    /// channels that keep their last sample).
+    fn drain(&self, out: &mut Vec<Vec<u8>>) -> Result<()> {
+        fn all<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy>(
+            s: &Subscriber<T>,
+            out: &mut Vec<Vec<u8>>,
+        ) -> Result<()> {
+            let mut v = Vec::new();
+            s.all(&mut v)?;
+            out.extend(v.iter().map(wire::encode));
+            Ok(())
+        }
+        match self {
+            Source::Poses(s) => all(s, out)?,
+            Source::Command(s) => all(s, out)?,
+            Source::Link(s) => all(s, out)?,
+            Source::Retire(s) => all(s, out)?,
+            Source::EStop(s) => out.extend(s.latest()?.map(|e| wire::encode(&e))),
+            Source::Plan(s) => out.extend(s.latest()?.map(|(h, i)| wire::encode_sliced(&h, &i))),
+            Source::Guard(s) => out.extend(s.latest()?.map(|(h, i)| wire::encode_sliced(&h, &i))),
+        }
+        Ok(())
+    }
+}
+
+fn config(args: &Args) -> Result<zenoh::Config> {
+    let mut c = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, key: &str, value: String| {
+        c.insert_json5(key, &value)
+            .map_err(|e| anyhow!("zenoh configuration {key} = {value}: {e}"))
+    };
+    let list = |v: &[String]| {
+        format!(
+            "[{}]",
+            v.iter()
+                .map(|s| format!("{s:?}"))
+                .collect::<Vec<_>>()
+                .join(",")
+        )
+    };
+    set(&mut c, "mode", "\"peer\"".into())?;
+    set(&mut c, "scouting/multicast/enabled", "false".into())?;
+    set(&mut c, "listen/endpoints", list(&args.listen))?;
+    set(&mut c, "connect/endpoints", list(&args.connect))?;
+    if let (Some(user), Some(file)) = (&args.user, &args.password_file) {
+        let password = std::fs::read_to_string(file)
+            .with_context(|| format!("{}: reading the password", file.display()))?;
+        let password = password.trim();
+        if password.is_empty() {
+            bail!("{}: the password file is empty", file.display());
+        }
+        set(&mut c, "transport/auth/usrpwd/user", format!("{user:?}"))?;
+        set(
+            &mut c,
+            "transport/auth/usrpwd/password",
+            format!("{password:?}"),
+        )?;
+        if let Some(dict) = &args.credentials_file {
+            let text = std::fs::read_to_string(dict)
+                .with_context(|| format!("{}: reading the credentials", dict.display()))?;
+            for (i, line) in text
+                .lines()
+                .enumerate()
+                .filter(|(_, l)| !l.trim().is_empty())
+            {
+                if !line.contains(':') {
+                    bail!("{}:{}: expected user:password", dict.display(), i + 1);
+                }
+            }
+            set(
+                &mut c,
+                "transport/auth/usrpwd/dictionary_file",
+                format!("{:?}", dict.display().to_string()),
+            )?;
+        }
+    }
+    Ok(c)
+}
+
+fn main() {
+    let args = Args::parse();
+    if let Err(e) = run(&args) {
+        eprintln!("perimeter_bridge: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run(args: &Args) -> Result<()> {
+    let exports = channels::parse(&args.export).map_err(|e| anyhow!("--export: {e}"))?;
+    let imports = channels::parse(&args.import_).map_err(|e| anyhow!("--import: {e}"))?;
+    if let Some(c) = exports.iter().find(|c| imports.contains(c)) {
+        bail!("channel {c:?} is both exported and imported: it would come back round");
+    }
+    if exports.is_empty() && imports.is_empty() {
+        bail!("nothing to forward: give --export and/or --import");
+    }
+    bus::ports::check_namespace(&args.lab).map_err(|e| anyhow!("--lab: {e}"))?;
+    let bus = Bus::new(&args.namespace, &format!("bridge-{}", args.name))?;
+    let session = zenoh::open(config(args)?)
+        .wait()
+        .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
+    let (tx, rx): (Sender<Incoming>, Receiver<Incoming>) = channel();
+
+    // Exports: a bus subscriber and a Zenoh publisher each; the last frame of the channels
+    // that keep it answers late joiners' queries.
+    let mut outs = Vec::new();
+    let mut _queryables = Vec::new();
+    for &c in &exports {
+        let key = c.key(&args.lab);
+        let publisher = session
+            .declare_publisher(key.clone())
+            .congestion_control(if c.keeps_last() {
+                CongestionControl::Block
+            } else {
+                CongestionControl::Drop
+            })
+            .express(true)
+            .wait()
+            .map_err(|e| anyhow!("Zenoh publisher {key}: {e}"))?;
+        let last: Arc<Mutex<Option<Vec<u8>>>> = Arc::default();
+        if c.keeps_last() {
+            let cache = last.clone();
+            _queryables.push(
+                session
+                    .declare_queryable(key.clone())
+                    .callback(move |query| {
+                        let frame = cache.lock().map(|f| f.clone()).unwrap_or(None);
+                        if let Some(frame) = frame {
+                            let _ = query.reply(query.key_expr().clone(), frame).wait();
+                        }
+                    })
+                    .wait()
+                    .map_err(|e| anyhow!("Zenoh queryable {key}: {e}"))?,
+            );
+        }
+        outs.push((c, source(&bus, c)?, publisher, last, 0u64));
+    }
+
+    // Imports: a Zenoh subscriber feeding the main loop, and a bus publisher each.
+    let mut ins = Vec::new();
+    let mut _subscribers = Vec::new();
+    for (i, &c) in imports.iter().enumerate() {
+        let key = c.key(&args.lab);
+        let tx = tx.clone();
+        _subscribers.push(
+            session
+                .declare_subscriber(key.clone())
+                .callback(move |s| {
+                    let _ = tx.send(Incoming::Sample(i, s.payload().to_bytes().into_owned()));
+                })
+                .wait()
+                .map_err(|e| anyhow!("Zenoh subscriber {key}: {e}"))?,
+        );
+        ins.push((c, sink(&bus, c)?, 0u64));
+    }
+    let heartbeat_prefix = format!("perimeter/{}/bridge/", args.lab);
+    let heartbeat = session
+        .declare_publisher(format!("{heartbeat_prefix}{}", args.name))
+        .express(true)
+        .wait()
+        .map_err(|e| anyhow!("Zenoh heartbeat publisher: {e}"))?;
+    let hb_tx = tx.clone();
+    let prefix = heartbeat_prefix.clone();
+    let _heartbeats = session
+        .declare_subscriber(format!("{heartbeat_prefix}*"))
+        .callback(move |s| {
+            if let Some(name) = s.key_expr().as_str().strip_prefix(&prefix) {
+                let _ = hb_tx.send(Incoming::Heartbeat(name.to_string()));
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow!("Zenoh heartbeat subscriber: {e}"))?;
+    let ask_history = |tx: &Sender<Incoming>| -> Result<()> {
+        for (i, c) in imports.iter().enumerate().filter(|(_, c)| c.keeps_last()) {
+            let tx = tx.clone();
+            session
+                .get(c.key(&args.lab))
+                .timeout(Duration::from_secs(2))
+                .callback(move |reply| {
+                    if let Ok(sample) = reply.result() {
+                        let _ = tx.send(Incoming::Sample(
+                            i,
+                            sample.payload().to_bytes().into_owned(),
+                        ));
+                    }
+                })
+                .wait()
+                .map_err(|e| anyhow!("Zenoh query {}: {e}", c.key(&args.lab)))?;
+        }
+        Ok(())
+    };
+    ask_history(&tx)?;
+
+    let mut peers = Peers::new(&args.peers, args.deadline_ms * 1_000_000);
+    // The robots commanded through this bridge: their last command, for the stop on loss.
+    let mut commanded: HashMap<u32, WheelCommand> = HashMap::new();
+    let (mut refused, mut refused_by): (u64, HashMap<String, u64>) = (0, HashMap::new());
+    eprintln!(
+        "perimeter_bridge: {} on namespace {} ready: exporting {:?}, importing {:?}; {}",
+        args.name,
+        args.namespace,
+        exports,
+        imports,
+        if args.peers.is_empty() {
+            "no peers to wait for".to_string()
+        } else {
+            format!("waiting for {}", args.peers.join(", "))
+        }
+    );
+    let started = Instant::now();
+    let mut next_beat = Instant::now();
+    let mut beats = 0u64;
+    let mut frames = Vec::new();
+    let mut waiting_said = Instant::now();
+    while bus.pause(Duration::from_millis(1)) {
+        if args
+            .duration
+            .is_some_and(|d| started.elapsed().as_secs_f64() >= d)
+        {
+            break;
+        }
+        let now = Instant::now();
+        if now >= next_beat {
+            for (_, sink, _) in &ins {
+                sink.refresh()?;
+            }
+            beats += 1;
+            heartbeat
+                .put(beats.to_le_bytes().to_vec())
+                .wait()
+                .map_err(|e| anyhow!("Zenoh heartbeat: {e}"))?;
+            next_beat = now + Duration::from_millis(HEARTBEAT_MS);
+        }
+        for (_, source, publisher, last, sent) in &mut outs {
+            frames.clear();
+            source.drain(&mut frames)?;
+            for f in frames.drain(..) {
+                publisher
+                    .put(f.clone())
+                    .wait()
+                    .map_err(|e| anyhow!("Zenoh put: {e}"))?;
+                *sent += 1;
+                if let Ok(mut l) = last.lock() {
+                    *l = Some(f);
+                }
+            }
+        }
+        while let Ok(incoming) = rx.try_recv() {
+            match incoming {
+                // A peer that joins or comes back may hold the plan this host has not seen:
+                // ask for the last samples again (the query at start may have gone out before
+                // any link was up).
+                Incoming::Heartbeat(name) => match peers.heard(&name, now_ns()) {
+                    Some(Change::Joined(n)) => {
+                        eprintln!("perimeter_bridge: peer {n} joined");
+                        ask_history(&tx)?;
+                    }
+                    Some(Change::Regained(n)) => {
+                        eprintln!("perimeter_bridge: peer {n} is back");
+                        ask_history(&tx)?;
+                    }
+                    _ => {}
+                },
+                Incoming::Sample(i, frame) => {
+                    let (channel, sink, received) = &mut ins[i];
+                    match sink.publish(&frame) {
+                        Ok(command) => {
+                            *received += 1;
+                            if let Some(c) = command {
+                                commanded.insert(c.robot_id, c);
+                            }
+                        }
+                        Err(why) => {
+                            refused += 1;
+                            let reason = match why {
+                                Refused::Wire(e) => e.to_string(),
+                                Refused::Robot(got, key) => {
+                                    format!("a command for robot {got} under robot {key}'s key")
+                                }
+                                Refused::Bus(e) => format!("bus: {e}"),
+                            };
+                            // Said the first time, then every hundredth: a flood must not
+                            // drown the log.
+                            let n = refused_by.entry(reason.clone()).or_default();
+                            *n += 1;
+                            if *n == 1 || *n % 100 == 0 {
+                                eprintln!(
+                                    "perimeter_bridge: refused a frame on {} ({} bytes): {reason} ({n} so far)",
+                                    channel.key(&args.lab),
+                                    frame.len()
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        for change in peers.check(now_ns()) {
+            if let Change::Lost(name) = change {
+                eprintln!(
+                    "perimeter_bridge: network stall: peer {name} silent for {} ms; stopping the robots commanded through it: {:?}",
+                    args.deadline_ms,
+                    sorted(&commanded)
+                );
+                stop_all(&ins, &commanded);
+            }
+        }
+        if !peers.all_up() && !peers.any_lost() && waiting_said.elapsed() > Duration::from_secs(5) {
+            eprintln!(
+                "perimeter_bridge: still waiting for {}",
+                args.peers.join(", ")
+            );
+            waiting_said = Instant::now();
+        }
+    }
+    // Shutting down: the robots this bridge commanded get a stop, as from a tracker that ends.
+    stop_all(&ins, &commanded);
+    let sent: u64 = outs.iter().map(|o| o.4).sum();
+    let received: u64 = ins.iter().map(|i| i.2).sum();
+    eprintln!(
+        "perimeter_bridge: {} stopped: {sent} frames out, {received} in, {refused} refused, {} network stalls",
+        args.name, peers.stalls
+    );
+    Ok(())
+}
+
+fn sorted(commanded: &HashMap<u32, WheelCommand>) -> Vec<u32> {
+    let mut ids: Vec<u32> = commanded.keys().copied().collect();
+    ids.sort_unstable();
+    ids
+}
+
+/// A stop for every robot whose commands came in through this bridge.
+fn stop_all(ins: &[(Channel, Sink, u64)], commanded: &HashMap<u32, WheelCommand>) {
+    for (_, sink, _) in ins {
+        if let Sink::Command(id, p) = sink
+            && let Some(last) = commanded.get(id)
+        {
+            let stop = WheelCommand {
+                sequence: last.sequence + 1,
+                mode: Mode::Stop.code(),
+                v: 0.0,
+                omega: 0.0,
+                left: 0,
+                right: 0,
+                ..*last
+            };
+            if let Err(e) = p.send(stop) {
+                eprintln!("perimeter_bridge: could not send robot {id} its stop: {e}");
+            }
+        }
+    }
+}

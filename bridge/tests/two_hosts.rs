@@ -1,0 +1,295 @@
+//! Two "hosts" as two bus namespaces on this machine, each with its own `perimeter_bridge` over
+//! loopback Zenoh: the control host (camera, planner, trackers) exports poses, the plan and
+//! the commands; the driver host imports them. A plan published before the driver host's
+//! bridge starts reaches it; samples cross bit for bit; garbage on the keys is refused and
+//! never published; killing the control host's bridge makes the driver host's send every robot
+//! it commanded a stop within half a second.
+
+use bridge::wire;
+use bridge::zenoh::{self, Wait};
+use bus::{Bus, Mode, PlanHeader, PlanSegment, PoseFrame, WheelCommand};
+use std::io::BufRead;
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A running bridge, killed if the test ends first (a failed assertion must not leave it).
+struct Running(Option<Child>);
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// A bridge with its stderr lines on a channel; returns once it says it is ready.
+fn bridge(args: &[&str]) -> (Running, Receiver<String>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_perimeter_bridge"))
+        .args(args)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            eprintln!("  {line}");
+            let _ = tx.send(line);
+        }
+    });
+    let running = Running(Some(child));
+    wait_for(&rx, "ready", Duration::from_secs(20));
+    (running, rx)
+}
+
+fn wait_for(rx: &Receiver<String>, text: &str, within: Duration) -> String {
+    let end = Instant::now() + within;
+    while let Some(left) = end.checked_duration_since(Instant::now()) {
+        match rx.recv_timeout(left) {
+            Ok(line) if line.contains(text) => return line,
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    panic!("no line with {text:?} within {within:?}");
+}
+
+/// SIGTERM and its last line.
+fn stop(mut running: Running, rx: &Receiver<String>) -> String {
+    let mut child = running.0.take().unwrap();
+    // SAFETY: plain kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let line = wait_for(rx, "stopped:", Duration::from_secs(10));
+    assert!(child.wait().unwrap().success());
+    line
+}
+
+/// Removes the namespaces when dropped: declared first, it goes after every port.
+struct Namespaces(Vec<String>);
+
+impl Drop for Namespaces {
+    fn drop(&mut self) {
+        for ns in &self.0 {
+            let _ = bus::ports::remove_namespace(ns);
+        }
+    }
+}
+
+#[test]
+fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
+    let pid = std::process::id();
+    let (control_ns, driver_ns, lab) = (
+        format!("zctl{pid}"),
+        format!("zdrv{pid}"),
+        format!("lab{pid}"),
+    );
+    let _cleanup = Namespaces(vec![control_ns.clone(), driver_ns.clone()]);
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+
+    // The control host: a plan on its bus before any bridge runs.
+    let control = Bus::new(&control_ns, "control-test").unwrap();
+    let plan_pub = control.plan_publisher().unwrap();
+    let head = PlanHeader {
+        plan_id: 77,
+        segment_count: 3,
+        speed: 0.06,
+        ..PlanHeader::default()
+    };
+    let segments: Vec<PlanSegment> = (0..3)
+        .map(|i| PlanSegment {
+            t0: i as f64 * 1.5,
+            duration: 1.5,
+            ..PlanSegment::default()
+        })
+        .collect();
+    plan_pub.send(&head, &segments).unwrap();
+    let poses_pub = control.publisher::<PoseFrame>(bus::Topic::Poses).unwrap();
+    let command_pub = control
+        .publisher::<WheelCommand>(bus::Topic::Command(0))
+        .unwrap();
+
+    let (mut ctl_bridge, ctl_log) = bridge(&[
+        "--namespace",
+        &control_ns,
+        "--name",
+        "control",
+        "--lab",
+        &lab,
+        "--export",
+        "poses,plan,commands:0-1",
+        "--listen",
+        &endpoint,
+        "--peer",
+        "driver",
+    ]);
+    // The plan's publisher delivers its history to the bridge's subscriber as the planner's
+    // loop does, then falls silent. The driver host joins a second later: it must still get
+    // the plan.
+    for _ in 0..100 {
+        plan_pub.update_connections().unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let driver = Bus::new(&driver_ns, "driver-test").unwrap();
+    let poses_sub = driver.subscriber::<PoseFrame>(bus::Topic::Poses).unwrap();
+    let command_sub = driver
+        .subscriber::<WheelCommand>(bus::Topic::Command(0))
+        .unwrap();
+    let plan_sub = driver.plan_subscriber().unwrap();
+    let (drv_bridge, drv_log) = bridge(&[
+        "--namespace",
+        &driver_ns,
+        "--name",
+        "driver",
+        "--lab",
+        &lab,
+        "--import",
+        "poses,plan,commands:0-1",
+        "--connect",
+        &endpoint,
+        "--peer",
+        "control",
+    ]);
+    wait_for(&drv_log, "peer control joined", Duration::from_secs(10));
+    wait_for(&ctl_log, "peer driver joined", Duration::from_secs(10));
+
+    let end = Instant::now() + Duration::from_secs(5);
+    let got_plan = loop {
+        if let Some(p) = plan_sub.latest().unwrap() {
+            break p;
+        }
+        assert!(Instant::now() < end, "the late joiner got no plan");
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert_eq!(got_plan.0, head);
+    assert_eq!(got_plan.1, segments);
+
+    // Poses and commands cross bit for bit, in order (drained as they come: the bus keeps
+    // the newest 8 poses for a subscriber, as for every consumer).
+    let (mut sent, mut poses, mut commands) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..50u64 {
+        let mut f = PoseFrame {
+            sequence: k,
+            capture_ns: bus::now_ns(),
+            count: 1,
+            ..PoseFrame::default()
+        };
+        f.robots[0].x = 0.01 * k as f64;
+        f.robots[0].visible = 1;
+        poses_pub.send(f).unwrap();
+        sent.push(f);
+        command_pub
+            .send(WheelCommand {
+                sequence: k,
+                robot_id: 0,
+                mode: Mode::Track.code(),
+                v: 0.05,
+                ..WheelCommand::default()
+            })
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+        poses_sub.all(&mut poses).unwrap();
+        command_sub.all(&mut commands).unwrap();
+    }
+    let end = Instant::now() + Duration::from_secs(5);
+    while (poses.len() < sent.len() || commands.len() < 50) && Instant::now() < end {
+        poses_sub.all(&mut poses).unwrap();
+        command_sub.all(&mut commands).unwrap();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let sequences = |f: &[PoseFrame]| f.iter().map(|p| p.sequence).collect::<Vec<_>>();
+    assert_eq!(sequences(&poses), sequences(&sent));
+    assert!(poses == sent, "the frames differ in content");
+    assert_eq!(
+        commands.iter().map(|c| c.sequence).collect::<Vec<_>>(),
+        (0..50).collect::<Vec<_>>()
+    );
+
+    // Garbage on the driver host's keys, from a stranger's session: another program's bytes,
+    // a command under the poses key, a pose frame cut short, the wrong frame version, another
+    // robot's command on robot 0's key. None is published.
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", "\"peer\"").unwrap();
+    config
+        .insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    config
+        .insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]"))
+        .unwrap();
+    let stranger = zenoh::open(config).wait().unwrap();
+    let poses_key = format!("perimeter/{lab}/poses");
+    let command_key = format!("perimeter/{lab}/robots/0/command");
+    let frame = wire::encode(&sent[3]);
+    let mut old_version = frame.clone();
+    old_version[6] ^= 0x7f;
+    let other_robot = wire::encode(&WheelCommand {
+        robot_id: 1,
+        mode: Mode::Track.code(),
+        v: 0.1,
+        ..WheelCommand::default()
+    });
+    let garbage: [(&str, Vec<u8>); 5] = [
+        (&poses_key, b"GET / HTTP/1.1\r\n\r\n".to_vec()),
+        (&poses_key, wire::encode(&commands[0])),
+        (&poses_key, frame[..frame.len() - 9].to_vec()),
+        (&poses_key, old_version),
+        (&command_key, other_robot),
+    ];
+    std::thread::sleep(Duration::from_millis(500));
+    for (key, bytes) in &garbage {
+        stranger.put(*key, bytes.clone()).wait().unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    let (mut late_poses, mut late_commands) = (Vec::new(), Vec::new());
+    poses_sub.all(&mut late_poses).unwrap();
+    command_sub.all(&mut late_commands).unwrap();
+    assert!(late_poses.is_empty(), "{late_poses:?}");
+    assert!(late_commands.is_empty(), "{late_commands:?}");
+    drop(stranger);
+
+    // The control host's bridge dies: within half a second robot 0 gets a stop (robot 1 was
+    // never commanded through it, so it gets none).
+    let mut ctl_child = ctl_bridge.0.take().unwrap();
+    ctl_child.kill().unwrap();
+    let killed = Instant::now();
+    ctl_child.wait().unwrap();
+    let stop_cmd = loop {
+        if let Some(c) = command_sub.latest().unwrap() {
+            break (c, killed.elapsed());
+        }
+        assert!(
+            killed.elapsed() < Duration::from_secs(2),
+            "no stop after the link died"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    assert_eq!(stop_cmd.0.mode, Mode::Stop.code());
+    assert_eq!((stop_cmd.0.robot_id, stop_cmd.0.sequence), (0, 50));
+    assert!(
+        stop_cmd.1 < Duration::from_millis(500),
+        "stopped after {:?}",
+        stop_cmd.1
+    );
+    wait_for(
+        &drv_log,
+        "network stall: peer control",
+        Duration::from_secs(1),
+    );
+
+    let last = stop(drv_bridge, &drv_log);
+    assert!(last.contains(", 5 refused, 1 network stalls"), "{last}");
+}
