@@ -319,7 +319,7 @@ mod tests {
                 &format!("\"metadata\": {{ \"generator\": \"test\" }}, \"guard\": {{ {body} }}"),
             )
         };
-        let values = vec!["0.5"; 8].join(", ");
+        let values = ["0.5"; 8].join(", ");
         let good = guard(&format!(
             "\"speedup\": 1.5, \"t0\": 0.0, \"dt\": 0.25, \"cells\": 4, \"values\": [{values}]"
         ));
