@@ -37,6 +37,8 @@ pub struct Recording {
     pub last_links: Vec<LinkStatus>,
     /// Intervals between consecutive frames' capture stamps (µs).
     intervals: Histogram<u64>,
+    /// Guard profiles that did not decode (the trackers refuse them too and hold the plan).
+    pub refused_guards: u64,
 }
 
 impl Default for Recording {
@@ -54,16 +56,24 @@ impl Default for Recording {
             // 1 µs to 100 s at three significant digits.
             intervals: Histogram::new_with_bounds(1, 100_000_000, 3)
                 .expect("constant histogram bounds"),
+            refused_guards: 0,
         }
     }
 }
 
 impl Recording {
-    /// A guard profile as published (one that does not decode is left out, as the trackers
-    /// leave it).
+    /// A guard profile as published. One that does not decode is left out, as the trackers
+    /// leave it (they hold the plan), counted and said.
     pub fn take_guard(&mut self, header: &GuardHeader, values: &[f32]) {
-        if let Ok(p) = region::wire::guard_from_wire(header, values) {
-            self.guard = Some((header.plan_id, Arc::new(p)));
+        match region::wire::guard_from_wire(header, values) {
+            Ok(p) => self.guard = Some((header.plan_id, Arc::new(p))),
+            Err(why) => {
+                self.refused_guards += 1;
+                eprintln!(
+                    "lab: the guard profile of plan {} is refused, as the trackers refuse it: {why} ({} so far)",
+                    header.plan_id, self.refused_guards
+                );
+            }
         }
     }
 
@@ -224,5 +234,40 @@ impl Delay {
     /// Every batch still held, oldest first (at the end of the run).
     pub fn rest(&mut self) -> impl Iterator<Item = Batch> + '_ {
         self.batches.drain(..).map(|b| b.1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A profile that decodes is kept for its plan; one whose count disagrees with its values
+    /// or whose values leave [0, 1] is counted and left out, and the one before it stays.
+    #[test]
+    fn bad_guard_profiles_are_counted_and_left_out() {
+        let mut rec = Recording::default();
+        let profile = GuardProfile {
+            speedup: 1.5,
+            t0: 0.0,
+            dt: 0.25,
+            cells: 4,
+            values: vec![0.5; 8],
+        };
+        let (header, values) = region::wire::guard_to_wire(&profile, 7);
+        rec.take_guard(&header, &values);
+        assert_eq!(rec.guard_of(7).map(|p| p.speedup), Some(1.5));
+        rec.take_guard(&header, &values[..5]);
+        let mut out_of_range = values.clone();
+        out_of_range[2] = 3.0;
+        rec.take_guard(
+            &GuardHeader {
+                plan_id: 8,
+                ..header
+            },
+            &out_of_range,
+        );
+        assert_eq!(rec.refused_guards, 2);
+        assert!(rec.guard_of(8).is_none());
+        assert_eq!(rec.guard_of(7).map(|p| p.values.len()), Some(8));
     }
 }
