@@ -69,11 +69,7 @@ fn polar_tangent(g: f64, g1: f64, sin: f64, cos: f64) -> Vector2<f64> {
     Vector2::new(g1 * cos - g * sin, g1 * sin + g * cos)
 }
 
-pub(super) fn eval(s: f64, q: &Config, area: f64) -> ShapeEval {
-    eval_trig((PI * s).sin_cos(), q, area)
-}
-
-/// [`eval`] at the point whose angle θ = πs has sine and cosine `(sin, cos)`.
+/// Φ and its derivatives at the point whose angle θ = πs has sine and cosine `(sin, cos)`.
 pub(super) fn eval_trig((sin, cos): (f64, f64), q: &Config, area: f64) -> ShapeEval {
     let k = scale(area);
     let ((c0, c1), (dc0, dc1)) = coefficients(q[0]);

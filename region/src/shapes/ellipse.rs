@@ -19,11 +19,7 @@ pub(super) enum Layout {
     Rotated,
 }
 
-pub(super) fn eval(s: f64, q: &Config, layout: Layout, area: f64) -> ShapeEval {
-    eval_trig((2.0 * PI * s).sin_cos(), q, layout, area)
-}
-
-/// [`eval`] at the point whose angle 2πs has sine and cosine `(sin_t, cos_t)`.
+/// Φ and its derivatives at the point whose angle 2πs has sine and cosine `(sin_t, cos_t)`.
 pub(super) fn eval_trig(
     (sin_t, cos_t): (f64, f64),
     q: &Config,

@@ -225,16 +225,7 @@ impl ShapeModel {
 
     /// Φ and its derivatives for a q already checked with [`ShapeModel::check`].
     pub fn eval_unchecked(&self, s: f64, q: &Config) -> ShapeEval {
-        match *self {
-            ShapeModel::Ellipse => ellipse::eval(s, q, ellipse::Layout::FreeAxes, 0.0),
-            ShapeModel::ConstantAreaEllipse { area } => {
-                ellipse::eval(s, q, ellipse::Layout::ConstantArea, area)
-            }
-            ShapeModel::RotatedEllipse { area } => {
-                ellipse::eval(s, q, ellipse::Layout::Rotated, area)
-            }
-            ShapeModel::CrookedEgg { area } => crooked_egg::eval(s, q, area),
-        }
+        self.eval_trig(self.angle(s).sin_cos(), q)
     }
 
     /// The angle whose sine and cosine an evaluation at s starts from: 2πs for the ellipses,
@@ -247,7 +238,7 @@ impl ShapeModel {
     }
 
     /// [`ShapeModel::eval_unchecked`] at the s whose [`ShapeModel::angle`] has sine and cosine
-    /// `trig`, bit for bit: for tables that evaluate many forms at the same points.
+    /// `trig`: for tables that evaluate many forms at the same points.
     pub fn eval_trig(&self, trig: (f64, f64), q: &Config) -> ShapeEval {
         match *self {
             ShapeModel::Ellipse => ellipse::eval_trig(trig, q, ellipse::Layout::FreeAxes, 0.0),

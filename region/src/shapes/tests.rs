@@ -247,18 +247,3 @@ fn out_of_range_parameters_are_typed_errors() {
         })
     ));
 }
-
-#[test]
-fn eval_from_the_angles_trig_is_eval() {
-    for (model, qs) in models() {
-        for q in &qs {
-            for k in 0..97 {
-                let s = k as f64 / 97.0;
-                let a = model.eval_unchecked(s, q);
-                let b = model.eval_trig(model.angle(s).sin_cos(), q);
-                assert_eq!((a.p, a.ds, a.dss), (b.p, b.ds, b.dss), "{}", model.name());
-                assert_eq!((a.dq, a.dsdq), (b.dq, b.dsdq), "{}", model.name());
-            }
-        }
-    }
-}
