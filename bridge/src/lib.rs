@@ -2,10 +2,14 @@
 //! a Zenoh session, and forwards the channels it is told to between them, byte for byte
 //! ([`wire`]), keeping each channel's history (a late joiner gets the plan) and watching the
 //! other hosts' heartbeats ([`peers`]): a host that falls silent for the deadline stops every
-//! robot whose commands came from it. docs/hosts.md.
+//! robot whose commands came from it. The heartbeats also measure the hosts' clock offsets
+//! ([`clocks`]), by which every imported sample's stamps are moved onto the receiving host's
+//! clock ([`stamps`]). docs/hosts.md.
 
 pub mod channels;
+pub mod clocks;
 pub mod peers;
+pub mod stamps;
 pub mod wire;
 
 /// The Zenoh crate the bridge is built on (for its tests' own sessions).

@@ -2,7 +2,9 @@
 
 use anyhow::{Context, Result, anyhow, bail};
 use bridge::channels::{self, Channel};
+use bridge::clocks::{Beat, Clocks, Offset};
 use bridge::peers::{Change, DEADLINE_MS, HEARTBEAT_MS, Peers};
+use bridge::stamps::Restamp;
 use bridge::wire::{self, WireError};
 use bus::{
     Bus, EStop, GuardHeader, GuardPublisher, GuardSubscriber, LinkStatus, Mode, PlanHeader,
@@ -25,7 +27,9 @@ use zenoh::qos::CongestionControl;
 /// their last sample (plan, guard, estop) are answered to late joiners. Every bridge puts a
 /// heartbeat every 50 ms; when an expected --peer falls silent for --deadline-ms, every robot
 /// whose commands this bridge imports is sent a stop at once (the driver's own command
-/// timeout would stop it a little later), and the stall is counted.
+/// timeout would stop it a little later), and the stall is counted. The heartbeats also
+/// measure each peer's clock offset (as NTP does); imported stamps are moved onto this host's
+/// clock, and a peer's samples are forwarded only once its offset is known.
 #[derive(Parser, Debug)]
 #[command(name = "perimeter_bridge", version)]
 struct Args {
@@ -76,7 +80,8 @@ struct Args {
 /// A frame that came in over Zenoh, by the index of its import.
 enum Incoming {
     Sample(usize, Vec<u8>),
-    Heartbeat(String),
+    /// A bridge's heartbeat, its bytes, and when it came (this host's clock).
+    Heartbeat(String, Vec<u8>, u64),
 }
 
 /// What an imported channel publishes on the bus.
@@ -125,16 +130,35 @@ fn source(bus: &Bus, c: Channel) -> Result<Source> {
     })
 }
 
+/// A sample from `origin`, its stamps moved onto this host's clock.
+fn local<T: Restamp>(mut v: T, origin: &str, clocks: &Clocks) -> Result<T, Refused> {
+    let offset: Offset = clocks
+        .offset(origin)
+        .ok_or_else(|| Refused::Unsynced(origin.to_string()))?;
+    v.restamp(&|s| offset.to_local(s));
+    Ok(v)
+}
+
+/// A fixed-size sample decoded from a frame, on this host's clock.
+fn decoded<T: Restamp + iceoryx2::prelude::ZeroCopySend + Copy>(
+    frame: &[u8],
+    clocks: &Clocks,
+) -> Result<T, Refused> {
+    let (v, origin) = wire::decode::<T>(frame)?;
+    local(v, origin, clocks)
+}
+
 impl Sink {
-    /// Decodes a frame and publishes it; returns the command published, for the stop on loss.
-    fn publish(&self, frame: &[u8]) -> Result<Option<WheelCommand>, Refused> {
+    /// Decodes a frame and publishes it, its stamps on this host's clock; returns the command
+    /// published, for the stop on loss.
+    fn publish(&self, frame: &[u8], clocks: &Clocks) -> Result<Option<WheelCommand>, Refused> {
         match self {
-            Sink::Poses(p) => send(p, wire::decode(frame)?),
-            Sink::Link(p) => send(p, wire::decode(frame)?),
-            Sink::EStop(p) => send(p, wire::decode(frame)?),
-            Sink::Retire(p) => send(p, wire::decode(frame)?),
+            Sink::Poses(p) => send(p, decoded(frame, clocks)?),
+            Sink::Link(p) => send(p, decoded(frame, clocks)?),
+            Sink::EStop(p) => send(p, decoded(frame, clocks)?),
+            Sink::Retire(p) => send(p, decoded(frame, clocks)?),
             Sink::Command(id, p) => {
-                let c: WheelCommand = wire::decode(frame)?;
+                let c: WheelCommand = decoded(frame, clocks)?;
                 if c.robot_id != *id {
                     return Err(Refused::Robot(c.robot_id, *id));
                 }
@@ -142,14 +166,16 @@ impl Sink {
                 return Ok(Some(c));
             }
             Sink::Plan(p) => {
-                let (h, items) =
+                let (h, items, origin) =
                     wire::decode_sliced::<PlanHeader>(frame, |h| h.segment_count as usize)?;
-                p.send(&h, &items).map_err(Refused::Bus)
+                p.send(&local(h, origin, clocks)?, &items)
+                    .map_err(Refused::Bus)
             }
             Sink::Guard(p) => {
-                let (h, items) =
+                let (h, items, origin) =
                     wire::decode_sliced::<GuardHeader>(frame, |h| h.value_count as usize)?;
-                p.send(&h, &items).map_err(Refused::Bus)
+                p.send(&local(h, origin, clocks)?, &items)
+                    .map_err(Refused::Bus)
             }
         }
         .map(|()| None)
@@ -181,6 +207,8 @@ enum Refused {
     Wire(WireError),
     /// A command for robot .0 under robot .1's key.
     Robot(u32, u32),
+    /// From a bridge whose clock offset is not measured yet (its stamps cannot be moved).
+    Unsynced(String),
     Bus(bus::BusError),
 }
 
@@ -193,24 +221,30 @@ impl From<WireError> for Refused {
 impl Source {
     /// Frames for the samples that arrived since the last call (the newest alone for the
     /// channels that keep their last sample).
-    fn drain(&self, out: &mut Vec<Vec<u8>>) -> Result<()> {
+    /// `me` is this bridge's name, which the frames carry.
+    fn drain(&self, out: &mut Vec<Vec<u8>>, me: &str) -> Result<()> {
         fn all<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy>(
             s: &Subscriber<T>,
             out: &mut Vec<Vec<u8>>,
+            me: &str,
         ) -> Result<()> {
             let mut v = Vec::new();
             s.all(&mut v)?;
-            out.extend(v.iter().map(wire::encode));
+            out.extend(v.iter().map(|x| wire::encode(x, me)));
             Ok(())
         }
         match self {
-            Source::Poses(s) => all(s, out)?,
-            Source::Command(s) => all(s, out)?,
-            Source::Link(s) => all(s, out)?,
-            Source::Retire(s) => all(s, out)?,
-            Source::EStop(s) => out.extend(s.latest()?.map(|e| wire::encode(&e))),
-            Source::Plan(s) => out.extend(s.latest()?.map(|(h, i)| wire::encode_sliced(&h, &i))),
-            Source::Guard(s) => out.extend(s.latest()?.map(|(h, i)| wire::encode_sliced(&h, &i))),
+            Source::Poses(s) => all(s, out, me)?,
+            Source::Command(s) => all(s, out, me)?,
+            Source::Link(s) => all(s, out, me)?,
+            Source::Retire(s) => all(s, out, me)?,
+            Source::EStop(s) => out.extend(s.latest()?.map(|e| wire::encode(&e, me))),
+            Source::Plan(s) => {
+                out.extend(s.latest()?.map(|(h, i)| wire::encode_sliced(&h, &i, me)))
+            }
+            Source::Guard(s) => {
+                out.extend(s.latest()?.map(|(h, i)| wire::encode_sliced(&h, &i, me)))
+            }
         }
         Ok(())
     }
@@ -357,8 +391,14 @@ fn run(args: &Args) -> Result<()> {
     let _heartbeats = session
         .declare_subscriber(format!("{heartbeat_prefix}*"))
         .callback(move |s| {
+            // Stamped here, not when the main loop gets to it: the offset's round trip.
+            let received = now_ns();
             if let Some(name) = s.key_expr().as_str().strip_prefix(&prefix) {
-                let _ = hb_tx.send(Incoming::Heartbeat(name.to_string()));
+                let _ = hb_tx.send(Incoming::Heartbeat(
+                    name.to_string(),
+                    s.payload().to_bytes().into_owned(),
+                    received,
+                ));
             }
         })
         .wait()
@@ -382,9 +422,10 @@ fn run(args: &Args) -> Result<()> {
         }
         Ok(())
     };
-    ask_history(&tx)?;
 
     let mut peers = Peers::new(&args.peers, args.deadline_ms * 1_000_000);
+    let mut clocks = Clocks::new(&args.name);
+    let (mut unsynced, mut bad_beats) = (0u64, 0u64);
     // The robots commanded through this bridge: their last command, for the stop on loss.
     let mut commanded: HashMap<u32, WheelCommand> = HashMap::new();
     let (mut refused, mut refused_by): (u64, HashMap<String, u64>) = (0, HashMap::new());
@@ -402,7 +443,6 @@ fn run(args: &Args) -> Result<()> {
     );
     let started = Instant::now();
     let mut next_beat = Instant::now();
-    let mut beats = 0u64;
     let mut frames = Vec::new();
     let mut waiting_said = Instant::now();
     while bus.pause(Duration::from_millis(1)) {
@@ -417,16 +457,15 @@ fn run(args: &Args) -> Result<()> {
             for (_, sink, _) in &ins {
                 sink.refresh()?;
             }
-            beats += 1;
             heartbeat
-                .put(beats.to_le_bytes().to_vec())
+                .put(clocks.beat(now_ns()).encode())
                 .wait()
                 .map_err(|e| anyhow!("Zenoh heartbeat: {e}"))?;
             next_beat = now + Duration::from_millis(HEARTBEAT_MS);
         }
         for (_, source, publisher, last, sent) in &mut outs {
             frames.clear();
-            source.drain(&mut frames)?;
+            source.drain(&mut frames, &args.name)?;
             for f in frames.drain(..) {
                 publisher
                     .put(f.clone())
@@ -440,27 +479,64 @@ fn run(args: &Args) -> Result<()> {
         }
         while let Ok(incoming) = rx.try_recv() {
             match incoming {
-                // A peer that joins or comes back may hold the plan this host has not seen:
-                // ask for the last samples again (the query at start may have gone out before
-                // any link was up).
-                Incoming::Heartbeat(name) => match peers.heard(&name, now_ns()) {
-                    Some(Change::Joined(n)) => {
-                        eprintln!("perimeter_bridge: peer {n} joined");
+                // A peer joins once its clock is measured (before, its stamps could not be
+                // moved onto ours, and its samples are held back). A bridge whose clock was
+                // just measured, or a peer that comes back, may hold the plan this host has
+                // not seen: ask for the last samples then.
+                Incoming::Heartbeat(name, bytes, received) => {
+                    let beat = match Beat::decode(&bytes) {
+                        Ok(b) => b,
+                        Err(e) => {
+                            bad_beats += 1;
+                            if bad_beats == 1 || bad_beats % 100 == 0 {
+                                eprintln!(
+                                    "perimeter_bridge: ignored a heartbeat under {name:?}: {e} ({bad_beats} so far)"
+                                );
+                            }
+                            continue;
+                        }
+                    };
+                    let first = clocks.offset(&name).is_none();
+                    clocks.heard(&name, &beat, received);
+                    let Some(offset) = clocks.offset(&name) else {
+                        continue;
+                    };
+                    let clock = format!(
+                        "its clock {:+.6} s from ours, within {:.3} ms",
+                        offset.ns as f64 * 1e-9,
+                        offset.round_trip_ns as f64 * 0.5e-6
+                    );
+                    match peers.heard(&name, received) {
+                        Some(Change::Joined(n)) => {
+                            eprintln!("perimeter_bridge: peer {n} joined ({clock})")
+                        }
+                        Some(Change::Regained(n)) => {
+                            eprintln!("perimeter_bridge: peer {n} is back");
+                            ask_history(&tx)?;
+                        }
+                        _ if first => eprintln!("perimeter_bridge: bridge {name} heard ({clock})"),
+                        _ => {}
+                    }
+                    if first {
                         ask_history(&tx)?;
                     }
-                    Some(Change::Regained(n)) => {
-                        eprintln!("perimeter_bridge: peer {n} is back");
-                        ask_history(&tx)?;
-                    }
-                    _ => {}
-                },
+                }
                 Incoming::Sample(i, frame) => {
                     let (channel, sink, received) = &mut ins[i];
-                    match sink.publish(&frame) {
+                    match sink.publish(&frame, &clocks) {
                         Ok(command) => {
                             *received += 1;
                             if let Some(c) = command {
                                 commanded.insert(c.robot_id, c);
+                            }
+                        }
+                        Err(Refused::Unsynced(origin)) => {
+                            unsynced += 1;
+                            if unsynced == 1 || unsynced % 100 == 0 {
+                                eprintln!(
+                                    "perimeter_bridge: held back a frame on {} from {origin:?}, whose clock is not measured yet ({unsynced} so far)",
+                                    channel.key(&args.lab)
+                                );
                             }
                         }
                         Err(why) => {
@@ -471,6 +547,7 @@ fn run(args: &Args) -> Result<()> {
                                     format!("a command for robot {got} under robot {key}'s key")
                                 }
                                 Refused::Bus(e) => format!("bus: {e}"),
+                                Refused::Unsynced(_) => unreachable!("counted above"),
                             };
                             // Said the first time, then every hundredth: a flood must not
                             // drown the log.
@@ -511,7 +588,7 @@ fn run(args: &Args) -> Result<()> {
     let sent: u64 = outs.iter().map(|o| o.4).sum();
     let received: u64 = ins.iter().map(|i| i.2).sum();
     eprintln!(
-        "perimeter_bridge: {} stopped: {sent} frames out, {received} in, {refused} refused, {} network stalls",
+        "perimeter_bridge: {} stopped: {sent} frames out, {received} in, {refused} refused, {unsynced} held back before their sender's clock was measured, {bad_beats} bad heartbeats, {} network stalls",
         args.name, peers.stalls
     );
     Ok(())

@@ -9,6 +9,8 @@
 //! | 2 | wire version ([`VERSION`]) |
 //! | 2 | length n of the payload's type name |
 //! | n | the type name, as its bus service checks it (`perimeter::WheelCommand/2`: the name carries the layout's version) |
+//! | 2 | length m of the sending bridge's name |
+//! | m | that name: whose clock the payload's stamps are on ([`crate::clocks`]) |
 //! | 4 | payload length |
 //! | … | the payload: the sample, or for a plan or guard profile its header then its items |
 //!
@@ -24,7 +26,7 @@ use std::mem::size_of;
 /// First bytes of every frame.
 pub const MAGIC: [u8; 4] = *b"PMZB";
 /// The frame layout's version.
-pub const VERSION: u16 = 1;
+pub const VERSION: u16 = 2;
 /// The byte-order mark as written.
 const ORDER: u16 = 0x0102;
 
@@ -43,6 +45,9 @@ pub enum WireError {
     /// Another frame layout.
     #[error("frame version {0}, this build reads version {VERSION}")]
     Version(u16),
+    /// A sender's name that is not UTF-8.
+    #[error("the sender's name is not UTF-8")]
+    Origin,
     /// Another payload type (or another version of it).
     #[error("payload type {got:?}, expected {expected:?}")]
     Type {
@@ -84,28 +89,30 @@ fn read<T: Copy>(bytes: &[u8]) -> T {
     unsafe { std::ptr::read_unaligned(bytes.as_ptr().cast::<T>()) }
 }
 
-fn header(name: &str, payload: usize) -> Vec<u8> {
-    let mut out = Vec::with_capacity(14 + name.len() + payload);
+fn header(name: &str, origin: &str, payload: usize) -> Vec<u8> {
+    let mut out = Vec::with_capacity(16 + name.len() + origin.len() + payload);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&ORDER.to_ne_bytes());
     out.extend_from_slice(&VERSION.to_ne_bytes());
     out.extend_from_slice(&(name.len() as u16).to_ne_bytes());
     out.extend_from_slice(name.as_bytes());
+    out.extend_from_slice(&(origin.len() as u16).to_ne_bytes());
+    out.extend_from_slice(origin.as_bytes());
     out.extend_from_slice(&(payload as u32).to_ne_bytes());
     out
 }
 
-/// A fixed-size sample as a frame.
-pub fn encode<T: ZeroCopySend + Copy>(value: &T) -> Vec<u8> {
-    let mut out = header(type_name::<T>(), size_of::<T>());
+/// A fixed-size sample as a frame from the bridge called `origin`.
+pub fn encode<T: ZeroCopySend + Copy>(value: &T, origin: &str) -> Vec<u8> {
+    let mut out = header(type_name::<T>(), origin, size_of::<T>());
     out.extend_from_slice(bytes_of(value));
     out
 }
 
-/// A header-and-items sample (plan, guard profile) as a frame.
-pub fn encode_sliced<H: Sliced>(head: &H, items: &[H::Item]) -> Vec<u8> {
+/// A header-and-items sample (plan, guard profile) as a frame from `origin`.
+pub fn encode_sliced<H: Sliced>(head: &H, items: &[H::Item], origin: &str) -> Vec<u8> {
     let size = size_of::<H>() + std::mem::size_of_val(items);
-    let mut out = header(type_name::<H>(), size);
+    let mut out = header(type_name::<H>(), origin, size);
     out.extend_from_slice(bytes_of(head));
     for item in items {
         out.extend_from_slice(bytes_of(item));
@@ -113,8 +120,8 @@ pub fn encode_sliced<H: Sliced>(head: &H, items: &[H::Item]) -> Vec<u8> {
     out
 }
 
-/// The payload of a frame that says it carries `expected`.
-fn payload<'a>(frame: &'a [u8], expected: &'static str) -> Result<&'a [u8], WireError> {
+/// The payload of a frame that says it carries `expected`, and its sender's name.
+fn payload<'a>(frame: &'a [u8], expected: &'static str) -> Result<(&'a [u8], &'a str), WireError> {
     let short = || WireError::Truncated(frame.len());
     let take = |at: usize, n: usize| frame.get(at..at + n).ok_or_else(short);
     let magic: [u8; 4] = take(0, 4)?.try_into().expect("4 bytes");
@@ -139,36 +146,39 @@ fn payload<'a>(frame: &'a [u8], expected: &'static str) -> Result<&'a [u8], Wire
             expected,
         });
     }
-    let len = take(10 + n, 4).map(|b| u32::from_ne_bytes([b[0], b[1], b[2], b[3]]))? as usize;
-    let body = &frame[(14 + n).min(frame.len())..];
+    let m = u16_at(10 + n)? as usize;
+    let origin = std::str::from_utf8(take(12 + n, m)?).map_err(|_| WireError::Origin)?;
+    let at = 12 + n + m;
+    let len = take(at, 4).map(|b| u32::from_ne_bytes([b[0], b[1], b[2], b[3]]))? as usize;
+    let body = &frame[(at + 4).min(frame.len())..];
     if body.len() != len {
         return Err(WireError::Size {
             got: body.len(),
             expected: len,
         });
     }
-    Ok(body)
+    Ok((body, origin))
 }
 
-/// A fixed-size sample from a frame.
-pub fn decode<T: ZeroCopySend + Copy>(frame: &[u8]) -> Result<T, WireError> {
-    let body = payload(frame, type_name::<T>())?;
+/// A fixed-size sample from a frame, and its sender's name.
+pub fn decode<T: ZeroCopySend + Copy>(frame: &[u8]) -> Result<(T, &str), WireError> {
+    let (body, origin) = payload(frame, type_name::<T>())?;
     if body.len() != size_of::<T>() {
         return Err(WireError::Size {
             got: body.len(),
             expected: size_of::<T>(),
         });
     }
-    Ok(read(body))
+    Ok((read(body), origin))
 }
 
 /// A header-and-items sample from a frame: the header's own count must match the items that
-/// follow, and stay within what the bus service carries.
+/// follow, and stay within what the bus service carries. Also returns the sender's name.
 pub fn decode_sliced<H: Sliced>(
     frame: &[u8],
     count: impl Fn(&H) -> usize,
-) -> Result<(H, Vec<H::Item>), WireError> {
-    let body = payload(frame, type_name::<H>())?;
+) -> Result<(H, Vec<H::Item>, &str), WireError> {
+    let (body, origin) = payload(frame, type_name::<H>())?;
     let (head_len, item_len) = (size_of::<H>(), size_of::<H::Item>());
     if body.len() < head_len {
         return Err(WireError::Size {
@@ -186,7 +196,7 @@ pub fn decode_sliced<H: Sliced>(
         });
     }
     let items = body[head_len..].chunks_exact(item_len).map(read).collect();
-    Ok((head, items))
+    Ok((head, items, origin))
 }
 
 #[cfg(test)]
@@ -210,9 +220,9 @@ mod tests {
     #[test]
     fn samples_round_trip_bit_for_bit() {
         let c = command();
-        let frame = encode(&c);
+        let frame = encode(&c, "control");
         assert_eq!(&frame[..4], b"PMZB");
-        assert_eq!(decode::<WheelCommand>(&frame), Ok(c));
+        assert_eq!(decode::<WheelCommand>(&frame), Ok((c, "control")));
         // The payload is the sample's own bytes, after the header.
         assert_eq!(
             &frame[frame.len() - size_of::<WheelCommand>()..],
@@ -224,7 +234,10 @@ mod tests {
             ..PoseFrame::default()
         };
         poses.robots[1].x = 0.75;
-        assert_eq!(decode::<PoseFrame>(&encode(&poses)), Ok(poses));
+        assert_eq!(
+            decode::<PoseFrame>(&encode(&poses, "camera-host")),
+            Ok((poses, "camera-host"))
+        );
         let head = PlanHeader {
             plan_id: 5,
             segment_count: 2,
@@ -237,9 +250,10 @@ mod tests {
                 ..PlanSegment::default()
             },
         ];
-        let frame = encode_sliced(&head, &segments);
-        let (h, s) = decode_sliced::<PlanHeader>(&frame, |h| h.segment_count as usize).unwrap();
-        assert_eq!((h, s.as_slice()), (head, &segments[..]));
+        let frame = encode_sliced(&head, &segments, "");
+        let (h, s, origin) =
+            decode_sliced::<PlanHeader>(&frame, |h| h.segment_count as usize).unwrap();
+        assert_eq!((h, s.as_slice(), origin), (head, &segments[..], ""));
     }
 
     /// Garbage of every kind is refused with its reason: another program's bytes, a truncated
@@ -247,7 +261,7 @@ mod tests {
     /// it, a wrong size, a plan whose count disagrees with its items or exceeds the service's.
     #[test]
     fn garbage_is_refused() {
-        let frame = encode(&command());
+        let frame = encode(&command(), "driver");
         assert!(matches!(
             decode::<WheelCommand>(b"PMZ"),
             Err(WireError::Truncated(3))
@@ -260,8 +274,12 @@ mod tests {
         swapped[4..6].copy_from_slice(&ORDER.swap_bytes().to_ne_bytes());
         assert_eq!(decode::<WheelCommand>(&swapped), Err(WireError::ByteOrder));
         let mut version = frame.clone();
-        version[6..8].copy_from_slice(&2u16.to_ne_bytes());
-        assert_eq!(decode::<WheelCommand>(&version), Err(WireError::Version(2)));
+        version[6..8].copy_from_slice(&1u16.to_ne_bytes());
+        assert_eq!(decode::<WheelCommand>(&version), Err(WireError::Version(1)));
+        let at = frame.windows(6).position(|w| w == b"driver").unwrap();
+        let mut origin = frame.clone();
+        origin[at] = 0xff;
+        assert_eq!(decode::<WheelCommand>(&origin), Err(WireError::Origin));
         assert!(matches!(
             decode::<EStop>(&frame),
             Err(WireError::Type { .. })
@@ -286,7 +304,7 @@ mod tests {
             Err(WireError::Size { .. })
         ));
         // A payload length that agrees with the bytes but not with the type.
-        let mut wrong = header(type_name::<WheelCommand>(), 8);
+        let mut wrong = header(type_name::<WheelCommand>(), "driver", 8);
         wrong.extend_from_slice(&[0; 8]);
         assert!(matches!(
             decode::<WheelCommand>(&wrong),
@@ -296,7 +314,7 @@ mod tests {
             segment_count: 3,
             ..PlanHeader::default()
         };
-        let short = encode_sliced(&head, &[PlanSegment::default(); 2]);
+        let short = encode_sliced(&head, &[PlanSegment::default(); 2], "control");
         let count = |h: &PlanHeader| h.segment_count as usize;
         assert!(matches!(
             decode_sliced::<PlanHeader>(&short, count),
@@ -306,7 +324,7 @@ mod tests {
             segment_count: u32::MAX,
             ..PlanHeader::default()
         };
-        let frame = encode_sliced(&huge, &[]);
+        let frame = encode_sliced(&huge, &[], "control");
         assert!(matches!(
             decode_sliced::<PlanHeader>(&frame, count),
             Err(WireError::Size { .. })

@@ -3,7 +3,9 @@
 //! the commands; the driver host imports them. A plan published before the driver host's
 //! bridge starts reaches it; samples cross bit for bit; garbage on the keys is refused and
 //! never published; killing the control host's bridge makes the driver host's send every robot
-//! it commanded a stop within half a second.
+//! it commanded a stop within half a second. The driver "host" runs on a clock 1000 s ahead
+//! (`PERIMETER_CLOCK_OFFSET_NS`, as a machine booted earlier): the stamps that reach its bus
+//! must be on its clock.
 
 use bridge::wire;
 use bridge::zenoh::{self, Wait};
@@ -33,10 +35,15 @@ impl Drop for Running {
     }
 }
 
-/// A bridge with its stderr lines on a channel; returns once it says it is ready.
-fn bridge(args: &[&str]) -> (Running, Receiver<String>) {
+/// How far the driver host's clock is ahead of the control host's (ns).
+const AHEAD_NS: u64 = 1_000_000_000_000;
+
+/// A bridge with its clock `offset_ns` ahead and its stderr lines on a channel; returns once
+/// it says it is ready.
+fn bridge(args: &[&str], offset_ns: u64) -> (Running, Receiver<String>) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_perimeter_bridge"))
         .args(args)
+        .env(bus::clock::OFFSET_VAR, offset_ns.to_string())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -106,6 +113,7 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
     let plan_pub = control.plan_publisher().unwrap();
     let head = PlanHeader {
         plan_id: 77,
+        start_ns: bus::now_ns() + 3_000_000_000,
         segment_count: 3,
         speed: 0.06,
         ..PlanHeader::default()
@@ -123,20 +131,23 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
         .publisher::<WheelCommand>(bus::Topic::Command(0))
         .unwrap();
 
-    let (mut ctl_bridge, ctl_log) = bridge(&[
-        "--namespace",
-        &control_ns,
-        "--name",
-        "control",
-        "--lab",
-        &lab,
-        "--export",
-        "poses,plan,commands:0-1",
-        "--listen",
-        &endpoint,
-        "--peer",
-        "driver",
-    ]);
+    let (mut ctl_bridge, ctl_log) = bridge(
+        &[
+            "--namespace",
+            &control_ns,
+            "--name",
+            "control",
+            "--lab",
+            &lab,
+            "--export",
+            "poses,plan,commands:0-1",
+            "--listen",
+            &endpoint,
+            "--peer",
+            "driver",
+        ],
+        0,
+    );
     // The plan's publisher delivers its history to the bridge's subscriber as the planner's
     // loop does, then falls silent. The driver host joins a second later: it must still get
     // the plan.
@@ -150,21 +161,25 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
         .subscriber::<WheelCommand>(bus::Topic::Command(0))
         .unwrap();
     let plan_sub = driver.plan_subscriber().unwrap();
-    let (drv_bridge, drv_log) = bridge(&[
-        "--namespace",
-        &driver_ns,
-        "--name",
-        "driver",
-        "--lab",
-        &lab,
-        "--import",
-        "poses,plan,commands:0-1",
-        "--connect",
-        &endpoint,
-        "--peer",
-        "control",
-    ]);
-    wait_for(&drv_log, "peer control joined", Duration::from_secs(10));
+    let (drv_bridge, drv_log) = bridge(
+        &[
+            "--namespace",
+            &driver_ns,
+            "--name",
+            "driver",
+            "--lab",
+            &lab,
+            "--import",
+            "poses,plan,commands:0-1",
+            "--connect",
+            &endpoint,
+            "--peer",
+            "control",
+        ],
+        AHEAD_NS,
+    );
+    let joined = wait_for(&drv_log, "peer control joined", Duration::from_secs(10));
+    assert!(joined.contains("its clock -1000.0"), "{joined}");
     wait_for(&ctl_log, "peer driver joined", Duration::from_secs(10));
 
     let end = Instant::now() + Duration::from_secs(5);
@@ -175,7 +190,17 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
         assert!(Instant::now() < end, "the late joiner got no plan");
         std::thread::sleep(Duration::from_millis(10));
     };
-    assert_eq!(got_plan.0, head);
+    // The plan's start is on the driver host's clock, within what loopback's round trip
+    // leaves; everything else is as sent.
+    let start_error = got_plan.0.start_ns.abs_diff(head.start_ns + AHEAD_NS);
+    assert!(start_error < 5_000_000, "start off by {start_error} ns");
+    assert_eq!(
+        PlanHeader {
+            start_ns: head.start_ns,
+            ..got_plan.0
+        },
+        head
+    );
     assert_eq!(got_plan.1, segments);
 
     // Poses and commands cross bit for bit, in order (drained as they come: the bus keeps
@@ -213,7 +238,15 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
     }
     let sequences = |f: &[PoseFrame]| f.iter().map(|p| p.sequence).collect::<Vec<_>>();
     assert_eq!(sequences(&poses), sequences(&sent));
-    assert!(poses == sent, "the frames differ in content");
+    for (got, sent) in poses.iter().zip(&sent) {
+        let error = got.capture_ns.abs_diff(sent.capture_ns + AHEAD_NS);
+        assert!(error < 5_000_000, "capture stamp off by {error} ns");
+        let unstamped = PoseFrame {
+            capture_ns: sent.capture_ns,
+            ..*got
+        };
+        assert!(unstamped == *sent, "the frames differ in content");
+    }
     assert_eq!(
         commands.iter().map(|c| c.sequence).collect::<Vec<_>>(),
         (0..50).collect::<Vec<_>>()
@@ -221,7 +254,8 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
 
     // Garbage on the driver host's keys, from a stranger's session: another program's bytes,
     // a command under the poses key, a pose frame cut short, the wrong frame version, another
-    // robot's command on robot 0's key. None is published.
+    // robot's command on robot 0's key; a good frame from a bridge nobody measured the clock
+    // of (held back); a heartbeat that is not one. None is published.
     let mut config = zenoh::Config::default();
     config.insert_json5("mode", "\"peer\"").unwrap();
     config
@@ -233,21 +267,27 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
     let stranger = zenoh::open(config).wait().unwrap();
     let poses_key = format!("perimeter/{lab}/poses");
     let command_key = format!("perimeter/{lab}/robots/0/command");
-    let frame = wire::encode(&sent[3]);
+    let frame = wire::encode(&sent[3], "control");
     let mut old_version = frame.clone();
     old_version[6] ^= 0x7f;
-    let other_robot = wire::encode(&WheelCommand {
-        robot_id: 1,
-        mode: Mode::Track.code(),
-        v: 0.1,
-        ..WheelCommand::default()
-    });
-    let garbage: [(&str, Vec<u8>); 5] = [
+    let other_robot = wire::encode(
+        &WheelCommand {
+            robot_id: 1,
+            mode: Mode::Track.code(),
+            v: 0.1,
+            ..WheelCommand::default()
+        },
+        "control",
+    );
+    let beat_key = format!("perimeter/{lab}/bridge/stranger");
+    let garbage: [(&str, Vec<u8>); 7] = [
         (&poses_key, b"GET / HTTP/1.1\r\n\r\n".to_vec()),
-        (&poses_key, wire::encode(&commands[0])),
+        (&poses_key, wire::encode(&commands[0], "control")),
         (&poses_key, frame[..frame.len() - 9].to_vec()),
         (&poses_key, old_version),
         (&command_key, other_robot),
+        (&poses_key, wire::encode(&sent[3], "stranger")),
+        (&beat_key, b"\x01\x02".to_vec()),
     ];
     std::thread::sleep(Duration::from_millis(500));
     for (key, bytes) in &garbage {
@@ -291,5 +331,8 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
     );
 
     let last = stop(drv_bridge, &drv_log);
-    assert!(last.contains(", 5 refused, 1 network stalls"), "{last}");
+    assert!(
+        last.contains(", 5 refused, 1 held back before their sender's clock was measured, 1 bad heartbeats, 1 network stalls"),
+        "{last}"
+    );
 }

@@ -1,7 +1,31 @@
 //! Time stamps: `CLOCK_MONOTONIC` in nanoseconds, comparable across the processes of one host.
+//!
+//! Two hosts' monotonic clocks are unrelated (each counts from its own boot); the bridges
+//! translate stamps between them (docs/hosts.md). To rehearse that on one machine, a process
+//! started with `PERIMETER_CLOCK_OFFSET_NS=N` reads a clock N ns ahead of the host's (N may be
+//! negative): every process of a "host" given the same N behaves as on a machine booted N ns
+//! earlier.
 
-/// Now, in nanoseconds of `CLOCK_MONOTONIC`.
-pub fn now_ns() -> u64 {
+use std::sync::OnceLock;
+
+/// The environment variable that shifts this process's clock.
+pub const OFFSET_VAR: &str = "PERIMETER_CLOCK_OFFSET_NS";
+
+/// This process's shift from `CLOCK_MONOTONIC` (ns), read once. A value that is not an integer
+/// ends the process with a message: stamps from a clock other than the one asked for would
+/// be worse than no run.
+fn offset_ns() -> i64 {
+    static OFFSET: OnceLock<i64> = OnceLock::new();
+    *OFFSET.get_or_init(|| match std::env::var(OFFSET_VAR) {
+        Err(_) => 0,
+        Ok(v) => v.trim().parse().unwrap_or_else(|_| {
+            eprintln!("error: {OFFSET_VAR}={v:?}: expected an integer number of nanoseconds");
+            std::process::exit(2)
+        }),
+    })
+}
+
+fn monotonic_ns() -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
@@ -11,15 +35,26 @@ pub fn now_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// Sleeps until `deadline` (CLOCK_MONOTONIC ns) on an absolute timer, so periodic loops do not
-/// drift; returns at once if it has passed.
+/// Now, in nanoseconds of `CLOCK_MONOTONIC` (shifted by [`OFFSET_VAR`] if set).
+pub fn now_ns() -> u64 {
+    from_kernel(monotonic_ns())
+}
+
+/// A `CLOCK_MONOTONIC` stamp the kernel took (a video buffer's) on this process's clock.
+pub fn from_kernel(ns: u64) -> u64 {
+    ns.saturating_add_signed(offset_ns())
+}
+
+/// Sleeps until `deadline` (ns of [`now_ns`]'s clock) on an absolute timer, so periodic loops
+/// do not drift; returns at once if it has passed.
 pub fn sleep_until(deadline: u64) {
+    let deadline = deadline.saturating_add_signed(-offset_ns());
     let ts = libc::timespec {
         tv_sec: (deadline / 1_000_000_000) as libc::time_t,
         tv_nsec: (deadline % 1_000_000_000) as libc::c_long,
     };
     // SAFETY: a valid timespec; EINTR just ends the sleep early, the loop re-checks.
-    while now_ns() < deadline {
+    while monotonic_ns() < deadline {
         unsafe {
             libc::clock_nanosleep(
                 libc::CLOCK_MONOTONIC,

@@ -389,7 +389,9 @@ impl FrameSource for Device {
         self.monotonic = Some(monotonic);
         frame.sequence = b.sequence as u64 + 1;
         frame.capture_ns = if monotonic {
-            b.timestamp.tv_sec as u64 * 1_000_000_000 + b.timestamp.tv_usec as u64 * 1000
+            bus::clock::from_kernel(
+                b.timestamp.tv_sec as u64 * 1_000_000_000 + b.timestamp.tv_usec as u64 * 1000,
+            )
         } else {
             received
         };
