@@ -29,7 +29,8 @@ use zenoh::qos::CongestionControl;
 /// whose commands this bridge imports is sent a stop at once (the driver's own command
 /// timeout would stop it a little later), and the stall is counted. The heartbeats also
 /// measure each peer's clock offset (as NTP does); imported stamps are moved onto this host's
-/// clock, and a peer's samples are forwarded only once its offset is known.
+/// clock, and a peer's samples are forwarded only once its offset is known. Standard output
+/// says `peers up` once every --peer has joined; everything else goes to standard error.
 #[derive(Parser, Debug)]
 #[command(name = "perimeter_bridge", version)]
 struct Args {
@@ -445,6 +446,7 @@ fn run(args: &Args) -> Result<()> {
     let mut next_beat = Instant::now();
     let mut frames = Vec::new();
     let mut waiting_said = Instant::now();
+    let mut all_up_said = false;
     while bus.pause(Duration::from_millis(1)) {
         if args
             .duration
@@ -574,6 +576,12 @@ fn run(args: &Args) -> Result<()> {
                 );
                 stop_all(&ins, &commanded);
             }
+        }
+        // On stdout, once, for whoever waits on this host's side (lab run, before planning).
+        if !all_up_said && peers.all_up() {
+            println!("peers up");
+            let _ = std::io::Write::flush(&mut std::io::stdout());
+            all_up_said = true;
         }
         if !peers.all_up() && !peers.any_lost() && waiting_said.elapsed() > Duration::from_secs(5) {
             eprintln!(

@@ -67,17 +67,19 @@ impl Topic {
                 max_publishers: 2,
             },
             // The driver takes the latest; the depth lets a recorder keep every command.
+            // Subscribers: the driver, the recorder, the live view, a bridge to another host.
             Topic::Command(_) => Qos {
                 history: 0,
                 buffer: 16,
-                max_subscribers: 4,
+                max_subscribers: 6,
                 max_publishers: 2,
             },
+            // Publishers: this host's driver and a bridge carrying other hosts' drivers' status.
             Topic::Link => Qos {
                 history: 0,
                 buffer: 64,
                 max_subscribers: 8,
-                max_publishers: 2,
+                max_publishers: 4,
             },
             Topic::EStop => Qos {
                 history: 1,

@@ -64,6 +64,42 @@ pub fn binaries() -> Result<PathBuf> {
     Ok(dir)
 }
 
+/// [`binaries`], with `perimeter_bridge` among them (a feature of its crate, so the
+/// workspace's own build leaves it out): built through cargo as the others are, else it must
+/// be there.
+pub fn with_bridge() -> Result<PathBuf> {
+    let dir = binaries()?;
+    if let Ok(cargo) = std::env::var("CARGO") {
+        let workspace = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .parent()
+            .context("workspace directory")?;
+        let mut cmd = Command::new(cargo);
+        cmd.current_dir(workspace).args([
+            "build",
+            "-p",
+            "bridge",
+            "--features",
+            "zenoh",
+            "--bins",
+            "--quiet",
+        ]);
+        if dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        let status = cmd.status().context("run cargo build")?;
+        if !status.success() {
+            bail!("cargo build -p bridge --features zenoh failed ({status})");
+        }
+    }
+    if !dir.join("perimeter_bridge").exists() {
+        bail!(
+            "perimeter_bridge is not next to the lab in {}: build it with `cargo build --release --locked -p bridge --features zenoh`",
+            dir.display()
+        );
+    }
+    Ok(dir)
+}
+
 impl Launcher {
     /// A launcher for binaries in `bin_dir`, logging to `log_dir`.
     pub fn new(bin_dir: PathBuf, log_dir: PathBuf) -> Launcher {
@@ -84,10 +120,23 @@ impl Launcher {
         args: &[String],
         stdout: bool,
     ) -> Result<Option<ChildStdout>> {
+        self.spawn_env(name, program, args, stdout, &[])
+    }
+
+    /// [`Launcher::spawn`] with `env` added to the child's environment.
+    pub fn spawn_env(
+        &mut self,
+        name: &str,
+        program: &str,
+        args: &[String],
+        stdout: bool,
+        env: &[(&str, String)],
+    ) -> Result<Option<ChildStdout>> {
         let log = std::fs::File::create(self.log_dir.join(format!("{name}.log")))
             .with_context(|| format!("log file for {name}"))?;
         let mut cmd = Command::new(self.bin_dir.join(program));
         cmd.args(args).stdin(Stdio::null()).stderr(log.try_clone()?);
+        cmd.envs(env.iter().map(|(k, v)| (k, v)));
         cmd.stdout(if stdout {
             Stdio::piped()
         } else {

@@ -159,6 +159,34 @@ enum Command {
         trust: Box<camera_bridge::udp::TrustArgs>,
         #[command(flatten)]
         motion: Box<camera_bridge::jump::MotionArgs>,
+        /// Hosts file: the drivers of some robots run on other hosts (`lab node` there, or
+        /// started here for hosts marked `rehearse`), joined to this host's bus by
+        /// perimeter_bridge over Zenoh; planning waits until every host is heard. See
+        /// docs/hosts.md.
+        #[arg(long, conflicts_with = "replay")]
+        hosts: Option<PathBuf>,
+    },
+    /// One other host's side of a run split over hosts (docs/hosts.md): the bridge to the
+    /// control host and the driver of this host's robots (the hosts file says which), until
+    /// SIGINT/SIGTERM. The driver stops first (every robot stopped and confirmed), then the
+    /// bridge; while the control host is away, the robots are stopped within the hosts file's
+    /// deadline_ms.
+    Node {
+        /// Hosts file (the same on every host).
+        #[arg(long)]
+        hosts: PathBuf,
+        /// This host's name in it.
+        #[arg(long)]
+        name: String,
+        /// The lab's fleet file; this host drives its own robots of it.
+        #[arg(long)]
+        fleet: PathBuf,
+        /// This host's bus namespace.
+        #[arg(long, default_value = "perimeter")]
+        namespace: String,
+        /// Where the bridge's and the driver's logs go.
+        #[arg(long, default_value = ".")]
+        log_dir: PathBuf,
     },
     /// Record every channel of a running pipeline into an MCAP file (JSON, opens in Foxglove)
     /// until SIGINT/SIGTERM or --duration, with the view channels in Foxglove's schemas (scene,
@@ -508,6 +536,7 @@ fn main() {
             view_rate,
             trust,
             motion,
+            hosts,
         } => robot_poses
             .map(|p| parse_poses(&p))
             .transpose()
@@ -542,6 +571,7 @@ fn main() {
                     view_rate,
                     trust: *trust,
                     motion: *motion,
+                    hosts,
                     limits: lab::verdict::LimitFlags {
                         max_tracking_error,
                         min_obstacle_distance,
@@ -553,6 +583,19 @@ fn main() {
                 })
                 .map(|_| ())
             }),
+        Command::Node {
+            hosts,
+            name,
+            fleet,
+            namespace,
+            log_dir,
+        } => lab::node::node(&lab::node::NodeSettings {
+            hosts,
+            name,
+            fleet,
+            namespace,
+            log_dir,
+        }),
         Command::Estop {
             clear,
             namespace,

@@ -109,6 +109,9 @@ pub struct Metrics {
     pub commands_not_written: usize,
     /// The camera bridge's counters at its exit (from its log), when it ran live.
     pub camera_bridge: Option<camera_bridge::bridge::Counters>,
+    /// Across hosts (`lab run --hosts`): times a bridge lost another host for its deadline
+    /// during the run (its robots were stopped); None on one host.
+    pub network_stalls: Option<u64>,
 }
 
 /// What one frame gave the figures, for the checks downstream.
@@ -469,6 +472,7 @@ impl Figures {
             camera: String::new(),
             spacing: String::new(),
             camera_bridge: None,
+            network_stalls: None,
         };
         (metrics, self.latency)
     }

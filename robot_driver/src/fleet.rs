@@ -175,6 +175,30 @@ impl RobotEntry {
 }
 
 impl Fleet {
+    /// The fleet of robots `ids` alone (in the file's order), its settings kept; an id the
+    /// fleet does not have, or none at all, is an error.
+    pub fn only(&self, ids: &[u32]) -> anyhow::Result<Fleet> {
+        if let Some(id) = ids
+            .iter()
+            .find(|&&id| !self.robots.iter().any(|r| r.id == id))
+        {
+            anyhow::bail!("robot {id} is not in the fleet");
+        }
+        let robots: Vec<RobotEntry> = self
+            .robots
+            .iter()
+            .filter(|r| ids.contains(&r.id))
+            .cloned()
+            .collect();
+        if robots.is_empty() {
+            anyhow::bail!("no robots chosen");
+        }
+        Ok(Fleet {
+            driver: self.driver,
+            robots,
+        })
+    }
+
     /// Reads and checks a fleet file.
     pub fn load(path: &Path) -> anyhow::Result<Fleet> {
         let text = std::fs::read_to_string(path)
@@ -258,6 +282,25 @@ mod tests {
             err.contains("line 3") && err.contains("unknown variant"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn a_host_drives_its_own_robots_of_the_fleet() {
+        let text = (0..4)
+            .map(|i| {
+                format!(
+                    "[[robot]]\nid = {i}\nprotocol = \"epuck2-wifi\"\naddress = \"127.0.0.1:{}\"\n",
+                    1000 + i
+                )
+            })
+            .collect::<String>();
+        let f = Fleet::parse(&format!("[driver]\ncmd_timeout_ms = 150\n{text}")).unwrap();
+        let b = f.only(&[3, 1]).unwrap();
+        assert_eq!(b.robots.iter().map(|r| r.id).collect::<Vec<_>>(), [1, 3]);
+        assert_eq!(b.robots[1].address.as_deref(), Some("127.0.0.1:1003"));
+        assert_eq!(b.driver, f.driver);
+        assert!(f.only(&[2, 9]).unwrap_err().to_string().contains("robot 9"));
+        assert!(f.only(&[]).is_err());
     }
 
     #[test]

@@ -42,6 +42,10 @@ enum Command {
         /// Fleet file (TOML, see docs/driver.md "Fleet files").
         #[arg(long)]
         fleet: PathBuf,
+        /// Drive only these robots of the fleet (ids, e.g. `4,5,6,7`): a lab whose robots are
+        /// split over several hosts gives each host's driver its own (docs/hosts.md).
+        #[arg(long, value_delimiter = ',')]
+        robots: Option<Vec<u32>>,
         /// Bus namespace.
         #[arg(long, default_value = "perimeter")]
         namespace: String,
@@ -74,8 +78,18 @@ enum Command {
     },
 }
 
-fn run(fleet_path: PathBuf, namespace: String, rt: bus::rt::Realtime) -> Result<()> {
-    let fleet = Fleet::load(&fleet_path)?;
+fn run(
+    fleet_path: PathBuf,
+    robots: Option<Vec<u32>>,
+    namespace: String,
+    rt: bus::rt::Realtime,
+) -> Result<()> {
+    let mut fleet = Fleet::load(&fleet_path)?;
+    if let Some(ids) = &robots {
+        fleet = fleet
+            .only(ids)
+            .with_context(|| format!("{}: --robots", fleet_path.display()))?;
+    }
     let bus = Bus::new(&namespace, "robot_driver")?;
     let commands = fleet
         .robots
@@ -200,9 +214,10 @@ fn main() {
     let result = match cli.command {
         Command::Run {
             fleet,
+            robots,
             namespace,
             realtime,
-        } => run(fleet, namespace, realtime),
+        } => run(fleet, robots, namespace, realtime),
         Command::Stop { fleet, timeout_ms } => stop(fleet, timeout_ms),
         Command::Probe { fleet } => probe(fleet),
     };

@@ -18,6 +18,8 @@ use anyhow::{Context, Result, bail};
 use planner::scenario::Scenario;
 use std::path::PathBuf;
 
+pub use shutdown::stop_fleet_directly;
+
 /// The built-in default scenario (the e-puck lab).
 pub use planner::scenario::EPUCK_LAB as DEFAULT_SCENARIO;
 
@@ -77,6 +79,8 @@ pub struct RunSettings {
     pub trust: camera_bridge::udp::TrustArgs,
     /// How far a robot moves between frames, for the bridge's jump check.
     pub motion: camera_bridge::jump::MotionArgs,
+    /// The hosts file: some robots' drivers run on other hosts (docs/hosts.md).
+    pub hosts: Option<PathBuf>,
 }
 
 /// The real-time setup of each hot-path process under `lab run --realtime`.
@@ -199,6 +203,9 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             scenario_path.display()
         );
     }
+    if settings.hosts.is_some() && settings.replay.is_some() {
+        bail!("--hosts puts drivers on other hosts, and a replay drives no robots");
+    }
     check_limits(&sc, &scenario_path)?;
     let limits = crate::verdict::Limits::new(&sc, &settings.limits)?;
     if settings.fleet.is_none() && settings.replay.is_none() {
@@ -221,9 +228,14 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
     // Listening before anything starts (a taken port fails the run here), in a thread of its
     // own with its own bus subscriptions: the supervision never waits for it.
     let live_view = view::start_for_run(settings.live.as_deref(), &ns, &sc, n as u32)?;
-    let mut launcher = Launcher::new(launch::binaries()?, dir.clone());
+    let bins = if settings.hosts.is_some() {
+        launch::with_bridge()?
+    } else {
+        launch::binaries()?
+    };
+    let mut launcher = Launcher::new(bins, dir.clone());
     // The fleet the driver drives, for stopping its robots directly if it dies.
-    let mut driven_fleet: Option<PathBuf> = None;
+    let mut driven_fleet: Option<shutdown::Driven> = None;
     let mut stopped_directly = false;
     let outcome = (|| -> Result<(String, bool)> {
         start::launch(

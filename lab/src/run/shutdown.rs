@@ -7,17 +7,29 @@ use crate::launch::Launcher;
 use std::path::PathBuf;
 use std::time::Duration;
 
-/// Stops the trackers and the planner, then the driver.
+/// The robots this host's driver drives: the fleet file's, or those of them the hosts file
+/// leaves on this host.
+#[derive(Debug, Clone)]
+pub struct Driven {
+    /// The fleet file.
+    pub fleet: PathBuf,
+    /// Its robots driven here (None: all).
+    pub robots: Option<Vec<u32>>,
+}
+
+/// Stops the trackers and the planner, then the drivers: this host's, and the rehearsed other
+/// hosts' (`lab node`, which stops its own driver first).
 pub(super) fn stop_command_sources(launcher: &mut Launcher) {
     launcher.stop(&["tracker", "planner"], Duration::from_secs(3));
     launcher.stop(&["robot_driver"], Duration::from_secs(3));
+    launcher.stop(&["node-"], Duration::from_secs(6));
 }
 
 /// Whatever happened: no child outlives the lab, a driver that failed has its robots stopped
 /// directly (unless supervision did already) and every exit status is printed.
 pub(super) fn finish(
     launcher: &mut Launcher,
-    driven_fleet: Option<&PathBuf>,
+    driven_fleet: Option<&Driven>,
     stopped_directly: bool,
 ) {
     stop_command_sources(launcher);
@@ -43,18 +55,27 @@ pub(super) fn finish(
     }
 }
 
-/// The second line of defence when the driver is gone: every robot of `fleet` gets a stop
+/// The second line of defence when the driver is gone: every robot it drove gets a stop
 /// directly (`robot_driver stop`, in process), each result on stderr.
-pub(super) fn stop_directly(fleet: &std::path::Path) {
-    let f = match robot_driver::fleet::Fleet::load(fleet) {
-        Ok(f) => f,
-        Err(e) => {
-            eprintln!("lab: cannot stop the robots directly: {e:#}");
-            return;
-        }
-    };
+pub(super) fn stop_directly(driven: &Driven) {
+    let f =
+        match robot_driver::fleet::Fleet::load(&driven.fleet).and_then(|f| match &driven.robots {
+            Some(ids) => f.only(ids),
+            None => Ok(f),
+        }) {
+            Ok(f) => f,
+            Err(e) => {
+                eprintln!("lab: cannot stop the robots directly: {e:#}");
+                return;
+            }
+        };
+    stop_fleet_directly(&f);
+}
+
+/// Every robot of `f` gets a stop directly, each result on stderr.
+pub fn stop_fleet_directly(f: &robot_driver::fleet::Fleet) {
     eprintln!("lab: robot_driver is gone; stopping every robot directly");
-    for (o, r) in robot_driver::stop::stop_fleet(&f, Duration::from_secs(1))
+    for (o, r) in robot_driver::stop::stop_fleet(f, Duration::from_secs(1))
         .iter()
         .zip(&f.robots)
     {

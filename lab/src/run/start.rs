@@ -2,6 +2,7 @@
 //! the arena (the robots' ports, written into a fleet file) or the real fleet, the driver, one
 //! tracker per robot, the planner.
 
+use super::shutdown::Driven;
 use super::{RunSettings, realtime};
 use crate::launch::Launcher;
 use anyhow::{Context, Result, bail};
@@ -18,7 +19,7 @@ pub(super) fn launch(
     scenario_path: &Path,
     dir: &Path,
     launcher: &mut Launcher,
-    driven_fleet: &mut Option<PathBuf>,
+    driven_fleet: &mut Option<Driven>,
 ) -> Result<()> {
     let n = sc.robots.count;
     let ns = &settings.namespace;
@@ -153,15 +154,27 @@ pub(super) fn launch(
             "lab: fleet file {} (for `lab estop --fleet` should the driver die)",
             fleet_path.display()
         );
-        *driven_fleet = Some(fleet_path.clone());
-        let mut args = vec![
-            "run".into(),
-            "--fleet".into(),
-            fleet_path.to_string_lossy().into_owned(),
-        ];
-        nsarg(&mut args);
-        rt(&mut args, realtime::driver());
-        launcher.spawn("robot_driver", "robot_driver", &args, false)?;
+        let local = match &settings.hosts {
+            Some(file) => Some(start_hosts(settings, file, &fleet_path, dir, launcher)?),
+            None => None,
+        };
+        if local.as_ref().is_none_or(|ids| !ids.is_empty()) {
+            *driven_fleet = Some(Driven {
+                fleet: fleet_path.clone(),
+                robots: local.clone(),
+            });
+            let mut args = vec![
+                "run".into(),
+                "--fleet".into(),
+                fleet_path.to_string_lossy().into_owned(),
+            ];
+            if let Some(ids) = &local {
+                args.extend(["--robots".into(), crate::hosts::robot_list(ids)]);
+            }
+            nsarg(&mut args);
+            rt(&mut args, realtime::driver());
+            launcher.spawn("robot_driver", "robot_driver", &args, false)?;
+        }
     }
     for id in 0..n {
         let mut args = vec!["run".into(), "--robot".into(), id.to_string()];
@@ -199,6 +212,98 @@ pub(super) fn launch(
         .collect();
     std::fs::write(dir.join("pids.json"), serde_json::to_string_pretty(&pids)?)?;
     Ok(())
+}
+
+/// Starts this host's bridge to the other hosts of `file` and the rehearsed ones' `lab node`,
+/// and waits until every host is heard; returns the robots left to this host's driver.
+fn start_hosts(
+    settings: &RunSettings,
+    file: &Path,
+    fleet_path: &Path,
+    dir: &Path,
+    launcher: &mut Launcher,
+) -> Result<Vec<u32>> {
+    let hosts = crate::hosts::Hosts::load(file)?;
+    let fleet = robot_driver::fleet::Fleet::load(fleet_path)?;
+    let remote = hosts.remote_robots();
+    fleet
+        .only(&remote)
+        .with_context(|| format!("{}: the robots it puts on other hosts", file.display()))?;
+    let out = launcher
+        .spawn(
+            "perimeter_bridge",
+            "perimeter_bridge",
+            &hosts.control_bridge_args(&settings.namespace),
+            true,
+        )?
+        .context("perimeter_bridge stdout")?;
+    let mut waits_for_people = false;
+    for h in &hosts.hosts {
+        if h.rehearse {
+            let namespace = format!("{}-{}", settings.namespace, h.name);
+            bus::ports::check_namespace(&namespace)
+                .with_context(|| format!("host {}'s rehearsal namespace", h.name))?;
+            let args: Vec<String> = [
+                "node",
+                "--hosts",
+                &file.to_string_lossy(),
+                "--name",
+                &h.name,
+                "--fleet",
+                &fleet_path.to_string_lossy(),
+                "--namespace",
+                &namespace,
+                "--log-dir",
+                &dir.join(&h.name).to_string_lossy(),
+            ]
+            .map(String::from)
+            .to_vec();
+            let offset = (h.clock_offset_s * 1e9).round() as i64;
+            launcher.spawn_env(
+                &format!("node-{}", h.name),
+                "lab",
+                &args,
+                false,
+                &[(bus::clock::OFFSET_VAR, offset.to_string())],
+            )?;
+            eprintln!(
+                "lab: rehearsing host {} on namespace {namespace}, its clock {:+} s ahead",
+                h.name, h.clock_offset_s
+            );
+        } else {
+            waits_for_people = true;
+            eprintln!(
+                "lab: waiting for host {}: start `lab node --hosts HOSTS --name {} --fleet FLEET` there (robots {})",
+                h.name,
+                h.name,
+                crate::hosts::robot_list(&h.robots)
+            );
+        }
+    }
+    // Someone may have to walk to another machine.
+    let patience = Duration::from_secs(if waits_for_people { 600 } else { 60 });
+    launcher.read_startup("perimeter_bridge", out, patience, |l| {
+        (l == "peers up").then_some(())
+    })?;
+    eprintln!(
+        "lab: every host is up: {}",
+        hosts
+            .hosts
+            .iter()
+            .map(|h| format!(
+                "{} (robots {})",
+                h.name,
+                crate::hosts::robot_list(&h.robots)
+            ))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(fleet
+        .robots
+        .iter()
+        .map(|r| r.id)
+        .filter(|id| !remote.contains(id))
+        .collect())
 }
 
 /// Starts the simulated arena, its camera sending detections to the bridge at `bridge_addr`

@@ -12,7 +12,7 @@ use anyhow::Result;
 use bus::{Bus, PlanState, now_ns};
 use iceoryx2::prelude::*;
 use planner::scenario::Scenario;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 /// What a supervised run leaves for the report.
@@ -41,7 +41,7 @@ pub(super) fn supervise(
     dir: &Path,
     limits: Limits,
     launcher: &mut Launcher,
-    driven_fleet: Option<&PathBuf>,
+    driven_fleet: Option<&shutdown::Driven>,
     stopped_directly: &mut bool,
 ) -> Result<Supervised> {
     let n = sc.robots.count;

@@ -371,6 +371,26 @@ pub(super) fn links(r: &Run) -> ((u64, u64, u64), Vec<Violation>) {
 
 /// Processes: none may die during the run, be killed at shutdown or exit with an error; and
 /// the planner must not have stopped the escort.
+/// A host lost during the run stopped its robots: the escort did not go as planned.
+pub(super) fn network(m: &crate::metrics::Metrics) -> Vec<Violation> {
+    match m.network_stalls {
+        Some(n) if n > 0 => {
+            let mut x = Violation::new(
+                "network",
+                Vec::new(),
+                format!(
+                    "{n} network stall(s): a host went unheard for the bridges' deadline and the robots driven through it were stopped (perimeter_bridge.log)"
+                ),
+            );
+            x.value = Some(n as f64);
+            x.limit = Some(0.0);
+            x.process = Some("perimeter_bridge".into());
+            vec![x]
+        }
+        _ => Vec::new(),
+    }
+}
+
 pub(super) fn processes(r: &Run, launcher: &Launcher) -> Vec<Violation> {
     let mut v = Vec::new();
     for (name, status) in r.died {

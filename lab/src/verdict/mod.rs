@@ -179,6 +179,31 @@ pub fn bridge_counters(dir: &Path) -> Option<Counters> {
         .and_then(Counters::parse_status)
 }
 
+/// Network stalls the run's bridges said (`perimeter_bridge: network stall: …` in
+/// DIR/perimeter_bridge.log and, for rehearsed hosts, DIR/<host>/perimeter_bridge.log); None
+/// when no bridge ran.
+pub fn network_stalls(dir: &Path) -> Option<u64> {
+    let mut logs = vec![dir.join("perimeter_bridge.log")];
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        logs.extend(
+            entries
+                .filter_map(Result::ok)
+                .map(|e| e.path().join("perimeter_bridge.log")),
+        );
+    }
+    let texts: Vec<String> = logs
+        .iter()
+        .filter_map(|l| std::fs::read_to_string(l).ok())
+        .collect();
+    (!texts.is_empty()).then(|| {
+        texts
+            .iter()
+            .flat_map(|t| t.lines())
+            .filter(|l| l.starts_with("perimeter_bridge: network stall:"))
+            .count() as u64
+    })
+}
+
 fn drops(c: Option<Counters>) -> String {
     let Some(c) = c else { return String::new() };
     let parts: Vec<String> = [(c.too_old, "too old"), (c.future, "in the future")]
@@ -254,6 +279,9 @@ pub fn print(m: &Metrics, verdict: Option<&Verdict>) {
     }
     if let Some(d) = m.camera_bridge.as_ref().and_then(Counters::distrusted) {
         eprintln!("lab: camera bridge: {d}");
+    }
+    if let Some(n) = m.network_stalls {
+        eprintln!("lab: across hosts: {n} network stalls");
     }
     for d in &v.degradations {
         eprintln!("lab: degraded: {}", degradation_words(d));

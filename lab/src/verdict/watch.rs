@@ -230,6 +230,7 @@ impl Watch {
             bridge_counters(&self.dir)
         };
         m.camera_bridge = bridge;
+        m.network_stalls = super::network_stalls(&self.dir);
         let m = &*m;
         let r = Run::new(self, sc, rec, m, tally, losses, stop_ns, bridge);
         let mut v = checks::rejoin(&r);
@@ -243,6 +244,7 @@ impl Watch {
         let ((stale_total, errors_total, reconnects_total), links) = checks::links(&r);
         v.extend(links);
         v.extend(checks::processes(&r, launcher));
+        v.extend(checks::network(m));
         let degradations = r
             .running
             .as_ref()
