@@ -78,6 +78,11 @@ struct Args {
     duration: Option<f64>,
 }
 
+/// Longest a sample on an exported channel waits for the loop (bridge_bench hop: 250 µs
+/// halves the 1 ms poll's per-hop latency for a few per cent of a core at 4000 wake-ups a
+/// second).
+const POLL: Duration = Duration::from_micros(250);
+
 /// A frame that came in over Zenoh, by the index of its import.
 enum Incoming {
     Sample(usize, Vec<u8>),
@@ -447,7 +452,10 @@ fn run(args: &Args) -> Result<()> {
     let mut frames = Vec::new();
     let mut waiting_said = Instant::now();
     let mut all_up_said = false;
-    while bus.pause(Duration::from_millis(1)) {
+    // The loop waits for frames from Zenoh (handled as they come) and otherwise drains the
+    // exported channels every POLL: a frame waits at most that long to leave.
+    while bus.pause(Duration::ZERO) {
+        let first = rx.recv_timeout(POLL).ok();
         if args
             .duration
             .is_some_and(|d| started.elapsed().as_secs_f64() >= d)
@@ -479,7 +487,10 @@ fn run(args: &Args) -> Result<()> {
                 }
             }
         }
-        while let Ok(incoming) = rx.try_recv() {
+        for incoming in first
+            .into_iter()
+            .chain(std::iter::from_fn(|| rx.try_recv().ok()))
+        {
             match incoming {
                 // A peer joins once its clock is measured (before, its stamps could not be
                 // moved onto ours, and its samples are held back). A bridge whose clock was
