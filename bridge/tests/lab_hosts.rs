@@ -3,10 +3,15 @@
 //! rehearses a second host (its own bus namespace, its clock 1000 s ahead) whose `lab node`
 //! drives robots 2 and 3 through its own bridge. The run must pass its verdict — every robot
 //! tracked, its link reported, no stale stops, which a stamp left on the wrong clock would
-//! cause — with no network stall, and the latency figures must be those of one host.
+//! cause — with no network stall, and the latency figures must be those of one host. When the
+//! far host's bridge is killed mid-escort, its robots stop within half a second and the
+//! verdict fails on the network stall.
 
+use std::io::BufRead;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
 
 /// The workspace's binaries, built with this test's profile (the bridge's own is built with
 /// the feature by this test's build).
@@ -28,11 +33,11 @@ fn bin_dir() -> PathBuf {
     dir
 }
 
-#[test]
-fn the_default_scenario_passes_with_two_robots_driven_from_another_host() {
-    let bins = bin_dir();
+/// A scratch directory and a hosts file putting robots 2 and 3 on a rehearsed host 1000 s
+/// ahead, its bridge reaching ours on a free loopback port.
+fn setup(name: &str) -> (PathBuf, PathBuf) {
     let pid = std::process::id();
-    let out = std::env::temp_dir().join(format!("perimeter-lab-hosts-{pid}"));
+    let out = std::env::temp_dir().join(format!("perimeter-lab-hosts-{name}-{pid}"));
     let _ = std::fs::remove_dir_all(&out);
     std::fs::create_dir_all(&out).unwrap();
     let port = std::net::TcpListener::bind("127.0.0.1:0")
@@ -44,17 +49,33 @@ fn the_default_scenario_passes_with_two_robots_driven_from_another_host() {
     std::fs::write(
         &hosts,
         format!(
-            "lab = \"hosts{pid}\"\nlisten = \"tcp/127.0.0.1:{port}\"\n\n[[host]]\nname = \"arena-b\"\nrobots = [2, 3]\nconnect = \"tcp/127.0.0.1:{port}\"\nrehearse = true\nclock_offset_s = 1000.0\n"
+            "lab = \"{name}{pid}\"\nlisten = \"tcp/127.0.0.1:{port}\"\n\n[[host]]\nname = \"arena-b\"\nrobots = [2, 3]\nconnect = \"tcp/127.0.0.1:{port}\"\nrehearse = true\nclock_offset_s = 1000.0\n"
         ),
     )
     .unwrap();
-    let run = out.join("run");
-    let result = Command::new(bins.join("lab"))
-        .args(["run", "--hosts"])
-        .arg(&hosts)
+    (out, hosts)
+}
+
+fn lab_run(bins: &Path, hosts: &Path, run: &Path, namespace: &str) -> Command {
+    let mut c = Command::new(bins.join("lab"));
+    c.args(["run", "--hosts"])
+        .arg(hosts)
         .arg("--out")
-        .arg(&run)
-        .args(["--namespace", &format!("hosts{pid}")])
+        .arg(run)
+        .args(["--namespace", namespace]);
+    c
+}
+
+fn metrics(run: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(run.join("metrics.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn the_default_scenario_passes_with_two_robots_driven_from_another_host() {
+    let bins = bin_dir();
+    let (out, hosts) = setup("pass");
+    let run = out.join("run");
+    let result = lab_run(&bins, &hosts, &run, &format!("pass{}", std::process::id()))
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&result.stderr);
@@ -62,8 +83,7 @@ fn the_default_scenario_passes_with_two_robots_driven_from_another_host() {
     assert!(result.status.success(), "lab run failed");
     assert!(stderr.contains("lab: every host is up: arena-b (robots 2,3)"));
 
-    let metrics: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("metrics.json")).unwrap()).unwrap();
+    let metrics = metrics(&run);
     assert_eq!(metrics["verdict"]["passed"], true, "{}", metrics["verdict"]);
     assert_eq!(metrics["network_stalls"], 0);
     // Each host's driver drove its own two robots.
@@ -90,5 +110,115 @@ fn the_default_scenario_passes_with_two_robots_driven_from_another_host() {
         (0.0..200.0).contains(&p99_ms),
         "capture→wire p99 {p99_ms} ms"
     );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The pid of the running bridge of bus namespace `namespace`, from /proc.
+fn bridge_of(namespace: &str) -> Option<i32> {
+    std::fs::read_dir("/proc").ok()?.find_map(|e| {
+        let e = e.ok()?;
+        let pid: i32 = e.file_name().to_str()?.parse().ok()?;
+        let cmdline = std::fs::read(e.path().join("cmdline")).ok()?;
+        let args: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
+        let is_bridge = args
+            .first()
+            .is_some_and(|a| a.ends_with(b"perimeter_bridge"));
+        let on_ns = args
+            .windows(2)
+            .any(|w| w[0] == b"--namespace" && w[1] == namespace.as_bytes());
+        (is_bridge && on_ns).then_some(pid)
+    })
+}
+
+/// The far host's bridge dies mid-escort: its robots are stopped on the wire within half a
+/// second, the run ends failed, and the verdict counts the network stall.
+#[test]
+fn a_host_lost_mid_run_stops_its_robots_and_fails_the_verdict() {
+    let bins = bin_dir();
+    let (out, hosts) = setup("lost");
+    let run = out.join("run");
+    let namespace = format!("lost{}", std::process::id());
+    let mut lab = lab_run(&bins, &hosts, &run, &namespace)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = lab.stderr.take().unwrap();
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            eprintln!("{line}");
+            let _ = tx.send(line);
+        }
+    });
+    let escorting = Instant::now() + Duration::from_secs(120);
+    loop {
+        let line = rx
+            .recv_timeout(escorting.saturating_duration_since(Instant::now()))
+            .expect("the escort did not get going");
+        if line.contains("[escorting] plan time 3.") {
+            break;
+        }
+    }
+    let far = bridge_of(&format!("{namespace}-arena-b")).expect("the far host's bridge");
+    let killed_ns = bus::now_ns();
+    // SAFETY: kill(2) on a process this test's run started.
+    unsafe { libc::kill(far, libc::SIGKILL) };
+    let status = lab.wait().unwrap();
+    assert!(!status.success(), "the run should fail when a host is lost");
+
+    let m = metrics(&run);
+    assert_eq!(m["verdict"]["passed"], false);
+    assert!(
+        m["network_stalls"].as_u64().unwrap() >= 1,
+        "{}",
+        m["network_stalls"]
+    );
+    let kinds: Vec<&str> = m["verdict"]["violations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|v| v["kind"].as_str())
+        .collect();
+    assert!(kinds.contains(&"network"), "{kinds:?}");
+    // Robots 2 and 3: moving before the kill, a zero command on the wire within 0.5 s after.
+    let wire = std::fs::read_to_string(run.join("wire.csv")).unwrap();
+    for robot in [2u32, 3] {
+        let rows: Vec<(u64, i64, i64)> = wire
+            .lines()
+            .skip(1)
+            .filter_map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                (f.get(1)?.parse::<u32>().ok()? == robot).then_some((
+                    f[0].parse().ok()?,
+                    f.get(2)?.parse().ok()?,
+                    f.get(3)?.parse().ok()?,
+                ))
+            })
+            .collect();
+        assert!(
+            rows.iter()
+                .any(|&(t, l, r)| t < killed_ns && (l, r) != (0, 0)),
+            "robot {robot} never moved"
+        );
+        let stop = rows
+            .iter()
+            .find(|&&(t, l, r)| t >= killed_ns && (l, r) == (0, 0))
+            .unwrap_or_else(|| panic!("robot {robot} got no stop after the kill"));
+        let after = (stop.0 - killed_ns) as f64 * 1e-9;
+        assert!(
+            after < 0.5,
+            "robot {robot} stopped {after:.3} s after the kill"
+        );
+        // And stayed stopped: nothing but zeros after it.
+        assert!(
+            rows.iter()
+                .filter(|&&(t, _, _)| t > stop.0)
+                .all(|&(_, l, r)| (l, r) == (0, 0)),
+            "robot {robot} moved again"
+        );
+    }
     let _ = std::fs::remove_dir_all(&out);
 }

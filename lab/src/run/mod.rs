@@ -254,6 +254,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             ok,
             watch,
             written,
+            network_stalls,
         } = supervise::supervise(
             &settings,
             &sc,
@@ -265,6 +266,7 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
         )?;
         let analysed = analysis.finish(&rec, watch.stop_ns(), &ph, &ending);
         let mut m = analysed.metrics;
+        m.network_stalls = network_stalls;
         m.camera = match (&settings.replay, &settings.fleet, &settings.render) {
             (Some(f), _, _) => format!("replay of {}", f.display()),
             (_, Some(_), _) => "a real camera's detections (camera_bridge run)".into(),

@@ -20,9 +20,31 @@ pub struct Driven {
 /// Stops the trackers and the planner, then the drivers: this host's, and the rehearsed other
 /// hosts' (`lab node`, which stops its own driver first).
 pub(super) fn stop_command_sources(launcher: &mut Launcher) {
+    stop_here(launcher);
+    launcher.stop(&["node-"], Duration::from_secs(6));
+}
+
+/// The trackers and the planner, then this host's driver.
+fn stop_here(launcher: &mut Launcher) {
     launcher.stop(&["tracker", "planner"], Duration::from_secs(3));
     launcher.stop(&["robot_driver"], Duration::from_secs(3));
+}
+
+/// [`stop_command_sources`] in a run over several hosts; returns the network stalls the bridges
+/// said during the run. A host lost in the run's last moments is known only once the bridges'
+/// deadline has passed, and stopping a rehearsed host ends its bridge, which the others would
+/// count too: so the count is taken one deadline after the robots were stopped, before the
+/// rehearsed hosts are.
+pub(super) fn stop_command_sources_across_hosts(
+    launcher: &mut Launcher,
+    deadline_ms: u64,
+    dir: &std::path::Path,
+) -> u64 {
+    stop_here(launcher);
+    std::thread::sleep(Duration::from_millis(deadline_ms + 150));
+    let stalls = crate::verdict::network_stalls(dir).unwrap_or(0);
     launcher.stop(&["node-"], Duration::from_secs(6));
+    stalls
 }
 
 /// Whatever happened: no child outlives the lab, a driver that failed has its robots stopped

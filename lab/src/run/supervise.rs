@@ -31,6 +31,8 @@ pub(super) struct Supervised {
     pub watch: Watch,
     /// The recording's figures, or why it could not be finished.
     pub written: Result<Written>,
+    /// Across hosts: the network stalls the bridges said during the run.
+    pub network_stalls: Option<u64>,
 }
 
 /// Supervises the launched processes until the run ends, then stops them in order and
@@ -164,8 +166,21 @@ pub(super) fn supervise(
     }
     let (ph, _) = phase(&rec);
     watch.stopping();
+    // From here the robots are stopped by decision: their deceleration is not judged against
+    // trajectories that go on (the distance checks still see every frame).
+    rec.stopped_ns.get_or_insert(watch.stop_ns());
     eprintln!("lab: {ending}; stopping the robots and shutting down");
-    shutdown::stop_command_sources(launcher);
+    let network_stalls = match &settings.hosts {
+        Some(file) => Some(shutdown::stop_command_sources_across_hosts(
+            launcher,
+            crate::hosts::Hosts::load(file)?.deadline_ms,
+            dir,
+        )),
+        None => {
+            shutdown::stop_command_sources(launcher);
+            None
+        }
+    };
     // The last commands and link statuses are still on their way.
     std::thread::sleep(Duration::from_millis(100));
     let written = match live.take(&recorder, &mut rec) {
@@ -192,6 +207,7 @@ pub(super) fn supervise(
         ok,
         watch,
         written,
+        network_stalls,
     })
 }
 

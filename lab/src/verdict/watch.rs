@@ -230,7 +230,6 @@ impl Watch {
             bridge_counters(&self.dir)
         };
         m.camera_bridge = bridge;
-        m.network_stalls = super::network_stalls(&self.dir);
         let m = &*m;
         let r = Run::new(self, sc, rec, m, tally, losses, stop_ns, bridge);
         let mut v = checks::rejoin(&r);
