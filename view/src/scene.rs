@@ -90,6 +90,8 @@ pub struct View {
     plan: Option<Plan>,
     /// The newest guard profile with its plan id.
     guard: Option<(u64, Arc<GuardProfile>)>,
+    /// Guard profiles that did not decode (left out, as the trackers leave them).
+    refused_guards: u64,
     latency: Analysis,
     tracks: Vec<VecDeque<(u64, Vector2<f64>)>>,
     last_scene: Option<u64>,
@@ -200,6 +202,7 @@ impl View {
             protection: Protection::of(scenario),
             plan: None,
             guard: None,
+            refused_guards: 0,
             latency: Analysis::default(),
             tracks: vec![VecDeque::new(); robots as usize],
             last_scene: None,
@@ -216,16 +219,33 @@ impl View {
     }
 
     /// The plan's guard profile (open spacing): the trackers need it to follow the plan, and so
-    /// do the targets drawn. A profile the trackers would refuse is left out.
+    /// do the targets drawn. A profile the trackers would refuse is left out, counted (the
+    /// region's entity says how many, in its metadata) and said.
     pub fn guard(&mut self, h: &GuardHeader, values: &[f32]) {
-        if let Ok(p) = region::wire::guard_from_wire(h, values) {
-            self.guard = Some((h.plan_id, Arc::new(p)));
-            // A plan that came first is followed from now on.
-            if let Some(p) = self.plan.take() {
-                let segments = region::wire::to_wire(&p.boundary);
-                self.plan(&p.header, &segments);
+        match region::wire::guard_from_wire(h, values) {
+            Ok(p) => {
+                self.guard = Some((h.plan_id, Arc::new(p)));
+                // A plan that came first is followed from now on.
+                if let Some(p) = self.plan.take() {
+                    let segments = region::wire::to_wire(&p.boundary);
+                    self.plan(&p.header, &segments);
+                }
+            }
+            Err(why) => {
+                self.refused_guards += 1;
+                if self.refused_guards == 1 || self.refused_guards.is_multiple_of(100) {
+                    eprintln!(
+                        "view: the guard profile of plan {} is left out, as the trackers refuse it: {why} ({} so far)",
+                        h.plan_id, self.refused_guards
+                    );
+                }
             }
         }
+    }
+
+    /// Guard profiles left out because they did not decode.
+    pub fn refused_guards(&self) -> u64 {
+        self.refused_guards
     }
 
     /// The current plan (published again on every state change).
@@ -348,7 +368,12 @@ impl View {
                     .collect();
                 lines.push(line(0, &pts, 0.016, dark.clone()));
             }
-            entities.push(entity("region", ns, 0, json!({"lines": lines})));
+            let mut parts = json!({"lines": lines});
+            if self.refused_guards > 0 {
+                parts["metadata"] = json!([{"key": "refused guard profiles",
+                    "value": self.refused_guards.to_string()}]);
+            }
+            entities.push(entity("region", ns, 0, parts));
         }
         let r = self.radius;
         for p in f.poses().iter().filter(|p| p.visible != 0) {
@@ -609,5 +634,56 @@ mod tests {
             (f["speed_m_s"].as_f64().unwrap() - 0.08).abs() < 0.01,
             "{f}"
         );
+    }
+
+    /// A guard profile the trackers would refuse is left out of what is drawn, and the region's
+    /// entity says how many were, in metadata that still satisfies the scene's schema.
+    #[test]
+    fn a_refused_guard_profile_is_counted_on_the_region() {
+        let sc = lab();
+        let channels = channels(4);
+        let mut view = View::new(&sc, 4);
+        let (h, segs) = plan();
+        view.plan(&h, &segs);
+        let b = Arc::new(region::wire::from_wire(h.model, h.area, &segs).unwrap());
+        let trajectories = tracker::desired::fleet(&b, &h, None);
+        let bad = GuardHeader {
+            plan_id: h.plan_id,
+            speedup: 2.0,
+            t0: 0.0,
+            dt: 1.0,
+            cells: 4,
+            value_count: 4,
+        };
+        let metadata = |view: &mut View, k: u64| -> Value {
+            let mut scene = None;
+            view.frame(&frame(k, &trajectories), &mut |c, _, d| {
+                if c == SCENE {
+                    scene = Some(serde_json::from_slice::<Value>(&d).unwrap());
+                }
+            });
+            let scene = scene.expect("a scene");
+            check(&channels[SCENE].schema, &scene).unwrap();
+            scene["entities"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|e| e["id"] == "region")
+                .unwrap()["metadata"]
+                .clone()
+        };
+        assert_eq!(metadata(&mut view, 0), json!([]));
+        view.guard(&bad, &[0.0, 2.0, 0.0, 0.0]);
+        view.guard(&bad, &[0.0, f32::NAN, 0.0, 0.0]);
+        assert_eq!(view.refused_guards(), 2);
+        assert!(view.guard.is_none(), "a refused profile is not used");
+        assert_eq!(
+            metadata(&mut view, 10),
+            json!([{"key": "refused guard profiles", "value": "2"}])
+        );
+        // A good one is used and the count stays.
+        view.guard(&bad, &[0.0, 0.5, 0.0, 0.0]);
+        assert!(view.guard.is_some());
+        assert_eq!(view.refused_guards(), 2);
     }
 }
