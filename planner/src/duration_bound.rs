@@ -10,7 +10,7 @@
 //! braking to rest cost; and at least the straight line's bang-bang time at the Euclidean limits.
 //! Every coordinate with a goal adds its own one-dimensional bang-bang bound.
 
-use crate::field::{CellClearances, Item, NEIGHBOURS};
+use crate::field::{CellClearances, Item};
 use crate::inscribed;
 use crate::scenario::Scenario;
 use nalgebra::Vector2;
@@ -349,9 +349,7 @@ fn geodesic_search(
         .filter(|&(di, dj)| di.abs().max(dj.abs()) == RING)
         .map(|(di, dj)| (di, dj, norm(cell * gap(di), cell * gap(dj))))
         .collect();
-    let side = (2 * RING + 1) as usize;
-    let mut reached = vec![false; side * side];
-    let mut stack = Vec::new();
+    let rows = OpenRows::new(&open, nx, ny);
     let mut dist = vec![f64::INFINITY; nx * ny];
     let mut done = vec![false; nx * ny];
     // A* towards the ends, with h = λ (distance from the cell's square to the hub's disc): h
@@ -394,43 +392,19 @@ fn geodesic_search(
         let (i0, j0) = ((i - RING).max(0), (j - RING).max(0));
         let (i1, j1) = ((i + RING).min(nx as i64 - 1), (j + RING).min(ny as i64 - 1));
         let clear = blocked_in(i0 as usize, j0 as usize, i1 as usize, j1 as usize) == 0;
-        if !clear {
-            // Which open cells nearer than RING the cell reaches without leaving that box.
-            reached.iter_mut().for_each(|r| *r = false);
-            let slot = |a: i64, b: i64| ((b - j + RING) as usize) * side + (a - i + RING) as usize;
-            reached[slot(i, j)] = true;
-            stack.clear();
-            stack.push((i, j));
-            while let Some((a, b)) = stack.pop() {
-                for (da, db) in NEIGHBOURS {
-                    let (x, y) = (a + da, b + db);
-                    if (x - i).abs().max((y - j).abs()) >= RING
-                        || !inside(x, y)
-                        || reached[slot(x, y)]
-                        || !open[y as usize * nx + x as usize]
-                    {
-                        continue;
-                    }
-                    reached[slot(x, y)] = true;
-                    stack.push((x, y));
-                }
-            }
-        }
+        // Which ring cells the cell reaches without leaving its box (all when the box is clear).
+        let linked = if clear {
+            [u32::MAX; SIDE]
+        } else {
+            linked_ring(&rows.around(i, j))
+        };
         for &(di, dj, weight) in &ring {
             let (a, b) = (i + di, j + dj);
-            if !inside(a, b) || !open[b as usize * nx + a as usize] {
+            if !inside(a, b)
+                || !open[b as usize * nx + a as usize]
+                || linked[(dj + RING) as usize] >> (di + RING) & 1 == 0
+            {
                 continue;
-            }
-            if !clear {
-                let slot =
-                    |x: i64, y: i64| ((y - j + RING) as usize) * side + (x - i + RING) as usize;
-                let linked = NEIGHBOURS.iter().any(|&(da, db)| {
-                    let (x, y) = (a + da, b + db);
-                    (x - i).abs().max((y - j).abs()) < RING && inside(x, y) && reached[slot(x, y)]
-                });
-                if !linked {
-                    continue;
-                }
             }
             let n = b as usize * nx + a as usize;
             let candidate = d + weight;
@@ -445,9 +419,88 @@ fn geodesic_search(
     if best.is_finite() { best } else { 0.0 }
 }
 
+/// Cells across a step's box: the ring and what lies inside it.
+const SIDE: usize = (2 * RING + 1) as usize;
+
+/// The open cells as bits, a row at a time, padded with RING closed cells on either side, so
+/// that a box's rows are a shift each.
+struct OpenRows {
+    words: usize,
+    bits: Vec<u64>,
+    ny: usize,
+}
+
+impl OpenRows {
+    fn new(open: &[bool], nx: usize, ny: usize) -> OpenRows {
+        // One spare word per row, read by a shift that straddles two.
+        let words = (nx + 2 * RING as usize).div_ceil(64) + 1;
+        let mut bits = vec![0u64; words * ny];
+        for (k, _) in open.iter().enumerate().filter(|(_, o)| **o) {
+            let x = k % nx + RING as usize;
+            bits[(k / nx) * words + x / 64] |= 1 << (x % 64);
+        }
+        OpenRows { words, bits, ny }
+    }
+
+    /// The box of cells within Chebyshev distance RING of (i, j): row b, bit a for the cell
+    /// (i − RING + a, j − RING + b); cells outside the room are closed.
+    fn around(&self, i: i64, j: i64) -> [u32; SIDE] {
+        let mut out = [0u32; SIDE];
+        // Cell i − RING sits at padded bit i.
+        let (word, shift) = (i as usize / 64, i as usize % 64);
+        for (b, row) in out.iter_mut().enumerate() {
+            let y = j - RING + b as i64;
+            if y < 0 || y >= self.ny as i64 {
+                continue;
+            }
+            let w = &self.bits[y as usize * self.words + word..];
+            let mut v = w[0] >> shift;
+            if shift > 0 {
+                v |= w[1] << (64 - shift);
+            }
+            *row = (v & ((1 << SIDE) - 1)) as u32;
+        }
+        out
+    }
+}
+
+/// The ring cells of a box (`open` as from [`OpenRows::around`]) that the centre reaches
+/// through open cells nearer than RING, stepping to the 8 neighbours: bit a of row b set when
+/// ring cell (a, b) is next to such a cell. The box's inside fills by dilating the centre's
+/// row masks until nothing grows (the same cells a flood fill visits, tested against one).
+fn linked_ring(open: &[u32; SIDE]) -> [u32; SIDE] {
+    let grow = |x: u32| x | (x << 1) | (x >> 1);
+    // Cells nearer than RING: rows and columns 1 to SIDE − 2.
+    let inner = ((1u32 << (SIDE - 2)) - 1) << 1;
+    let mut reached = [0u32; SIDE];
+    reached[RING as usize] = 1 << RING;
+    loop {
+        let mut changed = false;
+        for b in 1..SIDE - 1 {
+            let next =
+                (reached[b] | grow(reached[b - 1]) | grow(reached[b]) | grow(reached[b + 1]))
+                    & open[b]
+                    & inner;
+            if next != reached[b] {
+                reached[b] = next;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    std::array::from_fn(|b| {
+        let above = if b > 0 { reached[b - 1] } else { 0 };
+        let below = if b + 1 < SIDE { reached[b + 1] } else { 0 };
+        grow(above) | grow(reached[b]) | grow(below)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::field::NEIGHBOURS;
 
     use crate::test_room::room;
 
@@ -554,6 +607,86 @@ mod tests {
                     (guided - plain).abs() <= 1e-9 * plain,
                     "A* {guided} against Dijkstra {plain}"
                 );
+            }
+        }
+    }
+
+    /// The bit rows of a box are the room's cells, closed beyond its edges, for boxes that
+    /// straddle words and edges.
+    #[test]
+    fn open_rows_give_each_boxs_cells() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for (nx, ny) in [(5, 7), (100, 40), (130, 9), (64, 64)] {
+            let open: Vec<bool> = (0..nx * ny).map(|_| rng.random_bool(0.6)).collect();
+            let rows = OpenRows::new(&open, nx, ny);
+            for j in 0..ny as i64 {
+                for i in 0..nx as i64 {
+                    let got = rows.around(i, j);
+                    for b in 0..SIDE as i64 {
+                        for a in 0..SIDE as i64 {
+                            let (x, y) = (i - RING + a, j - RING + b);
+                            let want = x >= 0
+                                && y >= 0
+                                && x < nx as i64
+                                && y < ny as i64
+                                && open[y as usize * nx + x as usize];
+                            assert_eq!(got[b as usize] >> a & 1 == 1, want, "({x}, {y})");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The dilation links the same ring cells as a flood fill from the centre through open
+    /// cells nearer than RING, on random boxes from nearly empty to nearly full.
+    #[test]
+    fn the_ring_is_linked_as_a_flood_fill_links_it() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let r = RING as usize;
+        for round in 0..2000 {
+            let density = 0.3 + 0.7 * (round % 10) as f64 / 10.0;
+            let mut open = [0u32; SIDE];
+            for (b, row) in open.iter_mut().enumerate() {
+                for a in 0..SIDE {
+                    if (a, b) == (r, r) || rng.random_bool(density) {
+                        *row |= 1 << a;
+                    }
+                }
+            }
+            let is_open = |a: usize, b: usize| open[b] >> a & 1 == 1;
+            let mut reached = [[false; SIDE]; SIDE];
+            reached[r][r] = true;
+            let mut stack = vec![(r, r)];
+            while let Some((a, b)) = stack.pop() {
+                for (da, db) in NEIGHBOURS {
+                    let (x, y) = (a as i64 + da, b as i64 + db);
+                    if x < 1 || y < 1 || x > SIDE as i64 - 2 || y > SIDE as i64 - 2 {
+                        continue;
+                    }
+                    let (x, y) = (x as usize, y as usize);
+                    if !reached[y][x] && is_open(x, y) {
+                        reached[y][x] = true;
+                        stack.push((x, y));
+                    }
+                }
+            }
+            let linked = linked_ring(&open);
+            for b in 0..SIDE {
+                for a in 0..SIDE {
+                    if a.abs_diff(r).max(b.abs_diff(r)) != r {
+                        continue;
+                    }
+                    let want = NEIGHBOURS.iter().any(|&(da, db)| {
+                        let (x, y) = (a as i64 + da, b as i64 + db);
+                        (0..SIDE as i64).contains(&x)
+                            && (0..SIDE as i64).contains(&y)
+                            && reached[y as usize][x as usize]
+                    });
+                    assert_eq!(linked[b] >> a & 1 == 1, want, "ring cell ({a}, {b})");
+                }
             }
         }
     }

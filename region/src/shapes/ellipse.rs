@@ -20,6 +20,7 @@ pub(super) enum Layout {
 }
 
 /// Φ and its derivatives at the point whose angle 2πs has sine and cosine `(sin_t, cos_t)`.
+#[inline]
 pub(super) fn eval_trig(
     (sin_t, cos_t): (f64, f64),
     q: &Config,

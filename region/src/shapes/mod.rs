@@ -239,6 +239,7 @@ impl ShapeModel {
 
     /// [`ShapeModel::eval_unchecked`] at the s whose [`ShapeModel::angle`] has sine and cosine
     /// `trig`: for tables that evaluate many forms at the same points.
+    #[inline]
     pub fn eval_trig(&self, trig: (f64, f64), q: &Config) -> ShapeEval {
         match *self {
             ShapeModel::Ellipse => ellipse::eval_trig(trig, q, ellipse::Layout::FreeAxes, 0.0),
