@@ -4,10 +4,12 @@
 //! other hosts' heartbeats ([`peers`]): a host that falls silent for the deadline stops every
 //! robot whose commands came from it. The heartbeats also measure the hosts' clock offsets
 //! ([`clocks`]), by which every imported sample's stamps are moved onto the receiving host's
-//! clock ([`stamps`]). docs/hosts.md.
+//! clock ([`stamps`]). After a stall, the robots a bridge stopped stay stopped until the plan
+//! has taken note of them ([`hold`]). docs/hosts.md.
 
 pub mod channels;
 pub mod clocks;
+pub mod hold;
 pub mod peers;
 pub mod stamps;
 pub mod wire;

@@ -3,6 +3,7 @@
 use anyhow::{Context, Result, anyhow, bail};
 use bridge::channels::{self, Channel};
 use bridge::clocks::{Beat, Clocks, Offset};
+use bridge::hold::Holds;
 use bridge::peers::{Change, DEADLINE_MS, HEARTBEAT_MS, Peers};
 use bridge::stamps::Restamp;
 use bridge::wire::{self, WireError};
@@ -27,7 +28,9 @@ use zenoh::qos::CongestionControl;
 /// their last sample (plan, guard, estop) are answered to late joiners. Every bridge puts a
 /// heartbeat every 50 ms; when an expected --peer falls silent for --deadline-ms, every robot
 /// whose commands this bridge imports is sent a stop at once (the driver's own command
-/// timeout would stop it a little later), and the stall is counted. The heartbeats also
+/// timeout would stop it a little later), and the stall is counted; those robots are then held
+/// (their commands not forwarded, their link status not sent back) until an imported plan
+/// header says something new about them (docs/hosts.md). The heartbeats also
 /// measure each peer's clock offset (as NTP does); imported stamps are moved onto this host's
 /// clock, and a peer's samples are forwarded only once its offset is known. Standard output
 /// says `peers up` once every --peer has joined; everything else goes to standard error.
@@ -154,10 +157,19 @@ fn decoded<T: Restamp + iceoryx2::prelude::ZeroCopySend + Copy>(
     local(v, origin, clocks)
 }
 
+/// What the loop must know of a frame it published.
+enum Published {
+    /// A command: the last one per robot is what the stop on loss follows.
+    Command(WheelCommand),
+    /// A plan header, which may release held robots.
+    Plan(Box<PlanHeader>),
+    Other,
+}
+
 impl Sink {
-    /// Decodes a frame and publishes it, its stamps on this host's clock; returns the command
-    /// published, for the stop on loss.
-    fn publish(&self, frame: &[u8], clocks: &Clocks) -> Result<Option<WheelCommand>, Refused> {
+    /// Decodes a frame and publishes it, its stamps on this host's clock; a held robot's
+    /// command is not published.
+    fn publish(&self, frame: &[u8], clocks: &Clocks, holds: &Holds) -> Result<Published, Refused> {
         match self {
             Sink::Poses(p) => send(p, decoded(frame, clocks)?),
             Sink::Link(p) => send(p, decoded(frame, clocks)?),
@@ -168,14 +180,18 @@ impl Sink {
                 if c.robot_id != *id {
                     return Err(Refused::Robot(c.robot_id, *id));
                 }
+                if holds.holds(c.robot_id) {
+                    return Err(Refused::Held);
+                }
                 send(p, c)?;
-                return Ok(Some(c));
+                return Ok(Published::Command(c));
             }
             Sink::Plan(p) => {
                 let (h, items, origin) =
                     wire::decode_sliced::<PlanHeader>(frame, |h| h.segment_count as usize)?;
-                p.send(&local(h, origin, clocks)?, &items)
-                    .map_err(Refused::Bus)
+                let h = local(h, origin, clocks)?;
+                p.send(&h, &items).map_err(Refused::Bus)?;
+                return Ok(Published::Plan(Box::new(h)));
             }
             Sink::Guard(p) => {
                 let (h, items, origin) =
@@ -184,7 +200,7 @@ impl Sink {
                     .map_err(Refused::Bus)
             }
         }
-        .map(|()| None)
+        .map(|()| Published::Other)
     }
 }
 
@@ -215,6 +231,8 @@ enum Refused {
     Robot(u32, u32),
     /// From a bridge whose clock offset is not measured yet (its stamps cannot be moved).
     Unsynced(String),
+    /// A command for a robot held since a stall.
+    Held,
     Bus(bus::BusError),
 }
 
@@ -227,8 +245,9 @@ impl From<WireError> for Refused {
 impl Source {
     /// Frames for the samples that arrived since the last call (the newest alone for the
     /// channels that keep their last sample).
-    /// `me` is this bridge's name, which the frames carry.
-    fn drain(&self, out: &mut Vec<Vec<u8>>, me: &str) -> Result<()> {
+    /// `me` is this bridge's name, which the frames carry. A held robot's link status is not
+    /// sent: to the other side its link is down.
+    fn drain(&self, out: &mut Vec<Vec<u8>>, me: &str, holds: &Holds) -> Result<()> {
         fn all<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy>(
             s: &Subscriber<T>,
             out: &mut Vec<Vec<u8>>,
@@ -242,7 +261,15 @@ impl Source {
         match self {
             Source::Poses(s) => all(s, out, me)?,
             Source::Command(s) => all(s, out, me)?,
-            Source::Link(s) => all(s, out, me)?,
+            Source::Link(s) => {
+                let mut v = Vec::new();
+                s.all(&mut v)?;
+                out.extend(
+                    v.iter()
+                        .filter(|l| !holds.holds(l.robot_id))
+                        .map(|l| wire::encode(l, me)),
+                );
+            }
             Source::Retire(s) => all(s, out, me)?,
             Source::EStop(s) => out.extend(s.latest()?.map(|e| wire::encode(&e, me))),
             Source::Plan(s) => {
@@ -435,6 +462,8 @@ fn run(args: &Args) -> Result<()> {
     // The robots commanded through this bridge: their last command, for the stop on loss.
     let mut commanded: HashMap<u32, WheelCommand> = HashMap::new();
     let (mut refused, mut refused_by): (u64, HashMap<String, u64>) = (0, HashMap::new());
+    // Robots stopped by a stall, until the plan takes note of them; their commands not sent.
+    let (mut holds, mut held) = (Holds::default(), 0u64);
     eprintln!(
         "perimeter_bridge: {} on namespace {} ready: exporting {:?}, importing {:?}; {}",
         args.name,
@@ -452,6 +481,7 @@ fn run(args: &Args) -> Result<()> {
     let mut frames = Vec::new();
     let mut waiting_said = Instant::now();
     let mut all_up_said = false;
+    let mut last_turn = Instant::now();
     // The loop waits for frames from Zenoh (handled as they come) and otherwise drains the
     // exported channels every POLL: a frame waits at most that long to leave.
     while bus.pause(Duration::ZERO) {
@@ -463,6 +493,21 @@ fn run(args: &Args) -> Result<()> {
             break;
         }
         let now = Instant::now();
+        // This bridge stood still past the deadline (frozen, starved): it cannot vouch for
+        // any link, and the heartbeats queued meanwhile would make every peer look alive.
+        let stood = now.duration_since(last_turn);
+        last_turn = now;
+        if stood > Duration::from_millis(args.deadline_ms) {
+            for change in peers.lose_all() {
+                if let Change::Lost(name) = change {
+                    let why = format!(
+                        "unheard while this bridge stood still for {} ms",
+                        stood.as_millis()
+                    );
+                    stall(&name, &why, &ins, &commanded, &mut holds);
+                }
+            }
+        }
         if now >= next_beat {
             for (_, sink, _) in &ins {
                 sink.refresh()?;
@@ -475,7 +520,7 @@ fn run(args: &Args) -> Result<()> {
         }
         for (_, source, publisher, last, sent) in &mut outs {
             frames.clear();
-            source.drain(&mut frames, &args.name)?;
+            source.drain(&mut frames, &args.name, &holds)?;
             for f in frames.drain(..) {
                 publisher
                     .put(f.clone())
@@ -536,13 +581,25 @@ fn run(args: &Args) -> Result<()> {
                 }
                 Incoming::Sample(i, frame) => {
                     let (channel, sink, received) = &mut ins[i];
-                    match sink.publish(&frame, &clocks) {
-                        Ok(command) => {
+                    match sink.publish(&frame, &clocks, &holds) {
+                        Ok(published) => {
                             *received += 1;
-                            if let Some(c) = command {
-                                commanded.insert(c.robot_id, c);
+                            match published {
+                                Published::Command(c) => {
+                                    commanded.insert(c.robot_id, c);
+                                }
+                                Published::Plan(h) => {
+                                    for r in holds.plan(&h) {
+                                        eprintln!(
+                                            "perimeter_bridge: robot {r} released: plan {} says something new of it since the stall; its commands and link status cross again",
+                                            h.plan_id
+                                        );
+                                    }
+                                }
+                                Published::Other => {}
                             }
                         }
+                        Err(Refused::Held) => held += 1,
                         Err(Refused::Unsynced(origin)) => {
                             unsynced += 1;
                             if unsynced == 1 || unsynced % 100 == 0 {
@@ -560,7 +617,9 @@ fn run(args: &Args) -> Result<()> {
                                     format!("a command for robot {got} under robot {key}'s key")
                                 }
                                 Refused::Bus(e) => format!("bus: {e}"),
-                                Refused::Unsynced(_) => unreachable!("counted above"),
+                                Refused::Unsynced(_) | Refused::Held => {
+                                    unreachable!("counted above")
+                                }
                             };
                             // Said the first time, then every hundredth: a flood must not
                             // drown the log.
@@ -580,12 +639,8 @@ fn run(args: &Args) -> Result<()> {
         }
         for change in peers.check(now_ns()) {
             if let Change::Lost(name) = change {
-                eprintln!(
-                    "perimeter_bridge: network stall: peer {name} silent for {} ms; stopping the robots commanded through it: {:?}",
-                    args.deadline_ms,
-                    sorted(&commanded)
-                );
-                stop_all(&ins, &commanded);
+                let why = format!("silent for {} ms", args.deadline_ms);
+                stall(&name, &why, &ins, &commanded, &mut holds);
             }
         }
         // On stdout, once, for whoever waits on this host's side (lab run, before planning).
@@ -607,8 +662,10 @@ fn run(args: &Args) -> Result<()> {
     let sent: u64 = outs.iter().map(|o| o.4).sum();
     let received: u64 = ins.iter().map(|i| i.2).sum();
     eprintln!(
-        "perimeter_bridge: {} stopped: {sent} frames out, {received} in, {refused} refused, {unsynced} held back before their sender's clock was measured, {bad_beats} bad heartbeats, {} network stalls",
-        args.name, peers.stalls
+        "perimeter_bridge: {} stopped: {sent} frames out, {received} in, {refused} refused, {unsynced} held back before their sender's clock was measured, {bad_beats} bad heartbeats, {} network stalls, {held} commands of held robots not forwarded (still held: {:?})",
+        args.name,
+        peers.stalls,
+        holds.held()
     );
     Ok(())
 }
@@ -617,6 +674,29 @@ fn sorted(commanded: &HashMap<u32, WheelCommand>) -> Vec<u32> {
     let mut ids: Vec<u32> = commanded.keys().copied().collect();
     ids.sort_unstable();
     ids
+}
+
+/// Peer `name` is lost: every robot whose commands came in through this bridge gets a stop
+/// and is held.
+fn stall(
+    name: &str,
+    why: &str,
+    ins: &[(Channel, Sink, u64)],
+    commanded: &HashMap<u32, WheelCommand>,
+    holds: &mut Holds,
+) {
+    eprintln!(
+        "perimeter_bridge: network stall: peer {name} {why}; stopping the robots commanded through it: {:?}",
+        sorted(commanded)
+    );
+    stop_all(ins, commanded);
+    holds.stall(&sorted(commanded));
+    if !commanded.is_empty() {
+        eprintln!(
+            "perimeter_bridge: holding robots {:?} stopped until the plan says something new of them (a new plan, the stop, or their loss): their commands are not forwarded and their link status not sent back",
+            holds.held()
+        );
+    }
 }
 
 /// A stop for every robot whose commands came in through this bridge.

@@ -80,6 +80,21 @@ impl Peers {
         out
     }
 
+    /// Every peer heard and not lost yet, lost at once: this bridge itself stood still for the
+    /// deadline (frozen, starved of the CPU), so it cannot vouch for any link; the heartbeats
+    /// that queued meanwhile look fresh once it runs again, and would hide the gap.
+    pub fn lose_all(&mut self) -> Vec<Change> {
+        let mut out = Vec::new();
+        for p in &mut self.peers {
+            if p.last_ns.is_some() && !p.lost {
+                p.lost = true;
+                self.stalls += 1;
+                out.push(Change::Lost(p.name.clone()));
+            }
+        }
+        out
+    }
+
     /// Whether every expected peer has been heard and none is lost.
     pub fn all_up(&self) -> bool {
         self.peers.iter().all(|p| p.last_ns.is_some() && !p.lost)
@@ -135,6 +150,25 @@ mod tests {
         assert_eq!(
             peers.stalls, 2,
             "camera-host, and driver-host silent since 300 ms"
+        );
+    }
+
+    #[test]
+    fn a_bridge_that_stood_still_loses_every_peer_it_had() {
+        let mut peers = Peers::new(&["a".into(), "b".into(), "c".into()], 300 * MS);
+        peers.heard("a", 0);
+        peers.heard("b", 0);
+        assert_eq!(
+            peers.check(400 * MS),
+            vec![Change::Lost("a".into()), Change::Lost("b".into())]
+        );
+        peers.heard("a", 410 * MS);
+        // b is lost already and c never joined: only a.
+        assert_eq!(peers.lose_all(), vec![Change::Lost("a".into())]);
+        assert_eq!(peers.stalls, 3);
+        assert_eq!(
+            peers.heard("a", 420 * MS),
+            Some(Change::Regained("a".into()))
         );
     }
 }

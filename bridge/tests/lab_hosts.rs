@@ -5,7 +5,8 @@
 //! tracked, its link reported, no stale stops, which a stamp left on the wrong clock would
 //! cause — with no network stall, and the latency figures must be those of one host. When the
 //! far host's bridge is killed mid-escort, its robots stop within half a second and the
-//! verdict fails on the network stall.
+//! verdict fails on the network stall. When it freezes for longer than the deadline instead,
+//! its robots stay stopped after it wakes until the planner has lost them.
 
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -130,15 +131,14 @@ fn bridge_of(namespace: &str) -> Option<i32> {
     })
 }
 
-/// The far host's bridge dies mid-escort: its robots are stopped on the wire within half a
-/// second, the run ends failed, and the verdict counts the network stall.
-#[test]
-fn a_host_lost_mid_run_stops_its_robots_and_fails_the_verdict() {
-    let bins = bin_dir();
-    let (out, hosts) = setup("lost");
-    let run = out.join("run");
-    let namespace = format!("lost{}", std::process::id());
-    let mut lab = lab_run(&bins, &hosts, &run, &namespace)
+/// `lab run` started, its stderr on a channel, once the escort is 3 s in.
+fn run_until_escorting(
+    bins: &Path,
+    hosts: &Path,
+    run: &Path,
+    namespace: &str,
+) -> (std::process::Child, mpsc::Receiver<String>) {
+    let mut lab = lab_run(bins, hosts, run, namespace)
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -162,14 +162,12 @@ fn a_host_lost_mid_run_stops_its_robots_and_fails_the_verdict() {
             break;
         }
     }
-    let far = bridge_of(&format!("{namespace}-arena-b")).expect("the far host's bridge");
-    let killed_ns = bus::now_ns();
-    // SAFETY: kill(2) on a process this test's run started.
-    unsafe { libc::kill(far, libc::SIGKILL) };
-    let status = lab.wait().unwrap();
-    assert!(!status.success(), "the run should fail when a host is lost");
+    (lab, rx)
+}
 
-    let m = metrics(&run);
+/// The run failed on the network stall it counted.
+fn failed_on_the_network(run: &Path) {
+    let m = metrics(run);
     assert_eq!(m["verdict"]["passed"], false);
     assert!(
         m["network_stalls"].as_u64().unwrap() >= 1,
@@ -183,41 +181,117 @@ fn a_host_lost_mid_run_stops_its_robots_and_fails_the_verdict() {
         .filter_map(|v| v["kind"].as_str())
         .collect();
     assert!(kinds.contains(&"network"), "{kinds:?}");
-    // Robots 2 and 3: moving before the kill, a zero command on the wire within 0.5 s after.
+}
+
+/// Robot `robot`'s wheel speeds on the wire: (t ns on the control host's clock, left, right).
+fn wire_rows(run: &Path, robot: u32) -> Vec<(u64, i64, i64)> {
     let wire = std::fs::read_to_string(run.join("wire.csv")).unwrap();
+    wire.lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f.get(1)?.parse::<u32>().ok()? == robot).then_some((
+                f[0].parse().ok()?,
+                f.get(2)?.parse().ok()?,
+                f.get(3)?.parse().ok()?,
+            ))
+        })
+        .collect()
+}
+
+/// Moving before `at_ns`, a zero command on the wire within 0.5 s after; returns it.
+fn stopped_within_half_a_second(rows: &[(u64, i64, i64)], at_ns: u64, robot: u32) -> u64 {
+    assert!(
+        rows.iter().any(|&(t, l, r)| t < at_ns && (l, r) != (0, 0)),
+        "robot {robot} never moved"
+    );
+    let stop = rows
+        .iter()
+        .find(|&&(t, l, r)| t >= at_ns && (l, r) == (0, 0))
+        .unwrap_or_else(|| panic!("robot {robot} got no stop"));
+    let after = (stop.0 - at_ns) as f64 * 1e-9;
+    assert!(after < 0.5, "robot {robot} stopped {after:.3} s after");
+    stop.0
+}
+
+/// The far host's bridge dies mid-escort: its robots are stopped on the wire within half a
+/// second, the run ends failed, and the verdict counts the network stall.
+#[test]
+fn a_host_lost_mid_run_stops_its_robots_and_fails_the_verdict() {
+    let bins = bin_dir();
+    let (out, hosts) = setup("lost");
+    let run = out.join("run");
+    let namespace = format!("lost{}", std::process::id());
+    let (mut lab, _rx) = run_until_escorting(&bins, &hosts, &run, &namespace);
+    let far = bridge_of(&format!("{namespace}-arena-b")).expect("the far host's bridge");
+    let killed_ns = bus::now_ns();
+    // SAFETY: kill(2) on a process this test's run started.
+    unsafe { libc::kill(far, libc::SIGKILL) };
+    let status = lab.wait().unwrap();
+    assert!(!status.success(), "the run should fail when a host is lost");
+    failed_on_the_network(&run);
+    // Robots 2 and 3: moving before the kill, a zero command on the wire within 0.5 s after,
+    // and nothing but zeros after it.
     for robot in [2u32, 3] {
-        let rows: Vec<(u64, i64, i64)> = wire
-            .lines()
-            .skip(1)
-            .filter_map(|l| {
-                let f: Vec<&str> = l.split(',').collect();
-                (f.get(1)?.parse::<u32>().ok()? == robot).then_some((
-                    f[0].parse().ok()?,
-                    f.get(2)?.parse().ok()?,
-                    f.get(3)?.parse().ok()?,
-                ))
-            })
-            .collect();
+        let rows = wire_rows(&run, robot);
+        let stop = stopped_within_half_a_second(&rows, killed_ns, robot);
         assert!(
             rows.iter()
-                .any(|&(t, l, r)| t < killed_ns && (l, r) != (0, 0)),
-            "robot {robot} never moved"
-        );
-        let stop = rows
-            .iter()
-            .find(|&&(t, l, r)| t >= killed_ns && (l, r) == (0, 0))
-            .unwrap_or_else(|| panic!("robot {robot} got no stop after the kill"));
-        let after = (stop.0 - killed_ns) as f64 * 1e-9;
-        assert!(
-            after < 0.5,
-            "robot {robot} stopped {after:.3} s after the kill"
-        );
-        // And stayed stopped: nothing but zeros after it.
-        assert!(
-            rows.iter()
-                .filter(|&&(t, _, _)| t > stop.0)
+                .filter(|&&(t, _, _)| t > stop)
                 .all(|&(_, l, r)| (l, r) == (0, 0)),
             "robot {robot} moved again"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The far host's bridge freezes for 0.8 s mid-escort (SIGSTOP: a hung process, and to the
+/// control host a partition): its robots stop within half a second (the driver's command
+/// timeout, then the bridge's stop once it runs again) and stay stopped when it wakes, though
+/// the control host's trackers never stopped commanding them: the bridge holds them, their
+/// link status withheld, until the planner has lost them and re-spaced without them. Robots
+/// lost by link wait 2 s healthy before they rejoin, so none moves for 3 s from the freeze.
+#[test]
+fn a_frozen_host_holds_its_robots_until_the_planner_has_lost_them() {
+    let bins = bin_dir();
+    let (out, hosts) = setup("freeze");
+    let run = out.join("run");
+    let namespace = format!("freeze{}", std::process::id());
+    let (mut lab, _rx) = run_until_escorting(&bins, &hosts, &run, &namespace);
+    let far = bridge_of(&format!("{namespace}-arena-b")).expect("the far host's bridge");
+    let frozen_ns = bus::now_ns();
+    // SAFETY: kill(2) on a process this test's run started.
+    unsafe { libc::kill(far, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(800));
+    // SAFETY: as above.
+    unsafe { libc::kill(far, libc::SIGCONT) };
+    let status = lab.wait().unwrap();
+    assert!(!status.success(), "the run should fail on the stall");
+    failed_on_the_network(&run);
+    let log = |p: &str| std::fs::read_to_string(run.join(p)).unwrap_or_default();
+    let far_log = log("arena-b/perimeter_bridge.log");
+    assert!(
+        far_log.contains("network stall: peer control unheard while this bridge stood still")
+            && far_log.contains("holding robots [2, 3]")
+            && far_log.contains("robot 2 released")
+            && far_log.contains("robot 3 released")
+            && far_log.contains("(still held: [])"),
+        "{far_log}"
+    );
+    let planner = log("planner.log");
+    assert!(
+        planner.contains("robot 2 lost at") && planner.contains("robot 3 lost at"),
+        "{planner}"
+    );
+    for robot in [2u32, 3] {
+        let rows = wire_rows(&run, robot);
+        let stop = stopped_within_half_a_second(&rows, frozen_ns, robot);
+        let still_until = frozen_ns + 3_000_000_000;
+        assert!(
+            rows.iter()
+                .filter(|&&(t, _, _)| t > stop && t < still_until)
+                .all(|&(_, l, r)| (l, r) == (0, 0)),
+            "robot {robot} moved within 3 s of the freeze"
         );
     }
     let _ = std::fs::remove_dir_all(&out);

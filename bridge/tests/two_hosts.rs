@@ -5,11 +5,15 @@
 //! never published; killing the control host's bridge makes the driver host's send every robot
 //! it commanded a stop within half a second. The driver "host" runs on a clock 1000 s ahead
 //! (`PERIMETER_CLOCK_OFFSET_NS`, as a machine booted earlier): the stamps that reach its bus
-//! must be on its clock.
+//! must be on its clock. A partition (the control host's bridge frozen past the deadline)
+//! stops the driver host's robots and holds them — their commands not forwarded, their link
+//! status not sent back — until the plan says something new of them.
 
 use bridge::wire;
 use bridge::zenoh::{self, Wait};
-use bus::{Bus, Mode, PlanHeader, PlanSegment, PoseFrame, WheelCommand};
+use bus::{
+    Assignment, Bus, LinkState, LinkStatus, Mode, PlanHeader, PlanSegment, PoseFrame, WheelCommand,
+};
 use std::io::BufRead;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc::{Receiver, channel};
@@ -179,7 +183,15 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
         AHEAD_NS,
     );
     let joined = wait_for(&drv_log, "peer control joined", Duration::from_secs(10));
-    assert!(joined.contains("its clock -1000.0"), "{joined}");
+    // "its clock -1000.000012 s from ours, …": within a few milliseconds of the offset
+    // (the estimate is as good as the round trip, either side of it).
+    let offset: f64 = joined
+        .split("its clock ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no offset in {joined:?}"));
+    assert!((offset + 1000.0).abs() < 0.005, "{joined}");
     wait_for(&ctl_log, "peer driver joined", Duration::from_secs(10));
 
     let end = Instant::now() + Duration::from_secs(5);
@@ -335,4 +347,201 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
         last.contains(", 5 refused, 1 held back before their sender's clock was measured, 1 bad heartbeats, 1 network stalls"),
         "{last}"
     );
+}
+
+/// A plan header for robots 0 and 1, robot 0 lost at `lost_t` (0: escorting).
+fn header_for_two(plan_id: u64, lost_t: f64) -> PlanHeader {
+    let mut h = PlanHeader {
+        plan_id,
+        state: bus::PlanState::Running.code(),
+        start_ns: bus::now_ns(),
+        robot_count: 2,
+        segment_count: 1,
+        speed: 0.06,
+        ..PlanHeader::default()
+    };
+    for r in 0..2u32 {
+        h.assignments[r as usize] = Assignment {
+            robot_id: r,
+            s0: 0.5 * r as f64,
+            ..Assignment::default()
+        };
+    }
+    if lost_t > 0.0 {
+        h.assignments[0].retired = 1;
+        h.assignments[0].lost_t = lost_t;
+    }
+    h
+}
+
+#[test]
+fn after_a_partition_a_stopped_robot_stays_stopped_until_the_plan_takes_note_of_it() {
+    let pid = std::process::id();
+    let (control_ns, driver_ns, lab) = (
+        format!("hctl{pid}"),
+        format!("hdrv{pid}"),
+        format!("hold{pid}"),
+    );
+    let _cleanup = Namespaces(vec![control_ns.clone(), driver_ns.clone()]);
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let control = Bus::new(&control_ns, "control-test").unwrap();
+    let plan_pub = control.plan_publisher().unwrap();
+    let segment = [PlanSegment {
+        duration: 30.0,
+        ..PlanSegment::default()
+    }];
+    let command_pub = control
+        .publisher::<WheelCommand>(bus::Topic::Command(0))
+        .unwrap();
+    let link_sub = control.subscriber::<LinkStatus>(bus::Topic::Link).unwrap();
+    let driver = Bus::new(&driver_ns, "driver-test").unwrap();
+    let command_sub = driver
+        .subscriber::<WheelCommand>(bus::Topic::Command(0))
+        .unwrap();
+    let link_pub = driver.publisher::<LinkStatus>(bus::Topic::Link).unwrap();
+    let (ctl_bridge, ctl_log) = bridge(
+        &[
+            "--namespace",
+            &control_ns,
+            "--name",
+            "control",
+            "--lab",
+            &lab,
+            "--export",
+            "plan,commands:0-1",
+            "--import",
+            "link",
+            "--listen",
+            &endpoint,
+            "--peer",
+            "driver",
+        ],
+        0,
+    );
+    let (drv_bridge, drv_log) = bridge(
+        &[
+            "--namespace",
+            &driver_ns,
+            "--name",
+            "driver",
+            "--lab",
+            &lab,
+            "--import",
+            "plan,commands:0-1",
+            "--export",
+            "link",
+            "--connect",
+            &endpoint,
+            "--peer",
+            "control",
+        ],
+        0,
+    );
+    wait_for(&drv_log, "peer control joined", Duration::from_secs(10));
+    wait_for(&ctl_log, "peer driver joined", Duration::from_secs(10));
+    let first_plan = header_for_two(5, 0.0);
+    plan_pub.send(&first_plan, &segment).unwrap();
+
+    // For `for_ms`: robot 0 commanded from the control host (sequences from `seq`), both
+    // robots' link status from the driver host; what came across each way.
+    let mut seq = 0u64;
+    let mut exchange = |for_ms: u64| {
+        let (mut commands, mut links) = (Vec::new(), Vec::new());
+        let end = Instant::now() + Duration::from_millis(for_ms);
+        while Instant::now() < end {
+            command_pub
+                .send(WheelCommand {
+                    sequence: seq,
+                    robot_id: 0,
+                    mode: Mode::Track.code(),
+                    v: 0.05,
+                    ..WheelCommand::default()
+                })
+                .unwrap();
+            seq += 1;
+            for r in 0..2 {
+                link_pub
+                    .send(LinkStatus {
+                        robot_id: r,
+                        state: LinkState::Active.code(),
+                        ..LinkStatus::default()
+                    })
+                    .unwrap();
+            }
+            plan_pub.update_connections().unwrap();
+            std::thread::sleep(Duration::from_millis(20));
+            command_sub.all(&mut commands).unwrap();
+            link_sub.all(&mut links).unwrap();
+        }
+        let linked = |r: u32| {
+            links
+                .iter()
+                .filter(|l: &&LinkStatus| l.robot_id == r)
+                .count()
+        };
+        (commands, linked(0), linked(1))
+    };
+    let (commands, link0, link1) = exchange(600);
+    assert!(
+        commands.len() > 10 && link0 > 10 && link1 > 10,
+        "before: {} {link0} {link1}",
+        commands.len()
+    );
+
+    // The control host's bridge freezes for 0.8 s: the driver host's bridge stops robot 0
+    // and holds it.
+    let frozen = ctl_bridge.0.as_ref().unwrap().id() as i32;
+    // SAFETY: plain kill(2) on our own child.
+    unsafe { libc::kill(frozen, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(800));
+    let stop_cmd = command_sub
+        .latest()
+        .unwrap()
+        .expect("a stop during the partition");
+    assert_eq!(stop_cmd.mode, Mode::Stop.code());
+    wait_for(&drv_log, "holding robots [0]", Duration::from_secs(1));
+    // SAFETY: as above.
+    unsafe { libc::kill(frozen, libc::SIGCONT) };
+    wait_for(&drv_log, "peer control is back", Duration::from_secs(5));
+
+    // Back, the same plan asked again and robot 1 re-spaced: robot 0's commands do not
+    // cross, its link status does not come back; robot 1's does.
+    let mut respaced = first_plan;
+    respaced.respace_t0 = 4.0;
+    respaced.respace_duration = 2.0;
+    respaced.assignments[1].offset_to = 0.6;
+    plan_pub.send(&respaced, &segment).unwrap();
+    let (commands, link0, link1) = exchange(1000);
+    assert!(
+        commands.is_empty(),
+        "{} commands crossed while held",
+        commands.len()
+    );
+    assert_eq!(link0, 0, "robot 0's link status came back while held");
+    assert!(link1 > 10, "robot 1's link status stopped: {link1}");
+
+    // The planner loses robot 0: it is released, its commands and link status cross again.
+    plan_pub.send(&header_for_two(5, 3.0), &segment).unwrap();
+    wait_for(&drv_log, "robot 0 released", Duration::from_secs(5));
+    let (commands, link0, link1) = exchange(600);
+    assert!(
+        commands.len() > 10 && link0 > 10 && link1 > 10,
+        "after: {} {link0} {link1}",
+        commands.len()
+    );
+
+    let last = stop(drv_bridge, &drv_log);
+    assert!(last.contains(", 1 network stalls, "), "{last}");
+    assert!(
+        last.contains("commands of held robots not forwarded (still held: [])"),
+        "{last}"
+    );
+    let held: u64 = last
+        .split(", 1 network stalls, ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    // About 50 commands in the second of holding, and the ones the frozen bridge sent late.
+    assert!(held >= 30, "{held} commands held: {last}");
 }

@@ -12,9 +12,11 @@
 //! connect = "tcp/192.168.1.10:7447" # the control host's bridge, as arena-b reaches it
 //! ```
 //!
-//! What crosses: the control host exports the e-stop and the commands of the other hosts'
-//! robots and imports the link status their drivers publish; a driver needs nothing else (the
-//! pose a command answers travels in its stamps, moved onto the driver host's clock).
+//! What crosses: the control host exports the e-stop, the plan and the commands of the other
+//! hosts' robots and imports the link status their drivers publish; a driver needs nothing
+//! else (the pose a command answers travels in its stamps, moved onto the driver host's
+//! clock). The plan is for the other hosts' bridges: after a stall, only a plan header that
+//! says something new of a stopped robot lets its commands through again.
 
 use anyhow::{Context, Result, bail};
 use serde::Deserialize;
@@ -210,13 +212,13 @@ impl Hosts {
         v
     }
 
-    /// `perimeter_bridge` arguments on the control host: the other hosts' commands and the
-    /// e-stop out, their link status in; every host must be heard.
+    /// `perimeter_bridge` arguments on the control host: the other hosts' commands, the e-stop
+    /// and the plan out, their link status in; every host must be heard.
     pub fn control_bridge_args(&self, namespace: &str) -> Vec<String> {
         let mut v = self.common_args(namespace, &self.control);
         v.extend([
             "--export".into(),
-            channels("estop", &self.remote_robots()),
+            channels("estop,plan", &self.remote_robots()),
             "--import".into(),
             "link".into(),
             "--listen".into(),
@@ -228,13 +230,14 @@ impl Hosts {
         v
     }
 
-    /// `perimeter_bridge` arguments on `host`: its robots' commands and the e-stop in, its
-    /// driver's link status out; the control host must be heard.
+    /// `perimeter_bridge` arguments on `host`: its robots' commands, the e-stop and the plan
+    /// (which ends a stall's hold) in, its driver's link status out; the control host must be
+    /// heard.
     pub fn node_bridge_args(&self, host: &Host, namespace: &str) -> Vec<String> {
         let mut v = self.common_args(namespace, &host.name);
         v.extend([
             "--import".into(),
-            channels("estop", &host.robots),
+            channels("estop,plan", &host.robots),
             "--export".into(),
             "link".into(),
             "--connect".into(),
@@ -289,7 +292,7 @@ clock_offset_s = -20.5
         let control = h.control_bridge_args("perimeter").join(" ");
         assert!(
             control.contains("--name control --lab lab1")
-                && control.contains("--export estop,commands:4,commands:5,commands:7 --import link --listen tcp/0.0.0.0:7447")
+                && control.contains("--export estop,plan,commands:4,commands:5,commands:7 --import link --listen tcp/0.0.0.0:7447")
                 && control.ends_with("--peer arena-b --peer arena-c"),
             "{control}"
         );
@@ -298,11 +301,11 @@ clock_offset_s = -20.5
             .join(" ");
         assert!(
             b.contains("--namespace drv --name arena-b")
-                && b.contains("--import estop,commands:4,commands:5 --export link --connect tcp/192.168.1.10:7447 --peer control"),
+                && b.contains("--import estop,plan,commands:4,commands:5 --export link --connect tcp/192.168.1.10:7447 --peer control"),
             "{b}"
         );
         // The bridge's own parser takes the lists lab writes.
-        for list in ["estop,commands:4,commands:5,commands:7", "link"] {
+        for list in ["estop,plan,commands:4,commands:5,commands:7", "link"] {
             assert!(bridge::channels::parse(list).is_ok(), "{list}");
         }
         assert!(
