@@ -93,10 +93,13 @@ fn the_default_scenario_passes_with_two_robots_driven_from_another_host() {
     assert!(log("arena-b/robot_driver.log").contains("robot_driver: 2 robots"));
     // The rehearsed host measured the control host's clock 1000 s behind its own.
     let far = log("arena-b/perimeter_bridge.log");
-    assert!(
-        far.contains("peer control joined (its clock -1000.0"),
-        "{far}"
-    );
+    let offset: f64 = far
+        .split("peer control joined (its clock ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no offset measured: {far}"));
+    assert!((offset + 1000.0).abs() < 0.005, "{far}");
     // Capture to wire, with the wire stamp from the far host's clock moved onto this one:
     // milliseconds, as on one host (a stamp left on its own clock would be 1000 s off).
     let p99_ms = metrics["latency"]["hops"]
