@@ -57,6 +57,27 @@ pub fn trace(model: &ShapeModel, q: &Config, ring: &[(f64, f64)], out: &mut Vec<
 mod tests {
     use super::*;
 
+    /// A ring's entries are the sines of the model's own angles, so an evaluation from one
+    /// (`ShapeModel::eval_trig`) is `eval_unchecked` at s = i/n bit for bit.
+    #[test]
+    fn ring_entries_are_the_models_angles_sines() {
+        for model in [
+            ShapeModel::Ellipse,
+            ShapeModel::RotatedEllipse { area: 0.4 },
+            ShapeModel::CrookedEgg { area: 0.3 },
+        ] {
+            for n in [97, 512] {
+                for (i, &entry) in ring(&model, n).iter().enumerate() {
+                    assert_eq!(
+                        entry,
+                        model.angle(i as f64 / n as f64).sin_cos(),
+                        "{model:?}"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn traced_ring_is_the_shape_polygon_bit_for_bit() {
         let cases = [

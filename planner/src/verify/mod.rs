@@ -458,9 +458,10 @@ pub fn verify_guarded(
                 }
             }
             // Radius of curvature |Φ_s|³ / |Φ_s × Φ_ss| at every fourth polygon point (it varies
-            // slowly along the curve; the egg's pole, where it vanishes, is at s = 0 and ½).
+            // slowly along the curve; the egg's pole, where it vanishes, is at s = 0 and ½),
+            // from the ring's sines: the same evaluation as at s = k / FINE, bit for bit.
             for k in (0..FINE).step_by(4) {
-                let e = model.eval_unchecked(k as f64 / FINE as f64, &q);
+                let e = model.eval_trig(ring[k], &q);
                 let cross = e.ds.perp(&e.dss).abs();
                 let r = if cross > 0.0 {
                     e.ds.norm().powi(3) / cross
