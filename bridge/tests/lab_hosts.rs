@@ -31,6 +31,26 @@ fn bin_dir() -> PathBuf {
         build.status().unwrap().success(),
         "cargo build --bins failed"
     );
+    // And the bridge as `lab run` builds it (`cargo build -p bridge --features zenoh`, no
+    // dev-dependencies), so that the runs' own builds find it up to date: done inside a run,
+    // on a fresh clone, it would eat into the time the escort has to get going.
+    let mut bridge = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+    bridge.current_dir(workspace).args([
+        "build",
+        "-p",
+        "bridge",
+        "--features",
+        "zenoh",
+        "--bins",
+        "--quiet",
+    ]);
+    if dir.file_name().is_some_and(|n| n == "release") {
+        bridge.arg("--release");
+    }
+    assert!(
+        bridge.status().unwrap().success(),
+        "cargo build -p bridge --features zenoh failed"
+    );
     dir
 }
 
@@ -156,7 +176,8 @@ fn run_until_escorting(
             let _ = tx.send(line);
         }
     });
-    let escorting = Instant::now() + Duration::from_secs(120);
+    // Generous: three runs share two cores.
+    let escorting = Instant::now() + Duration::from_secs(300);
     loop {
         let line = rx
             .recv_timeout(escorting.saturating_duration_since(Instant::now()))
