@@ -8,6 +8,8 @@
 //! verdict fails on the network stall. When it freezes for longer than the deadline instead,
 //! its robots stay stopped after it wakes until the planner has lost them.
 
+mod common;
+
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -113,12 +115,7 @@ fn the_default_scenario_passes_with_two_robots_driven_from_another_host() {
     assert!(log("arena-b/robot_driver.log").contains("robot_driver: 2 robots"));
     // The rehearsed host measured the control host's clock 1000 s behind its own.
     let far = log("arena-b/perimeter_bridge.log");
-    let offset: f64 = far
-        .split("peer control joined (its clock ")
-        .nth(1)
-        .and_then(|r| r.split(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no offset measured: {far}"));
+    let offset = common::offset_after(&far, "peer control joined (its clock ");
     assert!((offset + 1000.0).abs() < 0.005, "{far}");
     // Capture to wire, with the wire stamp from the far host's clock moved onto this one:
     // milliseconds, as on one host (a stamp left on its own clock would be 1000 s off).
@@ -154,14 +151,14 @@ fn bridge_of(namespace: &str) -> Option<i32> {
     })
 }
 
-/// `lab run` started, its stderr on a channel, once the escort is 3 s in.
-fn run_until_escorting(
-    bins: &Path,
-    hosts: &Path,
-    run: &Path,
-    namespace: &str,
-) -> (std::process::Child, mpsc::Receiver<String>) {
-    let mut lab = lab_run(bins, hosts, run, namespace)
+/// A run of `lab run --hosts` named `name`, 3 s into its escort: the scratch directory, the
+/// run's directory, the running `lab` (its stderr read and echoed) and the far host's bridge.
+fn run_until_escorting(name: &str) -> (PathBuf, PathBuf, std::process::Child, i32) {
+    let bins = bin_dir();
+    let (out, hosts) = setup(name);
+    let run = out.join("run");
+    let namespace = format!("{name}{}", std::process::id());
+    let mut lab = lab_run(&bins, &hosts, &run, &namespace)
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -186,7 +183,10 @@ fn run_until_escorting(
             break;
         }
     }
-    (lab, rx)
+    // The rest of its lines are echoed by the thread, unread.
+    drop(rx);
+    let far = bridge_of(&format!("{namespace}-arena-b")).expect("the far host's bridge");
+    (out, run, lab, far)
 }
 
 /// The run failed on the network stall it counted.
@@ -242,12 +242,7 @@ fn stopped_within_half_a_second(rows: &[(u64, i64, i64)], at_ns: u64, robot: u32
 /// second, the run ends failed, and the verdict counts the network stall.
 #[test]
 fn a_host_lost_mid_run_stops_its_robots_and_fails_the_verdict() {
-    let bins = bin_dir();
-    let (out, hosts) = setup("lost");
-    let run = out.join("run");
-    let namespace = format!("lost{}", std::process::id());
-    let (mut lab, _rx) = run_until_escorting(&bins, &hosts, &run, &namespace);
-    let far = bridge_of(&format!("{namespace}-arena-b")).expect("the far host's bridge");
+    let (out, run, mut lab, far) = run_until_escorting("lost");
     let killed_ns = bus::now_ns();
     // SAFETY: kill(2) on a process this test's run started.
     unsafe { libc::kill(far, libc::SIGKILL) };
@@ -277,12 +272,7 @@ fn a_host_lost_mid_run_stops_its_robots_and_fails_the_verdict() {
 /// lost by link wait 2 s healthy before they rejoin, so none moves for 3 s from the freeze.
 #[test]
 fn a_frozen_host_holds_its_robots_until_the_planner_has_lost_them() {
-    let bins = bin_dir();
-    let (out, hosts) = setup("freeze");
-    let run = out.join("run");
-    let namespace = format!("freeze{}", std::process::id());
-    let (mut lab, _rx) = run_until_escorting(&bins, &hosts, &run, &namespace);
-    let far = bridge_of(&format!("{namespace}-arena-b")).expect("the far host's bridge");
+    let (out, run, mut lab, far) = run_until_escorting("freeze");
     let frozen_ns = bus::now_ns();
     // SAFETY: kill(2) on a process this test's run started.
     unsafe { libc::kill(far, libc::SIGSTOP) };

@@ -9,6 +9,8 @@
 //! stops the driver host's robots and holds them — their commands not forwarded, their link
 //! status not sent back — until the plan says something new of them.
 
+mod common;
+
 use bridge::wire;
 use bridge::zenoh::{self, Wait};
 use bus::{
@@ -183,14 +185,8 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
         AHEAD_NS,
     );
     let joined = wait_for(&drv_log, "peer control joined", Duration::from_secs(10));
-    // "its clock -1000.000012 s from ours, …": within a few milliseconds of the offset
-    // (the estimate is as good as the round trip, either side of it).
-    let offset: f64 = joined
-        .split("its clock ")
-        .nth(1)
-        .and_then(|r| r.split(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no offset in {joined:?}"));
+    // Within a few milliseconds of the offset.
+    let offset = common::offset_after(&joined, "its clock ");
     assert!((offset + 1000.0).abs() < 0.005, "{joined}");
     wait_for(&ctl_log, "peer driver joined", Duration::from_secs(10));
 
