@@ -1,5 +1,5 @@
-//! The channels a bridge forwards, as the command line names them (`poses,plan,guard,estop,
-//! link,retire,commands:0-3`), and their Zenoh key expressions: the bus service name with the
+//! The channels a bridge forwards, as the command line names them (`poses,camera:1,plan,guard,
+//! estop,link,retire,commands:0-3`), and their Zenoh key expressions: the bus service name with the
 //! host's namespace replaced by `perimeter/<lab>`, so that hosts with different local
 //! namespaces meet on the same keys (`perimeter/lab1/robots/3/command`).
 
@@ -8,8 +8,10 @@ use bus::Topic;
 /// One forwarded channel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Channel {
-    /// Pose frames from the camera bridge.
+    /// Pose frames from the camera bridge (or the merge of several cameras).
     Poses,
+    /// One camera's pose frames, for `camera_bridge merge` on the control host.
+    Camera(u32),
     /// The plan (history 1).
     Plan,
     /// The plan's guard profile (history 1).
@@ -29,6 +31,7 @@ impl Channel {
     pub fn topic(self) -> Topic {
         match self {
             Channel::Poses => Topic::Poses,
+            Channel::Camera(n) => Topic::CameraPoses(n),
             Channel::Plan => Topic::Plan,
             Channel::Guard => Topic::Guard,
             Channel::EStop => Topic::EStop,
@@ -49,7 +52,7 @@ impl Channel {
     }
 }
 
-/// Parses a comma-separated list: `poses`, `plan`, `guard`, `estop`, `link`, `retire`,
+/// Parses a comma-separated list: `poses`, `camera:N`, `plan`, `guard`, `estop`, `link`, `retire`,
 /// `commands:A-B` or `commands:A,B` (robot ids; `commands:0-3,7` is not allowed — one range or
 /// one id per `commands:` item, repeat the item for more).
 pub fn parse(list: &str) -> Result<Vec<Channel>, String> {
@@ -62,6 +65,19 @@ pub fn parse(list: &str) -> Result<Vec<Channel>, String> {
             "estop" => vec![Channel::EStop],
             "link" => vec![Channel::Link],
             "retire" => vec![Channel::Retire],
+            _ if item.starts_with("camera:") => vec![Channel::Camera(
+                item["camera:".len()..]
+                    .trim()
+                    .parse()
+                    .ok()
+                    .filter(|&n| n <= bus::MAX_CAMERA)
+                    .ok_or_else(|| {
+                        format!(
+                            "{item:?}: expected camera:N (a camera number, 0 to {})",
+                            bus::MAX_CAMERA
+                        )
+                    })?,
+            )],
             _ => match item.strip_prefix("commands:") {
                 Some(ids) => robots(ids)
                     .ok_or_else(|| {
@@ -71,7 +87,7 @@ pub fn parse(list: &str) -> Result<Vec<Channel>, String> {
                     .collect(),
                 None => {
                     return Err(format!(
-                        "unknown channel {item:?}: expected poses, plan, guard, estop, link, retire or commands:FIRST-LAST"
+                        "unknown channel {item:?}: expected poses, camera:N, plan, guard, estop, link, retire or commands:FIRST-LAST"
                     ));
                 }
             },
@@ -117,12 +133,24 @@ mod tests {
         assert_eq!(Channel::Poses.key("lab1"), "perimeter/lab1/poses");
         assert!(Channel::Plan.keeps_last() && !Channel::Poses.keeps_last());
         assert_eq!(parse("commands:5").unwrap(), [Channel::Command(5)]);
+        assert_eq!(
+            parse("camera:1,poses").unwrap(),
+            [Channel::Camera(1), Channel::Poses]
+        );
+        assert_eq!(
+            Channel::Camera(1).key("lab1"),
+            "perimeter/lab1/cameras/1/poses"
+        );
         for bad in [
             "pose",
             "commands:",
             "commands:4-2",
             "commands:0-99",
             "plan,plan",
+            "camera:",
+            "camera:x",
+            "camera:99",
+            "camera:1,camera:1",
         ] {
             assert!(parse(bad).is_err(), "{bad}");
         }

@@ -46,8 +46,8 @@ struct Args {
     /// The lab: the Zenoh keys are perimeter/<LAB>/… on every host.
     #[arg(long, default_value = "lab")]
     lab: String,
-    /// Channels from this bus to Zenoh: poses, plan, guard, estop, link, retire,
-    /// commands:FIRST-LAST.
+    /// Channels from this bus to Zenoh: poses, camera:N (camera N's frames, for
+    /// `camera_bridge merge`), plan, guard, estop, link, retire, commands:FIRST-LAST.
     #[arg(long, default_value = "")]
     export: String,
     /// Channels from Zenoh to this bus (the same names).
@@ -117,7 +117,7 @@ enum Source {
 
 fn sink(bus: &Bus, c: Channel) -> Result<Sink> {
     Ok(match c {
-        Channel::Poses => Sink::Poses(bus.publisher(c.topic())?),
+        Channel::Poses | Channel::Camera(_) => Sink::Poses(bus.publisher(c.topic())?),
         Channel::Command(id) => Sink::Command(id, bus.publisher(c.topic())?),
         Channel::Link => Sink::Link(bus.publisher(c.topic())?),
         Channel::EStop => Sink::EStop(bus.publisher(c.topic())?),
@@ -129,7 +129,7 @@ fn sink(bus: &Bus, c: Channel) -> Result<Sink> {
 
 fn source(bus: &Bus, c: Channel) -> Result<Source> {
     Ok(match c {
-        Channel::Poses => Source::Poses(bus.subscriber(c.topic())?),
+        Channel::Poses | Channel::Camera(_) => Source::Poses(bus.subscriber(c.topic())?),
         Channel::Command(_) => Source::Command(bus.subscriber(c.topic())?),
         Channel::Link => Source::Link(bus.subscriber(c.topic())?),
         Channel::EStop => Source::EStop(bus.subscriber(c.topic())?),

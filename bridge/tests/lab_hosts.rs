@@ -1,12 +1,14 @@
-//! The default scenario split over two "hosts" on this machine: `lab run --hosts` keeps the
+//! The default scenario split over "hosts" on this machine: `lab run --hosts` keeps the
 //! camera, the planner, the trackers and the driver of robots 0 and 1 on the control host, and
 //! rehearses a second host (its own bus namespace, its clock 1000 s ahead) whose `lab node`
-//! drives robots 2 and 3 through its own bridge. The run must pass its verdict — every robot
-//! tracked, its link reported, no stale stops, which a stamp left on the wrong clock would
-//! cause — with no network stall, and the latency figures must be those of one host. When the
-//! far host's bridge is killed mid-escort, its robots stop within half a second and the
-//! verdict fails on the network stall. When it freezes for longer than the deadline instead,
-//! its robots stay stopped after it wakes until the planner has lost them.
+//! drives robots 2 and 3 through its own bridge, and in one run a third with a second camera
+//! (250 s behind) whose frames the control host merges with its own. The run must pass its
+//! verdict — every robot tracked, its link reported, no stale stops, which a stamp left on the
+//! wrong clock would cause — with no network stall, and the latency figures must be those of
+//! one host. When the far host's bridge is killed mid-escort, its robots stop within half a
+//! second and the verdict fails on the network stall; when the camera host's is, the robots
+//! only its camera saw. When the far host freezes for longer than the deadline instead, its
+//! robots stay stopped after it wakes until the planner has lost them.
 
 mod common;
 
@@ -56,26 +58,48 @@ fn bin_dir() -> PathBuf {
     dir
 }
 
+/// A free loopback port (TCP or UDP).
+fn free_port(udp: bool) -> u16 {
+    if udp {
+        std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    } else {
+        std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    }
+}
+
 /// A scratch directory and a hosts file putting robots 2 and 3 on a rehearsed host 1000 s
-/// ahead, its bridge reaching ours on a free loopback port.
-fn setup(name: &str) -> (PathBuf, PathBuf) {
+/// ahead, its bridge reaching ours on a free loopback port; with `camera`, also a second camera
+/// on a third rehearsed host 250 s behind, seeing the floor right of x = 0.65 m (ours: left of
+/// 0.85 m).
+fn setup(name: &str, camera: bool) -> (PathBuf, PathBuf) {
     let pid = std::process::id();
     let out = std::env::temp_dir().join(format!("perimeter-lab-hosts-{name}-{pid}"));
     let _ = std::fs::remove_dir_all(&out);
     std::fs::create_dir_all(&out).unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = free_port(false);
+    let mut text = format!(
+        "lab = \"{name}{pid}\"\nlisten = \"tcp/127.0.0.1:{port}\"\n\n[[host]]\nname = \"arena-b\"\nrobots = [2, 3]\nconnect = \"tcp/127.0.0.1:{port}\"\nrehearse = true\nclock_offset_s = 1000.0\n"
+    );
+    if camera {
+        let udp = free_port(true);
+        text = text.replacen(
+            "\n\n[[host]]",
+            "\nsees = [0.0, 0.0, 0.85, 1.25]\n\n[[host]]",
+            1,
+        ) + &format!(
+            "\n[[host]]\nname = \"camera-c\"\nconnect = \"tcp/127.0.0.1:{port}\"\nrehearse = true\nclock_offset_s = -250.0\ncamera = {{ number = 1, args = [\"run\", \"--listen\", \"127.0.0.1:{udp}\", \"--arena\", \"0,0,1.5,1.25\"], sees = [0.65, 0.0, 1.5, 1.25] }}\n"
+        );
+    }
     let hosts = out.join("hosts.toml");
-    std::fs::write(
-        &hosts,
-        format!(
-            "lab = \"{name}{pid}\"\nlisten = \"tcp/127.0.0.1:{port}\"\n\n[[host]]\nname = \"arena-b\"\nrobots = [2, 3]\nconnect = \"tcp/127.0.0.1:{port}\"\nrehearse = true\nclock_offset_s = 1000.0\n"
-        ),
-    )
-    .unwrap();
+    std::fs::write(&hosts, text).unwrap();
     (out, hosts)
 }
 
@@ -93,10 +117,13 @@ fn metrics(run: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(run.join("metrics.json")).unwrap()).unwrap()
 }
 
+/// Three hosts: robots 2 and 3 driven from one, a second camera on another. The verdict passes
+/// as on one host; the merge took frames from both cameras, and every robot changed cameras
+/// once as the region crossed the floor.
 #[test]
-fn the_default_scenario_passes_with_two_robots_driven_from_another_host() {
+fn the_default_scenario_passes_with_robots_and_a_camera_on_other_hosts() {
     let bins = bin_dir();
-    let (out, hosts) = setup("pass");
+    let (out, hosts) = setup("pass", true);
     let run = out.join("run");
     let result = lab_run(&bins, &hosts, &run, &format!("pass{}", std::process::id()))
         .output()
@@ -104,19 +131,58 @@ fn the_default_scenario_passes_with_two_robots_driven_from_another_host() {
     let stderr = String::from_utf8_lossy(&result.stderr);
     eprintln!("{stderr}");
     assert!(result.status.success(), "lab run failed");
-    assert!(stderr.contains("lab: every host is up: arena-b (robots 2,3)"));
+    assert!(stderr.contains("lab: every host is up: arena-b (robots 2,3), camera-c (camera 1)"));
 
     let metrics = metrics(&run);
     assert_eq!(metrics["verdict"]["passed"], true, "{}", metrics["verdict"]);
     assert_eq!(metrics["network_stalls"], 0);
+    assert!(
+        metrics["camera"]
+            .as_str()
+            .unwrap()
+            .starts_with("2 cameras, merged")
+    );
     // Each host's driver drove its own two robots.
     let log = |p: &str| std::fs::read_to_string(run.join(p)).unwrap_or_default();
     assert!(log("robot_driver.log").contains("robot_driver: 2 robots"));
     assert!(log("arena-b/robot_driver.log").contains("robot_driver: 2 robots"));
-    // The rehearsed host measured the control host's clock 1000 s behind its own.
+    // The rehearsed hosts measured the control host's clock 1000 s behind and 250 s ahead.
     let far = log("arena-b/perimeter_bridge.log");
     let offset = common::offset_after(&far, "peer control joined (its clock ");
     assert!((offset + 1000.0).abs() < 0.005, "{far}");
+    let cam = log("camera-c/perimeter_bridge.log");
+    let offset = common::offset_after(&cam, "peer control joined (its clock ");
+    assert!((offset - 250.0).abs() < 0.005, "{cam}");
+    // Camera 1's bridge took the detections stamped on its own clock, none too old.
+    let c1 = log("camera-c/camera_bridge.log");
+    let status = c1
+        .lines()
+        .rev()
+        .find_map(|l| l.strip_prefix("camera_bridge: status "))
+        .unwrap_or_else(|| panic!("{c1}"));
+    let c1 = camera_bridge::bridge::Counters::parse_status(status).unwrap();
+    assert!(
+        c1.frames > 100 && c1.detector_stamps == c1.frames,
+        "{status}"
+    );
+    assert_eq!((c1.too_old, c1.future), (0, 0), "{status}");
+    // The merge's last word: both cameras' frames taken, each robot handed over once (from the
+    // left camera to the right), no disagreement between the two (noise of 2 mm against 3 cm).
+    let merge = log("camera_merge.log");
+    let last = merge
+        .lines()
+        .rev()
+        .find_map(|l| l.strip_prefix("camera_bridge merge: stopped: status "))
+        .unwrap_or_else(|| panic!("{merge}"));
+    let field = |k: &str| -> u64 {
+        last.split_whitespace()
+            .find_map(|kv| kv.strip_prefix(&format!("{k}=")))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("{k} in {last}"))
+    };
+    assert!(field("camera0") > 300 && field("camera1") > 300, "{last}");
+    assert_eq!(field("handovers"), 4, "{last}");
+    assert_eq!(field("disagreements"), 0, "{last}");
     // Capture to wire, with the wire stamp from the far host's clock moved onto this one:
     // milliseconds, as on one host (a stamp left on its own clock would be 1000 s off).
     let p99_ms = metrics["latency"]["hops"]
@@ -151,11 +217,17 @@ fn bridge_of(namespace: &str) -> Option<i32> {
     })
 }
 
-/// A run of `lab run --hosts` named `name`, 3 s into its escort: the scratch directory, the
-/// run's directory, the running `lab` (its stderr read and echoed) and the far host's bridge.
-fn run_until_escorting(name: &str) -> (PathBuf, PathBuf, std::process::Child, i32) {
+/// A run of `lab run --hosts` named `name` (with a camera host: `camera`), `plan_s` seconds
+/// into its escort: the scratch directory, the run's directory, the running `lab` (its stderr
+/// read and echoed) and the bridge of host `far`.
+fn run_until_escorting(
+    name: &str,
+    camera: bool,
+    plan_s: u32,
+    far: &str,
+) -> (PathBuf, PathBuf, std::process::Child, i32) {
     let bins = bin_dir();
-    let (out, hosts) = setup(name);
+    let (out, hosts) = setup(name, camera);
     let run = out.join("run");
     let namespace = format!("{name}{}", std::process::id());
     let mut lab = lab_run(&bins, &hosts, &run, &namespace)
@@ -173,19 +245,20 @@ fn run_until_escorting(name: &str) -> (PathBuf, PathBuf, std::process::Child, i3
             let _ = tx.send(line);
         }
     });
-    // Generous: three runs share two cores.
+    // Generous: several runs share two cores.
     let escorting = Instant::now() + Duration::from_secs(300);
+    let mark = format!("[escorting] plan time {plan_s}.");
     loop {
         let line = rx
             .recv_timeout(escorting.saturating_duration_since(Instant::now()))
             .expect("the escort did not get going");
-        if line.contains("[escorting] plan time 3.") {
+        if line.contains(&mark) {
             break;
         }
     }
     // The rest of its lines are echoed by the thread, unread.
     drop(rx);
-    let far = bridge_of(&format!("{namespace}-arena-b")).expect("the far host's bridge");
+    let far = bridge_of(&format!("{namespace}-{far}")).expect("the far host's bridge");
     (out, run, lab, far)
 }
 
@@ -242,7 +315,7 @@ fn stopped_within_half_a_second(rows: &[(u64, i64, i64)], at_ns: u64, robot: u32
 /// second, the run ends failed, and the verdict counts the network stall.
 #[test]
 fn a_host_lost_mid_run_stops_its_robots_and_fails_the_verdict() {
-    let (out, run, mut lab, far) = run_until_escorting("lost");
+    let (out, run, mut lab, far) = run_until_escorting("lost", false, 3, "arena-b");
     let killed_ns = bus::now_ns();
     // SAFETY: kill(2) on a process this test's run started.
     unsafe { libc::kill(far, libc::SIGKILL) };
@@ -272,7 +345,7 @@ fn a_host_lost_mid_run_stops_its_robots_and_fails_the_verdict() {
 /// lost by link wait 2 s healthy before they rejoin, so none moves for 3 s from the freeze.
 #[test]
 fn a_frozen_host_holds_its_robots_until_the_planner_has_lost_them() {
-    let (out, run, mut lab, far) = run_until_escorting("freeze");
+    let (out, run, mut lab, far) = run_until_escorting("freeze", false, 3, "arena-b");
     let frozen_ns = bus::now_ns();
     // SAFETY: kill(2) on a process this test's run started.
     unsafe { libc::kill(far, libc::SIGSTOP) };
@@ -308,5 +381,58 @@ fn a_frozen_host_holds_its_robots_until_the_planner_has_lost_them() {
             "robot {robot} moved within 3 s of the freeze"
         );
     }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Robot `robot`'s true x (m) at `at_ns` (the arena's truth.csv, on the control host's clock).
+fn true_x(run: &Path, robot: u32, at_ns: u64) -> f64 {
+    let truth = std::fs::read_to_string(run.join("truth.csv")).unwrap();
+    truth
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let t: u64 = f.first()?.parse().ok()?;
+            (f.get(1)?.parse::<u32>().ok()? == robot && t <= at_ns)
+                .then_some(f.get(2)?.parse::<f64>().ok()?)
+        })
+        .last()
+        .unwrap()
+}
+
+/// The second camera's host dies late in the escort, when the region has crossed into the part
+/// of the floor only that camera sees: the merge says the camera is silent, the robots there
+/// are not visible any more, their trackers hold them — a zero on the wire within half a second
+/// and nothing else after — and the run fails on the network stall.
+#[test]
+fn a_camera_host_lost_mid_run_stops_the_robots_only_it_saw() {
+    let (out, run, mut lab, far) = run_until_escorting("camera", true, 22, "camera-c");
+    let killed_ns = bus::now_ns();
+    // SAFETY: kill(2) on a process this test's run started.
+    unsafe { libc::kill(far, libc::SIGKILL) };
+    let status = lab.wait().unwrap();
+    assert!(
+        !status.success(),
+        "the run should fail when a camera's host is lost"
+    );
+    failed_on_the_network(&run);
+    let merge = std::fs::read_to_string(run.join("camera_merge.log")).unwrap();
+    assert!(merge.contains("camera 1 silent for 300 ms"), "{merge}");
+    let mut only_camera_1 = 0;
+    for robot in 0..4u32 {
+        if true_x(&run, robot, killed_ns) <= 0.85 + 0.05 {
+            continue;
+        }
+        only_camera_1 += 1;
+        let rows = wire_rows(&run, robot);
+        let stop = stopped_within_half_a_second(&rows, killed_ns, robot);
+        assert!(
+            rows.iter()
+                .filter(|&&(t, _, _)| t > stop)
+                .all(|&(_, l, r)| (l, r) == (0, 0)),
+            "robot {robot} moved again"
+        );
+    }
+    assert!(only_camera_1 >= 2, "the region had not crossed over");
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -27,5 +27,5 @@ pub use ports::{
     Bus, GuardPublisher, GuardSubscriber, PlanPublisher, PlanSubscriber, Publisher, SlicePublisher,
     SliceSubscriber, Sliced, Subscriber,
 };
-pub use topics::Topic;
+pub use topics::{MAX_CAMERA, Topic};
 pub use waiter::Waiter;

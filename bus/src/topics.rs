@@ -1,11 +1,16 @@
 //! Service names and their quality of service. Every name lives under the namespace, and each
 //! publish-subscribe service has an event service of the same name.
 
+/// The highest camera number ([`Topic::CameraPoses`]): a lab merges a handful of cameras.
+pub const MAX_CAMERA: u32 = 15;
+
 /// A channel of the pipeline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Topic {
-    /// `PoseFrame`s from the camera bridge.
+    /// `PoseFrame`s from the camera bridge (with several cameras, from `camera_bridge merge`).
     Poses,
+    /// `PoseFrame`s of camera N, when several cameras' frames are merged into `Poses`.
+    CameraPoses(u32),
     /// The plan (header + segments), history 1.
     Plan,
     /// The plan's guard profile (open spacing: header + control values), history 1.
@@ -40,6 +45,7 @@ impl Topic {
     pub fn name(&self, namespace: &str) -> String {
         match self {
             Topic::Poses => format!("{namespace}/poses"),
+            Topic::CameraPoses(n) => format!("{namespace}/cameras/{n}/poses"),
             Topic::Plan => format!("{namespace}/plan"),
             Topic::Guard => format!("{namespace}/guard"),
             Topic::Command(id) => format!("{namespace}/robots/{id}/command"),
@@ -58,6 +64,13 @@ impl Topic {
                 history: 1,
                 buffer: 8,
                 max_subscribers: 40,
+                max_publishers: 2,
+            },
+            // Subscribers: the merge, a bridge to another host, a recorder, a live view.
+            Topic::CameraPoses(_) => Qos {
+                history: 1,
+                buffer: 8,
+                max_subscribers: 8,
                 max_publishers: 2,
             },
             Topic::Plan | Topic::Guard => Qos {

@@ -8,6 +8,9 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use std::time::Duration;
 
+/// What a loop's callback returns: go on waiting, or stop.
+pub use iceoryx2::prelude::CallbackProgression;
+
 /// What keeps an attachment in the WaitSet: dropping it detaches.
 pub type Guard<'w, 'a> = WaitSetGuard<'w, 'a, ipc::Service>;
 

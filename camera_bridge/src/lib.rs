@@ -23,6 +23,7 @@ pub mod jump;
 pub mod lens;
 pub mod lens_calibration;
 pub mod markers;
+pub mod merge;
 pub mod pixel_format;
 pub mod recording;
 pub mod replay;

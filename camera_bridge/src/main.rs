@@ -83,6 +83,8 @@ enum Command {
         #[arg(long, default_value = "perimeter")]
         namespace: String,
         #[command(flatten)]
+        output: Output,
+        #[command(flatten)]
         realtime: Realtime,
     },
     /// Publish the pose frames of a recording (MCAP, from `lab run` or `lab record`) on the live
@@ -141,10 +143,56 @@ enum Command {
     /// with fewer than 4 of the board's tags are skipped. Refused, with the reason, when the
     /// reprojection error exceeds --max-error or the views do not determine the lens.
     CalibrateLens(CalibrateLensArgs),
+    /// Merge several cameras' pose frames (each camera's bridge run with --camera N, on this
+    /// host or carried from another by perimeter_bridge) into one frame on `poses`.
+    ///
+    /// A merged frame lists every robot some camera sees, stamped with the oldest capture it
+    /// takes a pose from; it is published once every live camera has a new frame, or --wait-ms
+    /// after the first. A robot keeps its camera while that camera sees it (no flipping between
+    /// calibrations where fields overlap). Cameras that disagree on a robot by more than
+    /// --disagree-m are said and counted; a camera silent for --silent-ms is no longer waited
+    /// for, and its robots are not visible (their trackers hold them).
+    Merge {
+        /// Camera numbers, e.g. 0,1 (their frames on NS/cameras/N/poses).
+        #[arg(long)]
+        cameras: String,
+        /// After a camera's new frame, wait at most this long for the others' (ms).
+        #[arg(long, default_value_t = 20)]
+        wait_ms: u64,
+        /// A camera's frame older than the newest by more than this contributes nothing (ms).
+        #[arg(long, default_value_t = 100)]
+        max_skew_ms: u64,
+        /// A camera not heard for this long is not waited for (ms).
+        #[arg(long, default_value_t = 300)]
+        silent_ms: u64,
+        /// Two cameras' poses of a robot farther apart than this disagree (m).
+        #[arg(long, default_value_t = 0.03, value_parser = bus::args::positive, allow_negative_numbers = true)]
+        disagree_m: f64,
+        /// Bus namespace.
+        #[arg(long, default_value = "perimeter")]
+        namespace: String,
+        #[command(flatten)]
+        realtime: Realtime,
+    },
     /// Write printable tags: an SVG sheet at true size (mm), each tag upright with its top edge
     /// (the robot's front) marked, its id and size, and a 100 mm scale bar; or, with --board, a
     /// calibration board for `calibrate-lens`.
     Tags(TagsArgs),
+}
+
+/// Where a camera's pose frames go.
+#[derive(Args, Clone, Copy)]
+struct Output {
+    /// Publish as camera N of several (NS/cameras/N/poses, for `camera_bridge merge`) instead
+    /// of on NS/poses.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(0..=bus::MAX_CAMERA as i64))]
+    camera: Option<u32>,
+}
+
+impl Output {
+    fn topic(self) -> Topic {
+        self.camera.map_or(Topic::Poses, Topic::CameraPoses)
+    }
 }
 
 /// The board of tags, as `tags --board` prints it and `calibrate-lens` sees it.
@@ -292,6 +340,8 @@ struct CaptureArgs {
     #[arg(long, default_value = "perimeter")]
     namespace: String,
     #[command(flatten)]
+    output: Output,
+    #[command(flatten)]
     realtime: Realtime,
 }
 
@@ -307,6 +357,7 @@ struct RunArgs {
     trust: TrustArgs,
     motion: MotionArgs,
     namespace: String,
+    output: Output,
     rt: Realtime,
 }
 
@@ -322,6 +373,7 @@ fn run(a: RunArgs) -> Result<()> {
         trust,
         motion,
         namespace,
+        output,
         rt,
     } = a;
     if !(max_stamp_age.is_finite() && max_stamp_age > 0.0) {
@@ -367,7 +419,7 @@ fn run(a: RunArgs) -> Result<()> {
         bridge = bridge.with_key(key);
     }
     let bus = Bus::new(&namespace, "camera_bridge")?;
-    camera_bridge::udp::run(bridge, &listen, trust.allow_from, &bus, &rt)
+    camera_bridge::udp::run(bridge, &listen, trust.allow_from, &bus, output.topic(), &rt)
 }
 
 /// `--decimate`: follow the tags, or a fixed factor.
@@ -477,7 +529,7 @@ fn capture(a: CaptureArgs) -> Result<()> {
             a.gone_after,
         )),
     };
-    let publisher = bus.publisher::<PoseFrame>(Topic::Poses)?;
+    let publisher = bus.publisher::<PoseFrame>(a.output.topic())?;
     a.realtime.setup("camera_bridge")?;
     // On the bus a closed stdout must not panic the bridge (the line is for whoever started it).
     let _ = writeln!(std::io::stdout(), "capturing {}", source.describe());
@@ -508,6 +560,21 @@ fn capture(a: CaptureArgs) -> Result<()> {
         }
         Ending::Signal => Ok(()),
     }
+}
+
+/// `camera_bridge merge`.
+fn merge(
+    cameras: &str,
+    settings: camera_bridge::merge::Settings,
+    namespace: &str,
+    rt: &Realtime,
+) -> Result<()> {
+    let ids = camera_bridge::merge::parse_cameras(cameras)
+        .map_err(|e| anyhow::anyhow!("--cameras: {e}"))?;
+    let bus = Bus::new(namespace, "camera_merge")?;
+    rt.setup("camera_bridge")?;
+    camera_bridge::merge::run(&bus, &ids, settings)?;
+    Ok(())
 }
 
 fn board(tags: &BoardArgs, grid: &str, pitch: f64) -> Result<(Family, Board)> {
@@ -660,6 +727,7 @@ fn main() {
             trust,
             motion,
             namespace,
+            output,
             realtime,
         } => run(RunArgs {
             listen,
@@ -672,8 +740,28 @@ fn main() {
             trust,
             motion,
             namespace,
+            output,
             rt: realtime,
         }),
+        Command::Merge {
+            cameras,
+            wait_ms,
+            max_skew_ms,
+            silent_ms,
+            disagree_m,
+            namespace,
+            realtime,
+        } => merge(
+            &cameras,
+            camera_bridge::merge::Settings {
+                wait_ns: wait_ms.saturating_mul(1_000_000),
+                max_skew_ns: max_skew_ms.saturating_mul(1_000_000),
+                silent_ns: silent_ms.saturating_mul(1_000_000),
+                disagree_m,
+            },
+            &namespace,
+            &realtime,
+        ),
         Command::Capture(args) => capture(args),
         Command::Calibrate { points, out, lens } => lens
             .as_deref()

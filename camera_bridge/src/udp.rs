@@ -72,15 +72,16 @@ impl Quiet {
 }
 
 /// Receives on `listen`, hearing only the sources `allow_from` admits (empty: the default),
-/// and publishes until SIGINT/SIGTERM.
+/// and publishes on `topic` until SIGINT/SIGTERM.
 pub fn run(
     mut bridge: Bridge,
     listen: &str,
     allow_from: Vec<Net>,
     bus: &Bus,
+    topic: Topic,
     rt: &Realtime,
 ) -> Result<()> {
-    let publisher = bus.publisher::<PoseFrame>(Topic::Poses)?;
+    let publisher = bus.publisher::<PoseFrame>(topic)?;
     rt.setup("camera_bridge")?;
     let socket = UdpSocket::bind(listen).with_context(|| format!("cannot listen on {listen}"))?;
     socket.set_read_timeout(Some(Duration::from_millis(50)))?;

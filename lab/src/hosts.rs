@@ -1,6 +1,7 @@
-//! A hosts file: which robots' driver runs on which other host, and how the hosts' bridges
-//! meet (docs/hosts.md). `lab run --hosts` starts the control host's side (everything but those
-//! drivers, and a bridge); `lab node` starts one other host's side (its driver and its bridge).
+//! A hosts file: which robots' driver and which cameras run on which other host, and how the
+//! hosts' bridges meet (docs/hosts.md). `lab run --hosts` starts the control host's side
+//! (everything but those drivers and cameras, and a bridge); `lab node` starts one other host's
+//! side (its driver, its camera's bridge, and its `perimeter_bridge`).
 //!
 //! ```toml
 //! lab = "lab1"                     # Zenoh keys perimeter/lab1/…
@@ -10,13 +11,20 @@
 //! name = "arena-b"
 //! robots = [4, 5, 6, 7]            # its driver drives these robots of the fleet
 //! connect = "tcp/192.168.1.10:7447" # the control host's bridge, as arena-b reaches it
+//!
+//! [[host]]
+//! name = "camera-c"
+//! connect = "tcp/192.168.1.10:7447"
+//! camera = { number = 1, args = ["capture", "--device", "/dev/video0", "--floor-tags", "…"] }
 //! ```
 //!
 //! What crosses: the control host exports the e-stop, the plan and the commands of the other
 //! hosts' robots and imports the link status their drivers publish; a driver needs nothing
 //! else (the pose a command answers travels in its stamps, moved onto the driver host's
 //! clock). The plan is for the other hosts' bridges: after a stall, only a plan header that
-//! says something new of a stopped robot lets its commands through again.
+//! says something new of a stopped robot lets its commands through again. A host with a camera
+//! exports its frames (`camera:N`); the control host imports them, runs its own camera as
+//! camera 0 and `camera_bridge merge` over all of them, which publishes the pipeline's poses.
 
 use anyhow::{Context, Result, bail};
 use serde::Deserialize;
@@ -39,6 +47,9 @@ pub struct Hosts {
     pub deadline_ms: u64,
     /// Zenoh user/password authentication, the same on every host.
     pub auth: Option<Auth>,
+    /// Rehearsal with cameras on other hosts: the part of the floor the control host's
+    /// simulated camera (camera 0) sees, x0, y0, x1, y1 (m; default all of it).
+    pub sees: Option<[f64; 4]>,
     /// The other hosts.
     #[serde(rename = "host")]
     pub hosts: Vec<Host>,
@@ -62,8 +73,11 @@ pub struct Auth {
 pub struct Host {
     /// Its bridge's name.
     pub name: String,
-    /// The robots its driver drives.
+    /// The robots its driver drives (none: a host with only a camera).
+    #[serde(default)]
     pub robots: Vec<u32>,
+    /// Its camera, if it has one.
+    pub camera: Option<HostCamera>,
     /// The control host's bridge, as this host reaches it.
     pub connect: String,
     /// A rehearsal on one machine: `lab run` starts this host's `lab node` itself, in a bus
@@ -74,6 +88,65 @@ pub struct Host {
     /// booted earlier would.
     #[serde(default)]
     pub clock_offset_s: f64,
+}
+
+/// A camera on another host: its own `camera_bridge`, publishing as camera `number`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HostCamera {
+    /// Its number among the lab's cameras, 1 to 15 (the control host's is 0).
+    pub number: u32,
+    /// `camera_bridge`'s arguments on that host (`lab node` adds `--namespace` and `--camera`),
+    /// e.g. `["capture", "--device", "/dev/video0", "--floor-tags", "…"]` or `["run",
+    /// "--listen", "0.0.0.0:5600"]` for a detector's datagrams.
+    pub args: Vec<String>,
+    /// Rehearsal: the part of the floor the simulated camera sees, x0, y0, x1, y1 (m). The
+    /// simulated arena sends it the detections of the robots there, to the address of its
+    /// `run --listen ADDR`.
+    pub sees: Option<[f64; 4]>,
+}
+
+impl HostCamera {
+    /// Where a rehearsed camera listens: `run --listen ADDR`'s address.
+    pub fn listen(&self) -> Option<&str> {
+        if self.args.first().map(String::as_str) != Some("run") {
+            return None;
+        }
+        let at = self.args.iter().position(|a| a == "--listen")?;
+        self.args.get(at + 1).map(String::as_str)
+    }
+}
+
+/// A camera as `lab arena --camera-to` takes it: its address, the part of the floor it sees
+/// (`[x0, y0, x1, y1]`, None: all), its host's clock ahead of this one (s).
+pub fn view(to: &str, sees: Option<[f64; 4]>, clock_offset_s: f64) -> String {
+    match sees {
+        Some([x0, y0, x1, y1]) if clock_offset_s != 0.0 => {
+            format!("{to}@{x0},{y0},{x1},{y1}@{clock_offset_s}")
+        }
+        Some([x0, y0, x1, y1]) => format!("{to}@{x0},{y0},{x1},{y1}"),
+        None => to.to_string(),
+    }
+}
+
+fn check_field(what: &str, f: [f64; 4]) -> Result<()> {
+    let [x0, y0, x1, y1] = f;
+    if !(f.iter().all(|v| v.is_finite()) && x0 < x1 && y0 < y1) {
+        bail!("{what}: expected [x0, y0, x1, y1] with x0 < x1 and y0 < y1 (m)");
+    }
+    Ok(())
+}
+
+impl Host {
+    /// What runs there, in words: "robots 4,5", "camera 1", "robots 4,5 and camera 1".
+    pub fn describe(&self) -> String {
+        (!self.robots.is_empty())
+            .then(|| format!("robots {}", robot_list(&self.robots)))
+            .into_iter()
+            .chain(self.camera.as_ref().map(|c| format!("camera {}", c.number)))
+            .collect::<Vec<_>>()
+            .join(" and ")
+    }
 }
 
 fn default_lab() -> String {
@@ -128,16 +201,71 @@ impl Hosts {
         }
         let mut names = vec![h.control.as_str()];
         let mut robots: Vec<u32> = Vec::new();
+        let mut cameras: Vec<u32> = Vec::new();
+        if let Some(f) = h.sees {
+            check_field("sees", f)?;
+            if !h.hosts.iter().any(|h| h.rehearse && h.camera.is_some()) {
+                bail!("sees is for a rehearsal with a camera on a rehearsed host");
+            }
+        }
         for host in &h.hosts {
             if names.contains(&host.name.as_str()) {
                 bail!("host name {:?} is used twice", host.name);
             }
             names.push(&host.name);
-            if host.robots.is_empty() {
+            if host.robots.is_empty() && host.camera.is_none() {
                 bail!(
-                    "host {}: robots is empty (a host without a driver has nothing to run)",
+                    "host {}: no robots and no camera (a host with neither has nothing to run)",
                     host.name
                 );
+            }
+            if let Some(c) = &host.camera {
+                if !(1..=bus::MAX_CAMERA).contains(&c.number) {
+                    bail!(
+                        "host {}: camera number {} (1 to {}; 0 is the control host's)",
+                        host.name,
+                        c.number,
+                        bus::MAX_CAMERA
+                    );
+                }
+                if cameras.contains(&c.number) {
+                    bail!("camera {} is on two hosts", c.number);
+                }
+                cameras.push(c.number);
+                if c.args.is_empty() {
+                    bail!(
+                        "host {}: camera args is empty: give camera_bridge's subcommand and options, e.g. [\"run\", \"--listen\", \"0.0.0.0:5600\"]",
+                        host.name
+                    );
+                }
+                if let Some(bad) = c
+                    .args
+                    .iter()
+                    .find(|a| ["--namespace", "--camera"].contains(&a.as_str()))
+                {
+                    bail!(
+                        "host {}: camera args: lab node gives {bad} itself",
+                        host.name
+                    );
+                }
+                match (host.rehearse, c.sees) {
+                    (true, None) => bail!(
+                        "host {}: a rehearsed camera needs sees = [x0, y0, x1, y1], the part of the floor it sees",
+                        host.name
+                    ),
+                    (true, Some(f)) => check_field(&format!("host {}: camera sees", host.name), f)?,
+                    (false, Some(_)) => bail!(
+                        "host {}: camera sees is for a rehearsal (rehearse = true): a real camera sees what it sees",
+                        host.name
+                    ),
+                    (false, None) => {}
+                }
+                if host.rehearse && c.listen().is_none() {
+                    bail!(
+                        "host {}: a rehearsed camera's args must be [\"run\", \"--listen\", ADDR, …]: the simulated camera sends its detections there",
+                        host.name
+                    );
+                }
             }
             if let Some(r) = host.robots.iter().find(|r| robots.contains(r)) {
                 bail!("robot {r} is on two hosts");
@@ -186,6 +314,23 @@ impl Hosts {
             .collect()
     }
 
+    /// The other hosts' camera numbers (empty: the control host's camera is the only one).
+    pub fn remote_cameras(&self) -> Vec<u32> {
+        self.hosts
+            .iter()
+            .filter_map(|h| h.camera.as_ref().map(|c| c.number))
+            .collect()
+    }
+
+    /// `camera_bridge merge --cameras` on the control host: its own camera 0 and the others'.
+    pub fn merged_cameras(&self) -> String {
+        std::iter::once(0)
+            .chain(self.remote_cameras())
+            .map(|n| n.to_string())
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+
     fn common_args(&self, namespace: &str, name: &str) -> Vec<String> {
         let mut v: Vec<String> = [
             "--namespace",
@@ -213,14 +358,17 @@ impl Hosts {
     }
 
     /// `perimeter_bridge` arguments on the control host: the other hosts' commands, the e-stop
-    /// and the plan out, their link status in; every host must be heard.
+    /// and the plan out, their link status and cameras' frames in; every host must be heard.
     pub fn control_bridge_args(&self, namespace: &str) -> Vec<String> {
         let mut v = self.common_args(namespace, &self.control);
+        let import: Vec<String> = std::iter::once("link".to_string())
+            .chain(self.remote_cameras().iter().map(|n| format!("camera:{n}")))
+            .collect();
         v.extend([
             "--export".into(),
             channels("estop,plan", &self.remote_robots()),
             "--import".into(),
-            "link".into(),
+            import.join(","),
             "--listen".into(),
             self.listen.clone(),
         ]);
@@ -231,15 +379,20 @@ impl Hosts {
     }
 
     /// `perimeter_bridge` arguments on `host`: its robots' commands, the e-stop and the plan
-    /// (which ends a stall's hold) in, its driver's link status out; the control host must be
-    /// heard.
+    /// (which ends a stall's hold) in, its driver's link status and its camera's frames out;
+    /// the control host must be heard.
     pub fn node_bridge_args(&self, host: &Host, namespace: &str) -> Vec<String> {
         let mut v = self.common_args(namespace, &host.name);
+        let export: Vec<String> = (!host.robots.is_empty())
+            .then(|| "link".to_string())
+            .into_iter()
+            .chain(host.camera.as_ref().map(|c| format!("camera:{}", c.number)))
+            .collect();
         v.extend([
             "--import".into(),
             channels("estop,plan", &host.robots),
             "--export".into(),
-            "link".into(),
+            export.join(","),
             "--connect".into(),
             host.connect.clone(),
             "--peer".into(),
@@ -285,6 +438,125 @@ rehearse = true
 clock_offset_s = -20.5
 "#;
 
+    const CAMERAS: &str = r#"
+listen = "tcp/0.0.0.0:7447"
+sees = [0.0, 0.0, 0.9, 1.25]
+[[host]]
+name = "arena-b"
+robots = [2, 3]
+connect = "tcp/127.0.0.1:7447"
+camera = { number = 2, args = ["capture", "--device", "/dev/video0"] }
+[[host]]
+name = "camera-c"
+connect = "tcp/127.0.0.1:7447"
+rehearse = true
+camera = { number = 1, args = ["run", "--listen", "127.0.0.1:5611"], sees = [0.6, 0.0, 1.5, 1.25] }
+"#;
+
+    #[test]
+    fn cameras_on_other_hosts_cross_to_the_merge() {
+        let h = Hosts::parse(CAMERAS).unwrap();
+        assert_eq!(h.remote_cameras(), [2, 1]);
+        assert_eq!(h.merged_cameras(), "0,2,1");
+        let control = h.control_bridge_args("perimeter").join(" ");
+        assert!(
+            control.contains(
+                "--export estop,plan,commands:2,commands:3 --import link,camera:2,camera:1"
+            ),
+            "{control}"
+        );
+        let b = h
+            .node_bridge_args(h.host("arena-b").unwrap(), "b")
+            .join(" ");
+        assert!(b.contains("--export link,camera:2 "), "{b}");
+        let c = h.host("camera-c").unwrap();
+        let args = h.node_bridge_args(c, "c").join(" ");
+        assert!(
+            args.contains("--import estop,plan --export camera:1 "),
+            "{args}"
+        );
+        assert_eq!(c.camera.as_ref().unwrap().listen(), Some("127.0.0.1:5611"));
+        assert_eq!(
+            view("127.0.0.1:5611", c.camera.as_ref().unwrap().sees, 0.0),
+            "127.0.0.1:5611@0.6,0,1.5,1.25"
+        );
+        assert_eq!(
+            view("127.0.0.1:5611", c.camera.as_ref().unwrap().sees, -2.5),
+            "127.0.0.1:5611@0.6,0,1.5,1.25@-2.5"
+        );
+        assert_eq!(view("127.0.0.1:5600", None, 0.0), "127.0.0.1:5600");
+        assert_eq!(h.hosts[0].describe(), "robots 2,3 and camera 2");
+        assert_eq!(c.describe(), "camera 1");
+        // The bridge's and the merge's own parsers take the lists lab writes.
+        assert!(bridge::channels::parse("link,camera:2,camera:1").is_ok());
+        assert!(camera_bridge::merge::parse_cameras(&h.merged_cameras()).is_ok());
+        // Every view lab hands the simulated arena parses there.
+        let v = sim::camera::View::parse(&view(
+            "127.0.0.1:5611",
+            c.camera.as_ref().unwrap().sees,
+            -2.5,
+        ))
+        .unwrap();
+        assert_eq!(
+            (v.sees, v.clock_offset_ns),
+            (Some([0.6, 0.0, 1.5, 1.25]), -2_500_000_000)
+        );
+        let cases = [
+            (
+                CAMERAS.replace("number = 2", "number = 1"),
+                "camera 1 is on two hosts",
+            ),
+            (
+                CAMERAS.replace("number = 2", "number = 0"),
+                "0 is the control host's",
+            ),
+            (CAMERAS.replace("number = 2", "number = 16"), "1 to 15"),
+            (
+                CAMERAS.replace(", sees = [0.6, 0.0, 1.5, 1.25]", ""),
+                "a rehearsed camera needs sees",
+            ),
+            (
+                CAMERAS.replace(
+                    "[\"run\", \"--listen\", \"127.0.0.1:5611\"]",
+                    "[\"capture\", \"--shm\"]",
+                ),
+                "must be [\"run\", \"--listen\", ADDR",
+            ),
+            (
+                CAMERAS.replace("\"/dev/video0\"]", "\"/dev/video0\", \"--camera\", \"3\"]"),
+                "lab node gives --camera itself",
+            ),
+            (
+                CAMERAS.replace(
+                    "args = [\"capture\", \"--device\", \"/dev/video0\"]",
+                    "args = []",
+                ),
+                "camera args is empty",
+            ),
+            (
+                CAMERAS.replace("[0.6, 0.0, 1.5, 1.25]", "[1.5, 0.0, 0.6, 1.25]"),
+                "x0 < x1",
+            ),
+            (
+                CAMERAS.replace(
+                    "\"/dev/video0\"] }",
+                    "\"/dev/video0\"], sees = [0.0, 0.0, 1.0, 1.0] }",
+                ),
+                "camera sees is for a rehearsal",
+            ),
+            (
+                CAMERAS
+                    .replace("rehearse = true\ncamera", "camera")
+                    .replace(", sees = [0.6, 0.0, 1.5, 1.25]", ""),
+                "sees is for a rehearsal with a camera",
+            ),
+        ];
+        for (text, want) in cases {
+            let err = format!("{:#}", Hosts::parse(&text).unwrap_err());
+            assert!(err.contains(want), "{want:?} not in {err:?}");
+        }
+    }
+
     #[test]
     fn the_bridges_carry_what_the_drivers_need() {
         let h = Hosts::parse(FILE).unwrap();
@@ -329,7 +601,7 @@ clock_offset_s = -20.5
             (FILE.replace("rehearse = true\n", ""), "is for a rehearsal"),
             (
                 FILE.replace("robots = [7]", "robots = []"),
-                "robots is empty",
+                "no robots and no camera",
             ),
             (
                 FILE.replace("name = \"arena-b\"", "name = \"Arena B\""),

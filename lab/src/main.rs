@@ -167,10 +167,10 @@ enum Command {
         hosts: Option<PathBuf>,
     },
     /// One other host's side of a run split over hosts (docs/hosts.md): the bridge to the
-    /// control host and the driver of this host's robots (the hosts file says which), until
-    /// SIGINT/SIGTERM. The driver stops first (every robot stopped and confirmed), then the
-    /// bridge; while the control host is away, the robots are stopped within the hosts file's
-    /// deadline_ms.
+    /// control host, the driver of this host's robots and its camera's bridge (the hosts file
+    /// says which), until SIGINT/SIGTERM. The driver stops first (every robot stopped and
+    /// confirmed), then the rest; while the control host is away, the robots are stopped within
+    /// the hosts file's deadline_ms.
     Node {
         /// Hosts file (the same on every host).
         #[arg(long)]
@@ -178,9 +178,10 @@ enum Command {
         /// This host's name in it.
         #[arg(long)]
         name: String,
-        /// The lab's fleet file; this host drives its own robots of it.
+        /// The lab's fleet file; this host drives its own robots of it (a host with only a
+        /// camera needs none).
         #[arg(long)]
-        fleet: PathBuf,
+        fleet: Option<PathBuf>,
         /// This host's bus namespace.
         #[arg(long, default_value = "perimeter")]
         namespace: String,
@@ -318,9 +319,11 @@ enum Command {
         /// --shm`; see the rendered camera's flags and docs/camera.md).
         #[arg(long, default_value = "metric")]
         camera: String,
-        /// UDP address to send detection datagrams to (metric camera).
+        /// UDP address to send detection datagrams to (metric camera); ADDR@x0,y0,x1,y1: a
+        /// camera that sees only that part of the floor (m). Repeat for several cameras, each
+        /// with its own bridge (triggered together, each with its own noise and drops).
         #[arg(long)]
-        camera_to: Option<String>,
+        camera_to: Vec<String>,
         /// Rendered camera: the floor it frames, x0,y0,x1,y1 (m).
         #[arg(long, default_value = "0,0,1.5,1.25")]
         floor: String,
@@ -663,10 +666,18 @@ fn main() {
                 anyhow::bail!("--rate must be positive");
             }
             let protocols = arena::parse_protocols(&protocols, robots.len())?;
-            let camera = match (camera.as_str(), camera_to) {
-                ("metric", Some(to)) => arena::Camera::Metric { to },
-                ("metric", None) => anyhow::bail!("--camera metric needs --camera-to ADDRESS"),
-                ("render", _) => {
+            let camera = match camera.as_str() {
+                "metric" if camera_to.is_empty() => {
+                    anyhow::bail!("--camera metric needs --camera-to ADDRESS")
+                }
+                "metric" => arena::Camera::Metric {
+                    views: camera_to
+                        .iter()
+                        .map(|v| arena::camera::View::parse(v))
+                        .collect::<Result<_, _>>()
+                        .map_err(|e| anyhow::anyhow!("--camera-to {e}"))?,
+                },
+                "render" => {
                     bus::ports::check_namespace(&namespace)?;
                     let floor = camera_bridge::bridge::parse_arena(&floor)
                         .map_err(|e| anyhow::anyhow!("{}", e.replace("--arena", "--floor")))?;
@@ -675,7 +686,7 @@ fn main() {
                         namespace,
                     }
                 }
-                (other, _) => anyhow::bail!("--camera {other}: expected metric or render"),
+                other => anyhow::bail!("--camera {other}: expected metric or render"),
             };
             let faults = arena::faults::parse(&fault, robots.len()).map_err(anyhow::Error::msg)?;
             arena::run(ArenaSettings {

@@ -1,9 +1,9 @@
 //! `lab node`: one other host's side of a run split over hosts (docs/hosts.md): its bridge to
-//! the control host, and the driver of its robots. It runs until SIGINT/SIGTERM; then, or when
-//! either process ends, the driver is stopped first (it stops every robot and confirms), then
-//! the bridge. A driver that did not end cleanly has its robots stopped directly. The robots
-//! are just as safe while the control host is away: the bridge stops them within its deadline
-//! of losing it, the driver when commands stop coming.
+//! the control host, the driver of its robots and its camera's bridge (either may be absent).
+//! It runs until SIGINT/SIGTERM; then, or when any process ends, the driver is stopped first
+//! (it stops every robot and confirms), then the rest. A driver that did not end cleanly has
+//! its robots stopped directly. The robots are just as safe while the control host is away: the
+//! bridge stops them within its deadline of losing it, the driver when commands stop coming.
 
 use crate::hosts::{self, Hosts};
 use crate::launch::{self, Launcher};
@@ -19,8 +19,9 @@ pub struct NodeSettings {
     pub hosts: PathBuf,
     /// This host's name in it.
     pub name: String,
-    /// The lab's fleet file (this host drives its own robots of it).
-    pub fleet: PathBuf,
+    /// The lab's fleet file (this host drives its own robots of it; a host with only a camera
+    /// needs none).
+    pub fleet: Option<PathBuf>,
     /// This host's bus namespace.
     pub namespace: String,
     /// Where the logs go.
@@ -31,9 +32,20 @@ pub struct NodeSettings {
 pub fn node(s: &NodeSettings) -> Result<()> {
     let hosts = Hosts::load(&s.hosts)?;
     let host = hosts.host(&s.name)?;
-    let fleet = Fleet::load(&s.fleet)?
-        .only(&host.robots)
-        .map_err(|e| anyhow::anyhow!("{}: host {}'s robots: {e}", s.fleet.display(), host.name))?;
+    let fleet = match (&s.fleet, host.robots.is_empty()) {
+        (_, true) => None,
+        (Some(path), false) => Some((
+            path,
+            Fleet::load(path)?.only(&host.robots).map_err(|e| {
+                anyhow::anyhow!("{}: host {}'s robots: {e}", path.display(), host.name)
+            })?,
+        )),
+        (None, false) => bail!(
+            "host {} drives robots {}: give the lab's --fleet",
+            host.name,
+            hosts::robot_list(&host.robots)
+        ),
+    };
     bus::ports::check_namespace(&s.namespace)?;
     let live = bus::ports::live_nodes(&s.namespace)?;
     if !live.is_empty() {
@@ -54,23 +66,46 @@ pub fn node(s: &NodeSettings) -> Result<()> {
         false,
     )?;
     let ids = hosts::robot_list(&host.robots);
-    launcher.spawn(
-        "robot_driver",
-        "robot_driver",
-        &[
-            "run".into(),
-            "--fleet".into(),
-            s.fleet.to_string_lossy().into_owned(),
-            "--robots".into(),
-            ids.clone(),
+    if let Some((path, _)) = &fleet {
+        launcher.spawn(
+            "robot_driver",
+            "robot_driver",
+            &[
+                "run".into(),
+                "--fleet".into(),
+                path.to_string_lossy().into_owned(),
+                "--robots".into(),
+                ids.clone(),
+                "--namespace".into(),
+                s.namespace.clone(),
+            ],
+            false,
+        )?;
+    }
+    if let Some(c) = &host.camera {
+        let mut args = c.args.clone();
+        args.extend([
             "--namespace".into(),
             s.namespace.clone(),
-        ],
-        false,
-    )?;
+            "--camera".into(),
+            c.number.to_string(),
+        ]);
+        launcher.spawn("camera_bridge", "camera_bridge", &args, false)?;
+    }
+    let runs: Vec<String> = fleet
+        .as_ref()
+        .map(|_| format!("drives robots {ids}"))
+        .into_iter()
+        .chain(
+            host.camera
+                .as_ref()
+                .map(|c| format!("runs camera {}", c.number)),
+        )
+        .collect();
     eprintln!(
-        "lab node: {} drives robots {ids} on namespace {}; its bridge connects to {} (logs in {})",
+        "lab node: {} {} on namespace {}; its bridge connects to {} (logs in {})",
         host.name,
+        runs.join(" and "),
         s.namespace,
         host.connect,
         s.log_dir.display()
@@ -90,12 +125,14 @@ pub fn node(s: &NodeSettings) -> Result<()> {
             eprintln!("lab node: the end of {name}'s log:\n{tail}");
         }
     }
-    launcher.stop(&["robot_driver"], Duration::from_secs(3));
-    if launcher
-        .status("robot_driver")
-        .is_some_and(|s| !s.success())
-    {
-        crate::run::stop_fleet_directly(&fleet);
+    if let Some((_, fleet)) = &fleet {
+        launcher.stop(&["robot_driver"], Duration::from_secs(3));
+        if launcher
+            .status("robot_driver")
+            .is_some_and(|s| !s.success())
+        {
+            crate::run::stop_fleet_directly(fleet);
+        }
     }
     launcher.stop(&[], Duration::from_secs(3));
     for p in &launcher.processes {

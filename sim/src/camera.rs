@@ -1,5 +1,7 @@
 //! The overhead camera emulator: true poses + Gaussian noise, delayed, sometimes dropped, sent
-//! as detection datagrams.
+//! as detection datagrams. Several cameras (views) can share the floor: triggered together, each
+//! sees the robots inside its part of the floor, measures them with noise of its own, drops its
+//! own frames and sends to its own bridge.
 
 use super::ArenaSettings;
 use super::epuck::World;
@@ -23,8 +25,81 @@ fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
+/// One camera of the metric emulator.
+#[derive(Debug, Clone, PartialEq)]
+pub struct View {
+    /// The UDP address its detections go to.
+    pub to: String,
+    /// The part of the floor it sees, x0,y0,x1,y1 (m); None: all of it.
+    pub sees: Option<[f64; 4]>,
+    /// Its host's clock runs this far ahead of the arena's (ns): its capture stamps are on
+    /// that clock, as a detector on another machine stamps with its own.
+    pub clock_offset_ns: i64,
+}
+
+impl View {
+    /// Parses `ADDR`, `ADDR@x0,y0,x1,y1` or `ADDR@x0,y0,x1,y1@OFFSET_S`.
+    pub fn parse(text: &str) -> Result<View, String> {
+        let mut parts = text.split('@');
+        let to = parts.next().unwrap_or_default().trim();
+        if to.is_empty() {
+            return Err(format!("{text:?}: no address"));
+        }
+        let sees = match parts.next() {
+            Some(rect) => {
+                let v: Vec<f64> = rect
+                    .split(',')
+                    .map(|x| x.trim().parse::<f64>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|_| format!("{text:?}: expected ADDR@x0,y0,x1,y1 (metres)"))?;
+                match v[..] {
+                    [x0, y0, x1, y1] if v.iter().all(|x| x.is_finite()) && x0 < x1 && y0 < y1 => {
+                        Some([x0, y0, x1, y1])
+                    }
+                    _ => {
+                        return Err(format!(
+                            "{text:?}: the field of view must be x0,y0,x1,y1 with x0 < x1 and y0 < y1"
+                        ));
+                    }
+                }
+            }
+            None => None,
+        };
+        let clock_offset_ns = match parts.next() {
+            Some(s) => match s.trim().parse::<f64>() {
+                Ok(v) if v.is_finite() && v.abs() <= 1e6 => (v * 1e9).round() as i64,
+                _ => {
+                    return Err(format!(
+                        "{text:?}: expected ADDR@x0,y0,x1,y1@OFFSET (the camera host's clock ahead, s, within ±1000000)"
+                    ));
+                }
+            },
+            None => 0,
+        };
+        if parts.next().is_some() {
+            return Err(format!("{text:?}: expected ADDR[@x0,y0,x1,y1[@OFFSET]]"));
+        }
+        Ok(View {
+            to: to.to_string(),
+            sees,
+            clock_offset_ns,
+        })
+    }
+
+    /// Whether it sees the point (x, y).
+    pub fn sees(&self, x: f64, y: f64) -> bool {
+        self.sees
+            .is_none_or(|[x0, y0, x1, y1]| (x0..=x1).contains(&x) && (y0..=y1).contains(&y))
+    }
+
+    /// The arena's time `ns` on this camera's clock.
+    fn stamp(&self, ns: u64) -> u64 {
+        ns.saturating_add_signed(self.clock_offset_ns)
+    }
+}
+
 /// Sends frames until SIGINT/SIGTERM.
-pub fn run(settings: &ArenaSettings, to: &str, world: &Mutex<World>) -> Result<()> {
+pub fn run(settings: &ArenaSettings, views: &[View], world: &Mutex<World>) -> Result<()> {
     let socket = UdpSocket::bind("127.0.0.1:0").context("camera socket")?;
     let mut truth = std::io::BufWriter::new(
         std::fs::File::create(settings.log_dir.join("truth.csv")).context("create truth.csv")?,
@@ -33,7 +108,8 @@ pub fn run(settings: &ArenaSettings, to: &str, world: &Mutex<World>) -> Result<(
     let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
     let period = Duration::from_secs_f64(1.0 / settings.rate);
     let latency = (settings.latency * 1e9) as u64;
-    let mut pending: VecDeque<(u64, Vec<u8>)> = VecDeque::new();
+    // One queue per camera; each keeps its own order.
+    let mut pending: Vec<VecDeque<(u64, Vec<u8>)>> = vec![VecDeque::new(); views.len()];
     let mut frame = 0u64;
     let mut next = now_ns();
     while !bus::signals::requested() {
@@ -46,41 +122,52 @@ pub fn run(settings: &ArenaSettings, to: &str, world: &Mutex<World>) -> Result<(
                 .unwrap_or_else(|e| e.into_inner())
                 .robots
                 .clone();
-            let mut markers = Vec::with_capacity(robots.len());
             for (id, r) in robots.iter().enumerate() {
                 writeln!(truth, "{now},{id},{},{},{}", r.x, r.y, r.theta)?;
-                if !r.visible_at(now) {
-                    continue;
-                }
-                markers.push(Marker {
-                    id: id as u32,
-                    x: r.x + settings.noise * gaussian(&mut rng),
-                    y: r.y + settings.noise * gaussian(&mut rng),
-                    theta: r.theta + settings.heading_noise * gaussian(&mut rng),
-                    quality: 1.0,
-                });
             }
-            if !rng.random_bool(settings.drop.clamp(0.0, 1.0)) {
-                pending.push_back((
-                    now + latency,
-                    Detection {
-                        frame,
-                        session: None,
-                        capture_ns: settings.capture_stamps.then_some(now),
-                        markers,
-                        pixels: Vec::new(),
+            for (view, queue) in views.iter().zip(&mut pending) {
+                let mut markers = Vec::with_capacity(robots.len());
+                for (id, r) in robots.iter().enumerate() {
+                    if !r.visible_at(now) || !view.sees(r.x, r.y) {
+                        continue;
                     }
-                    .encode(),
-                ));
+                    markers.push(Marker {
+                        id: id as u32,
+                        x: r.x + settings.noise * gaussian(&mut rng),
+                        y: r.y + settings.noise * gaussian(&mut rng),
+                        theta: r.theta + settings.heading_noise * gaussian(&mut rng),
+                        quality: 1.0,
+                    });
+                }
+                if !rng.random_bool(settings.drop.clamp(0.0, 1.0)) {
+                    queue.push_back((
+                        now + latency,
+                        Detection {
+                            frame,
+                            session: None,
+                            capture_ns: settings.capture_stamps.then_some(view.stamp(now)),
+                            markers,
+                            pixels: Vec::new(),
+                        }
+                        .encode(),
+                    ));
+                }
             }
         }
-        while pending.front().is_some_and(|(due, _)| *due <= now) {
-            if let Some((_, bytes)) = pending.pop_front() {
-                // The bridge may not be up yet or may have died: a camera keeps sending anyway.
-                let _ = socket.send_to(&bytes, to);
+        for (view, queue) in views.iter().zip(&mut pending) {
+            while queue.front().is_some_and(|(due, _)| *due <= now) {
+                if let Some((_, bytes)) = queue.pop_front() {
+                    // The bridge may not be up yet or may have died: a camera keeps sending.
+                    let _ = socket.send_to(&bytes, &view.to);
+                }
             }
         }
-        let wake = pending.front().map(|(d, _)| *d).unwrap_or(next).min(next);
+        let wake = pending
+            .iter()
+            .filter_map(|q| q.front().map(|(d, _)| *d))
+            .min()
+            .unwrap_or(next)
+            .min(next);
         let now = now_ns();
         if wake > now {
             std::thread::sleep(Duration::from_nanos((wake - now).min(20_000_000)));
@@ -88,4 +175,37 @@ pub fn run(settings: &ArenaSettings, to: &str, world: &Mutex<World>) -> Result<(
     }
     truth.flush()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn views_parse_and_see_their_part_of_the_floor() {
+        let all = View::parse("127.0.0.1:5600").unwrap();
+        assert!(all.sees(-5.0, 99.0));
+        let right = View::parse("127.0.0.1:5601@0.7,0,1.5,1.25").unwrap();
+        assert_eq!(
+            (right.to.as_str(), right.clock_offset_ns),
+            ("127.0.0.1:5601", 0)
+        );
+        let ahead = View::parse("127.0.0.1:5601@0.7,0,1.5,1.25@-2.5").unwrap();
+        assert_eq!(ahead.clock_offset_ns, -2_500_000_000);
+        assert_eq!(ahead.stamp(3_000_000_000), 500_000_000);
+        assert!(right.sees(0.7, 0.0) && right.sees(1.5, 1.25) && !right.sees(0.69, 0.5));
+        for bad in [
+            "",
+            "@0,0,1,1",
+            "a@0,0,1",
+            "a@1,0,0,1",
+            "a@0,0,1,x",
+            "a@0,0,NaN,1",
+            "a@0,0,1,1@x",
+            "a@0,0,1,1@1e9",
+            "a@0,0,1,1@1@2",
+        ] {
+            assert!(View::parse(bad).is_err(), "{bad}");
+        }
+    }
 }

@@ -70,10 +70,11 @@ pub struct ArenaSettings {
 /// The arena's overhead camera.
 #[derive(Debug, Clone)]
 pub enum Camera {
-    /// Metric detections (true poses + noise) as datagrams to this UDP address.
+    /// Metric detections (true poses + noise) as datagrams, one stream per camera (a lab
+    /// with several cameras: each sees its part of the floor and has a bridge of its own).
     Metric {
-        /// Where to send them.
-        to: String,
+        /// The cameras, triggered together.
+        views: Vec<camera::View>,
     },
     /// Rendered frames on the image channel of bus namespace `namespace`.
     Render {
@@ -155,7 +156,7 @@ pub fn run(settings: ArenaSettings) -> Result<()> {
     std::io::stdout().flush()?;
     let physics = epuck::spawn_physics(world.clone());
     match &settings.camera {
-        Camera::Metric { to } => camera::run(&settings, to, &world)?,
+        Camera::Metric { views } => camera::run(&settings, views, &world)?,
         Camera::Render { scene, namespace } => rendered_camera::run(
             (**scene).clone(),
             namespace,

@@ -206,6 +206,15 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
     if settings.hosts.is_some() && settings.replay.is_some() {
         bail!("--hosts puts drivers on other hosts, and a replay drives no robots");
     }
+    let cameras = match &settings.hosts {
+        Some(f) => crate::hosts::Hosts::load(f)?.remote_cameras().len() + 1,
+        None => 1,
+    };
+    if cameras > 1 && settings.render.is_some() {
+        bail!(
+            "--camera render is one camera of the whole floor: with cameras on other hosts, rehearse with the metric camera (each host's camera sees its part of the floor)"
+        );
+    }
     check_limits(&sc, &scenario_path)?;
     let limits = crate::verdict::Limits::new(&sc, &settings.limits)?;
     if settings.fleet.is_none() && settings.replay.is_none() {
@@ -276,6 +285,9 @@ pub fn run(settings: RunSettings) -> Result<PathBuf> {
             ),
             _ => "metric detections (true poses + noise)".into(),
         };
+        if cameras > 1 {
+            m.camera = format!("{} cameras, merged: {}", cameras, m.camera);
+        }
         m.spacing = sc.robots.spacing.name().into();
         let verdict = watch.judge(
             &mut m,

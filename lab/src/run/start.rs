@@ -30,6 +30,13 @@ pub(super) fn launch(
             v.extend(setup.to_args());
         }
     };
+    let hosts = settings
+        .hosts
+        .as_ref()
+        .map(|f| crate::hosts::Hosts::load(f))
+        .transpose()?;
+    // Cameras on other hosts: this host's is camera 0 of a merge.
+    let merged = hosts.as_ref().filter(|h| !h.remote_cameras().is_empty());
     if settings.keep_awake {
         launcher.spawn("keep-awake", "lab", &["keep-awake".to_string()], false)?;
     }
@@ -125,6 +132,13 @@ pub(super) fn launch(
             "--arena".into(),
             arena_bounds.clone(),
         ]);
+        if let Some(h) = merged {
+            args.extend(["--camera".into(), "0".into()]);
+            let mut merge = vec!["merge".into(), "--cameras".into(), h.merged_cameras()];
+            nsarg(&mut merge);
+            rt(&mut merge, realtime::bridge());
+            launcher.spawn("camera_merge", "camera_bridge", &merge, false)?;
+        }
         nsarg(&mut args);
         rt(&mut args, realtime::bridge());
         let out = launcher
@@ -140,23 +154,43 @@ pub(super) fn launch(
             })?;
         let fleet_path = match &settings.fleet {
             Some(f) => f.clone(),
-            None => start_arena(
-                settings,
-                sc,
-                dir,
-                launcher,
-                &bridge_addr,
-                render.as_ref(),
-                &arena_bounds,
-            )?,
+            None => {
+                // The simulated cameras: this host's, and the rehearsed hosts' (each seeing its
+                // part of the floor).
+                let views: Vec<String> = match merged {
+                    Some(h) => std::iter::once(crate::hosts::view(&bridge_addr, h.sees, 0.0))
+                        .chain(h.hosts.iter().filter(|x| x.rehearse).filter_map(|x| {
+                            let c = x.camera.as_ref()?;
+                            Some(crate::hosts::view(c.listen()?, c.sees, x.clock_offset_s))
+                        }))
+                        .collect(),
+                    None => vec![bridge_addr.clone()],
+                };
+                start_arena(
+                    settings,
+                    sc,
+                    dir,
+                    launcher,
+                    &views,
+                    render.as_ref(),
+                    &arena_bounds,
+                )?
+            }
         };
         eprintln!(
             "lab: fleet file {} (for `lab estop --fleet` should the driver die)",
             fleet_path.display()
         );
-        let local = match &settings.hosts {
-            Some(file) => Some(start_hosts(settings, file, &fleet_path, dir, launcher)?),
-            None => None,
+        let local = match (&settings.hosts, &hosts) {
+            (Some(file), Some(hosts)) => Some(start_hosts(
+                settings,
+                file,
+                hosts,
+                &fleet_path,
+                dir,
+                launcher,
+            )?),
+            _ => None,
         };
         if local.as_ref().is_none_or(|ids| !ids.is_empty()) {
             *driven_fleet = Some(Driven {
@@ -219,16 +253,18 @@ pub(super) fn launch(
 fn start_hosts(
     settings: &RunSettings,
     file: &Path,
+    hosts: &crate::hosts::Hosts,
     fleet_path: &Path,
     dir: &Path,
     launcher: &mut Launcher,
 ) -> Result<Vec<u32>> {
-    let hosts = crate::hosts::Hosts::load(file)?;
     let fleet = robot_driver::fleet::Fleet::load(fleet_path)?;
     let remote = hosts.remote_robots();
-    fleet
-        .only(&remote)
-        .with_context(|| format!("{}: the robots it puts on other hosts", file.display()))?;
+    if !remote.is_empty() {
+        fleet
+            .only(&remote)
+            .with_context(|| format!("{}: the robots it puts on other hosts", file.display()))?;
+    }
     let out = launcher
         .spawn(
             "perimeter_bridge",
@@ -273,10 +309,15 @@ fn start_hosts(
         } else {
             waits_for_people = true;
             eprintln!(
-                "lab: waiting for host {}: start `lab node --hosts HOSTS --name {} --fleet FLEET` there (robots {})",
+                "lab: waiting for host {}: start `lab node --hosts HOSTS --name {}{}` there ({})",
                 h.name,
                 h.name,
-                crate::hosts::robot_list(&h.robots)
+                if h.robots.is_empty() {
+                    ""
+                } else {
+                    " --fleet FLEET"
+                },
+                h.describe()
             );
         }
     }
@@ -290,11 +331,7 @@ fn start_hosts(
         hosts
             .hosts
             .iter()
-            .map(|h| format!(
-                "{} (robots {})",
-                h.name,
-                crate::hosts::robot_list(&h.robots)
-            ))
+            .map(|h| format!("{} ({})", h.name, h.describe()))
             .collect::<Vec<_>>()
             .join(", ")
     );
@@ -306,15 +343,15 @@ fn start_hosts(
         .collect())
 }
 
-/// Starts the simulated arena, its camera sending detections to the bridge at `bridge_addr`
-/// (or rendering frames for `camera_bridge capture`), and writes the fleet file that reaches its
-/// robots; returns the file.
+/// Starts the simulated arena, its cameras sending detections to the bridges at `views`
+/// (`lab arena --camera-to`; or rendering frames for `camera_bridge capture`), and writes the
+/// fleet file that reaches its robots; returns the file.
 fn start_arena(
     settings: &RunSettings,
     sc: &Scenario,
     dir: &Path,
     launcher: &mut Launcher,
-    bridge_addr: &str,
+    views: &[String],
     render: Option<&RenderArgs>,
     arena_bounds: &str,
 ) -> Result<PathBuf> {
@@ -370,7 +407,11 @@ fn start_arena(
             ]);
             args.extend(r.to_args());
         }
-        None => args.extend(["--camera-to".into(), bridge_addr.to_string()]),
+        None => {
+            for v in views {
+                args.extend(["--camera-to".into(), v.clone()]);
+            }
+        }
     }
     if settings.camera_no_stamps {
         args.push("--no-capture-stamps".into());
