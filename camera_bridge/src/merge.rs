@@ -184,15 +184,16 @@ impl Merge {
         notes
     }
 
-    /// Whether a frame is due at `now`: every camera that is not silent has a new frame, or the
-    /// first new one has waited `wait`. Cameras never heard are waited for only `wait`.
+    /// Whether a frame is due at `now`: every camera heard and not silent has a new frame, or
+    /// the first new one has waited `wait`. A camera never heard is not waited for (a lab whose
+    /// cameras are all on other hosts has none here; one that starts late joins when it comes).
     pub fn due(&self, now: u64) -> bool {
         let first = self.cameras.iter().filter_map(|c| c.fresh_since).min();
         let Some(first) = first else { return false };
         let all = self
             .cameras
             .iter()
-            .filter(|c| !c.silent)
+            .filter(|c| !c.silent && c.latest.is_some())
             .all(|c| c.fresh_since.is_some());
         all || now.saturating_sub(first) >= self.settings.wait_ns
     }
@@ -203,7 +204,7 @@ impl Merge {
         if self
             .cameras
             .iter()
-            .any(|c| !c.silent && c.fresh_since.is_none())
+            .any(|c| !c.silent && c.latest.is_some() && c.fresh_since.is_none())
         {
             self.counters.partial += 1;
         }
@@ -454,6 +455,9 @@ mod tests {
     #[test]
     fn two_cameras_frames_become_one_with_every_robot_stamped_by_the_older() {
         let mut m = Merge::new(&[0, 1], Settings::default());
+        m.offer(0, frame(67, &[(0, 0.2), (1, 0.4)]), 77 * MS);
+        m.offer(1, frame(65, &[(2, 1.6), (3, 1.8)]), 79 * MS);
+        m.compose(79 * MS);
         m.offer(0, frame(100, &[(0, 0.2), (1, 0.4)]), 110 * MS);
         assert!(!m.due(115 * MS), "waits for camera 1");
         m.offer(1, frame(98, &[(2, 1.6), (3, 1.8)]), 112 * MS);
@@ -470,8 +474,25 @@ mod tests {
             ]
         );
         assert_eq!(f.capture_ns, 98 * MS, "no pose younger than its frame says");
-        assert_eq!((f.sequence, f.publish_ns), (1, 112 * MS));
+        assert_eq!((f.sequence, f.publish_ns), (2, 112 * MS));
         assert!(!m.due(113 * MS), "nothing new since");
+    }
+
+    #[test]
+    fn a_camera_never_heard_is_not_waited_for_and_one_that_comes_is() {
+        let mut m = Merge::new(&[0, 1], Settings::default());
+        m.offer(1, frame(0, &[(2, 1.6)]), MS);
+        assert!(m.due(MS), "camera 0 was never heard");
+        let (f, _) = m.compose(MS);
+        assert_eq!(xs(&f), [(2, Some(1.6))]);
+        assert_eq!(m.counters.partial, 0);
+        m.offer(0, frame(33, &[(0, 0.2)]), 34 * MS);
+        m.compose(34 * MS);
+        m.offer(1, frame(66, &[(2, 1.6)]), 67 * MS);
+        assert!(
+            !m.due(68 * MS),
+            "camera 0 is heard now: its frame is waited for"
+        );
     }
 
     #[test]

@@ -104,6 +104,11 @@ pub struct HostCamera {
     /// simulated arena sends it the detections of the robots there, to the address of its
     /// `run --listen ADDR`.
     pub sees: Option<[f64; 4]>,
+    /// Rehearsal: the simulated camera's frames come this fraction of a period after the
+    /// control host's camera's, in [0, 1), as free-running cameras do (default 0: triggered
+    /// together).
+    #[serde(default)]
+    pub phase: f64,
 }
 
 impl HostCamera {
@@ -118,15 +123,19 @@ impl HostCamera {
 }
 
 /// A camera as `lab arena --camera-to` takes it: its address, the part of the floor it sees
-/// (`[x0, y0, x1, y1]`, None: all), its host's clock ahead of this one (s).
-pub fn view(to: &str, sees: Option<[f64; 4]>, clock_offset_s: f64) -> String {
-    match sees {
-        Some([x0, y0, x1, y1]) if clock_offset_s != 0.0 => {
-            format!("{to}@{x0},{y0},{x1},{y1}@{clock_offset_s}")
-        }
+/// (`[x0, y0, x1, y1]`, None: all), its host's clock ahead of this one (s), its frames' phase.
+pub fn view(to: &str, sees: Option<[f64; 4]>, clock_offset_s: f64, phase: f64) -> String {
+    let mut v = match sees {
         Some([x0, y0, x1, y1]) => format!("{to}@{x0},{y0},{x1},{y1}"),
         None => to.to_string(),
+    };
+    if clock_offset_s != 0.0 {
+        v += &format!(";clock={clock_offset_s}");
     }
+    if phase != 0.0 {
+        v += &format!(";phase={phase}");
+    }
+    v
 }
 
 fn check_field(what: &str, f: [f64; 4]) -> Result<()> {
@@ -259,6 +268,12 @@ impl Hosts {
                         host.name
                     ),
                     (false, None) => {}
+                }
+                if !(0.0..1.0).contains(&c.phase) || (c.phase != 0.0 && !host.rehearse) {
+                    bail!(
+                        "host {}: camera phase is a rehearsal's (rehearse = true), in [0, 1)",
+                        host.name
+                    );
                 }
                 if host.rehearse && c.listen().is_none() {
                     bail!(
@@ -476,30 +491,26 @@ camera = { number = 1, args = ["run", "--listen", "127.0.0.1:5611"], sees = [0.6
             "{args}"
         );
         assert_eq!(c.camera.as_ref().unwrap().listen(), Some("127.0.0.1:5611"));
+        let sees = c.camera.as_ref().unwrap().sees;
         assert_eq!(
-            view("127.0.0.1:5611", c.camera.as_ref().unwrap().sees, 0.0),
+            view("127.0.0.1:5611", sees, 0.0, 0.0),
             "127.0.0.1:5611@0.6,0,1.5,1.25"
         );
         assert_eq!(
-            view("127.0.0.1:5611", c.camera.as_ref().unwrap().sees, -2.5),
-            "127.0.0.1:5611@0.6,0,1.5,1.25@-2.5"
+            view("127.0.0.1:5611", sees, -2.5, 0.5),
+            "127.0.0.1:5611@0.6,0,1.5,1.25;clock=-2.5;phase=0.5"
         );
-        assert_eq!(view("127.0.0.1:5600", None, 0.0), "127.0.0.1:5600");
+        assert_eq!(view("127.0.0.1:5600", None, 0.0, 0.0), "127.0.0.1:5600");
         assert_eq!(h.hosts[0].describe(), "robots 2,3 and camera 2");
         assert_eq!(c.describe(), "camera 1");
         // The bridge's and the merge's own parsers take the lists lab writes.
         assert!(bridge::channels::parse("link,camera:2,camera:1").is_ok());
         assert!(camera_bridge::merge::parse_cameras(&h.merged_cameras()).is_ok());
         // Every view lab hands the simulated arena parses there.
-        let v = sim::camera::View::parse(&view(
-            "127.0.0.1:5611",
-            c.camera.as_ref().unwrap().sees,
-            -2.5,
-        ))
-        .unwrap();
+        let v = sim::camera::View::parse(&view("127.0.0.1:5611", sees, -2.5, 0.5)).unwrap();
         assert_eq!(
-            (v.sees, v.clock_offset_ns),
-            (Some([0.6, 0.0, 1.5, 1.25]), -2_500_000_000)
+            (v.sees, v.clock_offset_ns, v.phase),
+            (Some([0.6, 0.0, 1.5, 1.25]), -2_500_000_000, 0.5)
         );
         let cases = [
             (
@@ -536,6 +547,13 @@ camera = { number = 1, args = ["run", "--listen", "127.0.0.1:5611"], sees = [0.6
             (
                 CAMERAS.replace("[0.6, 0.0, 1.5, 1.25]", "[1.5, 0.0, 0.6, 1.25]"),
                 "x0 < x1",
+            ),
+            (
+                CAMERAS.replace(
+                    "[0.6, 0.0, 1.5, 1.25] }",
+                    "[0.6, 0.0, 1.5, 1.25], phase = 1.0 }",
+                ),
+                "camera phase",
             ),
             (
                 CAMERAS.replace(

@@ -319,9 +319,10 @@ enum Command {
         /// --shm`; see the rendered camera's flags and docs/camera.md).
         #[arg(long, default_value = "metric")]
         camera: String,
-        /// UDP address to send detection datagrams to (metric camera); ADDR@x0,y0,x1,y1: a
-        /// camera that sees only that part of the floor (m). Repeat for several cameras, each
-        /// with its own bridge (triggered together, each with its own noise and drops).
+        /// UDP address to send detection datagrams to (metric camera). Several cameras: repeat
+        /// it, each as ADDR@x0,y0,x1,y1 (the part of the floor it sees, m), with its own noise,
+        /// drops and bridge; `;clock=S` stamps a camera's frames on a clock S seconds ahead (its
+        /// host's), `;phase=F` has it capture F of a period after the others (free-running).
         #[arg(long)]
         camera_to: Vec<String>,
         /// Rendered camera: the floor it frames, x0,y0,x1,y1 (m).

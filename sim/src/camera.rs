@@ -35,17 +35,26 @@ pub struct View {
     /// Its host's clock runs this far ahead of the arena's (ns): its capture stamps are on
     /// that clock, as a detector on another machine stamps with its own.
     pub clock_offset_ns: i64,
+    /// Its frames come this fraction of a period after the arena's frame times, in [0, 1):
+    /// free-running cameras are not triggered together.
+    pub phase: f64,
 }
 
 impl View {
-    /// Parses `ADDR`, `ADDR@x0,y0,x1,y1` or `ADDR@x0,y0,x1,y1@OFFSET_S`.
+    /// Parses `ADDR[@x0,y0,x1,y1][;clock=S][;phase=F]`: the camera's address, the part of the
+    /// floor it sees (m), its host's clock ahead of the arena's (s, within ±10⁶), its frames'
+    /// phase (a fraction of a period).
     pub fn parse(text: &str) -> Result<View, String> {
-        let mut parts = text.split('@');
-        let to = parts.next().unwrap_or_default().trim();
+        let mut options = text.split(';');
+        let head = options.next().unwrap_or_default();
+        let (to, rect) = match head.split_once('@') {
+            Some((to, rect)) => (to.trim(), Some(rect)),
+            None => (head.trim(), None),
+        };
         if to.is_empty() {
             return Err(format!("{text:?}: no address"));
         }
-        let sees = match parts.next() {
+        let sees = match rect {
             Some(rect) => {
                 let v: Vec<f64> = rect
                     .split(',')
@@ -65,25 +74,28 @@ impl View {
             }
             None => None,
         };
-        let clock_offset_ns = match parts.next() {
-            Some(s) => match s.trim().parse::<f64>() {
-                Ok(v) if v.is_finite() && v.abs() <= 1e6 => (v * 1e9).round() as i64,
-                _ => {
-                    return Err(format!(
-                        "{text:?}: expected ADDR@x0,y0,x1,y1@OFFSET (the camera host's clock ahead, s, within ±1000000)"
-                    ));
-                }
-            },
-            None => 0,
-        };
-        if parts.next().is_some() {
-            return Err(format!("{text:?}: expected ADDR[@x0,y0,x1,y1[@OFFSET]]"));
-        }
-        Ok(View {
+        let mut view = View {
             to: to.to_string(),
             sees,
-            clock_offset_ns,
-        })
+            clock_offset_ns: 0,
+            phase: 0.0,
+        };
+        for option in options {
+            let (key, value) = option.split_once('=').unwrap_or((option, ""));
+            let value: Option<f64> = value.trim().parse().ok().filter(|v: &f64| v.is_finite());
+            match (key.trim(), value) {
+                ("clock", Some(v)) if v.abs() <= 1e6 => {
+                    view.clock_offset_ns = (v * 1e9).round() as i64
+                }
+                ("phase", Some(v)) if (0.0..1.0).contains(&v) => view.phase = v,
+                _ => {
+                    return Err(format!(
+                        "{text:?}: unknown option {option:?} (clock=S within ±1000000, phase=F in [0, 1))"
+                    ));
+                }
+            }
+        }
+        Ok(view)
     }
 
     /// Whether it sees the point (x, y).
@@ -108,50 +120,65 @@ pub fn run(settings: &ArenaSettings, views: &[View], world: &Mutex<World>) -> Re
     let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
     let period = Duration::from_secs_f64(1.0 / settings.rate);
     let latency = (settings.latency * 1e9) as u64;
-    // One queue per camera; each keeps its own order.
+    let period_ns = period.as_nanos() as u64;
+    // One queue per camera; each keeps its own order, frame numbers and capture instants.
     let mut pending: Vec<VecDeque<(u64, Vec<u8>)>> = vec![VecDeque::new(); views.len()];
-    let mut frame = 0u64;
-    let mut next = now_ns();
+    let mut frames = vec![0u64; views.len()];
+    let start = now_ns();
+    let mut next_truth = start;
+    let mut next: Vec<u64> = views
+        .iter()
+        .map(|v| start + (v.phase * period_ns as f64) as u64)
+        .collect();
     while !bus::signals::requested() {
         let now = now_ns();
-        if now >= next {
-            next += period.as_nanos() as u64;
-            frame += 1;
-            let robots: Vec<_> = world
+        let due = now >= next_truth || next.iter().any(|&n| now >= n);
+        let robots: Vec<_> = if due {
+            world
                 .lock()
                 .unwrap_or_else(|e| e.into_inner())
                 .robots
-                .clone();
+                .clone()
+        } else {
+            Vec::new()
+        };
+        if now >= next_truth {
+            next_truth += period_ns;
             for (id, r) in robots.iter().enumerate() {
                 writeln!(truth, "{now},{id},{},{},{}", r.x, r.y, r.theta)?;
             }
-            for (view, queue) in views.iter().zip(&mut pending) {
-                let mut markers = Vec::with_capacity(robots.len());
-                for (id, r) in robots.iter().enumerate() {
-                    if !r.visible_at(now) || !view.sees(r.x, r.y) {
-                        continue;
+        }
+        for (k, view) in views.iter().enumerate() {
+            if now < next[k] {
+                continue;
+            }
+            next[k] += period_ns;
+            frames[k] += 1;
+            let mut markers = Vec::with_capacity(robots.len());
+            for (id, r) in robots.iter().enumerate() {
+                if !r.visible_at(now) || !view.sees(r.x, r.y) {
+                    continue;
+                }
+                markers.push(Marker {
+                    id: id as u32,
+                    x: r.x + settings.noise * gaussian(&mut rng),
+                    y: r.y + settings.noise * gaussian(&mut rng),
+                    theta: r.theta + settings.heading_noise * gaussian(&mut rng),
+                    quality: 1.0,
+                });
+            }
+            if !rng.random_bool(settings.drop.clamp(0.0, 1.0)) {
+                pending[k].push_back((
+                    now + latency,
+                    Detection {
+                        frame: frames[k],
+                        session: None,
+                        capture_ns: settings.capture_stamps.then_some(view.stamp(now)),
+                        markers,
+                        pixels: Vec::new(),
                     }
-                    markers.push(Marker {
-                        id: id as u32,
-                        x: r.x + settings.noise * gaussian(&mut rng),
-                        y: r.y + settings.noise * gaussian(&mut rng),
-                        theta: r.theta + settings.heading_noise * gaussian(&mut rng),
-                        quality: 1.0,
-                    });
-                }
-                if !rng.random_bool(settings.drop.clamp(0.0, 1.0)) {
-                    queue.push_back((
-                        now + latency,
-                        Detection {
-                            frame,
-                            session: None,
-                            capture_ns: settings.capture_stamps.then_some(view.stamp(now)),
-                            markers,
-                            pixels: Vec::new(),
-                        }
-                        .encode(),
-                    ));
-                }
+                    .encode(),
+                ));
             }
         }
         for (view, queue) in views.iter().zip(&mut pending) {
@@ -165,9 +192,10 @@ pub fn run(settings: &ArenaSettings, views: &[View], world: &Mutex<World>) -> Re
         let wake = pending
             .iter()
             .filter_map(|q| q.front().map(|(d, _)| *d))
+            .chain(next.iter().copied())
+            .chain([next_truth])
             .min()
-            .unwrap_or(next)
-            .min(next);
+            .unwrap_or(next_truth);
         let now = now_ns();
         if wake > now {
             std::thread::sleep(Duration::from_nanos((wake - now).min(20_000_000)));
@@ -190,10 +218,10 @@ mod tests {
             (right.to.as_str(), right.clock_offset_ns),
             ("127.0.0.1:5601", 0)
         );
-        let ahead = View::parse("127.0.0.1:5601@0.7,0,1.5,1.25@-2.5").unwrap();
-        assert_eq!(ahead.clock_offset_ns, -2_500_000_000);
+        let ahead = View::parse("127.0.0.1:5601@0.7,0,1.5,1.25;clock=-2.5;phase=0.5").unwrap();
+        assert_eq!((ahead.clock_offset_ns, ahead.phase), (-2_500_000_000, 0.5));
         assert_eq!(ahead.stamp(3_000_000_000), 500_000_000);
-        assert!(right.sees(0.7, 0.0) && right.sees(1.5, 1.25) && !right.sees(0.69, 0.5));
+        assert_eq!(View::parse("a;phase=0.25").unwrap().sees, None);
         for bad in [
             "",
             "@0,0,1,1",
@@ -201,9 +229,11 @@ mod tests {
             "a@1,0,0,1",
             "a@0,0,1,x",
             "a@0,0,NaN,1",
-            "a@0,0,1,1@x",
-            "a@0,0,1,1@1e9",
-            "a@0,0,1,1@1@2",
+            "a@0,0,1,1;clock=x",
+            "a@0,0,1,1;clock=1e9",
+            "a;phase=1",
+            "a;phase=-0.1",
+            "a;colour=red",
         ] {
             assert!(View::parse(bad).is_err(), "{bad}");
         }

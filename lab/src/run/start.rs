@@ -158,10 +158,15 @@ pub(super) fn launch(
                 // The simulated cameras: this host's, and the rehearsed hosts' (each seeing its
                 // part of the floor).
                 let views: Vec<String> = match merged {
-                    Some(h) => std::iter::once(crate::hosts::view(&bridge_addr, h.sees, 0.0))
+                    Some(h) => std::iter::once(crate::hosts::view(&bridge_addr, h.sees, 0.0, 0.0))
                         .chain(h.hosts.iter().filter(|x| x.rehearse).filter_map(|x| {
                             let c = x.camera.as_ref()?;
-                            Some(crate::hosts::view(c.listen()?, c.sees, x.clock_offset_s))
+                            Some(crate::hosts::view(
+                                c.listen()?,
+                                c.sees,
+                                x.clock_offset_s,
+                                c.phase,
+                            ))
                         }))
                         .collect(),
                     None => vec![bridge_addr.clone()],
