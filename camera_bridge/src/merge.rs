@@ -61,6 +61,9 @@ pub struct Counters {
     pub silences: u64,
     /// Frames of a camera older than that camera's last one (reordered), dropped.
     pub stale: u64,
+    /// Poses with a non-finite value (a camera's frames come from another host: nothing
+    /// checked them here), left out.
+    pub bad_poses: u64,
 }
 
 impl Counters {
@@ -72,14 +75,15 @@ impl Counters {
             .map(|(id, n)| format!("camera{id}={n}"))
             .collect();
         format!(
-            "frames={} {} partial={} handovers={} disagreements={} silences={} stale={}",
+            "frames={} {} partial={} handovers={} disagreements={} silences={} stale={} bad_poses={}",
             self.frames,
             taken.join(" "),
             self.partial,
             self.handovers,
             self.disagreements,
             self.silences,
-            self.stale
+            self.stale,
+            self.bad_poses
         )
     }
 }
@@ -161,6 +165,14 @@ impl Merge {
         if c.silent {
             c.silent = false;
             notes.push(Note::Back(c.id));
+        }
+        let mut frame = frame;
+        let n = frame.poses().len();
+        for p in &mut frame.robots[..n] {
+            if p.visible != 0 && ![p.x, p.y, p.theta, p.quality].iter().all(|v| v.is_finite()) {
+                p.visible = 0;
+                self.counters.bad_poses += 1;
+            }
         }
         c.latest = Some(frame);
         c.heard_ns = now;
@@ -589,6 +601,17 @@ mod tests {
         let (f, _) = m.compose(102 * MS);
         assert_eq!(f.stamp_source, StampSource::Receive.code());
         assert_eq!(xs(&f), [(0, Some(0.2)), (1, Some(1.2))]);
+    }
+
+    #[test]
+    fn a_pose_that_is_not_a_number_is_left_out() {
+        let mut m = Merge::new(&[0, 1], Settings::default());
+        let mut f = frame(0, &[(0, 0.2), (1, 0.4)]);
+        f.robots[1].theta = f64::NAN;
+        m.offer(0, f, 0);
+        let (out, _) = m.compose(0);
+        assert_eq!(xs(&out), [(0, Some(0.2)), (1, None)]);
+        assert_eq!(m.counters.bad_poses, 1);
     }
 
     #[test]

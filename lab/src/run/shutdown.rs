@@ -34,14 +34,22 @@ fn stop_here(launcher: &mut Launcher) {
 /// said during the run. A host lost in the run's last moments is known only once the bridges'
 /// deadline has passed, and stopping a rehearsed host ends its bridge, which the others would
 /// count too: so the count is taken one deadline after the robots were stopped, before the
-/// rehearsed hosts are.
+/// rehearsed hosts are. `drain` is called every 50 ms of that wait (the recording goes on).
 pub(super) fn stop_command_sources_across_hosts(
     launcher: &mut Launcher,
     deadline_ms: u64,
     dir: &std::path::Path,
+    drain: &mut dyn FnMut(),
 ) -> u64 {
     stop_here(launcher);
-    std::thread::sleep(Duration::from_millis(deadline_ms + 150));
+    let until = std::time::Instant::now() + Duration::from_millis(deadline_ms + 150);
+    while std::time::Instant::now() < until {
+        drain();
+        std::thread::sleep(
+            Duration::from_millis(50)
+                .min(until.saturating_duration_since(std::time::Instant::now())),
+        );
+    }
     let stalls = crate::verdict::network_stalls(dir).unwrap_or(0);
     launcher.stop(&["node-"], Duration::from_secs(6));
     stalls

@@ -170,12 +170,26 @@ pub(super) fn supervise(
     // trajectories that go on (the distance checks still see every frame).
     rec.stopped_ns.get_or_insert(watch.stop_ns());
     eprintln!("lab: {ending}; stopping the robots and shutting down");
+    // Across hosts the count of network stalls waits a deadline: the recording goes on meanwhile
+    // (the subscribers keep only a few samples).
+    let mut drained: Result<()> = Ok(());
     let network_stalls = match &settings.hosts {
-        Some(file) => Some(shutdown::stop_command_sources_across_hosts(
-            launcher,
-            crate::hosts::Hosts::load(file)?.deadline_ms,
-            dir,
-        )),
+        Some(file) => {
+            let deadline_ms = crate::hosts::Hosts::load(file)?.deadline_ms;
+            let mut drain = || {
+                if drained.is_ok() {
+                    drained = live
+                        .take(&recorder, &mut rec)
+                        .map(|batch| analysis.push(batch, &rec));
+                }
+            };
+            Some(shutdown::stop_command_sources_across_hosts(
+                launcher,
+                deadline_ms,
+                dir,
+                &mut drain,
+            ))
+        }
         None => {
             shutdown::stop_command_sources(launcher);
             None
@@ -183,7 +197,7 @@ pub(super) fn supervise(
     };
     // The last commands and link statuses are still on their way.
     std::thread::sleep(Duration::from_millis(100));
-    let written = match live.take(&recorder, &mut rec) {
+    let written = match drained.and_then(|()| live.take(&recorder, &mut rec)) {
         Ok(batch) => {
             analysis.push(batch, &rec);
             live.finish()
