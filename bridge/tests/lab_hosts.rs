@@ -7,8 +7,9 @@
 //! wrong clock would cause — with no network stall, and the latency figures must be those of
 //! one host. When the far host's bridge is killed mid-escort, its robots stop within half a
 //! second and the verdict fails on the network stall; when the camera host's is, the robots
-//! only its camera saw. When the far host freezes for longer than the deadline instead, its
-//! robots stay stopped after it wakes until the planner has lost them.
+//! only its camera saw. When the far host freezes for longer than the deadline instead, or the
+//! network between the hosts is cut as long, its robots stay stopped after it wakes until the
+//! planner has lost them.
 
 mod common;
 
@@ -217,17 +218,47 @@ fn bridge_of(namespace: &str) -> Option<i32> {
     })
 }
 
-/// A run of `lab run --hosts` named `name` (with a camera host: `camera`), `plan_s` seconds
-/// into its escort: the scratch directory, the run's directory, the running `lab` (its stderr
-/// read and echoed) and the bridge of host `far`.
-fn run_until_escorting(
-    name: &str,
-    camera: bool,
-    plan_s: u32,
-    far: &str,
-) -> (PathBuf, PathBuf, std::process::Child, i32) {
+/// A run of `lab run --hosts` under way: the scratch directory, the run's directory, the
+/// running `lab` (its stderr read and echoed), the pid of the far host's bridge, and the proxy
+/// its bridge connects through, if asked.
+struct Running {
+    out: PathBuf,
+    run: PathBuf,
+    lab: std::process::Child,
+    far: i32,
+    proxy: Option<std::process::Child>,
+}
+
+/// Starts a run named `name` (with a camera host: `camera`; `arena-b` connecting through a
+/// `bridge_bench delay-proxy`: `proxy`) and returns `plan_s` seconds into its escort; `far`
+/// names the host whose bridge is wanted.
+fn run_until_escorting(name: &str, camera: bool, proxy: bool, plan_s: u32, far: &str) -> Running {
     let bins = bin_dir();
     let (out, hosts) = setup(name, camera);
+    let proxy = proxy.then(|| {
+        let text = std::fs::read_to_string(&hosts).unwrap();
+        let control = text
+            .lines()
+            .find_map(|l| l.strip_prefix("listen = \"tcp/"))
+            .and_then(|l| l.strip_suffix('"'))
+            .unwrap()
+            .to_string();
+        let port = free_port(false);
+        let child = Command::new(bins.join("bridge_bench"))
+            .args(["delay-proxy", "--listen", &format!("127.0.0.1:{port}")])
+            .args(["--to", &control, "--delay-ms", "0", "--cut-ms", "800"])
+            .spawn()
+            .unwrap();
+        let text = text.replacen(
+            &format!("connect = \"tcp/{control}\""),
+            &format!("connect = \"tcp/127.0.0.1:{port}\""),
+            1,
+        );
+        std::fs::write(&hosts, text).unwrap();
+        // Listening before the far bridge connects.
+        std::thread::sleep(Duration::from_millis(300));
+        child
+    });
     let run = out.join("run");
     let namespace = format!("{name}{}", std::process::id());
     let mut lab = lab_run(&bins, &hosts, &run, &namespace)
@@ -259,7 +290,13 @@ fn run_until_escorting(
     // The rest of its lines are echoed by the thread, unread.
     drop(rx);
     let far = bridge_of(&format!("{namespace}-{far}")).expect("the far host's bridge");
-    (out, run, lab, far)
+    Running {
+        out,
+        run,
+        lab,
+        far,
+        proxy,
+    }
 }
 
 /// The run failed on the network stall it counted.
@@ -315,7 +352,13 @@ fn stopped_within_half_a_second(rows: &[(u64, i64, i64)], at_ns: u64, robot: u32
 /// second, the run ends failed, and the verdict counts the network stall.
 #[test]
 fn a_host_lost_mid_run_stops_its_robots_and_fails_the_verdict() {
-    let (out, run, mut lab, far) = run_until_escorting("lost", false, 3, "arena-b");
+    let Running {
+        out,
+        run,
+        mut lab,
+        far,
+        ..
+    } = run_until_escorting("lost", false, false, 3, "arena-b");
     let killed_ns = bus::now_ns();
     // SAFETY: kill(2) on a process this test's run started.
     unsafe { libc::kill(far, libc::SIGKILL) };
@@ -337,28 +380,15 @@ fn a_host_lost_mid_run_stops_its_robots_and_fails_the_verdict() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// The far host's bridge freezes for 0.8 s mid-escort (SIGSTOP: a hung process, and to the
-/// control host a partition): its robots stop within half a second (the driver's command
-/// timeout, then the bridge's stop once it runs again) and stay stopped when it wakes, though
-/// the control host's trackers never stopped commanding them: the bridge holds them, their
-/// link status withheld, until the planner has lost them and re-spaced without them. Robots
-/// lost by link wait 2 s healthy before they rejoin, so none moves for 3 s from the freeze.
-#[test]
-fn a_frozen_host_holds_its_robots_until_the_planner_has_lost_them() {
-    let (out, run, mut lab, far) = run_until_escorting("freeze", false, 3, "arena-b");
-    let frozen_ns = bus::now_ns();
-    // SAFETY: kill(2) on a process this test's run started.
-    unsafe { libc::kill(far, libc::SIGSTOP) };
-    std::thread::sleep(Duration::from_millis(800));
-    // SAFETY: as above.
-    unsafe { libc::kill(far, libc::SIGCONT) };
-    let status = lab.wait().unwrap();
-    assert!(!status.success(), "the run should fail on the stall");
-    failed_on_the_network(&run);
+/// After a stall of robots 2 and 3's host: the run failed on it, the far bridge said
+/// `stall` ("stood still" or "silent"), held both robots and released both, the planner lost
+/// both, and neither moved within 3 s of `at_ns`, a stop coming within 0.5 s.
+fn held_until_lost(run: &Path, at_ns: u64, stall: &str) {
+    failed_on_the_network(run);
     let log = |p: &str| std::fs::read_to_string(run.join(p)).unwrap_or_default();
     let far_log = log("arena-b/perimeter_bridge.log");
     assert!(
-        far_log.contains("network stall: peer control unheard while this bridge stood still")
+        far_log.contains(&format!("network stall: peer control {stall}"))
             && far_log.contains("holding robots [2, 3]")
             && far_log.contains("robot 2 released")
             && far_log.contains("robot 3 released")
@@ -371,16 +401,68 @@ fn a_frozen_host_holds_its_robots_until_the_planner_has_lost_them() {
         "{planner}"
     );
     for robot in [2u32, 3] {
-        let rows = wire_rows(&run, robot);
-        let stop = stopped_within_half_a_second(&rows, frozen_ns, robot);
-        let still_until = frozen_ns + 3_000_000_000;
+        let rows = wire_rows(run, robot);
+        let stop = stopped_within_half_a_second(&rows, at_ns, robot);
+        let still_until = at_ns + 3_000_000_000;
         assert!(
             rows.iter()
                 .filter(|&&(t, _, _)| t > stop && t < still_until)
                 .all(|&(_, l, r)| (l, r) == (0, 0)),
-            "robot {robot} moved within 3 s of the freeze"
+            "robot {robot} moved within 3 s of the stall"
         );
     }
+}
+
+/// The far host's bridge freezes for 0.8 s mid-escort (SIGSTOP: a hung process, and to the
+/// control host a partition): its robots stop within half a second (the driver's command
+/// timeout, then the bridge's stop once it runs again) and stay stopped when it wakes, though
+/// the control host's trackers never stopped commanding them: the bridge holds them, their
+/// link status withheld, until the planner has lost them and re-spaced without them. Robots
+/// lost by link wait 2 s healthy before they rejoin, so none moves for 3 s from the freeze.
+#[test]
+fn a_frozen_host_holds_its_robots_until_the_planner_has_lost_them() {
+    let Running {
+        out,
+        run,
+        mut lab,
+        far,
+        ..
+    } = run_until_escorting("freeze", false, false, 3, "arena-b");
+    let frozen_ns = bus::now_ns();
+    // SAFETY: kill(2) on a process this test's run started.
+    unsafe { libc::kill(far, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(800));
+    // SAFETY: as above.
+    unsafe { libc::kill(far, libc::SIGCONT) };
+    let status = lab.wait().unwrap();
+    assert!(!status.success(), "the run should fail on the stall");
+    held_until_lost(&run, frozen_ns, "unheard while this bridge stood still");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The network between the hosts is cut for 0.8 s mid-escort, both bridges running: a proxy
+/// between them holds every byte both ways, and delivers them all when the cut ends, as TCP
+/// does over a cable pulled and plugged back. The far bridge hears the control host fall
+/// silent, stops its robots and holds them; the commands queued in the cut arrive in a burst
+/// and are not forwarded; the robots stay stopped until the planner has lost them.
+#[test]
+fn a_network_cut_holds_the_far_robots_until_the_planner_has_lost_them() {
+    let Running {
+        out,
+        run,
+        mut lab,
+        proxy,
+        ..
+    } = run_until_escorting("cut", false, true, 3, "arena-b");
+    let mut proxy = proxy.unwrap();
+    let cut_ns = bus::now_ns();
+    // SAFETY: kill(2) on a process this test started.
+    unsafe { libc::kill(proxy.id() as i32, libc::SIGUSR1) };
+    let status = lab.wait().unwrap();
+    let _ = proxy.kill();
+    let _ = proxy.wait();
+    assert!(!status.success(), "the run should fail on the stall");
+    held_until_lost(&run, cut_ns, "silent for 300 ms");
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -406,7 +488,13 @@ fn true_x(run: &Path, robot: u32, at_ns: u64) -> f64 {
 /// and nothing else after — and the run fails on the network stall.
 #[test]
 fn a_camera_host_lost_mid_run_stops_the_robots_only_it_saw() {
-    let (out, run, mut lab, far) = run_until_escorting("camera", true, 22, "camera-c");
+    let Running {
+        out,
+        run,
+        mut lab,
+        far,
+        ..
+    } = run_until_escorting("camera", true, false, 22, "camera-c");
     let killed_ns = bus::now_ns();
     // SAFETY: kill(2) on a process this test's run started.
     unsafe { libc::kill(far, libc::SIGKILL) };

@@ -4,7 +4,9 @@
 //! host receives them), throughput, and the bridges' CPU time per forwarded message.
 //! `delay-proxy` is a TCP relay that holds every byte for a fixed time each way: put it
 //! between two bridges (a host's `connect` endpoint) to see what a slow network does to a run.
-//! docs/hosts.md, "Measured".
+//! On SIGUSR1 it also cuts the network for `--cut-ms`: nothing gets through either way, and
+//! what was sent meanwhile arrives when the cut ends, as TCP delivers it over a cable pulled
+//! and plugged back. docs/hosts.md, "Measured".
 
 use anyhow::{Context, Result, bail};
 use bus::{Bus, PoseFrame, Publisher, Subscriber, Topic, WheelCommand, now_ns};
@@ -48,7 +50,9 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         delay_ms: u64,
     },
-    /// Relay TCP connections from --listen to --to, holding every byte --delay-ms each way.
+    /// Relay TCP connections from --listen to --to, holding every byte --delay-ms each way;
+    /// on SIGUSR1, cut the network for --cut-ms (nothing crosses; what was sent meanwhile
+    /// arrives when the cut ends, in order).
     DelayProxy {
         /// Address to accept on (e.g. 127.0.0.1:7448).
         #[arg(long)]
@@ -59,6 +63,9 @@ enum Cmd {
         /// Delay each way (ms).
         #[arg(long)]
         delay_ms: u64,
+        /// How long a cut lasts (ms).
+        #[arg(long, default_value_t = 800)]
+        cut_ms: u64,
     },
 }
 
@@ -74,10 +81,14 @@ fn main() {
             listen,
             to,
             delay_ms,
+            cut_ms,
         } => TcpListener::bind(&listen)
             .with_context(|| format!("listen on {listen}"))
             .and_then(|l| {
-                eprintln!("bridge_bench: relaying {listen} -> {to}, {delay_ms} ms each way");
+                eprintln!(
+                    "bridge_bench: relaying {listen} -> {to}, {delay_ms} ms each way; SIGUSR1 cuts it for {cut_ms} ms"
+                );
+                cut_on_sigusr1(Duration::from_millis(cut_ms));
                 relay(l, to, Duration::from_millis(delay_ms))
             }),
     };
@@ -85,6 +96,40 @@ fn main() {
         eprintln!("bridge_bench: error: {e:#}");
         std::process::exit(1);
     }
+}
+
+/// Set by SIGUSR1: a cut is asked for.
+static CUT_ASKED: AtomicBool = AtomicBool::new(false);
+/// While `Instant::now()` is before this (ns after [`EPOCH`]), nothing crosses.
+static CUT_UNTIL_NS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+static EPOCH: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
+
+extern "C" fn on_sigusr1(_: libc::c_int) {
+    CUT_ASKED.store(true, Ordering::SeqCst);
+}
+
+/// Turns each SIGUSR1 into a cut of `length` from then.
+fn cut_on_sigusr1(length: Duration) {
+    let epoch = *EPOCH.get_or_init(Instant::now);
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe { libc::signal(libc::SIGUSR1, on_sigusr1 as *const () as libc::sighandler_t) };
+    std::thread::spawn(move || {
+        loop {
+            if CUT_ASKED.swap(false, Ordering::SeqCst) {
+                let until = (epoch.elapsed() + length).as_nanos() as u64;
+                CUT_UNTIL_NS.store(until, Ordering::SeqCst);
+                eprintln!("bridge_bench: cut for {} ms", length.as_millis());
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    });
+}
+
+/// When a cut that is on ends (None: no cut).
+fn cut_ends() -> Option<Instant> {
+    let epoch = *EPOCH.get()?;
+    let until = epoch + Duration::from_nanos(CUT_UNTIL_NS.load(Ordering::SeqCst));
+    (until > Instant::now()).then_some(until)
 }
 
 /// Accepts forever, relaying each connection to `to` with `delay` each way.
@@ -129,6 +174,10 @@ fn pump(mut from: TcpStream, mut into: TcpStream, delay: Duration) {
         for (due, bytes) in rx {
             if let Some(wait) = due.checked_duration_since(Instant::now()) {
                 std::thread::sleep(wait);
+            }
+            // A cut holds what is due until it ends (a cut may begin while waiting).
+            while let Some(end) = cut_ends() {
+                std::thread::sleep(end.saturating_duration_since(Instant::now()));
             }
             if into.write_all(&bytes).is_err() {
                 break;
