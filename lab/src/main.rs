@@ -185,7 +185,7 @@ enum Command {
         /// This host's bus namespace.
         #[arg(long, default_value = "perimeter")]
         namespace: String,
-        /// Where the bridge's and the driver's logs go.
+        /// Where the logs of its processes go (bridge, driver, camera).
         #[arg(long, default_value = ".")]
         log_dir: PathBuf,
     },
