@@ -1,5 +1,5 @@
 //! The channels a bridge forwards, as the command line names them (`poses,camera:1,plan,guard,
-//! estop,link,retire,commands:0-3`), and their Zenoh key expressions: the bus service name with the
+//! estop,link,retire,images,commands:0-3`), and their Zenoh key expressions: the bus service name with the
 //! host's namespace replaced by `perimeter/<lab>`, so that hosts with different local
 //! namespaces meet on the same keys (`perimeter/lab1/robots/3/command`).
 
@@ -22,6 +22,8 @@ pub enum Channel {
     Link,
     /// Operators' retire requests.
     Retire,
+    /// Camera images (the newest only: a detector skips to the present).
+    Images,
     /// One robot's wheel commands.
     Command(u32),
 }
@@ -37,6 +39,7 @@ impl Channel {
             Channel::EStop => Topic::EStop,
             Channel::Link => Topic::Link,
             Channel::Retire => Topic::Retire,
+            Channel::Images => Topic::Images,
             Channel::Command(id) => Topic::Command(id),
         }
     }
@@ -52,7 +55,7 @@ impl Channel {
     }
 }
 
-/// Parses a comma-separated list: `poses`, `camera:N`, `plan`, `guard`, `estop`, `link`, `retire`,
+/// Parses a comma-separated list: `poses`, `camera:N`, `images`, `plan`, `guard`, `estop`, `link`, `retire`,
 /// `commands:A-B` or `commands:A,B` (robot ids; `commands:0-3,7` is not allowed — one range or
 /// one id per `commands:` item, repeat the item for more).
 pub fn parse(list: &str) -> Result<Vec<Channel>, String> {
@@ -65,6 +68,7 @@ pub fn parse(list: &str) -> Result<Vec<Channel>, String> {
             "estop" => vec![Channel::EStop],
             "link" => vec![Channel::Link],
             "retire" => vec![Channel::Retire],
+            "images" => vec![Channel::Images],
             _ if item.starts_with("camera:") => vec![Channel::Camera(
                 item["camera:".len()..]
                     .trim()
@@ -87,7 +91,7 @@ pub fn parse(list: &str) -> Result<Vec<Channel>, String> {
                     .collect(),
                 None => {
                     return Err(format!(
-                        "unknown channel {item:?}: expected poses, camera:N, plan, guard, estop, link, retire or commands:FIRST-LAST"
+                        "unknown channel {item:?}: expected poses, camera:N, plan, guard, estop, link, retire, images or commands:FIRST-LAST"
                     ));
                 }
             },

@@ -7,6 +7,7 @@ use bridge::hold::Holds;
 use bridge::peers::{Change, DEADLINE_MS, HEARTBEAT_MS, Peers};
 use bridge::stamps::Restamp;
 use bridge::wire::{self, WireError};
+use bus::image::{ImagePublisher, ImageSubscriber};
 use bus::{
     Bus, EStop, GuardHeader, GuardPublisher, GuardSubscriber, LinkStatus, Mode, PlanHeader,
     PlanPublisher, PlanSubscriber, PoseFrame, Publisher, RetireRequest, Subscriber, WheelCommand,
@@ -47,7 +48,8 @@ struct Args {
     #[arg(long, default_value = "lab")]
     lab: String,
     /// Channels from this bus to Zenoh: poses, camera:N (camera N's frames, for
-    /// `camera_bridge merge`), plan, guard, estop, link, retire, commands:FIRST-LAST.
+    /// `camera_bridge merge`), plan, guard, estop, link, retire, images (the newest camera
+    /// image, for a detector on another host), commands:FIRST-LAST.
     #[arg(long, default_value = "")]
     export: String,
     /// Channels from Zenoh to this bus (the same names).
@@ -102,6 +104,7 @@ enum Sink {
     Retire(Publisher<RetireRequest>),
     Plan(PlanPublisher),
     Guard(GuardPublisher),
+    Images(ImagePublisher),
 }
 
 /// What an exported channel reads from the bus.
@@ -113,6 +116,7 @@ enum Source {
     Retire(Subscriber<RetireRequest>),
     Plan(PlanSubscriber),
     Guard(GuardSubscriber),
+    Images(ImageSubscriber),
 }
 
 fn sink(bus: &Bus, c: Channel) -> Result<Sink> {
@@ -124,6 +128,7 @@ fn sink(bus: &Bus, c: Channel) -> Result<Sink> {
         Channel::Retire => Sink::Retire(bus.publisher(c.topic())?),
         Channel::Plan => Sink::Plan(bus.plan_publisher()?),
         Channel::Guard => Sink::Guard(bus.guard_publisher()?),
+        Channel::Images => Sink::Images(bus.image_publisher()?),
     })
 }
 
@@ -136,6 +141,7 @@ fn source(bus: &Bus, c: Channel) -> Result<Source> {
         Channel::Retire => Source::Retire(bus.subscriber(c.topic())?),
         Channel::Plan => Source::Plan(bus.plan_subscriber()?),
         Channel::Guard => Source::Guard(bus.guard_subscriber()?),
+        Channel::Images => Source::Images(bus.image_subscriber()?),
     })
 }
 
@@ -198,6 +204,13 @@ impl Sink {
                     wire::decode_sliced::<GuardHeader>(frame, |h| h.value_count as usize)?;
                 p.send(&local(h, origin, clocks)?, &items)
                     .map_err(Refused::Bus)
+            }
+            Sink::Images(p) => {
+                let (h, pixels, origin) = wire::decode_image(frame)?;
+                p.send_drawn(local(h, origin, clocks)?, |image| {
+                    image.copy_from_slice(pixels)
+                })
+                .map_err(Refused::Bus)
             }
         }
         .map(|()| Published::Other)
@@ -277,6 +290,10 @@ impl Source {
             }
             Source::Guard(s) => {
                 out.extend(s.latest()?.map(|(h, i)| wire::encode_sliced(&h, &i, me)))
+            }
+            // The newest image alone, as a detector takes it.
+            Source::Images(s) => {
+                out.extend(s.latest_with(|h, pixels| wire::encode_image(h, pixels, me))?)
             }
         }
         Ok(())

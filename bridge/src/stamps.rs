@@ -3,6 +3,7 @@
 //! Plan times (segments, guard rows, assignments) count from the plan's `start_ns` and need
 //! nothing of their own.
 
+use bus::image::ImageHeader;
 use bus::{
     EStop, GuardHeader, LinkStatus, PlanHeader, PoseFrame, RetireRequest, Stamps, WheelCommand,
 };
@@ -17,6 +18,12 @@ impl Restamp for PoseFrame {
     fn restamp(&mut self, f: &impl Fn(u64) -> u64) {
         self.capture_ns = f(self.capture_ns);
         self.publish_ns = f(self.publish_ns);
+    }
+}
+
+impl Restamp for ImageHeader {
+    fn restamp(&mut self, f: &impl Fn(u64) -> u64) {
+        self.capture_ns = f(self.capture_ns);
     }
 }
 
@@ -117,6 +124,7 @@ mod tests {
         assert_eq!(moved::<LinkStatus>(), vec![2, 3, 4, 5, 7, 8]);
         assert_eq!(moved::<EStop>(), vec![1]);
         assert_eq!(moved::<RetireRequest>(), vec![1]);
+        assert_eq!(moved::<ImageHeader>(), vec![1]);
         // No stamp stays no stamp.
         let mut armed = PlanHeader::default();
         armed.restamp(&|s| {

@@ -20,6 +20,7 @@
 //! ([`WireError`]); nothing refused is ever published.
 
 use bus::Sliced;
+use bus::image::{ImageHeader, MAX_IMAGE_BYTES, image_format};
 use iceoryx2::prelude::ZeroCopySend;
 use std::mem::size_of;
 
@@ -64,6 +65,9 @@ pub enum WireError {
         /// What the type needs.
         expected: usize,
     },
+    /// An image in a pixel format the image channel does not carry.
+    #[error("image format {0}, the image channel carries 8-bit grayscale (0)")]
+    Format(u32),
 }
 
 /// The bus type name of `T` (what iceoryx2 matches services by).
@@ -117,6 +121,15 @@ pub fn encode_sliced<H: Sliced>(head: &H, items: &[H::Item], origin: &str) -> Ve
     for item in items {
         out.extend_from_slice(bytes_of(item));
     }
+    out
+}
+
+/// An image (its header, then its pixels) as a frame from `origin`.
+pub fn encode_image(head: &ImageHeader, pixels: &[u8], origin: &str) -> Vec<u8> {
+    let size = size_of::<ImageHeader>() + pixels.len();
+    let mut out = header(type_name::<ImageHeader>(), origin, size);
+    out.extend_from_slice(bytes_of(head));
+    out.extend_from_slice(pixels);
     out
 }
 
@@ -199,6 +212,31 @@ pub fn decode_sliced<H: Sliced>(
     Ok((head, items, origin))
 }
 
+/// An image from a frame: grayscale, exactly its header's width × height pixels, within what
+/// the image channel carries. Also returns the sender's name.
+pub fn decode_image(frame: &[u8]) -> Result<(ImageHeader, &[u8], &str), WireError> {
+    let (body, origin) = payload(frame, type_name::<ImageHeader>())?;
+    let head_len = size_of::<ImageHeader>();
+    if body.len() < head_len {
+        return Err(WireError::Size {
+            got: body.len(),
+            expected: head_len,
+        });
+    }
+    let head: ImageHeader = read(&body[..head_len]);
+    if head.format != image_format::GREY8 {
+        return Err(WireError::Format(head.format));
+    }
+    let pixels = head.width as usize * head.height as usize;
+    if pixels > MAX_IMAGE_BYTES || body.len() != head_len + pixels {
+        return Err(WireError::Size {
+            got: body.len(),
+            expected: head_len + pixels.min(MAX_IMAGE_BYTES),
+        });
+    }
+    Ok((head, &body[head_len..], origin))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -254,6 +292,47 @@ mod tests {
         let (h, s, origin) =
             decode_sliced::<PlanHeader>(&frame, |h| h.segment_count as usize).unwrap();
         assert_eq!((h, s.as_slice(), origin), (head, &segments[..], ""));
+        let image = ImageHeader {
+            sequence: 4,
+            capture_ns: 123,
+            width: 4,
+            height: 3,
+            ..ImageHeader::default()
+        };
+        let pixels: Vec<u8> = (0..12).collect();
+        let frame = encode_image(&image, &pixels, "camera-c");
+        assert_eq!(decode_image(&frame), Ok((image, &pixels[..], "camera-c")));
+    }
+
+    /// Images whose header disagrees with their pixels, in another format, or larger than the
+    /// image channel carries are refused.
+    #[test]
+    fn bad_images_are_refused() {
+        let image = ImageHeader {
+            width: 4,
+            height: 3,
+            ..ImageHeader::default()
+        };
+        let short = encode_image(&image, &[0; 11], "camera-c");
+        assert!(matches!(decode_image(&short), Err(WireError::Size { .. })));
+        let colour = ImageHeader { format: 7, ..image };
+        let frame = encode_image(&colour, &[0; 12], "camera-c");
+        assert_eq!(decode_image(&frame), Err(WireError::Format(7)));
+        // A header that claims more than the channel carries, with nothing behind it: refused
+        // before anything is allocated.
+        let huge = ImageHeader {
+            width: u32::MAX,
+            height: u32::MAX,
+            ..image
+        };
+        let frame = encode_image(&huge, &[], "camera-c");
+        assert!(matches!(decode_image(&frame), Err(WireError::Size { .. })));
+        let cut = encode_image(&image, &[0; 12], "camera-c");
+        assert!(decode_image(&cut[..cut.len() - 20]).is_err());
+        assert!(matches!(
+            decode_image(&encode(&EStop::default(), "control")),
+            Err(WireError::Type { .. })
+        ));
     }
 
     /// Garbage of every kind is refused with its reason: another program's bytes, a truncated

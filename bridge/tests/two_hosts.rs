@@ -1,6 +1,6 @@
 //! Two "hosts" as two bus namespaces on this machine, each with its own `perimeter_bridge` over
-//! loopback Zenoh: the control host (camera, planner, trackers) exports poses, the plan and
-//! the commands; the driver host imports them. A plan published before the driver host's
+//! loopback Zenoh: the control host (camera, planner, trackers) exports poses, the plan, the
+//! commands and camera images; the driver host imports them. A plan published before the driver host's
 //! bridge starts reaches it; samples cross bit for bit; garbage on the keys is refused and
 //! never published; killing the control host's bridge makes the driver host's send every robot
 //! it commanded a stop within half a second. The driver "host" runs on a clock 1000 s ahead
@@ -13,6 +13,7 @@ mod common;
 
 use bridge::wire;
 use bridge::zenoh::{self, Wait};
+use bus::image::ImageHeader;
 use bus::{
     Assignment, Bus, LinkState, LinkStatus, Mode, PlanHeader, PlanSegment, PoseFrame, WheelCommand,
 };
@@ -136,6 +137,7 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
     let command_pub = control
         .publisher::<WheelCommand>(bus::Topic::Command(0))
         .unwrap();
+    let image_pub = control.image_publisher().unwrap();
 
     let (mut ctl_bridge, ctl_log) = bridge(
         &[
@@ -146,7 +148,7 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
             "--lab",
             &lab,
             "--export",
-            "poses,plan,commands:0-1",
+            "poses,plan,images,commands:0-1",
             "--listen",
             &endpoint,
             "--peer",
@@ -167,6 +169,7 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
         .subscriber::<WheelCommand>(bus::Topic::Command(0))
         .unwrap();
     let plan_sub = driver.plan_subscriber().unwrap();
+    let image_sub = driver.image_subscriber().unwrap();
     let (drv_bridge, drv_log) = bridge(
         &[
             "--namespace",
@@ -176,7 +179,7 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
             "--lab",
             &lab,
             "--import",
-            "poses,plan,commands:0-1",
+            "poses,plan,images,commands:0-1",
             "--connect",
             &endpoint,
             "--peer",
@@ -260,6 +263,43 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
         (0..50).collect::<Vec<_>>()
     );
 
+    // Camera images (640 × 480, each its own pattern) cross pixel for pixel, their capture
+    // stamps on the driver host's clock; a subscriber that keeps up gets every one.
+    let image = |k: u64| -> (ImageHeader, Vec<u8>) {
+        let head = ImageHeader {
+            sequence: k,
+            capture_ns: bus::now_ns(),
+            width: 640,
+            height: 480,
+            ..ImageHeader::default()
+        };
+        let pixels = (0..640 * 480)
+            .map(|i| (i as u64 * 7 + k * 13) as u8)
+            .collect();
+        (head, pixels)
+    };
+    let mut images: Vec<(ImageHeader, Vec<u8>)> = Vec::new();
+    for k in 0..10u64 {
+        let (head, pixels) = image(k);
+        image_pub
+            .send_drawn(head, |buf| buf.copy_from_slice(&pixels))
+            .unwrap();
+        let until = Instant::now() + Duration::from_millis(60);
+        while Instant::now() < until {
+            if let Some(got) = image_sub.latest_with(|h, px| (*h, px.to_vec())).unwrap() {
+                images.push(got);
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let got = images.last().filter(|(h, _)| h.sequence == k);
+        let (h, px) = got.unwrap_or_else(|| panic!("image {k} did not cross"));
+        assert_eq!(px, &pixels, "image {k}'s pixels");
+        let error = h.capture_ns.abs_diff(head.capture_ns + AHEAD_NS);
+        assert!(error < 5_000_000, "image {k}'s stamp off by {error} ns");
+        assert_eq!((h.width, h.height, h.format), (640, 480, 0));
+    }
+    assert_eq!(images.len(), 10, "an image came twice");
+
     // Garbage on the driver host's keys, from a stranger's session: another program's bytes,
     // a command under the poses key, a pose frame cut short, the wrong frame version, another
     // robot's command on robot 0's key; a good frame from a bridge nobody measured the clock
@@ -288,8 +328,15 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
         "control",
     );
     let beat_key = format!("perimeter/{lab}/bridge/stranger");
-    let garbage: [(&str, Vec<u8>); 7] = [
+    let images_key = format!("perimeter/{lab}/images");
+    let lying = ImageHeader {
+        width: 1920,
+        height: 1080,
+        ..ImageHeader::default()
+    };
+    let garbage: [(&str, Vec<u8>); 8] = [
         (&poses_key, b"GET / HTTP/1.1\r\n\r\n".to_vec()),
+        (&images_key, wire::encode_image(&lying, &[0; 64], "control")),
         (&poses_key, wire::encode(&commands[0], "control")),
         (&poses_key, frame[..frame.len() - 9].to_vec()),
         (&poses_key, old_version),
@@ -306,6 +353,7 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
     poses_sub.all(&mut late_poses).unwrap();
     command_sub.all(&mut late_commands).unwrap();
     assert!(late_poses.is_empty(), "{late_poses:?}");
+    assert!(image_sub.latest_with(|h, _| *h).unwrap().is_none());
     assert!(late_commands.is_empty(), "{late_commands:?}");
     drop(stranger);
 
@@ -340,7 +388,7 @@ fn two_hosts_forward_keep_the_plan_refuse_garbage_and_stop_on_a_lost_link() {
 
     let last = stop(drv_bridge, &drv_log);
     assert!(
-        last.contains(", 5 refused, 1 held back before their sender's clock was measured, 1 bad heartbeats, 1 network stalls"),
+        last.contains(", 6 refused, 1 held back before their sender's clock was measured, 1 bad heartbeats, 1 network stalls"),
         "{last}"
     );
 }

@@ -399,6 +399,18 @@ fn would_block(e: &tungstenite::Error) -> bool {
     ))
 }
 
+/// Hands `m` to the WebSocket; false when the socket would not take all of it now (the message
+/// stays in the WebSocket's buffer and goes out with a later flush). A full socket is a slow
+/// client, not a broken one: it loses queued messages, not its connection (a client whose
+/// connection was dropped here mid-burst, under load, is what the slow-client test caught).
+fn queue(ws: &mut WebSocket<TcpStream>, m: Message) -> Result<bool> {
+    match ws.write(m) {
+        Ok(()) => Ok(true),
+        Err(e) if would_block(&e) => Ok(false),
+        Err(e) => Err(e.into()),
+    }
+}
+
 fn run_client(
     ws: &mut WebSocket<TcpStream>,
     rx: &Receiver<Vec<u8>>,
@@ -424,10 +436,12 @@ fn run_client(
         match ws.read() {
             Ok(Message::Text(t)) => {
                 for answer in handle(&t, subscriptions, channels) {
-                    ws.write(Message::text(answer))?;
+                    queue(ws, Message::text(answer))?;
                 }
             }
-            Ok(Message::Binary(b)) => ws.write(Message::text(binary_status(&b)))?,
+            Ok(Message::Binary(b)) => {
+                queue(ws, Message::text(binary_status(&b)))?;
+            }
             Ok(Message::Close(_)) => return Ok(()),
             Ok(_) => {}
             Err(e) if would_block(&e) => {}
@@ -438,7 +452,11 @@ fn run_client(
         }
         if !unsent {
             for m in rx.try_iter() {
-                ws.write(Message::Binary(m.into()))?;
+                if !queue(ws, Message::Binary(m.into()))? {
+                    // The socket is full: the rest waits in the queue (which drops, counted),
+                    // and the flush below says what is unsent.
+                    break;
+                }
             }
         }
         match ws.flush() {
@@ -765,13 +783,17 @@ mod tests {
         // Publishing until the first drop: the subscription is in once messages are queued.
         let payload = vec![b' '; 64 * 1024];
         let mut sent = 0u64;
+        let joined = std::time::Instant::now();
+        while server.clients() == 0 {
+            assert!(joined.elapsed() < Duration::from_secs(10), "never joined");
+            std::thread::sleep(Duration::from_millis(1));
+        }
         while server.dropped() == 0 {
             server.publish(0, sent, &payload);
             sent += 1;
             assert!(sent < 1_000_000, "never dropped: the queue is not bounded");
-            if server.clients() == 0 {
-                std::thread::sleep(Duration::from_millis(1));
-            }
+            // A slow client loses messages, not its connection.
+            assert_eq!(server.clients(), 1, "the slow client was dropped");
         }
         // 64 KiB messages: the socket buffers take some, the queue QUEUE more, then drops;
         // the client's thread, stuck writing to a full socket, frees hardly a slot.
