@@ -161,23 +161,14 @@ fn two_cameras_merge_into_one_stream_and_a_dead_one_is_said() {
     std::thread::sleep(Duration::from_millis(100));
     let log = merge_log.lock().unwrap().join("\n");
     assert!(log.contains("camera 1 silent for 300 ms"), "{log}");
-    let last = log
-        .lines()
-        .rev()
-        .find_map(|l| l.strip_prefix("camera_bridge merge: stopped: status "))
-        .unwrap_or_else(|| panic!("{log}"));
-    let field = |k: &str| -> u64 {
-        last.split_whitespace()
-            .find_map(|kv| kv.strip_prefix(&format!("{k}=")))
-            .and_then(|v| v.parse().ok())
-            .unwrap_or_else(|| panic!("{k} in {last}"))
-    };
-    assert!(field("camera0") >= 70 && field("camera1") >= 40, "{last}");
-    assert_eq!(field("silences"), 1, "{last}");
-    assert_eq!(field("disagreements"), 0, "{last}");
+    let last = camera_bridge::merge::final_status(&log).unwrap_or_else(|| panic!("{log}"));
+    let field = |k: &str| -> u64 { *last.get(k).unwrap_or_else(|| panic!("{k} in {last:?}")) };
+    assert!(field("camera0") >= 70 && field("camera1") >= 40, "{last:?}");
+    assert_eq!(field("silences"), 1, "{last:?}");
+    assert_eq!(field("disagreements"), 0, "{last:?}");
     // Robot 1 changed cameras only if camera 1 had it.
     let handed = u64::from(keeper.1 == 0.806);
-    assert_eq!(field("handovers"), handed, "{last}");
+    assert_eq!(field("handovers"), handed, "{last:?}");
     drop(poses);
     drop(bus);
     bus::ports::remove_namespace(&ns).unwrap();

@@ -170,20 +170,11 @@ fn the_default_scenario_passes_with_robots_and_a_camera_on_other_hosts() {
     // The merge's last word: both cameras' frames taken, each robot handed over once (from the
     // left camera to the right), no disagreement between the two (noise of 2 mm against 3 cm).
     let merge = log("camera_merge.log");
-    let last = merge
-        .lines()
-        .rev()
-        .find_map(|l| l.strip_prefix("camera_bridge merge: stopped: status "))
-        .unwrap_or_else(|| panic!("{merge}"));
-    let field = |k: &str| -> u64 {
-        last.split_whitespace()
-            .find_map(|kv| kv.strip_prefix(&format!("{k}=")))
-            .and_then(|v| v.parse().ok())
-            .unwrap_or_else(|| panic!("{k} in {last}"))
-    };
-    assert!(field("camera0") > 300 && field("camera1") > 300, "{last}");
-    assert_eq!(field("handovers"), 4, "{last}");
-    assert_eq!(field("disagreements"), 0, "{last}");
+    let last = camera_bridge::merge::final_status(&merge).unwrap_or_else(|| panic!("{merge}"));
+    let field = |k: &str| -> u64 { *last.get(k).unwrap_or_else(|| panic!("{k} in {last:?}")) };
+    assert!(field("camera0") > 300 && field("camera1") > 300, "{last:?}");
+    assert_eq!(field("handovers"), 4, "{last:?}");
+    assert_eq!(field("disagreements"), 0, "{last:?}");
     // Capture to wire, with the wire stamp from the far host's clock moved onto this one:
     // milliseconds, as on one host (a stamp left on its own clock would be 1000 s off).
     let p99_ms = metrics["latency"]["hops"]

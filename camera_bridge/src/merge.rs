@@ -88,6 +88,21 @@ impl Counters {
     }
 }
 
+/// What `run` says when it stops: this, then [`Counters::status`].
+pub const STOPPED: &str = "camera_bridge merge: stopped: status ";
+
+/// The counters of the last [`STOPPED`] line in a merge's log, by key (`frames`, `camera0`,
+/// `handovers`, …); None without such a line or with a value that is not a number.
+pub fn final_status(log: &str) -> Option<std::collections::HashMap<String, u64>> {
+    let line = log.lines().rev().find_map(|l| l.strip_prefix(STOPPED))?;
+    line.split_whitespace()
+        .map(|kv| {
+            let (k, v) = kv.split_once('=')?;
+            Some((k.to_string(), v.parse().ok()?))
+        })
+        .collect()
+}
+
 /// Something worth a log line.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Note {
@@ -424,10 +439,7 @@ pub fn run(bus: &Bus, ids: &[u32], settings: Settings) -> Result<(), BusError> {
             }
         }
     })?;
-    bus::say!(
-        "camera_bridge merge: stopped: status {}",
-        merge.counters.status(ids)
-    );
+    bus::say!("{STOPPED}{}", merge.counters.status(ids));
     failure.map_or(Ok(()), Err)
 }
 
@@ -612,6 +624,22 @@ mod tests {
         let (out, _) = m.compose(0);
         assert_eq!(xs(&out), [(0, Some(0.2)), (1, None)]);
         assert_eq!(m.counters.bad_poses, 1);
+    }
+
+    #[test]
+    fn the_final_status_reads_back() {
+        let c = Counters {
+            frames: 9,
+            taken: vec![5, 4],
+            handovers: 2,
+            ..Counters::default()
+        };
+        let log = format!("noise\n{STOPPED}{}\nafter\n", c.status(&[0, 3]));
+        let s = final_status(&log).unwrap();
+        assert_eq!((s["frames"], s["camera0"], s["camera3"]), (9, 5, 4));
+        assert_eq!((s["handovers"], s["bad_poses"]), (2, 0));
+        assert!(final_status("no status").is_none());
+        assert!(final_status(&format!("{STOPPED}frames=x")).is_none());
     }
 
     #[test]
