@@ -74,11 +74,17 @@ pub fn sup_redistribution(model: &ShapeModel, q: &Config) -> [f64; 2] {
     sup_at_nodes(model, q, &nodes(model))
 }
 
-/// The sines and cosines of the quadrature nodes' angles, panel by panel: the same for every
-/// form, so a table computes them once.
+/// The sines and cosines of the quadrature nodes' angles, panel by panel over the part of the
+/// curve [`symmetry`] leaves to integrate: the same for every form, so a table computes them
+/// once.
 fn nodes(model: &ShapeModel) -> Vec<(f64, f64)> {
+    nodes_of_panels(model, PANELS / symmetry(model))
+}
+
+/// The nodes' sines and cosines over the first `panels` panels.
+fn nodes_of_panels(model: &ShapeModel, panels: usize) -> Vec<(f64, f64)> {
     let h = 1.0 / PANELS as f64;
-    (0..PANELS)
+    (0..panels)
         .flat_map(|k| {
             let mid = (k as f64 + 0.5) * h;
             GL_NODES.map(|x| model.angle(mid + 0.5 * h * x).sin_cos())
@@ -90,12 +96,15 @@ fn nodes(model: &ShapeModel) -> Vec<(f64, f64)> {
 fn sup_at_nodes(model: &ShapeModel, q: &Config, trig: &[(f64, f64)]) -> [f64; 2] {
     let forms = form_parameters(model);
     let h = 1.0 / PANELS as f64;
+    // The nodes cover one of `parts` congruent parts of the curve (or all of it).
+    let panels = trig.len() / GL_NODES.len();
+    let parts = PANELS / panels;
     // σ and ∂σ/∂q_j at the panel ends.
-    let mut sigma = vec![0.0; PANELS + 1];
-    let mut sigma_q = vec![[0.0; 2]; PANELS + 1];
+    let mut sigma = vec![0.0; panels + 1];
+    let mut sigma_q = vec![[0.0; 2]; panels + 1];
     // At every node: |Φ_s| and ∂|Φ_s|/∂q_j.
-    let mut nodes = Vec::with_capacity(PANELS * GL_NODES.len());
-    for k in 0..PANELS {
+    let mut nodes = Vec::with_capacity(panels * GL_NODES.len());
+    for k in 0..panels {
         let (mut l, mut lq) = (0.0, [0.0; 2]);
         for (&angle, w) in trig[k * GL_NODES.len()..].iter().zip(GL_WEIGHTS) {
             let e = model.eval_trig(angle, q);
@@ -117,10 +126,10 @@ fn sup_at_nodes(model: &ShapeModel, q: &Config, trig: &[(f64, f64)]) -> [f64; 2]
             sigma_q[k + 1][slot] = sigma_q[k][slot] + 0.5 * h * lq[slot];
         }
     }
-    let length = sigma[PANELS];
+    let length = parts as f64 * sigma[panels];
     let mut out = [0.0; 2];
     for slot in 0..forms.len() {
-        let length_q = sigma_q[PANELS][slot];
+        let length_q = parts as f64 * sigma_q[panels][slot];
         let d = |k: usize| (sigma[k] / length * length_q - sigma_q[k][slot]).abs();
         out[slot] = nodes
             .chunks(GL_NODES.len())
@@ -137,6 +146,18 @@ fn sup_at_nodes(model: &ShapeModel, q: &Config, trig: &[(f64, f64)]) -> [f64; 2]
             .fold(0.0, f64::max);
     }
     out
+}
+
+/// Into how many congruent parts the curve's symmetries cut [0, 1), for every form, so that
+/// sup_s |D_j| over the first is sup_s |D_j| over all. An ellipse (θ = 2πs) has four quarters:
+/// each is a quarter of L and of ∂L/∂q_j, so D_j vanishes at their ends, is odd about s = 1/4
+/// (the mirror in the minor axis) and repeats after 1/2 (the half turn). The egg has no such
+/// symmetry for every q0.
+fn symmetry(model: &ShapeModel) -> usize {
+    match model {
+        ShapeModel::CrookedEgg { .. } => 1,
+        _ => 4,
+    }
 }
 
 /// The parameters that change the curve's form (the rest move it rigidly).
@@ -305,6 +326,33 @@ mod tests {
 
     /// A circle stretched into a constant-area ellipse: ∂σ/∂a = −½ sin 4πs and ∂L/∂a = 0 at
     /// a = b, so sup |D_a| = ½ (closed form).
+    /// The quarter the ellipses integrate gives what the whole curve gives.
+    #[test]
+    fn a_quarter_of_an_ellipse_bounds_it_all() {
+        let cases: [(ShapeModel, Config); 3] = [
+            (
+                ShapeModel::ConstantAreaEllipse { area: 0.06 },
+                [0.21, 0.0, 0.0, 0.0],
+            ),
+            (
+                ShapeModel::RotatedEllipse { area: 0.03 },
+                [0.05, 0.0, 0.0, 1.1],
+            ),
+            (ShapeModel::Ellipse, [0.1, 0.37, 0.0, 0.0]),
+        ];
+        for (model, q) in cases {
+            assert_eq!(symmetry(&model), 4);
+            let quarter = sup_at_nodes(&model, &q, &nodes(&model));
+            let whole = sup_at_nodes(&model, &q, &nodes_of_panels(&model, PANELS));
+            for j in 0..2 {
+                assert!(
+                    (quarter[j] - whole[j]).abs() <= 1e-12 * whole[j].max(1.0),
+                    "{model:?}: {quarter:?} against {whole:?}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn circle_closed_form() {
         let area = 0.06;
