@@ -10,7 +10,8 @@
 //! braking to rest cost; and at least the straight line's bang-bang time at the Euclidean limits.
 //! Every coordinate with a goal adds its own one-dimensional bang-bang bound.
 
-use crate::field::{CellClearances, Item};
+use crate::cells::CellClearances;
+use crate::field::Item;
 use crate::inscribed;
 use crate::scenario::Scenario;
 use nalgebra::Vector2;
@@ -276,12 +277,7 @@ fn geodesic_search(
     guided: bool,
 ) -> f64 {
     let (origin, cell, nx, ny) = (room.origin, room.cell, room.nx, room.ny);
-    let slack = cell * std::f64::consts::FRAC_1_SQRT_2;
-    let open: Vec<bool> = room
-        .values
-        .iter()
-        .map(|&d| d >= clearance - slack)
-        .collect();
+    let open = room.open(clearance);
     let index = |p: Vector2<f64>| {
         let i = ((p.x - origin.x) / cell)
             .floor()
@@ -370,6 +366,8 @@ fn geodesic_search(
                 ((k % nx) as f64 + 0.5) * cell,
                 ((k / nx) as f64 + 0.5) * cell,
             );
+        // Half a diagonal: the cell's centre may be that far from the path's point in it.
+        let slack = cell * std::f64::consts::FRAC_1_SQRT_2;
         lambda * ((centre - hub).norm() - hub_radius - slack).max(0.0)
     };
     let mut heap = BinaryHeap::new();
@@ -509,8 +507,12 @@ mod tests {
         let map = room("");
         let (from, to) = (Vector2::new(1.0, 1.0), Vector2::new(8.0, 6.0));
         for radius in [0.0, 0.5] {
-            let d =
-                euclidean_geodesic(&CellClearances::new(&map, 0.05), from, &[(to, radius)], 0.1);
+            let d = euclidean_geodesic(
+                &CellClearances::new(&map, 0.05, f64::INFINITY),
+                from,
+                &[(to, radius)],
+                0.1,
+            );
             let straight = (to - from).norm() - radius;
             assert!(d <= straight && d > 0.85 * straight, "{d} for {straight}");
         }
@@ -532,7 +534,7 @@ mod tests {
             let d: Vector2<f64> = to - from;
             let exact = norm(d.x.abs(), d.y.abs());
             let t = geodesic(
-                &CellClearances::new(&map, 0.05),
+                &CellClearances::new(&map, 0.05, f64::INFINITY),
                 from,
                 &[(to, 0.0)],
                 0.1,
@@ -543,7 +545,7 @@ mod tests {
         }
         // Along x at v_x = 0.1: 70 s, where the Euclidean way at min(S, |v|) = 0.15 takes 46.7 s.
         let along = geodesic(
-            &CellClearances::new(&map, 0.05),
+            &CellClearances::new(&map, 0.05, f64::INFINITY),
             from,
             &[(Vector2::new(8.0, 1.0), 0.0)],
             0.1,
@@ -560,7 +562,7 @@ mod tests {
         let map =
             room("[[obstacle]]\ntype = \"rectangle\"\ncenter = [5.0, 4.7]\nsize = [0.2, 9.4]\n");
         let d = euclidean_geodesic(
-            &CellClearances::new(&map, 0.05),
+            &CellClearances::new(&map, 0.05, f64::INFINITY),
             Vector2::new(1.0, 1.0),
             &[(Vector2::new(9.0, 1.0), 0.0)],
             0.1,
@@ -588,7 +590,7 @@ mod tests {
                     )
                 })
                 .collect();
-            let cells = CellClearances::new(&room(&pillars), 0.05);
+            let cells = CellClearances::new(&room(&pillars), 0.05, f64::INFINITY);
             let from = Vector2::new(0.5, 0.5);
             let ends: Vec<(Vector2<f64>, f64)> = (0..rng.random_range(1..40))
                 .map(|_| {

@@ -6,6 +6,7 @@
 //! that no shape can pass gets infinite distance. An 8-connected Dijkstra is kept for comparison
 //! (it overestimates diagonal distances by up to 8 %).
 
+use crate::cells::CellClearances;
 use crate::map::Map;
 use nalgebra::Vector2;
 use std::cmp::Ordering;
@@ -62,43 +63,6 @@ impl Ord for Item {
     }
 }
 
-/// The distance from every grid cell's centre to the nearest obstacle or wall: computed once per
-/// plan and shared by the fields of every dilation radius (the heuristic builds five) and the
-/// duration bound's geodesics.
-pub struct CellClearances {
-    pub(crate) origin: Vector2<f64>,
-    pub(crate) cell: f64,
-    pub(crate) nx: usize,
-    pub(crate) ny: usize,
-    /// Row-major, cell (i, j) at j · nx + i.
-    pub(crate) values: Vec<f64>,
-}
-
-impl CellClearances {
-    /// Cells of size `cell` over the map's arena.
-    pub fn new(map: &Map, cell: f64) -> CellClearances {
-        let arena = map.arena();
-        let origin = Vector2::new(arena.min[0], arena.min[1]);
-        let nx = (((arena.max[0] - arena.min[0]) / cell).ceil() as usize).max(2);
-        let ny = (((arena.max[1] - arena.min[1]) / cell).ceil() as usize).max(2);
-        let values = (0..nx * ny)
-            .map(|k| {
-                let (i, j) = (k % nx, k / nx);
-                map.point_distance(
-                    origin + Vector2::new((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell),
-                )
-            })
-            .collect();
-        CellClearances {
-            origin,
-            cell,
-            nx,
-            ny,
-            values,
-        }
-    }
-}
-
 impl DistanceField {
     /// Computes the field from `goal` over the map's arena.
     pub fn new(
@@ -108,7 +72,8 @@ impl DistanceField {
         cell: f64,
         method: FieldMethod,
     ) -> DistanceField {
-        DistanceField::from_clearances(&CellClearances::new(map, cell), goal, clearance, method)
+        let clearances = CellClearances::new(map, cell, clearance);
+        DistanceField::from_clearances(&clearances, goal, clearance, method)
     }
 
     /// Computes the field from `goal` on precomputed cell clearances.
@@ -122,11 +87,7 @@ impl DistanceField {
         let centre = |i: usize, j: usize| {
             origin + Vector2::new((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell)
         };
-        // A cell is free when some point of it may keep the clearance (its centre is within
-        // half a diagonal of every point of it): a passage narrower than a cell still shows,
-        // so "unreachable" is only said when no shape can pass.
-        let slack = cell * std::f64::consts::FRAC_1_SQRT_2;
-        let free: Vec<bool> = c.values.iter().map(|&d| d >= clearance - slack).collect();
+        let free = c.open(clearance);
         let mut values = vec![f64::INFINITY; nx * ny];
         let mut known = vec![false; nx * ny];
         let mut heap = BinaryHeap::new();

@@ -1,7 +1,8 @@
 //! Whether the robots fit on the boundary: N bodies of radius r side by side take N · 2r of
 //! boundary, so a region whose boundary is ever shorter cannot hold them (they would overlap
 //! even evenly spaced). Checked on the scenario before anything starts (the shortest boundary
-//! any admissible shape can have) and on every plan (the shortest boundary it has).
+//! any admissible shape can have), which covers every plan, whose shapes verification keeps
+//! within the bounds; `plan` reports the shortest boundary a plan has.
 
 use crate::polygon;
 use crate::scenario::Scenario;

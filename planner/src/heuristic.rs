@@ -10,7 +10,8 @@
 //! thickness reaches the goal at all, it ranks after every fitting vertex, ordered by the
 //! thinnest field's distance.
 
-use crate::field::{CellClearances, DistanceField, FieldMethod};
+use crate::cells::CellClearances;
+use crate::field::{DistanceField, FieldMethod};
 use crate::inscribed;
 use nalgebra::Vector2;
 use region::shapes::{Config, ShapeModel};

@@ -7,6 +7,7 @@
 
 pub mod assign;
 pub mod bound_grid;
+pub mod cells;
 pub mod connect;
 pub mod duration_bound;
 pub mod escort;

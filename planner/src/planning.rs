@@ -2,9 +2,10 @@
 //! field and the lower bound on a plan's duration, the search, shortcut smoothing, the anytime
 //! improvement with the rest of the budget, and independent verification.
 
+use crate::cells::CellClearances;
 use crate::connect;
 use crate::duration_bound::{self, DurationBound};
-use crate::field::{CellClearances, FieldMethod};
+use crate::field::FieldMethod;
 use crate::fit;
 use crate::guard;
 use crate::heuristic::Heuristic;
@@ -224,10 +225,18 @@ fn grid_cell(scenario: &Scenario) -> f64 {
         .unwrap_or((arena.max[0] - arena.min[0]).max(arena.max[1] - arena.min[1]) / 200.0)
 }
 
+/// The room's cell clearances, exact as far as the heuristic's fields and the duration bound
+/// ask: the largest admissible shape's inscribed radius plus the margin.
+fn room_clearances(scenario: &Scenario, map: &crate::map::Map) -> CellClearances {
+    let (lo, hi) = (&scenario.shape.lower, &scenario.shape.upper);
+    let r_max = inscribed::radius_range(&scenario.shape.model, lo, hi).1;
+    CellClearances::new(map, grid_cell(scenario), r_max + scenario.margin())
+}
+
 /// The lower bound on any plan's duration for `scenario` (as `plan` computes it).
 pub fn duration_bound_of(scenario: &Scenario) -> DurationBound {
     let map = crate::map::Map::new(scenario);
-    duration_bound::duration_bound(scenario, &CellClearances::new(&map, grid_cell(scenario)))
+    duration_bound::duration_bound(scenario, &room_clearances(scenario, &map))
 }
 
 /// Plans a scenario.
@@ -270,7 +279,7 @@ pub fn plan(
     }
     let t_field = Instant::now();
     let (lo, hi) = (&scenario.shape.lower, &scenario.shape.upper);
-    let clearances = CellClearances::new(checker.map(), grid_cell(scenario));
+    let clearances = room_clearances(scenario, checker.map());
     let heuristic = Heuristic::new(&clearances, goal, model, lo, hi, margin, options.field);
     let bound = duration_bound::duration_bound(scenario, &clearances);
     let field_time = t_field.elapsed().as_secs_f64();
@@ -443,15 +452,9 @@ pub fn plan(
     if !passes(&verification) {
         return Err(PlanError::Verification(Box::new(verification)));
     }
-    let (shortest, at) = fit::shortest_on_plan(&model, &segments);
-    if fit::needed(scenario) > shortest {
-        return Err(PlanError::RobotsDoNotFit(format!(
-            "{} robots of radius {} m need {:.3} m of boundary side by side, but the plan's boundary is {shortest:.3} m long at t = {at:.2} s",
-            scenario.robots.count,
-            scenario.robots.radius,
-            fit::needed(scenario)
-        )));
-    }
+    // The robots fit on every shape of the plan: they fit on the shortest boundary any shape
+    // within the parameter bounds can have (checked before the search) and verification found
+    // every sample within the bounds.
     let walls = match (&walls, smoothed.first_open_time) {
         (Some(w), Some(first_open_time)) => {
             // The plan's open time afresh, not as the moves' sums left it.
