@@ -394,24 +394,36 @@ pub fn verify_guarded(
                     .area_error
                     .max((polygon::area(&poly) - area).abs() / area);
             }
-            for &p in &poly {
-                let wall = (p.x - arena.min[0])
+            let (lo, hi) = bounding_box(&poly);
+            // The nearest point to a wall is one of the box's extremes: the polygon's wall
+            // clearance is the box's, and the point is looked for only when it is a new least.
+            let wall_of = |p: &Vector2<f64>| {
+                (p.x - arena.min[0])
                     .min(arena.max[0] - p.x)
                     .min(p.y - arena.min[1])
-                    .min(arena.max[1] - p.y);
-                if wall < report.min_clearance {
-                    (
-                        report.min_clearance,
-                        report.min_clearance_at,
-                        report.min_clearance_against,
-                    ) = (wall, (t, p), "the arena wall".into());
-                }
+                    .min(arena.max[1] - p.y)
+            };
+            let wall = (lo.x - arena.min[0])
+                .min(arena.max[0] - hi.x)
+                .min(lo.y - arena.min[1])
+                .min(arena.max[1] - hi.y);
+            if wall < report.min_clearance
+                && let Some(&p) = poly.iter().find(|p| wall_of(p) == wall)
+            {
+                (
+                    report.min_clearance,
+                    report.min_clearance_at,
+                    report.min_clearance_against,
+                ) = (wall, (t, p), "the arena wall".into());
             }
-            let (lo, hi) = bounding_box(&poly);
+            // One square root: the longest chord's is the longest of theirs.
+            let closing = poly[0] - poly[poly.len() - 1];
             let half_chord = 0.5
-                * (0..poly.len())
-                    .map(|i| (poly[(i + 1) % poly.len()] - poly[i]).norm())
-                    .fold(0.0, f64::max);
+                * poly
+                    .windows(2)
+                    .map(|w| (w[1] - w[0]).norm_squared())
+                    .fold(closing.norm_squared(), f64::max)
+                    .sqrt();
             for (((name, outline), (olo, ohi)), &(centre, radius)) in
                 obstacles.iter().zip(&boxes).zip(&discs)
             {
