@@ -65,7 +65,7 @@ fn the_corridor_in_open_spacing_passes_and_its_open_points_wait_less_than_in_eve
         .find(|m| m.channel.topic == "/guard")
         .expect("a /guard message");
     let v: serde_json::Value = serde_json::from_slice(&guard.data).unwrap();
-    assert!((v["speedup"].as_f64().unwrap() - 1.7).abs() < 1e-9, "{v}");
+    assert!((v["speedup"].as_f64().unwrap() - 1.8).abs() < 1e-9, "{v}");
     assert_eq!(v["cells"].as_u64(), Some(64));
 }
 

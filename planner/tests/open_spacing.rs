@@ -21,14 +21,14 @@ fn the_corridor_gets_a_guard_profile_that_shortens_every_wait_and_verifies() {
     let choice = out.guard.as_ref().expect("open spacing chooses a profile");
     let g = out.plan.guard.as_ref().unwrap();
     assert_eq!(g, &choice.profile);
-    // The corridor's walls guard most of the boundary; robots run 1.7 × v along them, so an
+    // The corridor's walls guard most of the boundary; robots run 1.8 × v along them, so an
     // open point waits about a quarter less than in even spacing.
     assert!(
         choice.protected_fraction > 0.5,
         "{}",
         choice.protected_fraction
     );
-    assert!((g.speedup - 1.7).abs() < 1e-9, "k = {}", g.speedup);
+    assert!((g.speedup - 1.8).abs() < 1e-9, "k = {}", g.speedup);
     assert!(choice.mean_weight < 0.8, "Ω̄ = {}", choice.mean_weight);
     // Every robot below (1 − ε) × its top speed, by the verifier's own finite differences.
     let top = (1.0 - sc.safety.speed_margin) * sc.robots.top_speed;
@@ -71,7 +71,7 @@ fn a_speed_up_the_robots_cannot_reach_is_refused() {
         ("2.0", "leaves no room for the region to move"),
     ] {
         let bad = text.replace(
-            "protected_speedup = 1.7",
+            "protected_speedup = 1.8",
             &format!("protected_speedup = {k}"),
         );
         let e = Scenario::parse(&bad, Path::new("bad.toml")).unwrap_err();
