@@ -98,8 +98,6 @@ pub struct PlanOutcome {
 pub struct WallsTradeOff {
     /// β (`[planner] wall_preference`).
     pub weight: f64,
-    /// T*, the scenario's duration bound (s).
-    pub reference: f64,
     /// The smoothed first solution's duration (s).
     pub first_duration: f64,
     /// Its mean open fraction of the boundary.
@@ -113,15 +111,14 @@ pub struct WallsTradeOff {
 impl WallsTradeOff {
     /// The trade in one sentence.
     pub fn describe(&self) -> String {
-        let cost = |t: f64, o: f64| t + self.weight * self.reference * o;
+        let cost = |t: f64, o: f64| t * (1.0 + self.weight * o);
         format!(
-            "wall_preference {}: mean open fraction {:.3} -> {:.3}, duration {:.2} -> {:.2} s (J = T + β T* ō with T* = the bound, {:.2} s: {:.2} -> {:.2} s)",
+            "wall_preference {}: mean open fraction {:.3} -> {:.3}, duration {:.2} -> {:.2} s (J = T + β ∫ o dt: {:.2} -> {:.2} s)",
             self.weight,
             self.first_open,
             self.open,
             self.first_duration,
             self.duration,
-            self.reference,
             cost(self.first_duration, self.first_open),
             cost(self.duration, self.open)
         )
@@ -320,8 +317,8 @@ pub fn plan(
     let solved = result.termination == Termination::Solved;
     let deadline = t_search + Duration::from_secs_f64(settings.max_time);
     // The anytime improvement has what is left of the search's budget; a wall preference is
-    // its cost (T* = the bound), so `--first` never sees it.
-    let walls = Preference::of(scenario, bound.seconds).filter(|_| !options.first);
+    // its cost, so `--first` never sees it.
+    let walls = Preference::of(scenario).filter(|_| !options.first);
     let improve = |checker: &mut Checker, raw: Vec<Segment>, seed: u64| {
         let improvement = if options.first {
             Improvement::None
@@ -462,7 +459,6 @@ pub fn plan(
             let open = w.total_open_time(checker.map(), &segments) / duration;
             Some(WallsTradeOff {
                 weight: w.weight,
-                reference: w.reference,
                 first_duration: smoothed.first_duration,
                 first_open: first_open_time / smoothed.first_duration,
                 duration,

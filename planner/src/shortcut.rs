@@ -11,7 +11,7 @@
 //! with the same random sequence, so it never ends longer than `--first` does for that seed. A
 //! quarter of its attempts try a new end instead (`new_end`): the search's goal configuration
 //! fixes whatever form it sampled, and a plan may deform only to reach it. With a wall
-//! preference ([`crate::walls`]) every move must lower J = T + β T* ō instead, a share of them
+//! preference ([`crate::walls`]) every move must lower J = T + β ∫ o dt instead, a share of them
 //! steer through configurations nearer walls (`toward_walls`), and the plan may grow longer.
 
 use crate::rrt;

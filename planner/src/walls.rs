@@ -1,15 +1,17 @@
 //! Plans that use walls: `[planner] wall_preference = β` makes the anytime improvement trade
 //! duration for protected boundary. It minimises
 //!
-//!   J = T + β T* ō,
+//!   J = T + β ∫ o(t) dt = ∫ (1 + β o(t)) dt,
 //!
-//! T the plan's duration, ō the time mean of the boundary's open fraction (what no wall guards,
-//! as [`crate::protect`] counts it) and T* the scenario's lower bound on any plan's duration (a
-//! scale no plan changes): β = 0.2 gives up 20 % of the fastest possible duration for a plan
-//! whose whole boundary walls guard throughout. Every improvement move is accepted only when J
-//! falls, and a move of its own pulls the plan towards walls ([`Preference::propose`]): at a
-//! random time it tries a few nearby configurations and, if one leaves less of the boundary
-//! open, steers through it. docs/planner.md, "Plans that use walls".
+//! T the plan's duration and o(t) the boundary's open fraction at t (what no wall guards, as
+//! [`crate::protect`] counts it): a second of plan costs 1 + β where nothing is guarded and 1
+//! where everything is, so β = 0.2 lets a plan whose boundary walls guard throughout be up to
+//! 20 % longer. Every second costs at least 1, so a plan never gains by waiting beside a wall
+//! (a cost on the *mean* open fraction did: it rewarded parking the region where walls guard
+//! it). Every improvement move is accepted only when J falls, and a move of its own pulls the
+//! plan towards walls ([`Preference::propose`]): at a random time it tries a few nearby
+//! configurations and, if one leaves less of the boundary open, steers through it.
+//! docs/planner.md, "Plans that use walls".
 
 use crate::map::Map;
 use crate::outline;
@@ -40,8 +42,6 @@ const RATE_SHARE: f64 = 0.3;
 pub struct Preference {
     /// β.
     pub weight: f64,
-    /// T*: the duration scale of the trade (s).
-    pub reference: f64,
     protection: Protection,
     model: ShapeModel,
     margin: f64,
@@ -52,14 +52,12 @@ pub struct Preference {
 }
 
 impl Preference {
-    /// The scenario's, with T* = `reference` (its duration bound), or `None` when it sets no
-    /// `wall_preference` (or 0) or the bound is 0 (the start is in the goal).
-    pub fn of(scenario: &Scenario, reference: f64) -> Option<Preference> {
+    /// The scenario's, or `None` when it sets no `wall_preference` (or 0).
+    pub fn of(scenario: &Scenario) -> Option<Preference> {
         let weight = scenario.planner.wall_preference;
         let model = scenario.shape.model;
-        (weight > 0.0 && reference > 0.0).then(|| Preference {
+        (weight > 0.0).then(|| Preference {
             weight,
-            reference,
             protection: Protection::of(scenario),
             model,
             margin: scenario.margin(),
@@ -137,7 +135,7 @@ impl Preference {
 
     /// J of a chain of duration `duration` whose open time ∫ o dt is `open_time`.
     pub fn cost(&self, duration: f64, open_time: f64) -> f64 {
-        duration + self.weight * self.reference * open_time / duration.max(f64::MIN_POSITIVE)
+        duration + self.weight * open_time
     }
 
     /// A valid configuration near `q`, reachable from the plan within `time` seconds either
@@ -240,7 +238,7 @@ mod tests {
     #[test]
     fn open_fraction_agrees_with_the_protected_arcs() {
         let sc = corridor();
-        let pref = Preference::of(&sc, 40.0).unwrap();
+        let pref = Preference::of(&sc).unwrap();
         let checker = Checker::new(&sc);
         let map = checker.map();
         let mut seen = (f64::INFINITY, 0.0f64);
@@ -274,11 +272,11 @@ mod tests {
     }
 
     /// The trapezoidal open time of a still configuration is its open fraction times the
-    /// duration, and J adds β T* times its mean.
+    /// duration, and J adds β times it.
     #[test]
     fn open_time_and_cost() {
         let sc = corridor();
-        let pref = Preference::of(&sc, 40.0).unwrap();
+        let pref = Preference::of(&sc).unwrap();
         let checker = Checker::new(&sc);
         let q = [0.22, 0.6, 0.12, 0.2];
         let still = vec![Segment {
@@ -296,7 +294,45 @@ mod tests {
             open * 3.3
         );
         assert_eq!(pref.total_open_time(checker.map(), &still), time);
-        assert!((pref.cost(3.3, time) - (3.3 + 40.0 * open)).abs() < 1e-12);
+        assert!((pref.cost(3.3, time) - (3.3 + 3.3 * open)).abs() < 1e-12);
+    }
+
+    /// Waiting never pays: a chain that ends by standing still where walls guard most of the
+    /// boundary costs more than the same chain without the wait, whatever the wait's length,
+    /// though its mean open fraction is lower. (A cost on the mean made the maze's plans park
+    /// beside a wall for a minute.)
+    #[test]
+    fn waiting_beside_a_wall_never_lowers_the_cost() {
+        let sc = corridor();
+        let pref = Preference::of(&sc).unwrap();
+        let checker = Checker::new(&sc);
+        let still = |q: Config, t0: f64, duration: f64| Segment {
+            t0,
+            duration,
+            q,
+            qd: [0.0; 4],
+            u: [0.0; 4],
+        };
+        // The corridor's longest form leaves most of its boundary open (its ends); its roundest
+        // fills the corridor from wall to wall.
+        let (open_q, guarded_q) = ([0.32, 0.6, 0.14, 0.0], [0.2, 0.6, 0.14, 0.0]);
+        let (open, guarded) = (
+            pref.open_fraction(checker.map(), &open_q),
+            pref.open_fraction(checker.map(), &guarded_q),
+        );
+        assert!(guarded < 0.5 && open > guarded + 0.2, "{open} {guarded}");
+        let chain = vec![still(open_q, 0.0, 4.0)];
+        let base = pref.cost(4.0, pref.total_open_time(checker.map(), &chain));
+        for wait in [0.5, 5.0, 60.0] {
+            let mut parked = chain.clone();
+            parked.push(still(guarded_q, 4.0, wait));
+            let time = pref.total_open_time(checker.map(), &parked);
+            assert!(time / (4.0 + wait) < open, "the mean open fraction falls");
+            assert!(
+                pref.cost(4.0 + wait, time) > base,
+                "a {wait} s wait lowered J"
+            );
+        }
     }
 
     /// Proposals in the lab, from valid configurations all over the room: every one is valid,
@@ -308,7 +344,7 @@ mod tests {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         let mut sc = Scenario::load(&root.join("scenarios/epuck_lab.toml")).unwrap();
         sc.planner.wall_preference = 1.0;
-        let pref = Preference::of(&sc, 30.0).unwrap();
+        let pref = Preference::of(&sc).unwrap();
         let mut checker = Checker::new(&sc);
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let (mut tried, mut found) = (0, 0);

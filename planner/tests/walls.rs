@@ -1,5 +1,5 @@
 //! Plans that use walls (`[planner] wall_preference`): the improvement trades duration for
-//! boundary that walls guard, never raises its cost J = T + β T* ō, and leaves less of the
+//! boundary that walls guard, never raises its cost J = T + β ∫ o dt, and leaves less of the
 //! boundary open than the same search without the preference; `--first` ignores it.
 
 use planner::planning::{self, PlanOptions};
@@ -27,17 +27,17 @@ fn a_wall_preference_guards_more_of_the_boundary_and_never_raises_its_cost() {
     let walls = planning::plan(&sc, &options(false), &mut |_| {}).unwrap();
     let trade = walls.walls.clone().expect("the trade-off is reported");
     assert_eq!(trade.weight, 1.0);
-    assert_eq!(trade.reference, walls.bound.seconds);
 
     // The reported figures against a fresh computation on the plans.
     let checker = Checker::new(&sc);
-    let preference = Preference::of(&sc, walls.bound.seconds).unwrap();
+    let preference = Preference::of(&sc).unwrap();
     let mean_open = |out: &planning::PlanOutcome| {
         let segments = out.plan.boundary.segments();
         let t = out.plan.boundary.t_end() - out.plan.boundary.t_start();
         preference.total_open_time(checker.map(), segments) / t
     };
-    let cost = |t: f64, open: f64| t + trade.weight * trade.reference * open;
+    // J = T + β ∫ o dt, from the mean open fraction ō = ∫ o dt / T.
+    let cost = |t: f64, open: f64| t * (1.0 + trade.weight * open);
     assert!((trade.open - mean_open(&walls)).abs() < 1e-12);
     assert_eq!(trade.first_duration, walls.first_duration);
     assert!(
