@@ -47,6 +47,10 @@ pub struct Choice {
     pub longest_open_wait: f64,
     /// The same in even spacing (s).
     pub even_longest_open_wait: f64,
+    /// What no profile beats on this plan ([`goal_floor`]; 0 when walls guard the whole goal).
+    pub floor: f64,
+    /// The share of the goal's boundary walls guard.
+    pub goal_protected: f64,
 }
 
 impl Choice {
@@ -56,14 +60,25 @@ impl Choice {
             "walls guard {:.1} % of the boundary on average",
             (100.0 * self.protected_fraction).max(0.0)
         );
+        let floor = if self.floor > 0.0 && self.even_longest_open_wait > 0.0 {
+            format!(
+                "; the goal, {:.1} % guarded, keeps an open point waiting {:.2} s there whatever the profile ({:.2} × even spacing's longest)",
+                // + 0.0 turns a −0 into 0.
+                100.0 * self.goal_protected + 0.0,
+                self.floor,
+                self.floor / self.even_longest_open_wait
+            )
+        } else {
+            String::new()
+        };
         if self.profile.is_open() {
             return format!(
-                "{walls}; no speed-up both keeps the robots below their top speed and shortens the open boundary's longest wait ({:.2} s): even spacing",
+                "{walls}; no speed-up both keeps the robots below their top speed and shortens the open boundary's longest wait ({:.2} s): even spacing{floor}",
                 self.longest_open_wait
             );
         }
         format!(
-            "{walls}; robots run {:.2} × {v} m/s through it (shares averaged over {} s): waits {:.3} × as long as in even spacing on average, an open point's longest {:.2} s against {:.2} s; fastest robot {:.4} m/s at t = {:.2} s",
+            "{walls}; robots run {:.2} × {v} m/s through it (shares averaged over {} s): waits {:.3} × as long as in even spacing on average, an open point's longest {:.2} s against {:.2} s; fastest robot {:.4} m/s at t = {:.2} s{floor}",
             self.profile.speedup,
             self.window,
             self.mean_weight,
@@ -200,6 +215,20 @@ fn longest_open_wait(phase: &Arc<Phase>, n: usize, t0: f64, dt: f64, raw: &[f64]
     longest
 }
 
+/// The shortest an open point's longest wait can be on a plan, whatever the profile, from the
+/// patrol after it: the robots then circulate the goal's still shape, whose share `p` walls
+/// guard, for `n` robots at `v` with a speed-up of at most `k_max` where walls guard (and
+/// `v` where they do not), every wait there is Ω̄ L / (N v) with Ω̄ ≥ 1 − (1 − 1/k_max) p. A goal
+/// in the open (p = 0) holds the open boundary's longest wait at even spacing's for the goal's
+/// perimeter, however well walls guard the way there. 0 when walls guard the whole goal
+/// (no open point waits there).
+pub fn goal_floor(lap: f64, n: usize, p: f64, k_max: f64) -> f64 {
+    if p >= 1.0 {
+        return 0.0;
+    }
+    lap / n as f64 * (1.0 - (1.0 - 1.0 / k_max.max(1.0)) * p.max(0.0))
+}
+
 /// The best two candidates for `boundary` in `scenario`'s room whose open points wait less than
 /// in even spacing and whose robots stay below (1 − ε) × top speed at the check's resolution,
 /// shortest longest wait first; the open profile (even spacing, which the planner has already
@@ -209,16 +238,18 @@ pub fn choose(scenario: &Scenario, map: &Map, boundary: &Boundary) -> Vec<Choice
     let (t0, dt, raw) = coverage(map, boundary, &protection);
     let shared = Arc::new(boundary.clone());
     let n = scenario.robots.count.max(1);
-    let even_wait = longest_open_wait(
-        &Arc::new(Phase::new(shared.clone(), scenario.robots.speed)),
-        n,
-        t0,
-        dt,
-        &raw,
-    );
+    let even = Arc::new(Phase::new(shared.clone(), scenario.robots.speed));
+    let even_wait = longest_open_wait(&even, n, t0, dt, &raw);
     let protected_fraction = (raw.iter().sum::<f64>() / raw.len() as f64).max(0.0);
     let robots = &scenario.robots;
     let top = (1.0 - scenario.safety.speed_margin) * robots.top_speed;
+    let goal_protected = (raw[raw.len() - CELLS..].iter().sum::<f64>() / CELLS as f64).max(0.0);
+    let floor = goal_floor(
+        EvenTrajectory::new(even, Offset::fixed(0.0)).lap_period(),
+        n,
+        goal_protected,
+        top / robots.speed.max(f64::MIN_POSITIVE),
+    );
     let model = boundary.model();
     let segments = boundary.segments();
     let mut out = Vec::new();
@@ -281,6 +312,8 @@ pub fn choose(scenario: &Scenario, map: &Map, boundary: &Boundary) -> Vec<Choice
                 fastest,
                 longest_open_wait,
                 even_longest_open_wait: even_wait,
+                floor,
+                goal_protected,
             });
         }
     }
@@ -292,6 +325,8 @@ pub fn choose(scenario: &Scenario, map: &Map, boundary: &Boundary) -> Vec<Choice
         fastest: RobotSpeeds::new(model).fastest(segments, robots.speed, CHECK_DT),
         longest_open_wait: even_wait,
         even_longest_open_wait: even_wait,
+        floor,
+        goal_protected,
     });
     out
 }

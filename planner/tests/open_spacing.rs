@@ -3,10 +3,18 @@
 
 mod common;
 
+use planner::guard;
 use planner::planning::{self, PlanOptions};
 use planner::scenario::{Scenario, Spacing};
+use planner::suite::{Family, generate};
+use planner::validity::Checker;
 use planner::verify;
+use planner::walls::Preference;
+use region::Boundary;
+use region::arclength::ArcLength;
+use region::boundary::Segment;
 use region::plan_file::Plan;
+use region::shapes::{Config, MAX_DOF};
 use std::path::Path;
 
 fn plan(sc: &Scenario) -> planning::PlanOutcome {
@@ -77,4 +85,127 @@ fn a_speed_up_the_robots_cannot_reach_is_refused() {
         let e = Scenario::parse(&bad, Path::new("bad.toml")).unwrap_err();
         assert!(e.to_string().contains(why), "{k}: {e}");
     }
+}
+
+/// The generated maze (rotated ellipse, 1 m) with open spacing, a short budget and a wall
+/// preference, so that walls guard some of the way.
+fn maze() -> Scenario {
+    let mut sc = generate(Family::Maze, "rotated-ellipse", 1.0, 1, 0)
+        .unwrap()
+        .scenario
+        .with_spacing(Spacing::Open)
+        .unwrap();
+    sc.planner.max_time = 4.0;
+    sc.planner.wall_preference = 1.0;
+    sc
+}
+
+/// The perimeter of configuration `q`, by the region's own arc length.
+fn perimeter(sc: &Scenario, q: Config) -> f64 {
+    let still = Segment {
+        t0: 0.0,
+        duration: 1.0,
+        q,
+        qd: [0.0; MAX_DOF],
+        u: [0.0; MAX_DOF],
+    };
+    let b = Boundary::new(sc.shape.model, vec![still]).unwrap();
+    ArcLength::new(&b, 0.0).length()
+}
+
+/// After the plan the robots patrol the goal's still shape. The maze's goal is in the middle of
+/// a lane, where walls guard nothing, so there every point waits the goal's lap over N, L / (N v):
+/// whatever profile the planner weighs, its predicted longest open wait is no shorter, and the
+/// floor it reports is that lap.
+#[test]
+fn a_goal_in_the_open_holds_the_open_boundarys_longest_wait_at_its_lap() {
+    let sc = maze();
+    let out = plan(&sc);
+    let boundary = &out.plan.boundary;
+    let checker = Checker::new(&sc);
+    let choices = guard::choose(&sc, checker.map(), boundary);
+    let lap = ArcLength::new(boundary, boundary.t_end()).length() / sc.robots.speed;
+    let floor = lap / sc.robots.count as f64;
+    assert!(choices.len() > 1, "some profile is weighed");
+    for c in &choices {
+        assert_eq!(c.goal_protected, 0.0);
+        assert!(
+            (c.floor - floor).abs() < 1e-9 * floor,
+            "{} {floor}",
+            c.floor
+        );
+        assert!(
+            c.longest_open_wait >= floor * (1.0 - 1e-3),
+            "k = {}: {} s against the goal's {floor} s",
+            c.profile.speedup,
+            c.longest_open_wait
+        );
+    }
+    assert!(
+        out.guard
+            .unwrap()
+            .describe(sc.robots.speed)
+            .contains("whatever the profile"),
+        "the plan says so"
+    );
+}
+
+/// No plan of the maze can shorten the open boundary's longest wait by a quarter against even
+/// spacing: no valid configuration at the goal (centre within its tolerance, any form and angle)
+/// has a wall guarding any of its boundary, so the patrol after the plan waits at least the
+/// roundest form's L_min / (N v), while even spacing's longest wait is at most the longest
+/// form's L_max / (N v) (docs/tracker.md, "Open spacing").
+#[test]
+fn no_plan_of_the_generated_maze_can_shorten_the_longest_open_wait_by_a_quarter() {
+    let sc = maze();
+    let pref = Preference::of(&sc).unwrap();
+    let mut checker = Checker::new(&sc);
+    let centre = sc.goal.point(&sc.shape.model);
+    let (lo, hi) = (sc.shape.lower[0], sc.shape.upper[0]);
+    let forms: Vec<f64> = (0..=24).map(|i| lo + (hi - lo) * i as f64 / 24.0).collect();
+    let mut valid = 0;
+    for &a in &forms {
+        for k in 0..36 {
+            let phi = std::f64::consts::PI * k as f64 / 36.0;
+            for (r, m) in [(0.0, 1), (0.5, 8), (1.0, 16)] {
+                for j in 0..m {
+                    let angle = std::f64::consts::TAU * j as f64 / m as f64;
+                    let d = r * sc.goal.tolerance;
+                    let q = [
+                        a,
+                        centre[0] + d * angle.cos(),
+                        centre[1] + d * angle.sin(),
+                        phi,
+                    ];
+                    if checker.check_config(&q).is_err() {
+                        continue;
+                    }
+                    valid += 1;
+                    let open = pref.open_fraction(checker.map(), &q);
+                    assert_eq!(open, 1.0, "walls guard {q:?}");
+                }
+            }
+        }
+    }
+    assert!(valid > 1000, "{valid} valid goal configurations");
+    let lengths: Vec<f64> = forms
+        .iter()
+        .map(|&a| perimeter(&sc, [a, 0.5, 0.5, 0.0]))
+        .collect();
+    let round = perimeter(
+        &sc,
+        [
+            (sc.shape.model.area_constant().unwrap() / std::f64::consts::PI).sqrt(),
+            0.5,
+            0.5,
+            0.0,
+        ],
+    );
+    let longest = lengths.iter().fold(0.0f64, |m, &l| m.max(l));
+    assert!(lengths.iter().all(|&l| l >= round * (1.0 - 1e-9)));
+    let floor = round / longest;
+    assert!(
+        floor > 0.75,
+        "the best any plan can do: {floor:.3} × even spacing's longest wait"
+    );
 }
