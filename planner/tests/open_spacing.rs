@@ -150,62 +150,93 @@ fn a_goal_in_the_open_holds_the_open_boundarys_longest_wait_at_its_lap() {
     );
 }
 
-/// No plan of the maze can shorten the open boundary's longest wait by a quarter against even
-/// spacing: no valid configuration at the goal (centre within its tolerance, any form and angle)
-/// has a wall guarding any of its boundary, so the patrol after the plan waits at least the
-/// roundest form's L_min / (N v), while even spacing's longest wait is at most the longest
-/// form's L_max / (N v) (docs/tracker.md, "Open spacing").
-#[test]
-fn no_plan_of_the_generated_maze_can_shorten_the_longest_open_wait_by_a_quarter() {
-    let sc = maze();
+/// What no plan of a room gets below, as a share of even spacing's longest open wait: the
+/// roundest goal form's perimeter over the longest form's, times what walls guarding the most
+/// guarded goal configuration give with the largest speed-up (the two need not be the same
+/// configuration, so this is below both). Goal configurations are sampled: every form on a
+/// grid, centres on a grid around the goal point wide enough for the centroid to fall anywhere
+/// within the tolerance. Returns (floor, largest guarded share, valid goal configurations).
+fn room_floor(mut sc: Scenario) -> (f64, f64, usize) {
+    sc.planner.wall_preference = 1.0;
     let pref = Preference::of(&sc).unwrap();
     let mut checker = Checker::new(&sc);
-    let centre = sc.goal.point(&sc.shape.model);
-    let (lo, hi) = (sc.shape.lower[0], sc.shape.upper[0]);
-    let forms: Vec<f64> = (0..=24).map(|i| lo + (hi - lo) * i as f64 / 24.0).collect();
-    let mut valid = 0;
-    for &a in &forms {
-        for k in 0..36 {
-            let phi = std::f64::consts::PI * k as f64 / 36.0;
-            for (r, m) in [(0.0, 1), (0.5, 8), (1.0, 16)] {
-                for j in 0..m {
-                    let angle = std::f64::consts::TAU * j as f64 / m as f64;
-                    let d = r * sc.goal.tolerance;
-                    let q = [
-                        a,
-                        centre[0] + d * angle.cos(),
-                        centre[1] + d * angle.sin(),
-                        phi,
-                    ];
-                    if checker.check_config(&q).is_err() {
+    let model = sc.shape.model;
+    let (cx, cy) = model.centre_indices();
+    let form: Vec<usize> = (0..model.dof()).filter(|&j| j != cx && j != cy).collect();
+    let goal = sc.goal.point(&model);
+    let step = 0.5 * sc.goal.tolerance;
+    let (mut valid, mut guarded, mut shortest, mut longest) = (0, 0.0f64, f64::INFINITY, 0.0f64);
+    // Up to two form coordinates (the rotated ellipse's a and φ, the egg's q0).
+    let (first, second) = if form.len() > 1 { (40, 24) } else { (400, 0) };
+    for i in 0..=first {
+        for k in 0..=second {
+            let mut q = sc.shape.lower;
+            for (n, &j) in form.iter().enumerate() {
+                let f = if n == 0 {
+                    i as f64 / first as f64
+                } else {
+                    k as f64 / second as f64
+                };
+                q[j] = sc.shape.lower[j] + f * (sc.shape.upper[j] - sc.shape.lower[j]);
+            }
+            let length = perimeter(&sc, q);
+            longest = longest.max(length);
+            for a in -12..=12 {
+                for b in -12..=12 {
+                    let mut c = q;
+                    c[cx] = goal[0] + a as f64 * step;
+                    c[cy] = goal[1] + b as f64 * step;
+                    if !sc.goal.contains(&model, &c) || checker.check_config(&c).is_err() {
                         continue;
                     }
                     valid += 1;
-                    let open = pref.open_fraction(checker.map(), &q);
-                    assert_eq!(open, 1.0, "walls guard {q:?}");
+                    shortest = shortest.min(length);
+                    guarded = guarded.max(1.0 - pref.open_fraction(checker.map(), &c));
                 }
             }
         }
     }
+    let k_max = (1.0 - sc.safety.speed_margin) * sc.robots.top_speed / sc.robots.speed;
+    let floor = shortest / longest * (1.0 - (1.0 - 1.0 / k_max) * guarded);
+    (floor, guarded, valid)
+}
+
+/// No plan of the mazes can shorten the open boundary's longest wait by a quarter against even
+/// spacing (docs/tracker.md, "Open spacing and the maze"): after the plan the robots patrol the
+/// goal, which is in the open, so an open point waits at least the roundest goal form's
+/// L_min / (N v) there, while even spacing's longest wait is at most the longest form's
+/// L_max / (N v). In the 1 m maze no valid goal configuration has any boundary guarded. The
+/// corridor, whose goal walls guard, is below a quarter: the bound tells the rooms apart. (The
+/// egg's 1 m maze is not here: some of its goal configurations are 35 % guarded, and the bound,
+/// 0.71, does not rule a quarter out.)
+#[test]
+fn no_plan_of_the_mazes_can_shorten_the_longest_open_wait_by_a_quarter() {
+    let (floor, guarded, valid) = room_floor(maze());
     assert!(valid > 1000, "{valid} valid goal configurations");
-    let lengths: Vec<f64> = forms
-        .iter()
-        .map(|&a| perimeter(&sc, [a, 0.5, 0.5, 0.0]))
-        .collect();
-    let round = perimeter(
-        &sc,
-        [
-            (sc.shape.model.area_constant().unwrap() / std::f64::consts::PI).sqrt(),
-            0.5,
-            0.5,
-            0.0,
-        ],
-    );
-    let longest = lengths.iter().fold(0.0f64, |m, &l| m.max(l));
-    assert!(lengths.iter().all(|&l| l >= round * (1.0 - 1e-9)));
-    let floor = round / longest;
+    assert_eq!(guarded, 0.0);
+    assert!((floor - 0.789).abs() < 0.005, "{floor}");
+    for (name, sc) in [
+        ("paper_egg_maze.toml", common::load("paper_egg_maze.toml")),
+        (
+            "the 10 m maze",
+            generate(Family::Maze, "rotated-ellipse", 10.0, 1, 0)
+                .unwrap()
+                .scenario,
+        ),
+        (
+            "the egg's 10 m maze",
+            generate(Family::Maze, "crooked-egg", 10.0, 1, 0)
+                .unwrap()
+                .scenario,
+        ),
+    ] {
+        let (floor, guarded, valid) = room_floor(sc);
+        assert!(valid > 1000, "{name}: {valid} valid goal configurations");
+        assert!(floor > 0.75, "{name}: {floor} ({guarded} guarded)");
+    }
+    let (floor, guarded, _) = room_floor(common::load("epuck_corridor.toml"));
     assert!(
-        floor > 0.75,
-        "the best any plan can do: {floor:.3} × even spacing's longest wait"
+        floor < 0.75 && guarded > 0.5,
+        "the corridor: {floor} ({guarded} guarded)"
     );
 }
