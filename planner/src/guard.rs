@@ -49,8 +49,13 @@ pub struct Choice {
     pub even_longest_open_wait: f64,
     /// What no profile beats on this plan ([`goal_floor`]; 0 when walls guard the whole goal).
     pub floor: f64,
+    /// The fewest robots whose open points, with this profile, wait no longer than the
+    /// scenario's N in even spacing, and their longest wait (s); `None` for even spacing.
+    pub fewest: Option<(usize, f64)>,
     /// The share of the goal's boundary walls guard.
     pub goal_protected: f64,
+    /// The scenario's robot count N.
+    pub robots: usize,
 }
 
 impl Choice {
@@ -77,8 +82,15 @@ impl Choice {
                 self.longest_open_wait
             );
         }
+        let fewest = match self.fewest {
+            Some((m, wait)) => format!(
+                "; {m} robots like these wait at most {wait:.2} s, no longer than the {} of even spacing",
+                self.robots
+            ),
+            None => String::new(),
+        };
         format!(
-            "{walls}; robots run {:.2} × {v} m/s through it (shares averaged over {} s): waits {:.3} × as long as in even spacing on average, an open point's longest {:.2} s against {:.2} s; fastest robot {:.4} m/s at t = {:.2} s{floor}",
+            "{walls}; robots run {:.2} × {v} m/s through it (shares averaged over {} s): waits {:.3} × as long as in even spacing on average, an open point's longest {:.2} s against {:.2} s{fewest}; fastest robot {:.4} m/s at t = {:.2} s{floor}",
             self.profile.speedup,
             self.window,
             self.mean_weight,
@@ -304,6 +316,14 @@ pub fn choose(scenario: &Scenario, map: &Map, boundary: &Boundary) -> Vec<Choice
                 .map(|r| profile.at(t0 + r as f64 * dt).total().0)
                 .sum::<f64>()
                 / rows as f64;
+            let fewest = fewest_robots(
+                &shared,
+                robots.speed,
+                &profile,
+                (n, longest_open_wait),
+                even_wait,
+                &raw,
+            );
             out.push(Choice {
                 profile,
                 window,
@@ -313,7 +333,9 @@ pub fn choose(scenario: &Scenario, map: &Map, boundary: &Boundary) -> Vec<Choice
                 longest_open_wait,
                 even_longest_open_wait: even_wait,
                 floor,
+                fewest,
                 goal_protected,
+                robots: n,
             });
         }
     }
@@ -326,9 +348,40 @@ pub fn choose(scenario: &Scenario, map: &Map, boundary: &Boundary) -> Vec<Choice
         longest_open_wait: even_wait,
         even_longest_open_wait: even_wait,
         floor,
+        fewest: None,
         goal_protected,
+        robots: n,
     });
     out
+}
+
+/// The fewest robots whose open points wait no longer with `profile` than the scenario's n do
+/// in even spacing (`even_wait`), and their longest wait, from n's own (`(n, wait)`); `None`
+/// when not even n do. Fewer robots wait longer, so the count is searched downwards from
+/// n − 1 until one is too few. Each robot's speed does not depend on how many share the
+/// boundary, so the candidate's speed check holds for any count.
+fn fewest_robots(
+    boundary: &Arc<Boundary>,
+    v: f64,
+    profile: &GuardProfile,
+    (n, wait_n): (usize, f64),
+    even_wait: f64,
+    raw: &[f64],
+) -> Option<(usize, f64)> {
+    let phase = Arc::new(Phase::guarded(
+        boundary.clone(),
+        v,
+        Some(Arc::new(profile.clone())),
+    ));
+    let mut best = (n, wait_n);
+    for m in (1..n).rev() {
+        let w = longest_open_wait(&phase, m, profile.t0, profile.dt, raw);
+        if w > even_wait {
+            break;
+        }
+        best = (m, w);
+    }
+    (best.1 <= even_wait).then_some(best)
 }
 
 #[cfg(test)]

@@ -38,6 +38,16 @@ fn the_corridor_gets_a_guard_profile_that_shortens_every_wait_and_verifies() {
     );
     assert!((g.speedup - 1.8).abs() < 1e-9, "k = {}", g.speedup);
     assert!(choice.mean_weight < 0.8, "Ω̄ = {}", choice.mean_weight);
+    // Three robots like these guard the open boundary as well as the scenario's four in even
+    // spacing (the lab measured 4.53 s against 4.58 s), and wait longer than four.
+    let (fewest, wait) = choice.fewest.expect("fewer robots do");
+    assert_eq!(fewest, 3);
+    assert!(
+        wait > choice.longest_open_wait && wait <= choice.even_longest_open_wait,
+        "{wait} against {} and {}",
+        choice.longest_open_wait,
+        choice.even_longest_open_wait
+    );
     // Every robot below (1 − ε) × its top speed, by the verifier's own finite differences.
     let top = (1.0 - sc.safety.speed_margin) * sc.robots.top_speed;
     assert!(out.verification.passed(), "{:?}", out.verification.failures);
