@@ -228,12 +228,12 @@ fn longest_open_wait(phase: &Arc<Phase>, n: usize, t0: f64, dt: f64, raw: &[f64]
 }
 
 /// The shortest an open point's longest wait can be on a plan, whatever the profile, from the
-/// patrol after it: the robots then circulate the goal's still shape, whose share `p` walls
-/// guard, for `n` robots at `v` with a speed-up of at most `k_max` where walls guard (and
-/// `v` where they do not), every wait there is Ω̄ L / (N v) with Ω̄ ≥ 1 − (1 − 1/k_max) p. A goal
+/// patrol after it. The robots then circulate the goal's still shape, a lap of `lap` seconds at
+/// v, of which walls guard a share `p`; `n` robots at v where walls do not guard it and at most
+/// `k_max` × v where they do wait Ω̄ × lap / n at every point, Ω̄ ≥ 1 − (1 − 1/k_max) p. A goal
 /// in the open (p = 0) holds the open boundary's longest wait at even spacing's for the goal's
-/// perimeter, however well walls guard the way there. 0 when walls guard the whole goal
-/// (no open point waits there).
+/// perimeter, however well walls guard the way there. 0 when walls guard the whole goal (no
+/// open point waits there).
 pub fn goal_floor(lap: f64, n: usize, p: f64, k_max: f64) -> f64 {
     if p >= 1.0 {
         return 0.0;
